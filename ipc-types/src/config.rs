@@ -1,0 +1,721 @@
+//! The deployment config (one TOML file, `configs/default.toml`) and its loader, shared by
+//! every service. Unknown keys are refused; values are range-checked; an error names the
+//! file, the key and the problem in one line.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::camera::{CameraInfo, CameraMount};
+use crate::messages::{MAX_ACTORS, MAX_DRONES};
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeploymentConfig {
+    #[serde(default)]
+    pub fabric: FabricConfig,
+    /// Camera of every drone that does not set its own.
+    #[serde(default)]
+    pub camera: CameraConfig,
+    #[serde(rename = "drone")]
+    pub drones: Vec<DroneConfig>,
+    #[serde(default)]
+    pub ingest: IngestConfig,
+    #[serde(default)]
+    pub sim: SimConfig,
+    /// Processes `skyweave up` starts, in order.
+    #[serde(default, rename = "service")]
+    pub services: Vec<ServiceConfig>,
+}
+
+/// Sizing of the shared-memory services and the pace of the fabric.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FabricConfig {
+    /// Frames per second each drone publishes.
+    pub rate_hz: f64,
+    /// Most subscribers of one drone's frame topic (detector, recorder, probe, viewer).
+    pub frame_subscribers: usize,
+    /// Frames a slow frame subscriber may hold queued; older ones are overwritten (counted).
+    pub frame_buffer: usize,
+    /// Most subscribers of any other topic.
+    pub message_subscribers: usize,
+    /// Messages a subscriber of any other topic may hold queued.
+    pub message_buffer: usize,
+    /// Most publishers of one topic (a restarted service briefly overlaps its dead self).
+    pub publishers: usize,
+    /// Most iceoryx2 nodes (processes) on one service.
+    pub nodes: usize,
+    /// Interval of health heartbeats, ms.
+    pub health_interval_ms: u64,
+}
+
+impl Default for FabricConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 30.0,
+            frame_subscribers: 4,
+            frame_buffer: 2,
+            message_subscribers: 8,
+            message_buffer: 8,
+            publishers: 2,
+            nodes: 32,
+            health_interval_ms: 500,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraConfig {
+    pub width: u32,
+    pub height: u32,
+    /// Horizontal field of view, used when `fx` is not given.
+    pub hfov_deg: f64,
+    pub fx: Option<f64>,
+    pub fy: Option<f64>,
+    pub cx: Option<f64>,
+    pub cy: Option<f64>,
+    /// Angle between the optical axis and straight down (0 = nadir, 90 = horizon).
+    pub off_nadir_deg: f64,
+    pub mount: CameraMount,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        Self {
+            width: 640,
+            height: 360,
+            hfov_deg: 90.0,
+            fx: None,
+            fy: None,
+            cx: None,
+            cy: None,
+            off_nadir_deg: 53.2392,
+            mount: CameraMount::Gimbal,
+        }
+    }
+}
+
+impl CameraConfig {
+    pub fn info(&self) -> CameraInfo {
+        let mut info = CameraInfo::from_hfov(
+            self.width,
+            self.height,
+            self.hfov_deg.to_radians(),
+            self.off_nadir_deg.to_radians(),
+        );
+        if let Some(fx) = self.fx {
+            info.fx = fx;
+            info.fy = fx;
+        }
+        if let Some(fy) = self.fy {
+            info.fy = fy;
+        }
+        if let Some(cx) = self.cx {
+            info.cx = cx;
+        }
+        if let Some(cy) = self.cy {
+            info.cy = cy;
+        }
+        info.mount = self.mount as u32;
+        info
+    }
+
+    pub fn frame_bytes(&self) -> usize {
+        self.width as usize * self.height as usize * 3
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DroneConfig {
+    pub id: u32,
+    /// Start position, ENU metres.
+    pub start: [f64; 3],
+    #[serde(default)]
+    pub yaw_deg: f64,
+    #[serde(default)]
+    pub path: PathConfig,
+    /// Replaces the top-level `[camera]` for this drone.
+    pub camera: Option<CameraConfig>,
+}
+
+/// A scripted flight path.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
+pub enum PathConfig {
+    #[default]
+    Hover,
+    /// Circle `center` at `radius`; `speed` m/s along the circle; the drone faces the centre
+    /// when `look_at_center`, else along its path.
+    Orbit {
+        center: [f64; 2],
+        radius: f64,
+        speed: f64,
+        #[serde(default)]
+        clockwise: bool,
+        #[serde(default = "yes")]
+        look_at_center: bool,
+    },
+    /// Fly through `points` (ENU x, y, z) at `speed`, back to the first when `cyclic`.
+    Waypoints {
+        points: Vec<[f64; 3]>,
+        speed: f64,
+        #[serde(default = "yes")]
+        cyclic: bool,
+    },
+    /// Back-and-forth sweep of the rectangle `origin` + `size` with lanes `spacing` apart.
+    Lawnmower {
+        origin: [f64; 2],
+        size: [f64; 2],
+        spacing: f64,
+        speed: f64,
+    },
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// Where ingest's frames come from.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SourceKind {
+    #[default]
+    Sim,
+    Images,
+}
+
+/// How fast ingest publishes.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Pacing {
+    /// At `fabric.rate_hz` in wall-clock time.
+    #[default]
+    Realtime,
+    /// As fast as the slowest frame subscriber takes frames (offline runs, benchmarks).
+    Consumers,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IngestConfig {
+    pub source: SourceKind,
+    pub pacing: Pacing,
+    /// Stop after this many steps (0 = run until stopped).
+    pub max_steps: u64,
+    /// Folder of frames for `source = "images"` (MOTChallenge `img1/` layout or flat).
+    pub images_dir: Option<PathBuf>,
+    /// Optional per-frame pose CSV for the images source.
+    pub images_pose_csv: Option<PathBuf>,
+    /// Drone id that the images are published as.
+    pub images_drone: u32,
+    /// Replay from the first frame again at the end of the folder.
+    pub images_loop: bool,
+}
+
+impl Default for IngestConfig {
+    fn default() -> Self {
+        Self {
+            source: SourceKind::Sim,
+            pacing: Pacing::Realtime,
+            max_steps: 0,
+            images_dir: None,
+            images_pose_csv: None,
+            images_drone: 0,
+            images_loop: false,
+        }
+    }
+}
+
+/// How simulated actors walk (the paper's scenario patterns).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ActorPattern {
+    #[default]
+    RandomWalk,
+    /// Side by side in a line, all walking the same way.
+    StraightLine,
+    /// Toward the centre from around the area, across it and back.
+    CrossPath,
+    Static,
+}
+
+/// Kind of ground texture; each seed varies the layout.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GroundStyle {
+    /// Grass with a road and gravel paths.
+    #[default]
+    Park,
+    /// Paving with planters and a road (a background never used for training).
+    Plaza,
+    /// Dry field with dirt tracks.
+    Field,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    pub seed: u64,
+    /// The world is `[-x, x] x [-y, y]` metres around the origin.
+    pub half_extent: [f64; 2],
+    pub actors: usize,
+    pub pattern: ActorPattern,
+    /// Walking speed range, m/s.
+    pub actor_speed: [f64; 2],
+    pub trees: usize,
+    pub ground: GroundStyle,
+    /// Sun elevation above the horizon, degrees (shading and shadow length).
+    pub sun_elevation_deg: f64,
+    /// Sun azimuth, degrees counter-clockwise from +x.
+    pub sun_azimuth_deg: f64,
+    /// Overall light level (1 = noon).
+    pub brightness: f64,
+    /// Drone response to guidance commands.
+    pub dynamics: DynamicsConfig,
+    /// A drone with no command for this long goes back to its scripted path, ms.
+    pub command_timeout_ms: u64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            seed: 42,
+            half_extent: [25.0, 25.0],
+            actors: 6,
+            pattern: ActorPattern::RandomWalk,
+            actor_speed: [0.8, 1.6],
+            trees: 8,
+            ground: GroundStyle::Park,
+            sun_elevation_deg: 55.0,
+            sun_azimuth_deg: 135.0,
+            brightness: 1.0,
+            dynamics: DynamicsConfig::default(),
+            command_timeout_ms: 1000,
+        }
+    }
+}
+
+/// First-order response of a simulated drone to velocity and yaw-rate set-points.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DynamicsConfig {
+    /// Time constant of the velocity response, s.
+    pub tau_s: f64,
+    /// Horizontal speed limit, m/s.
+    pub max_speed: f64,
+    /// Vertical speed limit, m/s.
+    pub max_climb: f64,
+    /// Yaw-rate limit, rad/s.
+    pub max_yaw_rate: f64,
+}
+
+impl Default for DynamicsConfig {
+    fn default() -> Self {
+        Self {
+            tau_s: 0.4,
+            max_speed: 6.0,
+            max_climb: 2.0,
+            max_yaw_rate: 1.2,
+        }
+    }
+}
+
+/// When `skyweave up` restarts a child (the systemd `Restart=` values it mirrors).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    No,
+    #[default]
+    OnFailure,
+    Always,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServiceConfig {
+    /// Unit name, also the health topic (`skyweave/health/{name}`).
+    pub name: String,
+    /// Program; a bare name is looked up beside the `skyweave` binary, then on PATH.
+    pub program: String,
+    #[serde(default)]
+    pub args: Vec<String>,
+    #[serde(default)]
+    pub restart: RestartPolicy,
+    /// First restart delay, s; doubles on each quick failure.
+    #[serde(default = "default_restart_sec")]
+    pub restart_sec: f64,
+    /// At most this many starts within `start_limit_interval_sec`, then the unit is failed.
+    #[serde(default = "default_burst")]
+    pub start_limit_burst: u32,
+    #[serde(default = "default_interval")]
+    pub start_limit_interval_sec: f64,
+}
+
+fn default_restart_sec() -> f64 {
+    0.2
+}
+fn default_burst() -> u32 {
+    5
+}
+fn default_interval() -> f64 {
+    10.0
+}
+
+/// A config that cannot be used: which file, which key, what is wrong.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("{file}: {key}: {problem}")]
+pub struct ConfigError {
+    pub file: String,
+    pub key: String,
+    pub problem: String,
+}
+
+impl DeploymentConfig {
+    /// Reads, parses and validates `path`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: file.clone(),
+            key: "-".into(),
+            problem: format!("cannot read: {e}"),
+        })?;
+        Self::parse(&text, &file)
+    }
+
+    /// Parses and validates TOML text; `file` names it in errors.
+    pub fn parse(text: &str, file: &str) -> Result<Self, ConfigError> {
+        let cfg: DeploymentConfig = toml::from_str(text).map_err(|e| {
+            let (line, col) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
+            ConfigError {
+                file: format!("{file}:{line}:{col}"),
+                key: key_at(text, e.span().map(|s| s.start)).unwrap_or_else(|| "-".into()),
+                problem: e.message().trim().to_string(),
+            }
+        })?;
+        cfg.validate().map_err(|(key, problem)| ConfigError {
+            file: file.to_string(),
+            key,
+            problem,
+        })?;
+        Ok(cfg)
+    }
+
+    /// The camera of drone `id` (its own, or the top-level default).
+    pub fn camera_of<'a>(&'a self, drone: &'a DroneConfig) -> &'a CameraConfig {
+        drone.camera.as_ref().unwrap_or(&self.camera)
+    }
+
+    pub fn drone(&self, id: u32) -> Option<&DroneConfig> {
+        self.drones.iter().find(|d| d.id == id)
+    }
+
+    /// Largest frame of any drone, bytes (sizes the frame services).
+    pub fn max_frame_bytes(&self) -> usize {
+        self.drones
+            .iter()
+            .map(|d| self.camera_of(d).frame_bytes())
+            .max()
+            .unwrap_or(0)
+    }
+
+    fn validate(&self) -> Result<(), (String, String)> {
+        let f = &self.fabric;
+        in_range("fabric.rate_hz", f.rate_hz, 0.1, 1000.0)?;
+        in_range_usize("fabric.frame_subscribers", f.frame_subscribers, 1, 16)?;
+        in_range_usize("fabric.frame_buffer", f.frame_buffer, 1, 16)?;
+        in_range_usize("fabric.message_subscribers", f.message_subscribers, 1, 64)?;
+        in_range_usize("fabric.message_buffer", f.message_buffer, 1, 256)?;
+        in_range_usize("fabric.publishers", f.publishers, 1, 16)?;
+        in_range_usize("fabric.nodes", f.nodes, 2, 1024)?;
+        in_range(
+            "fabric.health_interval_ms",
+            f.health_interval_ms as f64,
+            10.0,
+            60_000.0,
+        )?;
+
+        validate_camera("camera", &self.camera)?;
+        if self.drones.is_empty() {
+            return Err(("drone".into(), "at least one [[drone]] is needed".into()));
+        }
+        if self.drones.len() > MAX_DRONES {
+            return Err((
+                "drone".into(),
+                format!("{} drones, at most {MAX_DRONES}", self.drones.len()),
+            ));
+        }
+        for (i, d) in self.drones.iter().enumerate() {
+            let key = format!("drone[{i}]");
+            if d.id as usize >= MAX_DRONES {
+                return Err((
+                    format!("{key}.id"),
+                    format!("{} is out of range 0..{MAX_DRONES}", d.id),
+                ));
+            }
+            if self.drones[..i].iter().any(|o| o.id == d.id) {
+                return Err((
+                    format!("{key}.id"),
+                    format!("drone id {} is used twice", d.id),
+                ));
+            }
+            for (j, v) in d.start.iter().enumerate() {
+                finite(&format!("{key}.start[{j}]"), *v)?;
+            }
+            if d.start[2] <= 0.5 {
+                return Err((
+                    format!("{key}.start[2]"),
+                    format!("altitude {} m must be above 0.5 m", d.start[2]),
+                ));
+            }
+            finite(&format!("{key}.yaw_deg"), d.yaw_deg)?;
+            if let Some(c) = &d.camera {
+                validate_camera(&format!("{key}.camera"), c)?;
+            }
+            validate_path(&format!("{key}.path"), &d.path)?;
+        }
+
+        let s = &self.sim;
+        in_range_usize("sim.actors", s.actors, 0, MAX_ACTORS)?;
+        in_range_usize("sim.trees", s.trees, 0, 256)?;
+        in_range("sim.half_extent[0]", s.half_extent[0], 1.0, 10_000.0)?;
+        in_range("sim.half_extent[1]", s.half_extent[1], 1.0, 10_000.0)?;
+        in_range("sim.actor_speed[0]", s.actor_speed[0], 0.0, 20.0)?;
+        in_range(
+            "sim.actor_speed[1]",
+            s.actor_speed[1],
+            s.actor_speed[0],
+            20.0,
+        )?;
+        in_range("sim.sun_elevation_deg", s.sun_elevation_deg, 5.0, 90.0)?;
+        finite("sim.sun_azimuth_deg", s.sun_azimuth_deg)?;
+        in_range("sim.brightness", s.brightness, 0.1, 2.0)?;
+        in_range("sim.dynamics.tau_s", s.dynamics.tau_s, 0.0, 10.0)?;
+        in_range("sim.dynamics.max_speed", s.dynamics.max_speed, 0.0, 50.0)?;
+        in_range("sim.dynamics.max_climb", s.dynamics.max_climb, 0.0, 20.0)?;
+        in_range(
+            "sim.dynamics.max_yaw_rate",
+            s.dynamics.max_yaw_rate,
+            0.0,
+            10.0,
+        )?;
+
+        if self.ingest.source == SourceKind::Images && self.ingest.images_dir.is_none() {
+            return Err((
+                "ingest.images_dir".into(),
+                "source = \"images\" needs images_dir".into(),
+            ));
+        }
+        if self.ingest.source == SourceKind::Images
+            && self.drone(self.ingest.images_drone).is_none()
+        {
+            return Err((
+                "ingest.images_drone".into(),
+                format!("no [[drone]] has id {}", self.ingest.images_drone),
+            ));
+        }
+
+        for (i, s) in self.services.iter().enumerate() {
+            let key = format!("service[{i}]");
+            if s.name.is_empty()
+                || !s
+                    .name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+            {
+                return Err((
+                    format!("{key}.name"),
+                    format!("{:?} must be letters, digits, '-' or '_'", s.name),
+                ));
+            }
+            if self.services[..i].iter().any(|o| o.name == s.name) {
+                return Err((format!("{key}.name"), format!("{:?} is used twice", s.name)));
+            }
+            if s.program.is_empty() {
+                return Err((format!("{key}.program"), "must not be empty".into()));
+            }
+            in_range(&format!("{key}.restart_sec"), s.restart_sec, 0.0, 600.0)?;
+            in_range(
+                &format!("{key}.start_limit_interval_sec"),
+                s.start_limit_interval_sec,
+                0.0,
+                3600.0,
+            )?;
+            if s.start_limit_burst == 0 {
+                return Err((
+                    format!("{key}.start_limit_burst"),
+                    "must be at least 1".into(),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn validate_camera(key: &str, c: &CameraConfig) -> Result<(), (String, String)> {
+    in_range_usize(&format!("{key}.width"), c.width as usize, 16, 8192)?;
+    in_range_usize(&format!("{key}.height"), c.height as usize, 16, 8192)?;
+    in_range(&format!("{key}.hfov_deg"), c.hfov_deg, 1.0, 170.0)?;
+    in_range(&format!("{key}.off_nadir_deg"), c.off_nadir_deg, 0.0, 89.0)?;
+    for (name, v) in [("fx", c.fx), ("fy", c.fy)] {
+        if let Some(v) = v {
+            in_range(&format!("{key}.{name}"), v, 1.0, 1e6)?;
+        }
+    }
+    if let Some(cx) = c.cx {
+        in_range(&format!("{key}.cx"), cx, 0.0, c.width as f64)?;
+    }
+    if let Some(cy) = c.cy {
+        in_range(&format!("{key}.cy"), cy, 0.0, c.height as f64)?;
+    }
+    Ok(())
+}
+
+fn validate_path(key: &str, p: &PathConfig) -> Result<(), (String, String)> {
+    match p {
+        PathConfig::Hover => Ok(()),
+        PathConfig::Orbit {
+            center,
+            radius,
+            speed,
+            ..
+        } => {
+            finite(&format!("{key}.center[0]"), center[0])?;
+            finite(&format!("{key}.center[1]"), center[1])?;
+            in_range(&format!("{key}.radius"), *radius, 0.1, 10_000.0)?;
+            in_range(&format!("{key}.speed"), *speed, 0.0, 50.0)
+        }
+        PathConfig::Waypoints { points, speed, .. } => {
+            if points.is_empty() {
+                return Err((format!("{key}.points"), "needs at least one point".into()));
+            }
+            for (i, p) in points.iter().enumerate() {
+                for (j, v) in p.iter().enumerate() {
+                    finite(&format!("{key}.points[{i}][{j}]"), *v)?;
+                }
+                if p[2] <= 0.5 {
+                    return Err((
+                        format!("{key}.points[{i}][2]"),
+                        format!("altitude {} m must be above 0.5 m", p[2]),
+                    ));
+                }
+            }
+            in_range(&format!("{key}.speed"), *speed, 0.01, 50.0)
+        }
+        PathConfig::Lawnmower {
+            origin,
+            size,
+            spacing,
+            speed,
+        } => {
+            finite(&format!("{key}.origin[0]"), origin[0])?;
+            finite(&format!("{key}.origin[1]"), origin[1])?;
+            in_range(&format!("{key}.size[0]"), size[0], 0.1, 10_000.0)?;
+            in_range(&format!("{key}.size[1]"), size[1], 0.1, 10_000.0)?;
+            in_range(&format!("{key}.spacing"), *spacing, 0.1, 10_000.0)?;
+            in_range(&format!("{key}.speed"), *speed, 0.01, 50.0)
+        }
+    }
+}
+
+fn finite(key: &str, v: f64) -> Result<(), (String, String)> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err((key.into(), format!("{v} is not a finite number")))
+    }
+}
+
+fn in_range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), (String, String)> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err((key.into(), format!("{v} is out of range [{lo}, {hi}]")))
+    }
+}
+
+fn in_range_usize(key: &str, v: usize, lo: usize, hi: usize) -> Result<(), (String, String)> {
+    if v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err((key.into(), format!("{v} is out of range [{lo}, {hi}]")))
+    }
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before
+        .rsplit('\n')
+        .next()
+        .map(|l| l.chars().count())
+        .unwrap_or(0)
+        + 1;
+    (line, col)
+}
+
+/// The key on the line where a parse error points, for the one-line message.
+fn key_at(text: &str, offset: Option<usize>) -> Option<String> {
+    let offset = offset?.min(text.len());
+    let start = text[..offset].rfind('\n').map(|i| i + 1).unwrap_or(0);
+    let line = text[start..].lines().next()?;
+    let key = line
+        .split('=')
+        .next()?
+        .trim()
+        .trim_matches(|c| c == '[' || c == ']');
+    (!key.is_empty()).then(|| key.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = "[[drone]]\nid = 0\nstart = [0.0, 0.0, 20.0]\n";
+
+    #[test]
+    fn minimal_config_gets_defaults() {
+        let c = DeploymentConfig::parse(MINIMAL, "t.toml").unwrap();
+        assert_eq!(c.fabric.rate_hz, 30.0);
+        assert_eq!(c.camera.width, 640);
+        assert_eq!(c.sim.actors, 6);
+        assert_eq!(c.drones[0].path, PathConfig::Hover);
+    }
+
+    #[test]
+    fn unknown_key_is_named_with_file_and_line() {
+        let text = format!("{MINIMAL}colour = 3\n");
+        let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.starts_with("t.toml:4:"), "{msg}");
+        assert!(msg.contains("colour"), "{msg}");
+    }
+
+    #[test]
+    fn out_of_range_value_is_named() {
+        let text = format!("[camera]\noff_nadir_deg = 95.0\n{MINIMAL}");
+        let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
+        assert_eq!(e.key, "camera.off_nadir_deg");
+        assert!(e.problem.contains("out of range"), "{e}");
+    }
+
+    #[test]
+    fn duplicate_drone_ids_are_refused() {
+        let text = format!("{MINIMAL}{MINIMAL}");
+        let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
+        assert_eq!(e.key, "drone[1].id");
+    }
+
+    #[test]
+    fn intrinsics_override_hfov() {
+        let text = format!("[camera]\nfx = 400.0\ncy = 170.0\n{MINIMAL}");
+        let c = DeploymentConfig::parse(&text, "t.toml").unwrap();
+        let info = c.camera.info();
+        assert_eq!(
+            (info.fx, info.fy, info.cx, info.cy),
+            (400.0, 400.0, 320.0, 170.0)
+        );
+    }
+}

@@ -1,0 +1,591 @@
+//! Message types of every topic (ARCHITECTURE.md). All are `#[repr(C)]`, fixed-size and
+//! `ZeroCopySend`, so they are written in place in shared memory and read without copying.
+//! Enums travel as their `u32` wire value and are decoded with a checked `from_wire`.
+
+use bytemuck::Zeroable;
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::camera::{CameraInfo, Pose};
+use crate::fixed::{FixedList, FixedStr};
+use crate::geometry::BoxPx;
+
+/// Most drones one fabric serves.
+pub const MAX_DRONES: usize = 16;
+/// Boxes a detector may report for one frame (the paper's scenes have six people).
+pub const MAX_DETECTIONS: usize = 256;
+/// Tracks one drone's tracker may report at once.
+pub const MAX_TRACKS: usize = 256;
+/// Localized targets in one message.
+pub const MAX_TARGETS: usize = 256;
+/// Unique world objects the global tracker may report.
+pub const MAX_GLOBAL_TRACKS: usize = 256;
+/// Per-drone tracks recorded as contributing to one global object.
+pub const MAX_CONTRIBUTORS: usize = 8;
+/// Simulated actors in one truth message.
+pub const MAX_ACTORS: usize = 128;
+/// Truth boxes per drone in one truth message.
+pub const MAX_TRUTH_BOXES: usize = 128;
+/// Counters one health message may carry.
+pub const MAX_COUNTERS: usize = 32;
+/// Trace stamps per message, one per [`Stage`].
+pub const MAX_STAGES: usize = 16;
+
+/// Pixel layout of a frame payload.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PixelFormat {
+    /// 8-bit R, G, B interleaved, rows `stride` bytes apart.
+    Rgb8 = 1,
+}
+
+impl PixelFormat {
+    pub fn from_wire(v: u32) -> Option<Self> {
+        match v {
+            1 => Some(Self::Rgb8),
+            _ => None,
+        }
+    }
+
+    pub fn bytes_per_pixel(self) -> usize {
+        match self {
+            Self::Rgb8 => 3,
+        }
+    }
+}
+
+/// The stages a message passes; each writes its stamp into [`Trace`] at its own index.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Stage {
+    Capture = 0,
+    IngestSend = 1,
+    DetectorRecv = 2,
+    DetectorInferDone = 3,
+    DetectorSend = 4,
+    TrackerRecv = 5,
+    TrackerSend = 6,
+    LocalizerRecv = 7,
+    LocalizerSend = 8,
+    GuidanceRecv = 9,
+    GuidanceSend = 10,
+    GlobalRecv = 11,
+    GlobalSend = 12,
+    SimApply = 13,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 14] = [
+        Stage::Capture,
+        Stage::IngestSend,
+        Stage::DetectorRecv,
+        Stage::DetectorInferDone,
+        Stage::DetectorSend,
+        Stage::TrackerRecv,
+        Stage::TrackerSend,
+        Stage::LocalizerRecv,
+        Stage::LocalizerSend,
+        Stage::GuidanceRecv,
+        Stage::GuidanceSend,
+        Stage::GlobalRecv,
+        Stage::GlobalSend,
+        Stage::SimApply,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Capture => "capture",
+            Stage::IngestSend => "ingest.send",
+            Stage::DetectorRecv => "detector.recv",
+            Stage::DetectorInferDone => "detector.infer",
+            Stage::DetectorSend => "detector.send",
+            Stage::TrackerRecv => "tracker.recv",
+            Stage::TrackerSend => "tracker.send",
+            Stage::LocalizerRecv => "localizer.recv",
+            Stage::LocalizerSend => "localizer.send",
+            Stage::GuidanceRecv => "guidance.recv",
+            Stage::GuidanceSend => "guidance.send",
+            Stage::GlobalRecv => "global.recv",
+            Stage::GlobalSend => "global.send",
+            Stage::SimApply => "sim.apply",
+        }
+    }
+}
+
+/// One `CLOCK_MONOTONIC` timestamp (ns) per stage passed; 0 = not passed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct Trace {
+    pub stamps_ns: [u64; MAX_STAGES],
+}
+
+impl Trace {
+    pub fn stamp(&mut self, stage: Stage, now_ns: u64) {
+        self.stamps_ns[stage as usize] = now_ns;
+    }
+
+    pub fn get(&self, stage: Stage) -> Option<u64> {
+        match self.stamps_ns[stage as usize] {
+            0 => None,
+            t => Some(t),
+        }
+    }
+
+    /// Nanoseconds from `from` to `to`, when both were stamped in that order.
+    pub fn span_ns(&self, from: Stage, to: Stage) -> Option<u64> {
+        let (a, b) = (self.get(from)?, self.get(to)?);
+        b.checked_sub(a)
+    }
+
+    /// The stages stamped, in pipeline order, with their times.
+    pub fn stamped(&self) -> impl Iterator<Item = (Stage, u64)> + '_ {
+        Stage::ALL
+            .iter()
+            .filter_map(|&s| self.get(s).map(|t| (s, t)))
+    }
+}
+
+/// Where a message comes from: the drone, its frame, when it was captured, the drone's pose
+/// and camera at that moment. Copied forward by every stage.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct Origin {
+    pub drone: u32,
+    pub _reserved: u32,
+    pub seq: u64,
+    pub capture_ns: u64,
+    pub pose: Pose,
+    pub camera: CameraInfo,
+}
+
+/// User header of a `drone/{d}/frame` sample; the pixels are the `[u8]` payload.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct FrameHeader {
+    pub origin: Origin,
+    pub trace: Trace,
+    pub width: u32,
+    pub height: u32,
+    /// Bytes from one row to the next.
+    pub stride: u32,
+    /// [`PixelFormat`] wire value.
+    pub pixel_format: u32,
+    /// Bytes of pixel data the sender wrote.
+    pub payload_len: u64,
+}
+
+/// Why a frame cannot be used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum FrameError {
+    #[error("unknown pixel format {0}")]
+    UnknownPixelFormat(u32),
+    #[error(
+        "header says {width}x{height} with stride {stride}, which needs {needed} bytes, but the payload has {actual}"
+    )]
+    SizeMismatch {
+        width: u32,
+        height: u32,
+        stride: u32,
+        needed: u64,
+        actual: u64,
+    },
+    #[error("stride {stride} is shorter than a row of {width} pixels")]
+    StrideTooShort { width: u32, stride: u32 },
+    #[error("frame of {width}x{height} is empty")]
+    Empty { width: u32, height: u32 },
+}
+
+impl FrameHeader {
+    /// Checks that the header describes exactly the payload that came with it.
+    pub fn validate(&self, payload_len: usize) -> Result<PixelFormat, FrameError> {
+        let fmt = PixelFormat::from_wire(self.pixel_format)
+            .ok_or(FrameError::UnknownPixelFormat(self.pixel_format))?;
+        if self.width == 0 || self.height == 0 {
+            return Err(FrameError::Empty {
+                width: self.width,
+                height: self.height,
+            });
+        }
+        let row = self.width as u64 * fmt.bytes_per_pixel() as u64;
+        if (self.stride as u64) < row {
+            return Err(FrameError::StrideTooShort {
+                width: self.width,
+                stride: self.stride,
+            });
+        }
+        let needed = self.stride as u64 * self.height as u64;
+        if needed != payload_len as u64 || self.payload_len != payload_len as u64 {
+            return Err(FrameError::SizeMismatch {
+                width: self.width,
+                height: self.height,
+                stride: self.stride,
+                needed,
+                actual: payload_len as u64,
+            });
+        }
+        Ok(fmt)
+    }
+}
+
+/// One detected object in a drone's own pixel coordinates.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct Detection {
+    pub bbox: BoxPx,
+    pub score: f32,
+    pub class_id: u32,
+}
+
+/// `drone/{d}/detections`.
+#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct Detections {
+    pub origin: Origin,
+    pub trace: Trace,
+    pub detections: FixedList<Detection, MAX_DETECTIONS>,
+}
+
+/// Life stage of a track.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrackState {
+    /// Seen, not yet `min_hits` times.
+    Tentative = 0,
+    Confirmed = 1,
+    /// Not matched this frame; coasting on its prediction.
+    Lost = 2,
+}
+
+impl TrackState {
+    pub fn from_wire(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(Self::Tentative),
+            1 => Some(Self::Confirmed),
+            2 => Some(Self::Lost),
+            _ => None,
+        }
+    }
+}
+
+/// One per-drone track.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct Track {
+    pub id: u64,
+    pub bbox: BoxPx,
+    /// Velocity of the box centre, pixels per second.
+    pub vx: f32,
+    pub vy: f32,
+    pub score: f32,
+    /// [`TrackState`] wire value.
+    pub state: u32,
+    /// Frames since the track was born.
+    pub age: u32,
+    pub hits: u32,
+    pub frames_since_update: u32,
+    pub class_id: u32,
+}
+
+/// State of the target that the tracker follows for guidance (the paper's re-acquisition).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FollowStatus {
+    /// Nothing is followed.
+    Idle = 0,
+    /// The followed track is matched.
+    Following = 1,
+    /// The followed track is missing; `candidate_id` (if any) is the closest() candidate.
+    Reacquiring = 2,
+    /// Neither the track nor a candidate survived `max_age` frames.
+    Lost = 3,
+}
+
+impl FollowStatus {
+    pub fn from_wire(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(Self::Idle),
+            1 => Some(Self::Following),
+            2 => Some(Self::Reacquiring),
+            3 => Some(Self::Lost),
+            _ => None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct FollowState {
+    /// [`FollowStatus`] wire value.
+    pub status: u32,
+    /// Frames the followed track has been missing.
+    pub frames_missing: u32,
+    /// 0 = none.
+    pub followed_id: u64,
+    /// 0 = none.
+    pub candidate_id: u64,
+    /// Last box of the followed track while it was seen.
+    pub last_box: BoxPx,
+    /// Switches to a re-acquired track so far (each is an identity switch).
+    pub switches: u32,
+    pub _reserved: u32,
+}
+
+/// `drone/{d}/tracks`.
+#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct Tracks {
+    pub origin: Origin,
+    pub trace: Trace,
+    pub follow: FollowState,
+    pub tracks: FixedList<Track, MAX_TRACKS>,
+}
+
+/// One localized target on the ground, ENU metres.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct Target {
+    pub track_id: u64,
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    /// Row-major 2x2 covariance of (x, y), m^2.
+    pub cov: [f64; 4],
+    pub bbox: BoxPx,
+    /// [`TrackState`] wire value of the source track.
+    pub track_state: u32,
+    pub _reserved: u32,
+}
+
+/// `drone/{d}/targets`.
+#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct Targets {
+    pub origin: Origin,
+    pub trace: Trace,
+    /// Tracks whose ray met no ground (at or above the horizon).
+    pub rejected_horizon: u32,
+    /// Tracks whose ray met the ground too obliquely to trust.
+    pub rejected_grazing: u32,
+    pub targets: FixedList<Target, MAX_TARGETS>,
+}
+
+/// A per-drone track that contributes to a global object.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct Contributor {
+    pub drone: u32,
+    pub _reserved: u32,
+    pub track_id: u64,
+}
+
+/// One unique object in the world.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct GlobalTrack {
+    pub global_id: u64,
+    pub x: f64,
+    pub y: f64,
+    pub vx: f64,
+    pub vy: f64,
+    pub cov: [f64; 4],
+    /// [`TrackState`] wire value.
+    pub state: u32,
+    pub age: u32,
+    pub hits: u32,
+    pub frames_since_update: u32,
+    pub contributors: FixedList<Contributor, MAX_CONTRIBUTORS>,
+}
+
+/// `global/tracks`.
+#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct GlobalTracks {
+    pub step: u64,
+    /// Capture time the fused timestep stands for.
+    pub time_ns: u64,
+    pub trace: Trace,
+    /// Confirmed unique objects: the live count.
+    pub count: u32,
+    /// Bit d set = drone d contributed to this step.
+    pub drones_mask: u32,
+    pub tracks: FixedList<GlobalTrack, MAX_GLOBAL_TRACKS>,
+}
+
+/// What guidance asks of the drone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GuidanceMode {
+    /// Hold position (target lost for good, or nothing to follow yet).
+    Hold = 0,
+    Follow = 1,
+    /// Fly the search pattern until a target is found.
+    Search = 2,
+}
+
+impl GuidanceMode {
+    pub fn from_wire(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(Self::Hold),
+            1 => Some(Self::Follow),
+            2 => Some(Self::Search),
+            _ => None,
+        }
+    }
+}
+
+/// `drone/{d}/command`: velocity and yaw-rate set-point in ENU.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct GuidanceCommand {
+    /// The frame this command reacts to.
+    pub origin: Origin,
+    pub trace: Trace,
+    pub vx: f64,
+    pub vy: f64,
+    pub vz: f64,
+    /// rad/s, counter-clockwise positive.
+    pub yaw_rate: f64,
+    /// [`GuidanceMode`] wire value.
+    pub mode: u32,
+    pub _reserved: u32,
+    /// Followed track, 0 = none.
+    pub target_id: u64,
+}
+
+/// `drone/{d}/select`: the operator picks a track to follow (0 = clear, back to automatic).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct TargetSelection {
+    pub drone: u32,
+    pub _reserved: u32,
+    pub track_id: u64,
+    pub time_ns: u64,
+}
+
+/// Truth of one simulated actor.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct ActorTruth {
+    pub id: u32,
+    pub _reserved: u32,
+    pub x: f64,
+    pub y: f64,
+    pub vx: f64,
+    pub vy: f64,
+    pub height: f64,
+    pub width: f64,
+}
+
+/// The tight box of an actor as one drone sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct TruthBox {
+    pub actor_id: u32,
+    /// Share of the actor's projected pixels not hidden by occluders or the frame edge.
+    pub visible_fraction: f32,
+    /// Tight box of the visible pixels.
+    pub bbox: BoxPx,
+    /// Tight box of the whole projected figure, occluded or not (clipped to the frame).
+    pub full_bbox: BoxPx,
+}
+
+#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct DroneTruth {
+    pub drone: u32,
+    pub _reserved: u32,
+    pub pose: Pose,
+    pub boxes: FixedList<TruthBox, MAX_TRUTH_BOXES>,
+}
+
+/// `sim/truth`: evaluation only; no production service may read it.
+#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct SimTruth {
+    pub seq: u64,
+    pub capture_ns: u64,
+    /// Simulated seconds since the start.
+    pub sim_time: f64,
+    pub actors: FixedList<ActorTruth, MAX_ACTORS>,
+    pub drones: FixedList<DroneTruth, MAX_DRONES>,
+}
+
+/// One named counter.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct Counter {
+    pub name: FixedStr<24>,
+    pub value: u64,
+}
+
+/// `health/{service}`: heartbeat and counters.
+#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct Health {
+    pub service: FixedStr<32>,
+    pub pid: u32,
+    pub _reserved: u32,
+    pub started_ns: u64,
+    pub now_ns: u64,
+    pub heartbeat: u64,
+    pub counters: FixedList<Counter, MAX_COUNTERS>,
+}
+
+impl Health {
+    pub fn counter(&self, name: &str) -> Option<u64> {
+        self.counters
+            .iter()
+            .find(|c| c.name.as_str() == name)
+            .map(|c| c.value)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(w: u32, h: u32) -> FrameHeader {
+        FrameHeader {
+            width: w,
+            height: h,
+            stride: w * 3,
+            pixel_format: PixelFormat::Rgb8 as u32,
+            payload_len: (w * h * 3) as u64,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn frame_header_matching_payload_validates() {
+        assert_eq!(header(4, 2).validate(24), Ok(PixelFormat::Rgb8));
+    }
+
+    #[test]
+    fn frame_header_disagreeing_with_payload_is_refused() {
+        assert!(matches!(
+            header(4, 2).validate(23),
+            Err(FrameError::SizeMismatch { .. })
+        ));
+        let mut h = header(4, 2);
+        h.pixel_format = 9;
+        assert_eq!(h.validate(24), Err(FrameError::UnknownPixelFormat(9)));
+        let mut h = header(4, 2);
+        h.stride = 5;
+        assert!(matches!(
+            h.validate(10),
+            Err(FrameError::StrideTooShort { .. })
+        ));
+    }
+
+    #[test]
+    fn trace_spans() {
+        let mut t = Trace::default();
+        t.stamp(Stage::Capture, 100);
+        t.stamp(Stage::DetectorRecv, 250);
+        assert_eq!(t.span_ns(Stage::Capture, Stage::DetectorRecv), Some(150));
+        assert_eq!(t.span_ns(Stage::Capture, Stage::TrackerSend), None);
+        assert_eq!(t.stamped().count(), 2);
+    }
+
+    #[test]
+    fn messages_fit_comfortably_in_shared_memory() {
+        // Sizes matter for /dev/shm budgeting (see config::FabricConfig).
+        assert!(std::mem::size_of::<Detections>() < 16 * 1024);
+        assert!(std::mem::size_of::<SimTruth>() < 128 * 1024);
+        assert!(std::mem::size_of::<GlobalTracks>() < 128 * 1024);
+    }
+}

@@ -1,0 +1,1 @@
+//! Frame sources of the ingest service.

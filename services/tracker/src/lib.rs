@@ -1,0 +1,1 @@
+//! Per-drone multi-object tracking.
