@@ -1,1 +1,427 @@
-fn main() {}
+//! `cargo xtask setup | test | bench | demo` — the project's build tasks.
+//!
+//! Every child process started from here gets `ORT_DYLIB_PATH` (see [`ort_dylib_path`]).
+
+mod setup;
+
+use std::ffi::OsStr;
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode, ExitStatus};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+
+/// Bench harnesses that are binaries rather than criterion benches: (binary, package dir).
+/// Each runs with `cargo run --release` after `cargo bench`.
+const BENCH_BINARIES: &[(&str, &str)] = &[];
+
+/// How long `cargo xtask demo` runs the fabric unless `--for` says otherwise.
+const DEMO_DURATION: &str = "30s";
+
+const USAGE: &str = "\
+usage: cargo xtask <command> [options]
+
+commands:
+  setup                 install what is missing (ONNX Runtime, Debian packages); quiet when done
+  test [-- ARGS]        setup, fmt check, build, all tests, clippy, deploy checks
+                        (ARGS go to the test runner, e.g. a test-name filter)
+  bench [-- ARGS]       setup, criterion benches (ARGS go to criterion, e.g. a filter),
+                        then the bench binaries
+  demo [--for DUR]      setup, release build, `skyweave up configs/default.toml` for DUR
+                        (default 30s), then print target/demo/summary.json
+
+environment:
+  ORT_DYLIB_PATH        ONNX Runtime library to use; default: the bundled copy that setup
+                        installs in target/onnxruntime/lib/";
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            if let Some(f) = e.downcast_ref::<Failed>() {
+                eprintln!("xtask: {f}");
+                return ExitCode::from(f.code);
+            }
+            eprintln!("xtask: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: &[String]) -> Result<()> {
+    let (cmd, rest) = match args.split_first() {
+        Some((c, r)) => (c.as_str(), r),
+        None => {
+            eprintln!("{USAGE}");
+            bail!("no command given");
+        }
+    };
+    match cmd {
+        "setup" => {
+            no_args(cmd, rest)?;
+            setup::setup()
+        }
+        "test" => test(passthrough(cmd, rest)?),
+        "bench" => bench(passthrough(cmd, rest)?),
+        "demo" => demo(demo_duration(rest)?),
+        "-h" | "--help" | "help" => {
+            println!("{USAGE}");
+            Ok(())
+        }
+        other => {
+            eprintln!("{USAGE}");
+            bail!("unknown command `{other}`")
+        }
+    }
+}
+
+fn no_args(cmd: &str, rest: &[String]) -> Result<()> {
+    if let Some(a) = rest.first() {
+        bail!("`{cmd}` takes no arguments (got `{a}`)");
+    }
+    Ok(())
+}
+
+/// Arguments after `--` (also accepted without the `--`).
+fn passthrough<'a>(cmd: &str, rest: &'a [String]) -> Result<&'a [String]> {
+    let rest = match rest.first().map(String::as_str) {
+        Some("--") => &rest[1..],
+        Some(a) if a.starts_with('-') => {
+            bail!("`{cmd}`: unknown option `{a}` (put runner arguments after `--`)")
+        }
+        _ => rest,
+    };
+    Ok(rest)
+}
+
+fn demo_duration(rest: &[String]) -> Result<String> {
+    match rest {
+        [] => Ok(DEMO_DURATION.to_string()),
+        [flag, d] if flag == "--for" => Ok(d.clone()),
+        [a] if a.starts_with("--for=") => Ok(a["--for=".len()..].to_string()),
+        _ => bail!("`demo` takes only `--for DURATION`"),
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Paths and the environment of children
+
+/// The workspace root.
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("xtask lives in the workspace root")
+        .to_path_buf()
+}
+
+/// Cargo's target directory (`CARGO_TARGET_DIR` if set, else `<root>/target`).
+pub fn target_dir() -> PathBuf {
+    match std::env::var_os("CARGO_TARGET_DIR").filter(|v| !v.is_empty()) {
+        Some(d) => root().join(d),
+        None => root().join("target"),
+    }
+}
+
+/// The ONNX Runtime library children load (ort `load-dynamic`): the user's
+/// `ORT_DYLIB_PATH` if set, else the bundled copy that `setup` installs.
+pub fn ort_dylib_path() -> PathBuf {
+    match std::env::var_os("ORT_DYLIB_PATH").filter(|v| !v.is_empty()) {
+        Some(p) => PathBuf::from(p),
+        None => setup::bundled_ort_link(),
+    }
+}
+
+/// A command run in the workspace root with `ORT_DYLIB_PATH` exported.
+fn command(program: impl AsRef<OsStr>) -> Command {
+    let mut c = Command::new(program);
+    c.current_dir(root())
+        .env("ORT_DYLIB_PATH", ort_dylib_path());
+    c
+}
+
+fn cargo() -> Command {
+    command(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()))
+}
+
+/// A child that exited unsuccessfully; `main` exits with `code`.
+#[derive(Debug)]
+struct Failed {
+    what: String,
+    code: u8,
+}
+
+impl fmt::Display for Failed {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} failed (exit status {})", self.what, self.code)
+    }
+}
+
+impl std::error::Error for Failed {}
+
+/// Exit code of a finished child, shell style (128 + signal when killed).
+fn exit_code(status: ExitStatus) -> u8 {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => u8::try_from(c).unwrap_or(1),
+        (None, Some(s)) => u8::try_from(128 + s).unwrap_or(1),
+        _ => 1,
+    }
+}
+
+fn describe(c: &Command) -> String {
+    let prog = Path::new(c.get_program())
+        .file_name()
+        .unwrap_or(c.get_program())
+        .to_string_lossy()
+        .into_owned();
+    let args: Vec<_> = c.get_args().map(|a| a.to_string_lossy()).collect();
+    format!("`{prog} {}`", args.join(" "))
+}
+
+/// Runs `c` with inherited stdio; an unsuccessful exit becomes [`Failed`].
+fn run_cmd(mut c: Command) -> Result<()> {
+    let what = describe(&c);
+    eprintln!("xtask: {what}");
+    let status = c.status().with_context(|| format!("cannot start {what}"))?;
+    if !status.success() {
+        return Err(Failed {
+            what,
+            code: exit_code(status).max(1),
+        }
+        .into());
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// test
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Outcome {
+    Pass,
+    Fail,
+    /// Could not be checked here; reported, never counted as a pass.
+    Skip,
+    NotRun,
+}
+
+struct Step {
+    name: &'static str,
+    outcome: Outcome,
+    took: Duration,
+    note: String,
+}
+
+/// Exit status a check script uses for "could not check here" (automake's convention).
+const EXIT_SKIP: i32 = 77;
+
+fn step(name: &'static str, c: Command) -> Step {
+    let what = describe(&c);
+    eprintln!("\nxtask: ---- {name}: {what}");
+    let t = Instant::now();
+    let mut c = c;
+    let (outcome, note) = match c.status() {
+        Ok(s) if s.success() => (Outcome::Pass, String::new()),
+        Ok(s) if s.code() == Some(EXIT_SKIP) => (Outcome::Skip, "tool not available here".into()),
+        Ok(s) => (Outcome::Fail, format!("exit status {}", exit_code(s))),
+        Err(e) => (Outcome::Fail, format!("cannot start: {e}")),
+    };
+    Step {
+        name,
+        outcome,
+        took: t.elapsed(),
+        note,
+    }
+}
+
+fn not_run(name: &'static str, why: &str) -> Step {
+    Step {
+        name,
+        outcome: Outcome::NotRun,
+        took: Duration::ZERO,
+        note: why.into(),
+    }
+}
+
+fn have_nextest() -> bool {
+    cargo()
+        .args(["nextest", "--version"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+fn test(runner_args: &[String]) -> Result<()> {
+    let t0 = Instant::now();
+    setup::setup()?;
+    let mut steps = Vec::new();
+
+    let mut c = cargo();
+    c.args(["fmt", "--all", "--", "--check"]);
+    steps.push(step("fmt", c));
+
+    let mut c = cargo();
+    c.args(["build", "--workspace", "--all-targets"]);
+    let build = step("build", c);
+    let built = build.outcome == Outcome::Pass;
+    steps.push(build);
+
+    if built {
+        if have_nextest() {
+            let mut c = cargo();
+            c.args([
+                "nextest",
+                "run",
+                "--workspace",
+                "--no-fail-fast",
+                "--no-tests=warn",
+            ])
+            .args(runner_args);
+            steps.push(step("tests (nextest)", c));
+            // nextest does not run doctests.
+            let mut c = cargo();
+            c.args(["test", "--workspace", "--doc", "--no-fail-fast"])
+                .args(runner_args);
+            steps.push(step("doctests", c));
+        } else {
+            let mut c = cargo();
+            c.args(["test", "--workspace", "--no-fail-fast"]);
+            if !runner_args.is_empty() {
+                c.arg("--").args(runner_args);
+            }
+            steps.push(step("tests (cargo test)", c));
+        }
+    } else {
+        steps.push(not_run("tests", "build failed"));
+    }
+
+    let mut c = cargo();
+    c.args([
+        "clippy",
+        "--workspace",
+        "--all-targets",
+        "--",
+        "-D",
+        "warnings",
+    ]);
+    steps.push(step("clippy", c));
+
+    let mut c = command("bash");
+    c.args(["deploy/test.sh", "dry-run"]);
+    steps.push(step("deploy: install.sh --dry-run", c));
+    let mut c = command("bash");
+    c.args(["deploy/test.sh", "verify"]);
+    steps.push(step("deploy: systemd-analyze verify", c));
+
+    eprintln!("\nxtask test summary ({:.0?} in all):", t0.elapsed());
+    for s in &steps {
+        let tag = match s.outcome {
+            Outcome::Pass => "PASS",
+            Outcome::Fail => "FAIL",
+            Outcome::Skip => "SKIP",
+            Outcome::NotRun => "----",
+        };
+        let note = if s.note.is_empty() {
+            String::new()
+        } else {
+            format!("  ({})", s.note)
+        };
+        eprintln!(
+            "  {tag}  {:<32} {:>7.1}s{note}",
+            s.name,
+            s.took.as_secs_f64()
+        );
+    }
+    let count = |o| steps.iter().filter(|s| s.outcome == o).count();
+    let (fail, skip, not_run) = (
+        count(Outcome::Fail),
+        count(Outcome::Skip),
+        count(Outcome::NotRun),
+    );
+    eprintln!(
+        "  {} passed, {fail} failed, {skip} skipped (not checked), {not_run} not run",
+        count(Outcome::Pass)
+    );
+    if fail > 0 || not_run > 0 {
+        return Err(Failed {
+            what: "test".into(),
+            code: 1,
+        }
+        .into());
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// bench
+
+fn bench(args: &[String]) -> Result<()> {
+    setup::setup()?;
+    // `--bench '*'`: only bench targets, so criterion flags never reach a libtest harness.
+    let mut c = cargo();
+    c.args(["bench", "--workspace", "--bench", "*"]);
+    if !args.is_empty() {
+        c.arg("--").args(args);
+    }
+    run_cmd(c)?;
+    // A filter also selects bench binaries by name; other arguments are criterion's.
+    let filters: Vec<&String> = args.iter().filter(|a| !a.starts_with('-')).collect();
+    for (bin, dir) in BENCH_BINARIES {
+        if !filters.is_empty() && !filters.iter().any(|f| bin.contains(f.as_str())) {
+            continue;
+        }
+        let mut c = cargo();
+        c.args(["run", "--release", "--manifest-path"])
+            .arg(root().join(dir).join("Cargo.toml"))
+            .args(["--bin", bin]);
+        run_cmd(c)?;
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// demo
+
+/// The demo, step by step: build, run the fabric for `duration`, show what it did.
+fn demo(duration: String) -> Result<()> {
+    setup::setup()?;
+
+    let mut c = cargo();
+    c.args(["build", "--release", "--workspace", "--bins"]);
+    run_cmd(c)?;
+
+    let out_dir = target_dir().join("demo");
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create {}", out_dir.display()))?;
+    let summary = out_dir.join("summary.json");
+    // Never print a summary left by an earlier run.
+    match std::fs::remove_file(&summary) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e).with_context(|| format!("cannot remove {}", summary.display())),
+    }
+
+    let mut c = command(target_dir().join("release").join("skyweave"));
+    c.args([
+        "up",
+        "configs/default.toml",
+        "--for",
+        &duration,
+        "--summary",
+    ])
+    .arg(&summary);
+    run_cmd(c)?;
+
+    let text = std::fs::read_to_string(&summary).with_context(|| {
+        format!(
+            "`skyweave up` succeeded but wrote no summary at {}",
+            summary.display()
+        )
+    })?;
+    println!("{}:", summary.display());
+    println!("{}", text.trim_end());
+    Ok(())
+}

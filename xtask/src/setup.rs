@@ -1,0 +1,343 @@
+//! `cargo xtask setup`: installs what is missing; silent and quick when nothing is.
+//!
+//! - ONNX Runtime, unpacked from the `onnxruntime` PyPI wheel (`pip download` only: no
+//!   Python environment is changed) into `target/onnxruntime/lib/`.
+//! - Debian packages in [`DEBIAN_PACKAGES`], with `apt-get install -y` when `dpkg -s`
+//!   says one is missing.
+
+use std::fs;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+use anyhow::{Context, Result, bail};
+
+use crate::target_dir;
+
+/// Debian packages the build, the tests or the demo need beyond a Rust toolchain and
+/// python3 (with pip).
+pub const DEBIAN_PACKAGES: &[&str] = &[];
+
+/// ONNX Runtime version, matching ort's `api-31` feature in the workspace.
+pub const ORT_VERSION: &str = "1.31.1";
+
+/// One wheel per CPU architecture; the library inside is the same for every Python
+/// version, so the Python tags are fixed and the download does not depend on the local
+/// python3.
+struct Wheel {
+    arch: &'static str,
+    /// Tried in order by pip.
+    platforms: &'static [&'static str],
+    /// Size and SHA-256 of `onnxruntime/capi/libonnxruntime.so.<ORT_VERSION>` inside.
+    size: u64,
+    sha256: &'static str,
+}
+
+const WHEELS: &[Wheel] = &[
+    Wheel {
+        arch: "x86_64",
+        platforms: &[
+            "manylinux_2_28_x86_64",
+            "manylinux_2_27_x86_64",
+            "manylinux_2_17_x86_64",
+        ],
+        size: 29_352_200,
+        sha256: "fc44112fbe06d7d689c57e11d3862031f64711007e4ee020f8eed5185fd2c1d3",
+    },
+    Wheel {
+        arch: "aarch64",
+        platforms: &["manylinux_2_28_aarch64", "manylinux_2_17_aarch64"],
+        size: 25_265_040,
+        sha256: "8aa3b76b28c778a2b1dd660d34161adb1d508c9ccd04ff9dc80e26eca5df8467",
+    },
+];
+const WHEEL_PYTHON: &str = "3.12";
+const WHEEL_ABI: &str = "cp312";
+
+fn ort_dir() -> PathBuf {
+    target_dir().join("onnxruntime")
+}
+
+fn lib_name() -> String {
+    format!("libonnxruntime.so.{ORT_VERSION}")
+}
+
+/// The versioned library setup installs.
+pub fn bundled_ort_lib() -> PathBuf {
+    ort_dir().join("lib").join(lib_name())
+}
+
+/// `libonnxruntime.so`, the symlink to [`bundled_ort_lib`] that `ORT_DYLIB_PATH` names.
+pub fn bundled_ort_link() -> PathBuf {
+    ort_dir().join("lib").join("libonnxruntime.so")
+}
+
+pub fn setup() -> Result<()> {
+    debian_packages()?;
+    if let Err(e) = onnxruntime() {
+        // A user who brings their own ONNX Runtime is not blocked by the bundled one.
+        match std::env::var_os("ORT_DYLIB_PATH").filter(|v| !v.is_empty()) {
+            Some(p) if Path::new(&p).is_file() => eprintln!(
+                "xtask setup: warning: bundled ONNX Runtime not installed ({e:#}); \
+                 using ORT_DYLIB_PATH={}",
+                Path::new(&p).display()
+            ),
+            _ => return Err(e),
+        }
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// Debian packages
+
+fn debian_packages() -> Result<()> {
+    let missing: Vec<&str> = DEBIAN_PACKAGES
+        .iter()
+        .copied()
+        .filter(|p| !dpkg_installed(p))
+        .collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    eprintln!(
+        "xtask setup: installing Debian packages: {}",
+        missing.join(" ")
+    );
+    let is_root = running_as_root();
+    let apt = |args: &[&str]| -> Result<Output> {
+        let mut c = if is_root {
+            Command::new("apt-get")
+        } else {
+            let mut c = Command::new("sudo");
+            c.args(["-n", "apt-get"]);
+            c
+        };
+        c.args(args).env("DEBIAN_FRONTEND", "noninteractive");
+        c.output().context("cannot run apt-get")
+    };
+    let mut install = vec!["install", "-y", "--no-install-recommends"];
+    install.extend(&missing);
+    let mut out = apt(&install)?;
+    if !out.status.success() {
+        // Package lists may be missing or stale (fresh containers): refresh once.
+        apt(&["update"])?;
+        out = apt(&install)?;
+    }
+    if !out.status.success() {
+        bail!(
+            "cannot install {}: {}\n  fix: run `sudo apt-get install -y {}`",
+            missing.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim(),
+            missing.join(" ")
+        );
+    }
+    Ok(())
+}
+
+fn dpkg_installed(pkg: &str) -> bool {
+    Command::new("dpkg-query")
+        .args(["-W", "-f=${Status}", pkg])
+        .stderr(Stdio::null())
+        .output()
+        .is_ok_and(|o| o.status.success() && o.stdout.ends_with(b"install ok installed"))
+}
+
+/// Whether we run as root, read from /proc (no libc dependency).
+fn running_as_root() -> bool {
+    fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("Uid:"))
+                .and_then(|l| l.split_whitespace().nth(2).map(|euid| euid == "0"))
+        })
+        .unwrap_or(false)
+}
+
+// ---------------------------------------------------------------------------------------
+// ONNX Runtime
+
+fn wheel_for_this_machine() -> Result<&'static Wheel> {
+    let arch = std::env::consts::ARCH;
+    WHEELS
+        .iter()
+        .find(|w| w.arch == arch)
+        .with_context(|| format!("no ONNX Runtime wheel known for CPU architecture {arch}"))
+}
+
+/// Checks an unpacked library cheaply (no hashing, this runs on every setup): ELF magic
+/// and the pinned size.
+fn check_lib(path: &Path, wheel: &Wheel) -> Result<()> {
+    let mut f = fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
+    let len = f.metadata()?.len();
+    let mut magic = [0u8; 4];
+    f.read_exact(&mut magic)
+        .with_context(|| format!("{} is truncated", path.display()))?;
+    if magic != *b"\x7fELF" {
+        bail!("{} is not an ELF file", path.display());
+    }
+    if len != wheel.size {
+        bail!(
+            "{} has {len} bytes, expected {}",
+            path.display(),
+            wheel.size
+        );
+    }
+    Ok(())
+}
+
+fn link_ok(link: &Path) -> bool {
+    fs::read_link(link).is_ok_and(|t| t == Path::new(&lib_name()))
+}
+
+fn onnxruntime() -> Result<()> {
+    let wheel = wheel_for_this_machine()?;
+    let lib = bundled_ort_lib();
+    let link = bundled_ort_link();
+    if check_lib(&lib, wheel).is_ok() && link_ok(&link) {
+        return Ok(());
+    }
+
+    let lib_dir = lib.parent().expect("lib has a parent");
+    fs::create_dir_all(lib_dir).with_context(|| format!("cannot create {}", lib_dir.display()))?;
+    if check_lib(&lib, wheel).is_err() {
+        eprintln!(
+            "xtask setup: installing ONNX Runtime {ORT_VERSION} into {}",
+            lib_dir.display()
+        );
+        let whl = cached_wheel(wheel)?;
+        if let Err(e) = unpack(&whl, &lib, wheel) {
+            // A damaged cached wheel: fetch it again, once.
+            eprintln!("xtask setup: {e:#}; downloading the wheel again");
+            let _ = fs::remove_file(&whl);
+            let whl = cached_wheel(wheel)?;
+            if let Err(e) = unpack(&whl, &lib, wheel) {
+                let _ = fs::remove_file(&whl);
+                return Err(e);
+            }
+        }
+    }
+    // Atomic symlink: make it under a temporary name, rename over the old one.
+    let tmp = lib_dir.join(format!(".libonnxruntime.so.tmp.{}", std::process::id()));
+    let _ = fs::remove_file(&tmp);
+    std::os::unix::fs::symlink(lib_name(), &tmp)
+        .with_context(|| format!("cannot create symlink {}", tmp.display()))?;
+    fs::rename(&tmp, &link).with_context(|| format!("cannot create {}", link.display()))?;
+    Ok(())
+}
+
+/// The wheel in `target/onnxruntime/cache/`, downloaded with pip if not there yet.
+fn cached_wheel(wheel: &Wheel) -> Result<PathBuf> {
+    let cache = ort_dir().join("cache");
+    let prefix = format!("onnxruntime-{ORT_VERSION}-");
+    let find = |dir: &Path| -> Option<PathBuf> {
+        fs::read_dir(dir)
+            .ok()?
+            .flatten()
+            .map(|e| e.path())
+            .find(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with(&prefix) && n.ends_with(".whl"))
+            })
+    };
+    if let Some(p) = find(&cache) {
+        return Ok(p);
+    }
+    // Download into a private directory, then rename: an interrupted download leaves
+    // nothing that looks finished.
+    let tmp = cache.join(format!(".download.{}", std::process::id()));
+    let _ = fs::remove_dir_all(&tmp);
+    fs::create_dir_all(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+    let mut c = Command::new("python3");
+    c.args([
+        "-m",
+        "pip",
+        "download",
+        "--quiet",
+        "--disable-pip-version-check",
+    ])
+    .args(["--no-deps", "--only-binary=:all:", "--implementation", "cp"])
+    .args(["--python-version", WHEEL_PYTHON, "--abi", WHEEL_ABI]);
+    for p in wheel.platforms {
+        c.args(["--platform", p]);
+    }
+    c.arg("--dest")
+        .arg(&tmp)
+        .arg(format!("onnxruntime=={ORT_VERSION}"));
+    let out = c.output().context(
+        "cannot run python3 (needed to download ONNX Runtime): install python3 and python3-pip, \
+         or set ORT_DYLIB_PATH to an existing libonnxruntime.so",
+    )?;
+    if !out.status.success() {
+        let _ = fs::remove_dir_all(&tmp);
+        bail!(
+            "`pip download onnxruntime=={ORT_VERSION}` failed: {}\n  fix: check network access \
+             to PyPI, or set ORT_DYLIB_PATH to an existing libonnxruntime.so",
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    let got = find(&tmp).with_context(|| format!("pip left no wheel in {}", tmp.display()))?;
+    let dest = cache.join(got.file_name().expect("a file"));
+    fs::rename(&got, &dest).with_context(|| format!("cannot move wheel to {}", dest.display()))?;
+    let _ = fs::remove_dir_all(&tmp);
+    Ok(dest)
+}
+
+/// Unpacks only the library from `whl` to `lib` (via a temporary file and a rename), and
+/// checks its size, ELF magic and SHA-256.
+fn unpack(whl: &Path, lib: &Path, wheel: &Wheel) -> Result<()> {
+    const SCRIPT: &str = r#"
+import hashlib, shutil, sys, zipfile
+whl, member, out = sys.argv[1:4]
+h = hashlib.sha256()
+with zipfile.ZipFile(whl) as z, z.open(member) as src, open(out, "wb") as dst:
+    while True:
+        b = src.read(1 << 20)
+        if not b:
+            break
+        h.update(b)
+        dst.write(b)
+print(h.hexdigest())
+"#;
+    let dir = lib.parent().expect("lib has a parent");
+    let tmp = dir.join(format!(".{}.tmp.{}", lib_name(), std::process::id()));
+    let member = format!("onnxruntime/capi/{}", lib_name());
+    let out = Command::new("python3")
+        .args(["-c", SCRIPT])
+        .arg(whl)
+        .arg(&member)
+        .arg(&tmp)
+        .output()
+        .context("cannot run python3 to unpack the wheel")?;
+    let result = (|| {
+        if !out.status.success() {
+            bail!(
+                "cannot unpack {member} from {}: {}",
+                whl.display(),
+                // The exception, not the traceback.
+                String::from_utf8_lossy(&out.stderr)
+                    .trim()
+                    .lines()
+                    .last()
+                    .unwrap_or("python3 failed")
+            );
+        }
+        let sha = String::from_utf8_lossy(&out.stdout).trim().to_string();
+        check_lib(&tmp, wheel)?;
+        if sha != wheel.sha256 {
+            bail!(
+                "{member} from {} has SHA-256 {sha}, expected {}",
+                whl.display(),
+                wheel.sha256
+            );
+        }
+        fs::File::open(&tmp)?.sync_all()?;
+        fs::rename(&tmp, lib).with_context(|| format!("cannot create {}", lib.display()))
+    })();
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result
+}
