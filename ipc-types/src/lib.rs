@@ -9,6 +9,8 @@ pub mod fixed;
 pub mod geometry;
 pub mod messages;
 pub mod names;
+pub mod ports;
+pub mod runtime;
 
 pub use camera::{CameraInfo, CameraMount, Pose};
 pub use clock::monotonic_ns;

@@ -534,6 +534,45 @@ impl Health {
     }
 }
 
+/// Access to where a message came from and the stages it passed, whatever its type
+/// (the probe and the profiler read every topic through this).
+pub trait Traced {
+    /// Sequence number of the frame (or fused step) the message stands for.
+    fn seq(&self) -> u64;
+    fn capture_ns(&self) -> u64;
+    fn trace(&self) -> &Trace;
+}
+
+macro_rules! traced_by_origin {
+    ($($t:ty),*) => {$(
+        impl Traced for $t {
+            fn seq(&self) -> u64 { self.origin.seq }
+            fn capture_ns(&self) -> u64 { self.origin.capture_ns }
+            fn trace(&self) -> &Trace { &self.trace }
+        }
+    )*};
+}
+traced_by_origin!(FrameHeader, Detections, Tracks, Targets, GuidanceCommand);
+
+impl Traced for GlobalTracks {
+    fn seq(&self) -> u64 {
+        self.step
+    }
+    fn capture_ns(&self) -> u64 {
+        self.time_ns
+    }
+    fn trace(&self) -> &Trace {
+        &self.trace
+    }
+}
+
+impl Trace {
+    /// The latest stamp: when the message left its publisher.
+    pub fn last_stamp(&self) -> Option<u64> {
+        self.stamps_ns.iter().copied().filter(|&t| t != 0).max()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

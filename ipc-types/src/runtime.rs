@@ -1,0 +1,301 @@
+//! What every service repeats, written once: logging, the config, the node, the WaitSet loop
+//! with its wake-ups and ticks, SIGTERM/SIGINT, health counters and heartbeats, dead-peer
+//! cleanup, and the exit-2 rule for a service that cannot start.
+//!
+//! A service's `main.rs` opens its ports, then calls [`ServiceRuntime::run`] with the
+//! listeners it waits on and one handler.
+
+use std::collections::HashSet;
+use std::fmt::Display;
+use std::path::Path;
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+
+use crate::clock::monotonic_ns;
+use crate::config::DeploymentConfig;
+use crate::fixed::FixedStr;
+use crate::messages::{Counter, Health, MAX_COUNTERS};
+use crate::ports::{Fabric, PortError, Sender};
+
+/// Exit status of a service that cannot start (bad config, missing model or library).
+pub const EXIT_CANNOT_START: i32 = 2;
+
+/// Logs to stderr with `RUST_LOG` (default `info`).
+pub fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+    // iceoryx2 logs through its own logger; keep it to warnings and worse.
+    set_log_level(LogLevel::Warn);
+}
+
+/// Prints one line naming what is wrong and how to fix it, and exits with status 2.
+pub fn cannot_start(what: impl Display) -> ! {
+    eprintln!("error: {what}");
+    std::process::exit(EXIT_CANNOT_START)
+}
+
+/// Loads the deployment config or exits 2 with the file, key and problem.
+pub fn load_config_or_exit(path: &Path) -> DeploymentConfig {
+    DeploymentConfig::load(path).unwrap_or_else(|e| cannot_start(e))
+}
+
+/// Handle of a registered counter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CounterId(usize);
+
+/// Named monotonic counters, published in every heartbeat.
+#[derive(Debug, Default)]
+pub struct Counters {
+    names: Vec<&'static str>,
+    values: Vec<u64>,
+    /// Problem kinds already logged (each is logged once, counted always).
+    logged: HashSet<&'static str>,
+}
+
+impl Counters {
+    /// Registers `name` (at most [`MAX_COUNTERS`] are published; more are kept locally).
+    pub fn register(&mut self, name: &'static str) -> CounterId {
+        if let Some(i) = self.names.iter().position(|n| *n == name) {
+            return CounterId(i);
+        }
+        self.names.push(name);
+        self.values.push(0);
+        CounterId(self.names.len() - 1)
+    }
+
+    pub fn add(&mut self, id: CounterId, n: u64) {
+        self.values[id.0] = self.values[id.0].saturating_add(n);
+    }
+
+    pub fn inc(&mut self, id: CounterId) {
+        self.add(id, 1);
+    }
+
+    /// Sets a gauge-like counter (e.g. last inference time in µs).
+    pub fn set(&mut self, id: CounterId, v: u64) {
+        self.values[id.0] = v;
+    }
+
+    pub fn get(&self, id: CounterId) -> u64 {
+        self.values[id.0]
+    }
+
+    pub fn value(&self, name: &str) -> Option<u64> {
+        self.names.iter().position(|n| *n == name).map(|i| self.values[i])
+    }
+
+    /// Counts a problem of `kind` (a counter of that name) and logs it the first time only.
+    pub fn problem(&mut self, kind: &'static str, detail: impl Display) {
+        let id = self.register(kind);
+        self.inc(id);
+        if self.logged.insert(kind) {
+            tracing::warn!("{kind}: {detail} (further cases are counted in health, not logged)");
+        }
+    }
+
+    fn write_into(&self, health: &mut Health) {
+        health.counters.clear();
+        for (name, value) in self.names.iter().zip(&self.values).take(MAX_COUNTERS) {
+            health.counters.push(Counter { name: FixedStr::new(name), value: *value });
+        }
+    }
+}
+
+/// Why a handler woke.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// The input at this index (in the slice given to `run`) has events.
+    Input(usize),
+    /// The periodic tick given to `run` fired.
+    Tick,
+}
+
+/// What the loop does after a handler returns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    Continue,
+    Stop,
+}
+
+/// How the loop ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ended {
+    /// SIGTERM or SIGINT.
+    Signal,
+    /// A handler returned [`Flow::Stop`].
+    Stopped,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    #[error(transparent)]
+    Port(#[from] PortError),
+    #[error("event loop: {0}")]
+    WaitSet(String),
+}
+
+/// A running service: its name, node, counters and heartbeat.
+pub struct ServiceRuntime {
+    name: String,
+    fabric: Fabric,
+    health: Sender<Health>,
+    pub counters: Counters,
+    started_ns: u64,
+    heartbeat: u64,
+    health_interval: Duration,
+}
+
+impl ServiceRuntime {
+    /// Joins the fabric as unit `name` (node name and health topic).
+    pub fn new(name: &str, cfg: &DeploymentConfig) -> Result<Self, RuntimeError> {
+        let fabric = Fabric::new(name, &cfg.fabric)?;
+        let health = fabric.health_sender::<Health>(name)?;
+        Ok(Self {
+            name: name.to_string(),
+            fabric,
+            health,
+            counters: Counters::default(),
+            started_ns: monotonic_ns(),
+            heartbeat: 0,
+            health_interval: Duration::from_millis(cfg.fabric.health_interval_ms),
+        })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    pub fn fabric(&self) -> &Fabric {
+        &self.fabric
+    }
+
+    /// Publishes the counters now.
+    pub fn publish_health(&mut self) {
+        self.heartbeat += 1;
+        let (name, started, beat, pid) =
+            (&self.name, self.started_ns, self.heartbeat, std::process::id());
+        let counters = &self.counters;
+        let r = self.health.publish(|h| {
+            h.service = FixedStr::new(name);
+            h.pid = pid;
+            h.started_ns = started;
+            h.now_ns = monotonic_ns();
+            h.heartbeat = beat;
+            counters.write_into(h);
+        });
+        if let Err(e) = r {
+            tracing::debug!("health publish failed: {e}");
+        }
+    }
+
+    /// Runs the event loop until SIGTERM/SIGINT or the handler stops it.
+    ///
+    /// `inputs` are the listeners of the receivers this service waits on; the handler is
+    /// called with [`Wake::Input(i)`] after the listener's events were consumed (it then
+    /// drains receiver `i`), and with [`Wake::Tick`] every `tick` if one is given. Health
+    /// is published every `fabric.health_interval_ms`, and dead peers are cleaned up when
+    /// an input reports one.
+    pub fn run(
+        &mut self,
+        inputs: &[&Listener<ipc::Service>],
+        tick: Option<Duration>,
+        mut handler: impl FnMut(Wake, &mut ServiceRuntime) -> Flow,
+    ) -> Result<Ended, RuntimeError> {
+        let waitset = WaitSetBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(|e| RuntimeError::WaitSet(format!("{e:?}")))?;
+        let mut guards = Vec::with_capacity(inputs.len());
+        for l in inputs {
+            guards.push(
+                waitset
+                    .attach_notification(*l)
+                    .map_err(|e| RuntimeError::WaitSet(format!("{e:?}")))?,
+            );
+        }
+        let health_guard = waitset
+            .attach_interval(self.health_interval)
+            .map_err(|e| RuntimeError::WaitSet(format!("{e:?}")))?;
+        let tick_guard = match tick {
+            Some(t) => Some(
+                waitset
+                    .attach_interval(t)
+                    .map_err(|e| RuntimeError::WaitSet(format!("{e:?}")))?,
+            ),
+            None => None,
+        };
+        let peers_died = self.counters.register("peers_died");
+        self.publish_health();
+        tracing::info!(service = %self.name, "running");
+
+        let mut stopped = false;
+        let result = waitset.wait_and_process(|id| {
+            for (i, g) in guards.iter().enumerate() {
+                if id.has_event_from(g) {
+                    let mut died = false;
+                    let _ = inputs[i].try_wait(|ev| {
+                        if ev.id == EventId::new(crate::ports::event::PEER_DIED) {
+                            died = true;
+                        }
+                    });
+                    if died {
+                        self.counters.inc(peers_died);
+                        self.fabric.cleanup_dead_nodes();
+                    }
+                    if handler(Wake::Input(i), self) == Flow::Stop {
+                        stopped = true;
+                        return CallbackProgression::Stop;
+                    }
+                }
+            }
+            if let Some(g) = &tick_guard
+                && id.has_event_from(g)
+                && handler(Wake::Tick, self) == Flow::Stop
+            {
+                stopped = true;
+                return CallbackProgression::Stop;
+            }
+            if id.has_event_from(&health_guard) {
+                self.publish_health();
+            }
+            CallbackProgression::Continue
+        });
+        match result {
+            Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
+                tracing::info!(service = %self.name, "signal received, shutting down");
+                Ok(Ended::Signal)
+            }
+            Ok(_) if stopped => Ok(Ended::Stopped),
+            Ok(_) => Ok(Ended::Stopped),
+            Err(e) => Err(RuntimeError::WaitSet(format!("{e:?}"))),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counters_register_once_and_problems_count() {
+        let mut c = Counters::default();
+        let a = c.register("frames_in");
+        assert_eq!(c.register("frames_in"), a);
+        c.inc(a);
+        c.add(a, 2);
+        c.problem("bad_frame", "size 3");
+        c.problem("bad_frame", "size 4");
+        assert_eq!(c.value("frames_in"), Some(3));
+        assert_eq!(c.value("bad_frame"), Some(2));
+        let mut h = Health::default();
+        c.write_into(&mut h);
+        assert_eq!(h.counter("bad_frame"), Some(2));
+    }
+}

@@ -1,0 +1,201 @@
+//! `skyweave probe`: subscribes to topics and reports rates, hop latency (publisher's send
+//! stamp to receipt), age (capture to receipt) and losses. Its figures are also published as
+//! health counters, so `skyweave status` and `skyweave up --summary` see them.
+
+use std::fmt::Debug;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use iceoryx2::prelude::ZeroCopySend;
+use ipc_types::ports::{FrameReceiver, Receiver};
+use ipc_types::runtime::{Flow, ServiceRuntime, Wake};
+use ipc_types::{
+    Detections, DeploymentConfig, GlobalTracks, GuidanceCommand, Stage, Targets, Topic, Traced,
+    Tracks, monotonic_ns,
+};
+use skyweave_cli::stats::StreamStats;
+
+enum Input {
+    Frame(FrameReceiver),
+    Detections(Receiver<Detections>),
+    Tracks(Receiver<Tracks>),
+    Targets(Receiver<Targets>),
+    Command(Receiver<GuidanceCommand>),
+    Global(Receiver<GlobalTracks>),
+}
+
+impl Input {
+    fn open(rt: &ServiceRuntime, topic: Topic) -> Result<Input> {
+        let f = rt.fabric();
+        Ok(match topic {
+            Topic::Frame(d) => Input::Frame(f.frame_receiver(d, false)?),
+            Topic::Detections(_) => Input::Detections(f.receiver(topic)?),
+            Topic::Tracks(_) => Input::Tracks(f.receiver(topic)?),
+            Topic::Targets(_) => Input::Targets(f.receiver(topic)?),
+            Topic::Command(_) => Input::Command(f.receiver(topic)?),
+            Topic::GlobalTracks => Input::Global(f.receiver(topic)?),
+            Topic::Select(_) | Topic::SimTruth => {
+                anyhow::bail!("probe does not measure {topic} (it carries no trace)")
+            }
+        })
+    }
+
+    fn listener(&self) -> &iceoryx2::port::listener::Listener<iceoryx2::prelude::ipc::Service> {
+        match self {
+            Input::Frame(r) => r.listener(),
+            Input::Detections(r) => r.listener(),
+            Input::Tracks(r) => r.listener(),
+            Input::Targets(r) => r.listener(),
+            Input::Command(r) => r.listener(),
+            Input::Global(r) => r.listener(),
+        }
+    }
+
+    /// Takes everything queued into `stats`.
+    fn drain(&self, stats: &mut TotalAndWindow) {
+        match self {
+            Input::Frame(r) => {
+                // Every frame is measured, not only the newest: the probe reports what the
+                // fabric delivers.
+                while let Ok(Some(s)) = r.receive() {
+                    let h = *s.user_header();
+                    if h.validate(s.payload().len()).is_err() {
+                        stats.total.invalid += 1;
+                        stats.window.invalid += 1;
+                        continue;
+                    }
+                    record(stats, &h, Stage::IngestSend);
+                }
+            }
+            Input::Detections(r) => drain_typed(r, stats),
+            Input::Tracks(r) => drain_typed(r, stats),
+            Input::Targets(r) => drain_typed(r, stats),
+            Input::Command(r) => drain_typed(r, stats),
+            Input::Global(r) => drain_typed(r, stats),
+        }
+    }
+}
+
+/// The whole run's figures and the current reporting window's.
+#[derive(Default)]
+struct TotalAndWindow {
+    total: StreamStats,
+    window: StreamStats,
+}
+
+fn record<T: Traced>(stats: &mut TotalAndWindow, m: &T, send_stage: Stage) {
+    let now = monotonic_ns();
+    let sent = m.trace().get(send_stage).or_else(|| m.trace().last_stamp());
+    let hop = sent.and_then(|t| now.checked_sub(t));
+    let age = (m.capture_ns() > 0).then(|| now.saturating_sub(m.capture_ns()));
+    stats.total.record(m.seq(), now, hop, age);
+    stats.window.record(m.seq(), now, hop, age);
+}
+
+fn drain_typed<T: Traced + Debug + ZeroCopySend>(r: &Receiver<T>, stats: &mut TotalAndWindow) {
+    while let Ok(Some(s)) = r.receive() {
+        record(stats, s.payload(), Stage::Capture);
+    }
+}
+
+fn short_name(topic: &Topic) -> String {
+    match topic {
+        Topic::Frame(d) => format!("d{d}.frame"),
+        Topic::Detections(d) => format!("d{d}.det"),
+        Topic::Tracks(d) => format!("d{d}.trk"),
+        Topic::Targets(d) => format!("d{d}.tgt"),
+        Topic::Command(d) => format!("d{d}.cmd"),
+        Topic::Select(d) => format!("d{d}.sel"),
+        Topic::GlobalTracks => "global".into(),
+        Topic::SimTruth => "truth".into(),
+    }
+}
+
+pub struct ProbeArgs {
+    pub config: DeploymentConfig,
+    pub topics: Vec<String>,
+    pub duration: Option<Duration>,
+    pub every: Duration,
+    pub name: String,
+}
+
+pub fn run(args: ProbeArgs) -> Result<()> {
+    let topics: Vec<Topic> = if args.topics.is_empty() {
+        args.config.drones.iter().map(|d| Topic::Frame(d.id)).collect()
+    } else {
+        args.topics
+            .iter()
+            .map(|t| Topic::parse(t).with_context(|| format!("unknown topic {t:?} (e.g. drone/0/frame, global/tracks)")))
+            .collect::<Result<_>>()?
+    };
+    let mut rt = ServiceRuntime::new(&args.name, &args.config)?;
+    let mut inputs = Vec::new();
+    let mut ids = Vec::new();
+    // Counter names must be 'static; a probe registers a handful once per process.
+    let leak = |s: String| -> &'static str { Box::leak(s.into_boxed_str()) };
+    for topic in &topics {
+        inputs.push(Input::open(&rt, *topic)?);
+        let n = short_name(topic);
+        ids.push([
+            rt.counters.register(leak(format!("{n}.msgs"))),
+            rt.counters.register(leak(format!("{n}.missed"))),
+            rt.counters.register(leak(format!("{n}.invalid"))),
+            rt.counters.register(leak(format!("{n}.rate_mhz"))),
+            rt.counters.register(leak(format!("{n}.hop_p50_us"))),
+            rt.counters.register(leak(format!("{n}.hop_p99_us"))),
+        ]);
+    }
+    let listeners: Vec<_> = inputs.iter().map(|i| i.listener()).collect();
+    let mut stats: Vec<TotalAndWindow> = topics.iter().map(|_| TotalAndWindow::default()).collect();
+
+    let started = Instant::now();
+    let mut last_report = Instant::now();
+    let (every, duration) = (args.every, args.duration);
+    rt.run(&listeners, Some(Duration::from_millis(100)), |wake, rt| {
+        match wake {
+            Wake::Input(i) => inputs[i].drain(&mut stats[i]),
+            Wake::Tick => {
+                for (s, ids) in stats.iter().zip(&ids) {
+                    let t = &s.total;
+                    rt.counters.set(ids[0], t.messages);
+                    rt.counters.set(ids[1], t.missed);
+                    rt.counters.set(ids[2], t.invalid);
+                    rt.counters.set(ids[3], (t.rate_hz() * 1000.0) as u64);
+                    rt.counters.set(ids[4], t.hop_percentile_us(50.0).unwrap_or(0.0) as u64);
+                    rt.counters.set(ids[5], t.hop_percentile_us(99.0).unwrap_or(0.0) as u64);
+                }
+                if last_report.elapsed() >= every {
+                    last_report = Instant::now();
+                    for (s, topic) in stats.iter_mut().zip(&topics) {
+                        println!("{}", report_line(topic, &s.window));
+                        s.window.reset_window();
+                    }
+                }
+                if duration.is_some_and(|d| started.elapsed() >= d) {
+                    return Flow::Stop;
+                }
+            }
+        }
+        Flow::Continue
+    })?;
+    println!("-- totals --");
+    for (s, topic) in stats.iter().zip(&topics) {
+        println!("{}", report_line(topic, &s.total));
+    }
+    rt.publish_health();
+    Ok(())
+}
+
+fn report_line(topic: &Topic, s: &StreamStats) -> String {
+    let f = |v: Option<f64>| v.map(|x| format!("{x:.0}")).unwrap_or_else(|| "-".into());
+    format!(
+        "{topic}: {} msgs, {:.1} Hz, hop p50 {} us p99 {} us, age p50 {} us, missed {}, invalid {}",
+        s.messages,
+        s.rate_hz(),
+        f(s.hop_percentile_us(50.0)),
+        f(s.hop_percentile_us(99.0)),
+        f(s.age_percentile_us(50.0)),
+        s.missed,
+        s.invalid
+    )
+}

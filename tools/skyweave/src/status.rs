@@ -1,0 +1,110 @@
+//! `skyweave status`: the fabric's live and dead nodes, and each service's latest health.
+
+use std::time::{Duration, Instant};
+
+use anyhow::Result;
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+use ipc_types::{DeploymentConfig, Health, monotonic_ns, names, ports::Fabric};
+
+/// One node as iceoryx2 lists it.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct NodeEntry {
+    pub name: String,
+    pub pid: Option<i32>,
+    pub state: &'static str,
+}
+
+pub fn list_nodes() -> Result<Vec<NodeEntry>> {
+    let mut out = Vec::new();
+    Node::<ipc::Service>::list(Config::global_config(), |state| {
+        let entry = match &state {
+            NodeState::Alive(v) => NodeEntry {
+                name: v.details().as_ref().map(|d| d.name().to_string()).unwrap_or_default(),
+                pid: v.id().pid::<ipc::Service>().ok().map(|p| p.value()),
+                state: "alive",
+            },
+            NodeState::Dead(v) => NodeEntry {
+                name: v.details().as_ref().map(|d| d.name().to_string()).unwrap_or_default(),
+                pid: v.id().pid::<ipc::Service>().ok().map(|p| p.value()),
+                state: "dead",
+            },
+            NodeState::Inaccessible(_) => NodeEntry { name: String::new(), pid: None, state: "inaccessible" },
+            NodeState::Undefined(_) => NodeEntry { name: String::new(), pid: None, state: "undefined" },
+        };
+        out.push(entry);
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow::anyhow!("cannot list iceoryx2 nodes: {e:?}"))?;
+    out.sort_by(|a, b| a.name.cmp(&b.name));
+    Ok(out)
+}
+
+/// Unit names that have a health topic in the fabric now.
+pub fn health_services() -> Result<Vec<String>> {
+    let prefix = names::health_prefix();
+    let mut out = Vec::new();
+    ipc::Service::list(Config::global_config(), |s| {
+        let name = s.static_details.name().to_string();
+        // The event service of the same name is listed too; dedup below.
+        if let Some(unit) = name.strip_prefix(&prefix) {
+            out.push(unit.to_string());
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow::anyhow!("cannot list iceoryx2 services: {e:?}"))?;
+    out.sort();
+    out.dedup();
+    Ok(out)
+}
+
+/// The latest health of each unit, waiting up to `timeout` for a heartbeat.
+pub fn read_health(fabric: &Fabric, units: &[String], timeout: Duration) -> Vec<(String, Option<Health>)> {
+    let receivers: Vec<_> = units
+        .iter()
+        .map(|u| (u.clone(), fabric.health_receiver::<Health>(u).ok()))
+        .collect();
+    let deadline = Instant::now() + timeout;
+    let mut latest: Vec<Option<Health>> = vec![None; units.len()];
+    while Instant::now() < deadline && latest.iter().any(|h| h.is_none()) {
+        for (i, (_, r)) in receivers.iter().enumerate() {
+            if let Some(r) = r {
+                while let Ok(Some(s)) = r.receive() {
+                    latest[i] = Some(*s.payload());
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    receivers.into_iter().map(|(u, _)| u).zip(latest).collect()
+}
+
+pub fn run(cfg: &DeploymentConfig) -> Result<()> {
+    let nodes = list_nodes()?;
+    println!("nodes:");
+    for n in &nodes {
+        if n.name.starts_with("skyweave-status") {
+            continue;
+        }
+        let pid = n.pid.map(|p| p.to_string()).unwrap_or_else(|| "-".into());
+        println!("  {:<24} pid {:<8} {}", n.name, pid, n.state);
+    }
+    let fabric = Fabric::new(&format!("skyweave-status-{}", std::process::id()), &cfg.fabric)?;
+    let units = health_services()?;
+    let wait = Duration::from_millis(cfg.fabric.health_interval_ms * 3 / 2 + 100);
+    println!("health:");
+    for (unit, h) in read_health(&fabric, &units, wait) {
+        match h {
+            Some(h) => {
+                let age_ms = monotonic_ns().saturating_sub(h.now_ns) as f64 / 1e6;
+                let up_s = h.now_ns.saturating_sub(h.started_ns) as f64 / 1e9;
+                println!("  {unit:<24} pid {:<8} up {up_s:.1} s, heartbeat {:.0} ms ago", h.pid, age_ms);
+                for c in h.counters.iter() {
+                    println!("      {:<26} {}", c.name.as_str(), c.value);
+                }
+            }
+            None => println!("  {unit:<24} no heartbeat (stopped?)"),
+        }
+    }
+    Ok(())
+}

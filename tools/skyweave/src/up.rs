@@ -1,0 +1,279 @@
+//! `skyweave up CONFIG`: a development supervisor. Starts every `[[service]]` of the config as
+//! a child process, prefixes its log lines, restarts it by the policy a systemd unit would
+//! have, and ends all cleanly on Ctrl-C/SIGTERM (or after `--for`).
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use ipc_types::config::ServiceConfig;
+use ipc_types::ports::{Fabric, Receiver};
+use ipc_types::{DeploymentConfig, Health};
+use skyweave_cli::policy::{Decision, Exit, RestartState};
+
+/// How long children get to end after SIGTERM before SIGKILL.
+const STOP_GRACE: Duration = Duration::from_secs(5);
+
+enum UnitState {
+    Running { child: Child, started: Instant },
+    Waiting { until: Instant },
+    Done,
+    Failed,
+}
+
+struct Unit {
+    cfg: ServiceConfig,
+    program: PathBuf,
+    args: Vec<String>,
+    restart: RestartState,
+    state: UnitState,
+    last_exit: Option<Exit>,
+    starts: u32,
+    health: Option<Receiver<Health>>,
+    last_health: Option<Health>,
+}
+
+/// A unit's program: a path as given, else beside this binary, else on PATH.
+fn resolve_program(program: &str) -> PathBuf {
+    if program.contains('/') {
+        return PathBuf::from(program);
+    }
+    if let Ok(exe) = std::env::current_exe()
+        && let Some(dir) = exe.parent()
+    {
+        let beside = dir.join(program);
+        if beside.is_file() {
+            return beside;
+        }
+    }
+    PathBuf::from(program)
+}
+
+fn exit_of(status: std::process::ExitStatus) -> Exit {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => Exit::Code(c),
+        (None, Some(s)) => Exit::Signal(s),
+        (None, None) => Exit::Code(-1),
+    }
+}
+
+fn spawn(unit: &Unit, config_path: &Path) -> Result<Child> {
+    let mut child = Command::new(&unit.program)
+        .args(&unit.args)
+        .env("SKYWEAVE_UNIT", &unit.cfg.name)
+        .env("SKYWEAVE_CONFIG", config_path)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .with_context(|| format!("cannot start {} ({})", unit.cfg.name, unit.program.display()))?;
+    for (stream, is_err) in [
+        (child.stdout.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>), false),
+        (child.stderr.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>), true),
+    ] {
+        if let Some(s) = stream {
+            let name = unit.cfg.name.clone();
+            std::thread::spawn(move || {
+                for line in BufReader::new(s).lines().map_while(|l| l.ok()) {
+                    if is_err {
+                        eprintln!("[{name}] {line}");
+                    } else {
+                        println!("[{name}] {line}");
+                    }
+                }
+            });
+        }
+    }
+    Ok(child)
+}
+
+/// What `--summary` writes.
+#[derive(serde::Serialize)]
+struct Summary {
+    config: String,
+    ran_s: f64,
+    services: Vec<ServiceSummary>,
+}
+
+#[derive(serde::Serialize)]
+struct ServiceSummary {
+    name: String,
+    starts: u32,
+    restarts: u32,
+    state: &'static str,
+    last_exit: Option<String>,
+    counters: BTreeMap<String, u64>,
+}
+
+pub struct UpArgs {
+    pub config_path: PathBuf,
+    pub config: DeploymentConfig,
+    pub duration: Option<Duration>,
+    pub summary: Option<PathBuf>,
+}
+
+pub fn run(args: UpArgs) -> Result<i32> {
+    let cfg = &args.config;
+    if cfg.services.is_empty() {
+        anyhow::bail!("{}: no [[service]] to start", args.config_path.display());
+    }
+    let fabric = Fabric::new(&format!("skyweave-up-{}", std::process::id()), &cfg.fabric)?;
+    let config_str = args.config_path.display().to_string();
+    let mut units: Vec<Unit> = cfg
+        .services
+        .iter()
+        .map(|s| Unit {
+            program: resolve_program(&s.program),
+            args: s.args.iter().map(|a| a.replace("{config}", &config_str)).collect(),
+            restart: RestartState::new(s),
+            state: UnitState::Waiting { until: Instant::now() },
+            last_exit: None,
+            starts: 0,
+            health: fabric.health_receiver::<Health>(&s.name).ok(),
+            last_health: None,
+            cfg: s.clone(),
+        })
+        .collect();
+
+    let started = Instant::now();
+    let mut stop_reason = "duration elapsed";
+    loop {
+        if fabric.node().wait(Duration::from_millis(50)).is_err() {
+            stop_reason = "signal";
+            break;
+        }
+        if args.duration.is_some_and(|d| started.elapsed() >= d) {
+            break;
+        }
+        let now = Instant::now();
+        for u in units.iter_mut() {
+            if let Some(r) = &u.health {
+                while let Ok(Some(s)) = r.receive() {
+                    u.last_health = Some(*s.payload());
+                }
+            }
+            match &mut u.state {
+                UnitState::Waiting { until } if now >= *until => {
+                    match spawn(u, &args.config_path) {
+                        Ok(child) => {
+                            u.restart.started(now);
+                            u.starts += 1;
+                            tracing::info!(unit = %u.cfg.name, pid = child.id(), "started");
+                            u.state = UnitState::Running { child, started: now };
+                        }
+                        Err(e) => {
+                            tracing::error!("{e:#}");
+                            u.state = UnitState::Failed;
+                        }
+                    }
+                }
+                UnitState::Running { child, started } => {
+                    if let Ok(Some(status)) = child.try_wait() {
+                        let exit = exit_of(status);
+                        u.last_exit = Some(exit);
+                        match u.restart.ended(exit, *started, now) {
+                            Decision::RestartAfter(d) => {
+                                tracing::warn!(unit = %u.cfg.name, ?exit, "ended; restarting in {d:?}");
+                                u.state = UnitState::Waiting { until: now + d };
+                            }
+                            Decision::Done => {
+                                tracing::info!(unit = %u.cfg.name, ?exit, "ended");
+                                u.state = UnitState::Done;
+                            }
+                            Decision::StartLimitHit => {
+                                tracing::error!(unit = %u.cfg.name, ?exit, "start limit hit; not restarting");
+                                u.state = UnitState::Failed;
+                            }
+                        }
+                        // A dead child may leave shared memory behind; reclaim it now.
+                        fabric.cleanup_dead_nodes();
+                    }
+                }
+                _ => {}
+            }
+        }
+        if units.iter().all(|u| matches!(u.state, UnitState::Done | UnitState::Failed)) {
+            stop_reason = "all services ended";
+            break;
+        }
+    }
+    tracing::info!("stopping ({stop_reason})");
+    stop_all(&mut units);
+    for u in units.iter_mut() {
+        if let Some(r) = &u.health {
+            while let Ok(Some(s)) = r.receive() {
+                u.last_health = Some(*s.payload());
+            }
+        }
+    }
+    let failed = units.iter().any(|u| matches!(u.state, UnitState::Failed));
+    if let Some(path) = &args.summary {
+        write_summary(path, &config_str, started.elapsed(), &units)?;
+    }
+    Ok(if failed { 1 } else { 0 })
+}
+
+fn stop_all(units: &mut [Unit]) {
+    for u in units.iter_mut() {
+        if let UnitState::Running { child, .. } = &u.state {
+            // SAFETY: kill(2) on our own child's pid.
+            unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+        }
+    }
+    let deadline = Instant::now() + STOP_GRACE;
+    for u in units.iter_mut() {
+        if let UnitState::Running { child, .. } = &mut u.state {
+            let status = loop {
+                match child.try_wait() {
+                    Ok(Some(s)) => break Some(s),
+                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
+                    _ => {
+                        tracing::warn!(unit = %u.cfg.name, "did not end after SIGTERM; killing");
+                        let _ = child.kill();
+                        break child.wait().ok();
+                    }
+                }
+            };
+            if let Some(s) = status {
+                let exit = exit_of(s);
+                u.last_exit = Some(exit);
+                tracing::info!(unit = %u.cfg.name, ?exit, "stopped");
+            }
+            u.state = UnitState::Done;
+        }
+    }
+}
+
+fn write_summary(path: &Path, config: &str, ran: Duration, units: &[Unit]) -> Result<()> {
+    let summary = Summary {
+        config: config.to_string(),
+        ran_s: ran.as_secs_f64(),
+        services: units
+            .iter()
+            .map(|u| ServiceSummary {
+                name: u.cfg.name.clone(),
+                starts: u.starts,
+                restarts: u.restart.restarts,
+                state: match u.state {
+                    UnitState::Failed => "failed",
+                    _ => "stopped",
+                },
+                last_exit: u.last_exit.map(|e| format!("{e:?}")),
+                counters: u
+                    .last_health
+                    .map(|h| h.counters.iter().map(|c| (c.name.as_str().to_string(), c.value)).collect())
+                    .unwrap_or_default(),
+            })
+            .collect(),
+    };
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    std::fs::write(path, serde_json::to_string_pretty(&summary)?)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
