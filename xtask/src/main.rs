@@ -310,8 +310,8 @@ fn test(runner_args: &[String]) -> Result<()> {
     steps.push(step("clippy", c));
 
     let mut c = command("bash");
-    c.args(["deploy/test.sh", "dry-run"]);
-    steps.push(step("deploy: install.sh --dry-run", c));
+    c.args(["deploy/test.sh", "install"]);
+    steps.push(step("deploy: install.sh", c));
     let mut c = command("bash");
     c.args(["deploy/test.sh", "verify"]);
     steps.push(step("deploy: systemd-analyze verify", c));
