@@ -1,1 +1,7 @@
-//! Frame sources of the ingest service.
+//! Frame sources of the ingest service: the deterministic drone simulator (world, flight,
+//! ground, renderer, ground truth), the recorded-image source and the dataset exporter.
+//! No IPC here; `main.rs` publishes what these produce.
+
+pub mod flight;
+pub mod ground;
+pub mod world;

@@ -1,0 +1,447 @@
+//! The procedural ground texture: a square, mip-mapped texture covering the area (plus a
+//! margin), and a small tiling "plain" texture that continues the ground beyond it.
+//!
+//! Texel `(i, j)` of level 0 covers world `x in [x0 + i*t, x0 + (i+1)*t)`,
+//! `y in (y1 - (j+1)*t, y1 - j*t]` (row `j` runs southward). Lighting (sun and brightness)
+//! is baked in: the light does not change during a run.
+
+use ipc_types::config::{GroundStyle, SimConfig};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::world::Rgb;
+
+/// Wanted size of a level-0 texel, m.
+const TARGET_TEXEL_M: f64 = 0.03;
+/// Largest level-0 texture side, texels.
+pub const MAX_SIZE: usize = 2048;
+/// Texel size of the plain continuation texture, m; its side in texels.
+const PLAIN_TEXEL_M: f64 = 0.06;
+const PLAIN_SIZE: usize = 512;
+
+/// One square level of a mip chain, packed `0x00BBGGRR`.
+#[derive(Debug, Clone)]
+pub struct Level {
+    pub size: usize,
+    pub texels: Vec<u32>,
+}
+
+/// A mip chain: level `k` has texels `2^k` times the level-0 size.
+#[derive(Debug, Clone)]
+pub struct MipChain {
+    pub levels: Vec<Level>,
+    /// Level-0 texel size, m.
+    pub texel_m: f64,
+}
+
+impl MipChain {
+    fn from_level0(size: usize, texels: Vec<u32>, texel_m: f64) -> Self {
+        let mut levels = vec![Level { size, texels }];
+        while levels.last().map(|l| l.size).unwrap_or(1) > 4 {
+            let prev = levels.last().expect("non-empty");
+            let n = prev.size / 2;
+            let mut out = vec![0u32; n * n];
+            for j in 0..n {
+                for i in 0..n {
+                    let at = |x: usize, y: usize| prev.texels[y * prev.size + x];
+                    let q = [
+                        at(2 * i, 2 * j),
+                        at(2 * i + 1, 2 * j),
+                        at(2 * i, 2 * j + 1),
+                        at(2 * i + 1, 2 * j + 1),
+                    ];
+                    let mut px = 0u32;
+                    for c in 0..3 {
+                        let s: u32 = q.iter().map(|t| (t >> (8 * c)) & 0xff).sum();
+                        px |= ((s + 2) / 4) << (8 * c);
+                    }
+                    out[j * n + i] = px;
+                }
+            }
+            levels.push(Level {
+                size: n,
+                texels: out,
+            });
+        }
+        Self { levels, texel_m }
+    }
+}
+
+/// The light as the renderer and the texture baker see it.
+#[derive(Debug, Clone, Copy)]
+pub struct Light {
+    /// Unit vector toward the sun (ENU).
+    pub sun: [f32; 3],
+    /// Ambient (sky) light colour, multiplied by albedo.
+    pub ambient: [f32; 3],
+    /// Direct sunlight colour, multiplied by albedo and `max(0, n . sun)`.
+    pub direct: [f32; 3],
+}
+
+impl Light {
+    pub fn from_config(cfg: &SimConfig) -> Self {
+        let e = cfg.sun_elevation_deg.to_radians();
+        let az = cfg.sun_azimuth_deg.to_radians();
+        let sun = [
+            (e.cos() * az.cos()) as f32,
+            (e.cos() * az.sin()) as f32,
+            e.sin() as f32,
+        ];
+        let b = cfg.brightness as f32;
+        // A low sun is warmer and the sky relatively bluer.
+        let warm = (1.0 - sun[2]).clamp(0.0, 1.0);
+        let direct = [
+            0.75 * b,
+            0.75 * b * (1.0 - 0.12 * warm),
+            0.75 * b * (1.0 - 0.30 * warm),
+        ];
+        let ambient = [0.40 * b, 0.42 * b, 0.48 * b];
+        Self {
+            sun,
+            ambient,
+            direct,
+        }
+    }
+
+    /// Lit colour of `albedo` for a surface with normal `n`, in 0..=255 units.
+    #[inline]
+    pub fn shade(&self, albedo: Rgb, n: [f32; 3]) -> [f32; 3] {
+        let d = (n[0] * self.sun[0] + n[1] * self.sun[1] + n[2] * self.sun[2]).max(0.0);
+        std::array::from_fn(|c| albedo[c] * (self.ambient[c] + self.direct[c] * d) * 255.0)
+    }
+
+    /// Factor by which a shadow darkens the flat ground (ambient only / ambient + sun).
+    pub fn shadow_factor(&self) -> f32 {
+        let lit = self.ambient[1] + self.direct[1] * self.sun[2].max(0.0);
+        (self.ambient[1] / lit).clamp(0.0, 1.0)
+    }
+}
+
+#[inline]
+pub fn pack(c: [f32; 3]) -> u32 {
+    let q = |v: f32| (v.clamp(0.0, 255.0) + 0.5) as u32;
+    q(c[0]) | (q(c[1]) << 8) | (q(c[2]) << 16)
+}
+
+/// The ground: the area texture and its plain continuation.
+#[derive(Debug, Clone)]
+pub struct Ground {
+    pub area: MipChain,
+    /// World x of the texture's west edge, y of its north edge.
+    pub x0: f64,
+    pub y1: f64,
+    pub plain: MipChain,
+}
+
+fn hash(ix: i64, iy: i64, seed: u64) -> u64 {
+    let mut h = (ix as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (iy as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+        ^ seed.wrapping_mul(0x1656_67B1_9E37_79F9);
+    h ^= h >> 31;
+    h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    h ^= h >> 29;
+    h
+}
+
+/// Uniform in `[0, 1)` from a lattice point.
+fn hash01(ix: i64, iy: i64, seed: u64) -> f32 {
+    (hash(ix, iy, seed) >> 40) as f32 / (1u64 << 24) as f32
+}
+
+/// Smooth value noise in `[0, 1)` with lattice spacing `scale` metres.
+fn value_noise(x: f64, y: f64, scale: f64, seed: u64) -> f32 {
+    let (fx, fy) = (x / scale, y / scale);
+    let (ix, iy) = (fx.floor(), fy.floor());
+    let (tx, ty) = ((fx - ix) as f32, (fy - iy) as f32);
+    let (ix, iy) = (ix as i64, iy as i64);
+    let s = |t: f32| t * t * (3.0 - 2.0 * t);
+    let (sx, sy) = (s(tx), s(ty));
+    let a = hash01(ix, iy, seed);
+    let b = hash01(ix + 1, iy, seed);
+    let c = hash01(ix, iy + 1, seed);
+    let d = hash01(ix + 1, iy + 1, seed);
+    let top = a + (b - a) * sx;
+    let bot = c + (d - c) * sx;
+    top + (bot - top) * sy
+}
+
+fn fbm(x: f64, y: f64, scale: f64, seed: u64) -> f32 {
+    0.55 * value_noise(x, y, scale, seed)
+        + 0.30 * value_noise(x, y, scale / 2.3, seed + 1)
+        + 0.15 * value_noise(x, y, scale / 5.1, seed + 2)
+}
+
+fn mix(a: Rgb, b: Rgb, t: f32) -> Rgb {
+    std::array::from_fn(|c| a[c] + (b[c] - a[c]) * t)
+}
+
+fn scale(a: Rgb, k: f32) -> Rgb {
+    a.map(|v| v * k)
+}
+
+/// A wavy band: `y' = amp * sin(x' * freq + phase)` in a frame rotated by `angle` and
+/// shifted by `offset`.
+#[derive(Debug, Clone, Copy)]
+struct Band {
+    cos: f64,
+    sin: f64,
+    offset: f64,
+    amp: f64,
+    freq: f64,
+    phase: f64,
+    half_width: f64,
+}
+
+impl Band {
+    fn random(rng: &mut ChaCha8Rng, extent: f64, half_width: f64, wavy: bool) -> Self {
+        let angle: f64 = rng.random_range(0.0..std::f64::consts::PI);
+        Self {
+            cos: angle.cos(),
+            sin: angle.sin(),
+            offset: rng.random_range(-0.6..0.6) * extent,
+            amp: if wavy {
+                rng.random_range(0.05..0.2) * extent
+            } else {
+                0.0
+            },
+            freq: rng.random_range(0.5..1.5) / extent.max(1.0),
+            phase: rng.random_range(0.0..std::f64::consts::TAU),
+            half_width,
+        }
+    }
+
+    /// (across, along): approximate signed distance from the centre line, and the
+    /// coordinate along it.
+    fn coords(&self, x: f64, y: f64) -> (f64, f64) {
+        let u = x * self.cos + y * self.sin;
+        let v = -x * self.sin + y * self.cos - self.offset;
+        let c = self.amp * (u * self.freq + self.phase).sin();
+        let slope = self.amp * self.freq * (u * self.freq + self.phase).cos();
+        ((v - c) / (1.0 + slope * slope).sqrt(), u)
+    }
+}
+
+struct Layout {
+    style: GroundStyle,
+    seed: u64,
+    roads: Vec<Band>,
+    paths: Vec<Band>,
+    /// planters: centre, half sizes, rotation cos/sin
+    planters: Vec<([f64; 2], [f64; 2])>,
+    tile_angle: (f64, f64),
+}
+
+impl Layout {
+    fn new(cfg: &SimConfig) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x6752_0002);
+        let ext = cfg.half_extent[0].max(cfg.half_extent[1]);
+        let mut l = Layout {
+            style: cfg.ground,
+            seed: cfg.seed,
+            roads: Vec::new(),
+            paths: Vec::new(),
+            planters: Vec::new(),
+            tile_angle: (1.0, 0.0),
+        };
+        match cfg.ground {
+            GroundStyle::Park => {
+                l.roads.push(Band::random(&mut rng, ext, 3.5, false));
+                for _ in 0..rng.random_range(2..=3) {
+                    let w = rng.random_range(0.6..0.9);
+                    l.paths.push(Band::random(&mut rng, ext, w, true));
+                }
+            }
+            GroundStyle::Plaza => {
+                l.roads.push(Band::random(&mut rng, ext, 3.5, false));
+                let a: f64 = rng.random_range(0.0..std::f64::consts::FRAC_PI_2);
+                l.tile_angle = (a.cos(), a.sin());
+                for _ in 0..rng.random_range(4..=8) {
+                    let c = [
+                        rng.random_range(-0.8..0.8) * cfg.half_extent[0],
+                        rng.random_range(-0.8..0.8) * cfg.half_extent[1],
+                    ];
+                    let h = [rng.random_range(0.8..2.5), rng.random_range(0.8..2.5)];
+                    l.planters.push((c, h));
+                }
+            }
+            GroundStyle::Field => {
+                for _ in 0..rng.random_range(2..=3) {
+                    l.paths.push(Band::random(&mut rng, ext, 1.1, true));
+                }
+            }
+        }
+        l
+    }
+
+    /// Base colour of the style, with its large-scale variation (also the plain
+    /// continuation beyond the area).
+    fn base(&self, x: f64, y: f64) -> Rgb {
+        let s = self.seed;
+        let fine = hash01((x * 40.0) as i64, (y * 40.0) as i64, s + 7) - 0.5;
+        match self.style {
+            GroundStyle::Park => {
+                let n = fbm(x, y, 6.0, s);
+                let g = mix([0.20, 0.36, 0.10], [0.34, 0.52, 0.16], n);
+                scale(g, 1.0 + 0.18 * fine)
+            }
+            GroundStyle::Plaza => {
+                let (c, sn) = self.tile_angle;
+                let u = x * c + y * sn;
+                let v = -x * sn + y * c;
+                let (tu, tv) = ((u / 0.6).floor(), (v / 0.6).floor());
+                let (fu, fv) = (u / 0.6 - tu, v / 0.6 - tv);
+                let t = hash01(tu as i64, tv as i64, s + 3);
+                let tile = mix([0.55, 0.53, 0.50], [0.70, 0.66, 0.58], t);
+                let grout = fu < 0.05 || fv < 0.05;
+                let c = if grout { [0.33, 0.32, 0.30] } else { tile };
+                scale(c, 1.0 + 0.08 * fine)
+            }
+            GroundStyle::Field => {
+                let n = fbm(x, y, 8.0, s);
+                let patch = value_noise(x, y, 3.0, s + 5);
+                let c = mix([0.55, 0.47, 0.28], [0.70, 0.62, 0.38], n);
+                let c = mix(c, [0.45, 0.38, 0.26], (patch - 0.6).max(0.0) * 2.0);
+                scale(c, 1.0 + 0.2 * fine)
+            }
+        }
+    }
+
+    /// Albedo at a world point inside the area; `fade` (1 inside, 0 at the texture edge)
+    /// fades roads and paths into the plain continuation.
+    fn albedo(&self, x: f64, y: f64, fade: f32) -> Rgb {
+        let s = self.seed;
+        let mut c = self.base(x, y);
+        if fade <= 0.0 {
+            return c;
+        }
+        let speck = hash01((x * 33.0) as i64, (y * 33.0) as i64, s + 11);
+        for p in &self.paths {
+            let (d, along) = p.coords(x, y);
+            let d = d.abs();
+            match self.style {
+                GroundStyle::Field => {
+                    // two tyre ruts 1.6 m apart
+                    let rut = (d - 0.8).abs();
+                    if rut < 0.22 {
+                        let dirt = scale([0.46, 0.36, 0.24], 0.85 + 0.3 * speck);
+                        c = mix(c, dirt, fade * (1.0 - (rut / 0.22) as f32 * 0.4));
+                    } else if d < 0.6 {
+                        c = mix(c, [0.52, 0.45, 0.28], 0.4 * fade);
+                    }
+                }
+                _ => {
+                    if d < p.half_width {
+                        let gravel = scale([0.62, 0.57, 0.48], 0.75 + 0.5 * speck);
+                        let edge = ((p.half_width - d) / 0.15).clamp(0.0, 1.0) as f32;
+                        c = mix(c, gravel, fade * edge);
+                    }
+                    let _ = along;
+                }
+            }
+        }
+        for r in &self.roads {
+            let (d, along) = r.coords(x, y);
+            let ad = d.abs();
+            if ad < r.half_width {
+                let asphalt = scale([0.30, 0.30, 0.32], 0.9 + 0.2 * speck);
+                let mut a = asphalt;
+                // dashed centre line
+                if ad < 0.07 && along.rem_euclid(6.0) < 3.0 {
+                    a = [0.85, 0.85, 0.80];
+                }
+                // edge lines
+                if (ad - (r.half_width - 0.3)).abs() < 0.06 {
+                    a = [0.80, 0.80, 0.76];
+                }
+                c = mix(c, a, fade);
+            } else if ad < r.half_width + 0.25 {
+                c = mix(c, [0.62, 0.62, 0.60], fade);
+            }
+        }
+        for (pc, ph) in &self.planters {
+            let (dx, dy) = ((x - pc[0]).abs(), (y - pc[1]).abs());
+            if dx < ph[0] && dy < ph[1] {
+                let rim = dx > ph[0] - 0.2 || dy > ph[1] - 0.2;
+                let a = if rim {
+                    [0.72, 0.70, 0.66]
+                } else {
+                    let shrub = fbm(x, y, 0.5, s + 21);
+                    mix(
+                        [0.30, 0.22, 0.15],
+                        [0.16, 0.38, 0.12],
+                        (shrub * 1.6 - 0.3).clamp(0.0, 1.0),
+                    )
+                };
+                c = mix(c, a, fade);
+            }
+        }
+        c
+    }
+}
+
+impl Ground {
+    pub fn new(cfg: &SimConfig, light: &Light) -> Self {
+        let layout = Layout::new(cfg);
+        let half = 1.2 * cfg.half_extent[0].max(cfg.half_extent[1]);
+        let want = (2.0 * half / TARGET_TEXEL_M).ceil() as usize;
+        let size = want.next_power_of_two().clamp(256, MAX_SIZE);
+        let texel = 2.0 * half / size as f64;
+        let lit = |a: Rgb| pack(light.shade(a, [0.0, 0.0, 1.0]));
+        let (x0, y1) = (-half, half);
+        let mut texels = vec![0u32; size * size];
+        let edge = 0.1 * half;
+        for (j, row) in texels.chunks_exact_mut(size).enumerate() {
+            let y = y1 - (j as f64 + 0.5) * texel;
+            for (i, t) in row.iter_mut().enumerate() {
+                let x = x0 + (i as f64 + 0.5) * texel;
+                let to_edge = (half - x.abs()).min(half - y.abs());
+                let fade = (to_edge / edge).clamp(0.0, 1.0) as f32;
+                *t = lit(layout.albedo(x, y, fade));
+            }
+        }
+        let mut plain = vec![0u32; PLAIN_SIZE * PLAIN_SIZE];
+        for (j, row) in plain.chunks_exact_mut(PLAIN_SIZE).enumerate() {
+            for (i, t) in row.iter_mut().enumerate() {
+                // sample a tile far outside the area so it has no features
+                let x = 10_000.0 + i as f64 * PLAIN_TEXEL_M;
+                let y = 10_000.0 - j as f64 * PLAIN_TEXEL_M;
+                *t = lit(layout.base(x, y));
+            }
+        }
+        Self {
+            area: MipChain::from_level0(size, texels, texel),
+            x0,
+            y1,
+            plain: MipChain::from_level0(PLAIN_SIZE, plain, PLAIN_TEXEL_M),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn styles_and_seeds_give_different_ground() {
+        let mut cfg = SimConfig {
+            half_extent: [4.0, 4.0],
+            ..SimConfig::default()
+        };
+        let light = Light::from_config(&cfg);
+        let a = Ground::new(&cfg, &light);
+        cfg.seed += 1;
+        let b = Ground::new(&cfg, &light);
+        cfg.ground = GroundStyle::Plaza;
+        let c = Ground::new(&cfg, &light);
+        assert_ne!(a.area.levels[0].texels, b.area.levels[0].texels);
+        assert_ne!(b.area.levels[0].texels, c.area.levels[0].texels);
+        assert_eq!(a.area.levels.last().map(|l| l.size), Some(4));
+    }
+
+    #[test]
+    fn shadow_darkens() {
+        let l = Light::from_config(&SimConfig::default());
+        let f = l.shadow_factor();
+        assert!(f > 0.2 && f < 0.8, "{f}");
+    }
+}
