@@ -1,0 +1,420 @@
+//! The multi-object tracker: SORT exactly as the reference `sort.py` (Bewley et al. 2016),
+//! the paper's longer-lived variant, and ByteTrack-style two-round association
+//! (Zhang et al. 2022) on the same filter and bookkeeping.
+
+use ipc_types::geometry::BoxPx;
+use ipc_types::messages::{Detection, MAX_TRACKS, Track, TrackState, Tracks};
+
+use crate::assignment::linear_sum_assignment;
+use crate::kalman::{BoxF64, BoxFilter, box_from_px, box_to_px};
+
+/// How detections are associated with tracks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Association {
+    /// One round: every detection against every track, IoU cost, optimal assignment, then
+    /// matches under `iou_threshold` are dropped.
+    Sort,
+    /// ByteTrack: detections with `score >= high` against all tracks (at `iou_threshold`),
+    /// then detections with `low <= score < high` against the tracks still unmatched (at
+    /// `low_iou_threshold`). Only unmatched high detections start tracks; unmatched low ones
+    /// are dropped as background.
+    Byte {
+        high: f32,
+        low: f32,
+        low_iou_threshold: f64,
+    },
+}
+
+/// Tracker parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerConfig {
+    /// Frames a track may go unmatched before it is deleted (deleted when
+    /// `time_since_update > max_age`).
+    pub max_age: u32,
+    /// Consecutive matches before a track is reported (except in the first `min_hits`
+    /// frames of a run, as in the reference).
+    pub min_hits: u32,
+    /// Smallest IoU of a kept match.
+    pub iou_threshold: f64,
+    pub association: Association,
+    /// Detections scoring below this are ignored before association (0 = keep all).
+    pub min_confidence: f32,
+}
+
+/// The named parameter sets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Preset {
+    /// The reference SORT: max_age 1, min_hits 3, IoU 0.3.
+    Sort,
+    /// The paper's SORT settings: max_age 60, min_hits 7, IoU 0.3 (use with
+    /// [`crate::follow::Follower`] for its re-acquisition).
+    Paper,
+    /// ByteTrack association: high >= 0.6, low >= 0.1, second round IoU 0.5, max_age 30.
+    Byte,
+}
+
+impl Preset {
+    pub fn config(self) -> TrackerConfig {
+        match self {
+            Preset::Sort => TrackerConfig {
+                max_age: 1,
+                min_hits: 3,
+                iou_threshold: 0.3,
+                association: Association::Sort,
+                min_confidence: 0.0,
+            },
+            Preset::Paper => TrackerConfig {
+                max_age: 60,
+                min_hits: 7,
+                ..Preset::Sort.config()
+            },
+            Preset::Byte => TrackerConfig {
+                max_age: 30,
+                min_hits: 3,
+                iou_threshold: 0.3,
+                association: Association::Byte {
+                    high: 0.6,
+                    low: 0.1,
+                    low_iou_threshold: 0.5,
+                },
+                min_confidence: 0.0,
+            },
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Sort => "sort",
+            Preset::Paper => "paper",
+            Preset::Byte => "byte",
+        }
+    }
+}
+
+impl std::str::FromStr for Preset {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "sort" => Ok(Preset::Sort),
+            "paper" => Ok(Preset::Paper),
+            "byte" => Ok(Preset::Byte),
+            _ => Err(format!("unknown preset {s:?} (sort, paper, byte)")),
+        }
+    }
+}
+
+/// One track's private state (the reference's `KalmanBoxTracker`).
+#[derive(Debug, Clone)]
+struct KalmanTrack {
+    id: u64,
+    filter: BoxFilter,
+    time_since_update: u32,
+    hits: u32,
+    hit_streak: u32,
+    age: u32,
+    score: f32,
+    class_id: u32,
+}
+
+impl KalmanTrack {
+    fn predict(&mut self) -> BoxF64 {
+        self.filter.predict();
+        self.age += 1;
+        if self.time_since_update > 0 {
+            self.hit_streak = 0;
+        }
+        self.time_since_update += 1;
+        self.filter.bbox()
+    }
+
+    fn update(&mut self, det: &Detection) {
+        self.time_since_update = 0;
+        self.hits += 1;
+        self.hit_streak += 1;
+        self.score = det.score;
+        self.class_id = det.class_id;
+        self.filter.update(&box_from_px(&det.bbox));
+    }
+}
+
+/// Result of associating a set of detections with a set of predicted boxes, with the
+/// reference's ordering: unmatched detections are first those never assigned (ascending),
+/// then those whose assignment fell under the threshold (in match order).
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct AssociationResult {
+    /// `(detection, track)` index pairs, ascending by detection.
+    pub matches: Vec<(usize, usize)>,
+    pub unmatched_detections: Vec<usize>,
+    pub unmatched_tracks: Vec<usize>,
+}
+
+/// SORT's `associate_detections_to_trackers`: IoU matrix (detections x tracks); if every
+/// row and column has exactly one entry above the threshold, those pairs; otherwise the
+/// optimal assignment maximising total IoU; then matches under `iou_threshold` are dropped.
+pub fn associate(dets: &[BoxPx], trks: &[BoxPx], iou_threshold: f64) -> AssociationResult {
+    let nd = dets.len();
+    let nt = trks.len();
+    if nt == 0 {
+        return AssociationResult {
+            matches: Vec::new(),
+            unmatched_detections: (0..nd).collect(),
+            unmatched_tracks: Vec::new(),
+        };
+    }
+    let mut iou = vec![0.0f64; nd * nt];
+    for (d, db) in dets.iter().enumerate() {
+        for (t, tb) in trks.iter().enumerate() {
+            iou[d * nt + t] = db.iou(tb) as f64;
+        }
+    }
+    let matched: Vec<(usize, usize)> = if nd == 0 {
+        Vec::new()
+    } else {
+        let mut row_sum = vec![0u32; nd];
+        let mut col_sum = vec![0u32; nt];
+        for d in 0..nd {
+            for t in 0..nt {
+                if iou[d * nt + t] > iou_threshold {
+                    row_sum[d] += 1;
+                    col_sum[t] += 1;
+                }
+            }
+        }
+        let one_to_one = row_sum.iter().max() == Some(&1) && col_sum.iter().max() == Some(&1);
+        if one_to_one {
+            let mut m = Vec::new();
+            for d in 0..nd {
+                for t in 0..nt {
+                    if iou[d * nt + t] > iou_threshold {
+                        m.push((d, t));
+                    }
+                }
+            }
+            m
+        } else {
+            let neg: Vec<f64> = iou.iter().map(|v| -v).collect();
+            // Finite costs always have a complete assignment.
+            linear_sum_assignment(&neg, nd, nt).unwrap_or_default()
+        }
+    };
+    let mut det_matched = vec![false; nd];
+    let mut trk_matched = vec![false; nt];
+    for &(d, t) in &matched {
+        det_matched[d] = true;
+        trk_matched[t] = true;
+    }
+    let mut out = AssociationResult {
+        matches: Vec::with_capacity(matched.len()),
+        unmatched_detections: (0..nd).filter(|&d| !det_matched[d]).collect(),
+        unmatched_tracks: (0..nt).filter(|&t| !trk_matched[t]).collect(),
+    };
+    for (d, t) in matched {
+        if iou[d * nt + t] < iou_threshold {
+            out.unmatched_detections.push(d);
+            out.unmatched_tracks.push(t);
+        } else {
+            out.matches.push((d, t));
+        }
+    }
+    out
+}
+
+/// A per-drone multi-object tracker. Call [`Tracker::update`] once per frame, also for
+/// frames without detections.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    config: TrackerConfig,
+    tracks: Vec<KalmanTrack>,
+    frame_count: u64,
+    next_id: u64,
+    reported: Vec<Track>,
+    // scratch
+    det_buf: Vec<Detection>,
+}
+
+impl Tracker {
+    pub fn new(config: TrackerConfig) -> Self {
+        Self {
+            config,
+            tracks: Vec::new(),
+            frame_count: 0,
+            next_id: 1,
+            reported: Vec::new(),
+            det_buf: Vec::new(),
+        }
+    }
+
+    pub fn from_preset(preset: Preset) -> Self {
+        Self::new(preset.config())
+    }
+
+    pub fn config(&self) -> &TrackerConfig {
+        &self.config
+    }
+
+    /// Frames processed so far.
+    pub fn frame_count(&self) -> u64 {
+        self.frame_count
+    }
+
+    /// One frame: predict every track, associate, update, start and delete tracks.
+    /// Returns the tracks the reference reports this frame (matched this frame, and
+    /// `hit_streak >= min_hits` or still within the first `min_hits` frames), in the
+    /// reference's order (newest track first). `dt_s` is the time since the previous frame;
+    /// the motion model steps one frame per call (as SORT's), `dt_s` only scales the
+    /// reported velocities to pixels per second (0 when `dt_s <= 0`).
+    ///
+    /// Detections with a non-finite or empty box are ignored.
+    pub fn update(&mut self, detections: &[Detection], dt_s: f64) -> &[Track] {
+        self.frame_count += 1;
+        let mut dets = std::mem::take(&mut self.det_buf);
+        dets.clear();
+        dets.extend(
+            detections
+                .iter()
+                .filter(|d| d.bbox.is_valid() && d.score >= self.config.min_confidence),
+        );
+
+        // Predict; drop tracks whose prediction is not a number.
+        let mut predicted: Vec<BoxPx> = Vec::with_capacity(self.tracks.len());
+        let mut keep = Vec::with_capacity(self.tracks.len());
+        for trk in &mut self.tracks {
+            let b = trk.predict();
+            let ok = b.iter().all(|v| !v.is_nan());
+            keep.push(ok);
+            if ok {
+                predicted.push(box_to_px(&b));
+            }
+        }
+        if keep.iter().any(|k| !k) {
+            let mut k = keep.iter();
+            self.tracks.retain(|_| *k.next().unwrap_or(&true));
+        }
+
+        let new_dets: Vec<usize> = match self.config.association {
+            Association::Sort => {
+                let boxes: Vec<BoxPx> = dets.iter().map(|d| d.bbox).collect();
+                let a = associate(&boxes, &predicted, self.config.iou_threshold);
+                for &(d, t) in &a.matches {
+                    self.tracks[t].update(&dets[d]);
+                }
+                a.unmatched_detections
+            }
+            Association::Byte {
+                high,
+                low,
+                low_iou_threshold,
+            } => {
+                let hi: Vec<usize> = (0..dets.len()).filter(|&i| dets[i].score >= high).collect();
+                let lo: Vec<usize> = (0..dets.len())
+                    .filter(|&i| dets[i].score >= low && dets[i].score < high)
+                    .collect();
+                let hi_boxes: Vec<BoxPx> = hi.iter().map(|&i| dets[i].bbox).collect();
+                let first = associate(&hi_boxes, &predicted, self.config.iou_threshold);
+                for &(d, t) in &first.matches {
+                    self.tracks[t].update(&dets[hi[d]]);
+                }
+                let lo_boxes: Vec<BoxPx> = lo.iter().map(|&i| dets[i].bbox).collect();
+                let rest: Vec<BoxPx> = first
+                    .unmatched_tracks
+                    .iter()
+                    .map(|&t| predicted[t])
+                    .collect();
+                let second = associate(&lo_boxes, &rest, low_iou_threshold);
+                for &(d, t) in &second.matches {
+                    self.tracks[first.unmatched_tracks[t]].update(&dets[lo[d]]);
+                }
+                first.unmatched_detections.iter().map(|&d| hi[d]).collect()
+            }
+        };
+
+        for d in new_dets {
+            let det = &dets[d];
+            self.tracks.push(KalmanTrack {
+                id: self.next_id,
+                filter: BoxFilter::new(&box_from_px(&det.bbox)),
+                time_since_update: 0,
+                hits: 0,
+                hit_streak: 0,
+                age: 0,
+                score: det.score,
+                class_id: det.class_id,
+            });
+            self.next_id += 1;
+        }
+
+        // Report and delete, newest first like the reference.
+        self.reported.clear();
+        let min_hits = self.config.min_hits;
+        let early = self.frame_count <= min_hits as u64;
+        for i in (0..self.tracks.len()).rev() {
+            let trk = &self.tracks[i];
+            if trk.time_since_update < 1 && (trk.hit_streak >= min_hits || early) {
+                self.reported.push(to_track(trk, min_hits, dt_s));
+            }
+            if trk.time_since_update > self.config.max_age {
+                self.tracks.remove(i);
+            }
+        }
+        self.det_buf = dets;
+        &self.reported
+    }
+
+    /// Like [`Tracker::update`], writing the reported tracks into a message (at most
+    /// [`MAX_TRACKS`]; returns how many did not fit).
+    pub fn update_into(&mut self, detections: &[Detection], dt_s: f64, out: &mut Tracks) -> usize {
+        self.update(detections, dt_s);
+        out.tracks.clear();
+        let mut dropped = 0;
+        for t in &self.reported {
+            if !out.tracks.push(*t) {
+                dropped += 1;
+            }
+        }
+        debug_assert!(out.tracks.len() <= MAX_TRACKS);
+        dropped
+    }
+
+    /// The tracks reported by the last update.
+    pub fn reported(&self) -> &[Track] {
+        &self.reported
+    }
+
+    /// Every live track, including unconfirmed and coasting ones, oldest first.
+    pub fn all_tracks(&self, dt_s: f64) -> Vec<Track> {
+        self.tracks
+            .iter()
+            .map(|t| to_track(t, self.config.min_hits, dt_s))
+            .collect()
+    }
+}
+
+fn to_track(trk: &KalmanTrack, min_hits: u32, dt_s: f64) -> Track {
+    let state = if trk.time_since_update > 0 {
+        TrackState::Lost
+    } else if trk.hit_streak >= min_hits {
+        TrackState::Confirmed
+    } else {
+        TrackState::Tentative
+    };
+    let (vx, vy) = if dt_s > 0.0 {
+        (
+            (trk.filter.x[4] / dt_s) as f32,
+            (trk.filter.x[5] / dt_s) as f32,
+        )
+    } else {
+        (0.0, 0.0)
+    };
+    Track {
+        id: trk.id,
+        bbox: box_to_px(&trk.filter.bbox()),
+        vx,
+        vy,
+        score: trk.score,
+        state: state as u32,
+        age: trk.age,
+        hits: trk.hits,
+        frames_since_update: trk.time_since_update,
+        class_id: trk.class_id,
+    }
+}
