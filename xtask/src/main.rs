@@ -281,11 +281,12 @@ fn test(runner_args: &[String]) -> Result<()> {
             ])
             .args(runner_args);
             steps.push(step("tests (nextest)", c));
-            // nextest does not run doctests.
-            let mut c = cargo();
-            c.args(["test", "--workspace", "--doc", "--no-fail-fast"])
-                .args(runner_args);
-            steps.push(step("doctests", c));
+            // nextest does not run doctests; a run narrowed by runner arguments skips them.
+            if runner_args.is_empty() {
+                let mut c = cargo();
+                c.args(["test", "--workspace", "--doc", "--no-fail-fast"]);
+                steps.push(step("doctests", c));
+            }
         } else {
             let mut c = cargo();
             c.args(["test", "--workspace", "--no-fail-fast"]);
@@ -424,4 +425,51 @@ fn demo(duration: String) -> Result<()> {
     println!("{}:", summary.display());
     println!("{}", text.trim_end());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn strings(a: &[&str]) -> Vec<String> {
+        a.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn runner_arguments_pass_through_after_the_separator() {
+        assert_eq!(
+            passthrough("test", &strings(&["--", "-x", "y"])).unwrap(),
+            ["-x", "y"]
+        );
+        assert_eq!(passthrough("bench", &strings(&["hop"])).unwrap(), ["hop"]);
+        assert!(passthrough("test", &strings(&[])).unwrap().is_empty());
+        assert!(passthrough("test", &strings(&["--release"])).is_err());
+    }
+
+    #[test]
+    fn demo_duration_defaults_and_overrides() {
+        assert_eq!(demo_duration(&[]).unwrap(), DEMO_DURATION);
+        assert_eq!(demo_duration(&strings(&["--for", "5s"])).unwrap(), "5s");
+        assert_eq!(demo_duration(&strings(&["--for=1m"])).unwrap(), "1m");
+        assert!(demo_duration(&strings(&["--bogus"])).is_err());
+    }
+
+    #[test]
+    fn exit_codes_follow_the_shell() {
+        use std::os::unix::process::ExitStatusExt;
+        assert_eq!(exit_code(ExitStatus::from_raw(3 << 8)), 3);
+        assert_eq!(exit_code(ExitStatus::from_raw(9)), 137);
+    }
+
+    #[test]
+    fn bundled_ort_lives_under_the_target_dir() {
+        let link = setup::bundled_ort_link();
+        assert!(link.starts_with(target_dir()));
+        assert!(link.ends_with("onnxruntime/lib/libonnxruntime.so"));
+        assert!(
+            setup::bundled_ort_lib()
+                .to_string_lossy()
+                .ends_with(setup::ORT_VERSION)
+        );
+    }
 }
