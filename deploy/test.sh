@@ -29,7 +29,7 @@ fixtures() {
         chmod 755 "$TMP/bin/skyweave-$s"
     done
     printf '\177ELFstub' >"$TMP/ort/libonnxruntime.so.1.31.1"
-    ln -s libonnxruntime.so.1.31.1 "$TMP/ort/libonnxruntime.so"
+    ln -sfn libonnxruntime.so.1.31.1 "$TMP/ort/libonnxruntime.so"
     {
         echo '[fabric]'
         echo 'rate_hz = 30.0'
@@ -132,7 +132,7 @@ test_verify() {
         exit "$EXIT_SKIP"
     fi
     fixtures
-    local root=$TMP/root
+    local root=$TMP/verify-root
     # shellcheck disable=SC2046
     "$INSTALL" $(install_args "$root") >/dev/null || fail "staging install failed"
     # The system's own units (sysinit.target, ...) that ours depend on, inside the root.

@@ -201,6 +201,8 @@ fn onnxruntime() -> Result<()> {
 
     let lib_dir = lib.parent().expect("lib has a parent");
     fs::create_dir_all(lib_dir).with_context(|| format!("cannot create {}", lib_dir.display()))?;
+    remove_leftovers(lib_dir);
+    remove_leftovers(&ort_dir().join("cache"));
     if check_lib(&lib, wheel).is_err() {
         eprintln!(
             "xtask setup: installing ONNX Runtime {ORT_VERSION} into {}",
@@ -225,6 +227,30 @@ fn onnxruntime() -> Result<()> {
         .with_context(|| format!("cannot create symlink {}", tmp.display()))?;
     fs::rename(&tmp, &link).with_context(|| format!("cannot create {}", link.display()))?;
     Ok(())
+}
+
+/// Removes temporaries (`.<name>.<pid>`) that an interrupted setup left behind, unless
+/// that setup is still running.
+fn remove_leftovers(dir: &Path) {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(name) = name.to_str() else { continue };
+        let Some(pid) = name.rsplit('.').next().and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        if !name.starts_with('.') || Path::new(&format!("/proc/{pid}")).exists() {
+            continue;
+        }
+        let p = e.path();
+        let _ = if p.is_dir() {
+            fs::remove_dir_all(&p)
+        } else {
+            fs::remove_file(&p)
+        };
+    }
 }
 
 /// The wheel in `target/onnxruntime/cache/`, downloaded with pip if not there yet.
