@@ -234,7 +234,7 @@ pub struct Detection {
 }
 
 /// `drone/{d}/detections`.
-#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
 #[repr(C)]
 pub struct Detections {
     pub origin: Origin,
@@ -326,7 +326,7 @@ pub struct FollowState {
 }
 
 /// `drone/{d}/tracks`.
-#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
 #[repr(C)]
 pub struct Tracks {
     pub origin: Origin,
@@ -352,7 +352,7 @@ pub struct Target {
 }
 
 /// `drone/{d}/targets`.
-#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
 #[repr(C)]
 pub struct Targets {
     pub origin: Origin,
@@ -392,7 +392,7 @@ pub struct GlobalTrack {
 }
 
 /// `global/tracks`.
-#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
 #[repr(C)]
 pub struct GlobalTracks {
     pub step: u64,
@@ -483,7 +483,7 @@ pub struct TruthBox {
     pub full_bbox: BoxPx,
 }
 
-#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
 #[repr(C)]
 pub struct DroneTruth {
     pub drone: u32,
@@ -493,7 +493,7 @@ pub struct DroneTruth {
 }
 
 /// `sim/truth`: evaluation only; no production service may read it.
-#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
 #[repr(C)]
 pub struct SimTruth {
     pub seq: u64,
@@ -513,7 +513,7 @@ pub struct Counter {
 }
 
 /// `health/{service}`: heartbeat and counters.
-#[derive(Debug, Clone, Copy, Default, Zeroable, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
 #[repr(C)]
 pub struct Health {
     pub service: FixedStr<32>,

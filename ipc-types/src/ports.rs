@@ -119,9 +119,19 @@ impl Fabric {
         })?;
         let node = NodeBuilder::new()
             .name(&node_name)
+            .config(&iceoryx_config())
             .create::<ipc::Service>()
-            .map_err(|e| PortError::Node { name: name.into(), detail: format!("{e:?}") })?;
-        let fabric = Self { node, cfg: cfg.clone() };
+            .map_err(|e| PortError::Node {
+                name: name.into(),
+                detail: format!("{e:?}"),
+            })?;
+        // iceoryx2 installs its SIGTERM/SIGINT handler on first use; do it now, so a signal
+        // that arrives before the event loop starts ends the process cleanly too.
+        let _ = node.wait(Duration::ZERO);
+        let fabric = Self {
+            node,
+            cfg: cfg.clone(),
+        };
         fabric.cleanup_dead_nodes();
         Ok(fabric)
     }
@@ -138,7 +148,10 @@ impl Fabric {
     pub fn cleanup_dead_nodes(&self) -> u64 {
         let state = self.node.try_cleanup_dead_nodes();
         if state.cleanups > 0 {
-            tracing::info!(cleaned = state.cleanups, "removed stale resources of dead processes");
+            tracing::info!(
+                cleaned = state.cleanups,
+                "removed stale resources of dead processes"
+            );
         }
         state.cleanups
     }
@@ -161,7 +174,10 @@ impl Fabric {
             .event_id_max_value(event::MAX)
             .notifier_dead_event(EventId::new(event::PEER_DIED))
             .open_or_create()
-            .map_err(|e| PortError::Service { service: name.into(), detail: format!("{e:?}") })
+            .map_err(|e| PortError::Service {
+                service: name.into(),
+                detail: format!("{e:?}"),
+            })
     }
 
     fn typed_service<T: Debug + ZeroCopySend>(
@@ -178,55 +194,100 @@ impl Fabric {
             .history_size(s.history)
             .max_nodes(s.nodes)
             .open_or_create()
-            .map_err(|e| PortError::Service { service: name.into(), detail: format!("{e:?}") })
+            .map_err(|e| PortError::Service {
+                service: name.into(),
+                detail: format!("{e:?}"),
+            })
     }
 
     /// A sender of `T` on `topic`.
-    pub fn sender<T: Debug + ZeroCopySend + Zeroable>(&self, topic: Topic) -> Result<Sender<T>, PortError> {
+    pub fn sender<T: Debug + ZeroCopySend + Zeroable>(
+        &self,
+        topic: Topic,
+    ) -> Result<Sender<T>, PortError> {
         self.sender_named(&topic.to_string(), kind_of(&topic))
     }
 
     /// A receiver of `T` on `topic`.
-    pub fn receiver<T: Debug + ZeroCopySend>(&self, topic: Topic) -> Result<Receiver<T>, PortError> {
+    pub fn receiver<T: Debug + ZeroCopySend>(
+        &self,
+        topic: Topic,
+    ) -> Result<Receiver<T>, PortError> {
         self.receiver_named(&topic.to_string(), kind_of(&topic))
     }
 
     /// A sender of health messages for the unit `service` (see [`crate::names::health`]).
-    pub fn health_sender<T: Debug + ZeroCopySend + Zeroable>(&self, service: &str) -> Result<Sender<T>, PortError> {
+    pub fn health_sender<T: Debug + ZeroCopySend + Zeroable>(
+        &self,
+        service: &str,
+    ) -> Result<Sender<T>, PortError> {
         self.sender_named(&crate::names::health(service), TopicKind::Latest)
     }
 
     /// A receiver of health messages of the unit `service`.
-    pub fn health_receiver<T: Debug + ZeroCopySend>(&self, service: &str) -> Result<Receiver<T>, PortError> {
+    pub fn health_receiver<T: Debug + ZeroCopySend>(
+        &self,
+        service: &str,
+    ) -> Result<Receiver<T>, PortError> {
         self.receiver_named(&crate::names::health(service), TopicKind::Latest)
     }
 
-    fn sender_named<T: Debug + ZeroCopySend + Zeroable>(&self, name: &str, kind: TopicKind) -> Result<Sender<T>, PortError> {
+    fn sender_named<T: Debug + ZeroCopySend + Zeroable>(
+        &self,
+        name: &str,
+        kind: TopicKind,
+    ) -> Result<Sender<T>, PortError> {
         let s = sizing(kind, &self.cfg);
         let service = self.typed_service::<T>(name, s)?;
         let events = self.event_service(name, s)?;
-        let port_err = |e: String| PortError::Port { service: name.into(), detail: e };
+        let port_err = |e: String| PortError::Port {
+            service: name.into(),
+            detail: e,
+        };
         let publisher = service
             .publisher_builder()
             .max_loaned_samples(2)
             .create()
             .map_err(|e| port_err(format!("{e:?}")))?;
-        let notifier = events.notifier_builder().create().map_err(|e| port_err(format!("{e:?}")))?;
-        Ok(Sender { name: name.into(), publisher, notifier, _service: service })
+        let notifier = events
+            .notifier_builder()
+            .create()
+            .map_err(|e| port_err(format!("{e:?}")))?;
+        Ok(Sender {
+            name: name.into(),
+            publisher,
+            notifier,
+            _service: service,
+        })
     }
 
-    fn receiver_named<T: Debug + ZeroCopySend>(&self, name: &str, kind: TopicKind) -> Result<Receiver<T>, PortError> {
+    fn receiver_named<T: Debug + ZeroCopySend>(
+        &self,
+        name: &str,
+        kind: TopicKind,
+    ) -> Result<Receiver<T>, PortError> {
         let s = sizing(kind, &self.cfg);
         let service = self.typed_service::<T>(name, s)?;
         let events = self.event_service(name, s)?;
-        let port_err = |e: String| PortError::Port { service: name.into(), detail: e };
+        let port_err = |e: String| PortError::Port {
+            service: name.into(),
+            detail: e,
+        };
         let subscriber = service
             .subscriber_builder()
             .buffer_size(s.buffer)
             .create()
             .map_err(|e| port_err(format!("{e:?}")))?;
-        let listener = events.listener_builder().create().map_err(|e| port_err(format!("{e:?}")))?;
-        Ok(Receiver { name: name.into(), subscriber, listener, _service: service })
+        let listener = events
+            .listener_builder()
+            .create()
+            .map_err(|e| port_err(format!("{e:?}")))?;
+        Ok(Receiver {
+            name: name.into(),
+            subscriber,
+            listener,
+            _service: service,
+        })
     }
 
     fn frame_service(&self, drone: u32) -> Result<(String, FramePubSub, Sizing), PortError> {
@@ -243,15 +304,25 @@ impl Fabric {
             .history_size(0)
             .max_nodes(s.nodes)
             .open_or_create()
-            .map_err(|e| PortError::Service { service: name.clone(), detail: format!("{e:?}") })?;
+            .map_err(|e| PortError::Service {
+                service: name.clone(),
+                detail: format!("{e:?}"),
+            })?;
         Ok((name, service, s))
     }
 
     /// The frame sender of `drone`, with room for frames of up to `max_frame_bytes`.
-    pub fn frame_sender(&self, drone: u32, max_frame_bytes: usize) -> Result<FrameSender, PortError> {
+    pub fn frame_sender(
+        &self,
+        drone: u32,
+        max_frame_bytes: usize,
+    ) -> Result<FrameSender, PortError> {
         let (name, service, s) = self.frame_service(drone)?;
         let events = self.event_service(&name, s)?;
-        let port_err = |e: String| PortError::Port { service: name.clone(), detail: e };
+        let port_err = |e: String| PortError::Port {
+            service: name.clone(),
+            detail: e,
+        };
         let publisher = service
             .publisher_builder()
             .initial_max_slice_len(max_frame_bytes)
@@ -259,25 +330,53 @@ impl Fabric {
             .max_loaned_samples(1)
             .create()
             .map_err(|e| port_err(format!("{e:?}")))?;
-        let notifier = events.notifier_builder().create().map_err(|e| port_err(format!("{e:?}")))?;
-        let listener = events.listener_builder().create().map_err(|e| port_err(format!("{e:?}")))?;
-        Ok(FrameSender { name, max_frame_bytes, publisher, notifier, listener, service })
+        let notifier = events
+            .notifier_builder()
+            .create()
+            .map_err(|e| port_err(format!("{e:?}")))?;
+        let listener = events
+            .listener_builder()
+            .create()
+            .map_err(|e| port_err(format!("{e:?}")))?;
+        Ok(FrameSender {
+            name,
+            max_frame_bytes,
+            publisher,
+            notifier,
+            listener,
+            service,
+        })
     }
 
     /// The frame receiver of `drone`. With `acknowledge`, each received frame is announced
     /// with a [`event::CONSUMED`] event (consumer pacing).
-    pub fn frame_receiver(&self, drone: u32, acknowledge: bool) -> Result<FrameReceiver, PortError> {
+    pub fn frame_receiver(
+        &self,
+        drone: u32,
+        acknowledge: bool,
+    ) -> Result<FrameReceiver, PortError> {
         let (name, service, s) = self.frame_service(drone)?;
         let events = self.event_service(&name, s)?;
-        let port_err = |e: String| PortError::Port { service: name.clone(), detail: e };
+        let port_err = |e: String| PortError::Port {
+            service: name.clone(),
+            detail: e,
+        };
         let subscriber = service
             .subscriber_builder()
             .buffer_size(s.buffer)
             .create()
             .map_err(|e| port_err(format!("{e:?}")))?;
-        let listener = events.listener_builder().create().map_err(|e| port_err(format!("{e:?}")))?;
+        let listener = events
+            .listener_builder()
+            .create()
+            .map_err(|e| port_err(format!("{e:?}")))?;
         let notifier = if acknowledge {
-            Some(events.notifier_builder().create().map_err(|e| port_err(format!("{e:?}")))?)
+            Some(
+                events
+                    .notifier_builder()
+                    .create()
+                    .map_err(|e| port_err(format!("{e:?}")))?,
+            )
         } else {
             None
         };
@@ -291,6 +390,33 @@ impl Fabric {
             _service: service,
         })
     }
+}
+
+/// Environment variable naming a fabric namespace: processes that share it see each other and
+/// no one else (tests run fabrics side by side this way). Unset = the default fabric.
+pub const NAMESPACE_ENV: &str = "SKYWEAVE_NAMESPACE";
+
+/// The iceoryx2 config of this process's fabric: the default one, with the resource prefix
+/// set from [`NAMESPACE_ENV`] when it is set.
+pub fn iceoryx_config() -> Config {
+    // Defaults, not a config file: every process of a fabric must agree on them.
+    let mut cfg = Config::default();
+    if let Ok(ns) = std::env::var(NAMESPACE_ENV) {
+        let clean: String = ns
+            .chars()
+            .filter(|c| c.is_ascii_alphanumeric())
+            .take(24)
+            .collect();
+        if !clean.is_empty() {
+            match FileName::new(format!("sw{clean}_").as_bytes()) {
+                Ok(prefix) => cfg.global.prefix = prefix,
+                Err(e) => tracing::warn!(
+                    "{NAMESPACE_ENV}={ns:?} unusable ({e:?}); using the default fabric"
+                ),
+            }
+        }
+    }
+    cfg
 }
 
 type FramePubSub = PubSubFactory<ipc::Service, [u8], FrameHeader>;
@@ -335,9 +461,17 @@ impl<T: Debug + ZeroCopySend + Zeroable> Sender<T> {
         Ok(n)
     }
 
+    /// Receivers now connected.
+    pub fn subscribers(&self) -> usize {
+        self._service.dynamic_config().number_of_subscribers()
+    }
+
     fn notify(&self) {
         // A failed wake-up is not fatal: the receiver still gets the sample on its next wake.
-        if let Err(e) = self.notifier.notify_with_custom_event_id(EventId::new(event::SENT)) {
+        if let Err(e) = self
+            .notifier
+            .notify_with_custom_event_id(EventId::new(event::SENT))
+        {
             tracing::debug!(service = %self.name, "notify failed: {e:?}");
         }
     }
@@ -425,22 +559,34 @@ impl FrameSender {
         if len > self.max_frame_bytes {
             return Err(PortError::Send {
                 service: self.name.clone(),
-                detail: format!("frame of {len} bytes exceeds the configured {} bytes", self.max_frame_bytes),
+                detail: format!(
+                    "frame of {len} bytes exceeds the configured {} bytes",
+                    self.max_frame_bytes
+                ),
             });
         }
-        let sample = self.publisher.loan_slice_uninit(len).map_err(|e| PortError::Send {
-            service: self.name.clone(),
-            detail: format!("loan: {e:?}"),
-        })?;
+        let sample = self
+            .publisher
+            .loan_slice_uninit(len)
+            .map_err(|e| PortError::Send {
+                service: self.name.clone(),
+                detail: format!("loan: {e:?}"),
+            })?;
         let mut sample = sample.write_from_fn(|_| 0u8);
-        let mut header = FrameHeader { payload_len: len as u64, ..FrameHeader::default() };
+        let mut header = FrameHeader {
+            payload_len: len as u64,
+            ..FrameHeader::default()
+        };
         fill(&mut header, sample.payload_mut());
         *sample.user_header_mut() = header;
         let n = sample.send().map_err(|e| PortError::Send {
             service: self.name.clone(),
             detail: format!("{e:?}"),
         })?;
-        if let Err(e) = self.notifier.notify_with_custom_event_id(EventId::new(event::SENT)) {
+        if let Err(e) = self
+            .notifier
+            .notify_with_custom_event_id(EventId::new(event::SENT))
+        {
             tracing::debug!(service = %self.name, "notify failed: {e:?}");
         }
         Ok(n)
@@ -526,7 +672,12 @@ impl FrameReceiver {
 
     /// Drains the queue: keeps the newest valid frame, counts stale, missed and invalid ones.
     pub fn latest(&self) -> Result<LatestFrame, PortError> {
-        let mut out = LatestFrame { frame: None, skipped_stale: 0, missed: 0, invalid: Vec::new() };
+        let mut out = LatestFrame {
+            frame: None,
+            skipped_stale: 0,
+            missed: 0,
+            invalid: Vec::new(),
+        };
         while let Some(sample) = self.receive()? {
             let header = *sample.user_header();
             if let Err(e) = header.validate(sample.payload().len()) {

@@ -89,7 +89,10 @@ impl Counters {
     }
 
     pub fn value(&self, name: &str) -> Option<u64> {
-        self.names.iter().position(|n| *n == name).map(|i| self.values[i])
+        self.names
+            .iter()
+            .position(|n| *n == name)
+            .map(|i| self.values[i])
     }
 
     /// Counts a problem of `kind` (a counter of that name) and logs it the first time only.
@@ -104,7 +107,10 @@ impl Counters {
     fn write_into(&self, health: &mut Health) {
         health.counters.clear();
         for (name, value) in self.names.iter().zip(&self.values).take(MAX_COUNTERS) {
-            health.counters.push(Counter { name: FixedStr::new(name), value: *value });
+            health.counters.push(Counter {
+                name: FixedStr::new(name),
+                value: *value,
+            });
         }
     }
 }
@@ -180,8 +186,12 @@ impl ServiceRuntime {
     /// Publishes the counters now.
     pub fn publish_health(&mut self) {
         self.heartbeat += 1;
-        let (name, started, beat, pid) =
-            (&self.name, self.started_ns, self.heartbeat, std::process::id());
+        let (name, started, beat, pid) = (
+            &self.name,
+            self.started_ns,
+            self.heartbeat,
+            std::process::id(),
+        );
         let counters = &self.counters;
         let r = self.health.publish(|h| {
             h.service = FixedStr::new(name);

@@ -56,14 +56,36 @@ fn main() {
     init_logging();
     let cli = Cli::parse();
     let code = match cli.cmd {
-        Cmd::Up { config, duration, summary } => {
+        Cmd::Up {
+            config,
+            duration,
+            summary,
+        } => {
             let cfg = load_config_or_exit(&config);
-            up::run(up::UpArgs { config_path: config, config: cfg, duration, summary })
+            up::run(up::UpArgs {
+                config_path: config,
+                config: cfg,
+                duration,
+                summary,
+            })
         }
         Cmd::Status { config } => status::run(&load_config_or_exit(&config)).map(|_| 0),
-        Cmd::Probe { topics, config, duration, every, name } => {
+        Cmd::Probe {
+            topics,
+            config,
+            duration,
+            every,
+            name,
+        } => {
             let cfg = load_config_or_exit(&config);
-            probe::run(probe::ProbeArgs { config: cfg, topics, duration, every, name }).map(|_| 0)
+            probe::run(probe::ProbeArgs {
+                config: cfg,
+                topics,
+                duration,
+                every,
+                name,
+            })
+            .map(|_| 0)
         }
     };
     match code {

@@ -123,7 +123,10 @@ mod tests {
         let d2 = s.ended(Exit::Code(1), t0, t0 + Duration::from_millis(400));
         assert_eq!(d2, Decision::RestartAfter(Duration::from_millis(400)));
         s.started(t0 + Duration::from_millis(900));
-        assert_eq!(s.ended(Exit::Code(1), t0, t0 + Duration::from_secs(1)), Decision::StartLimitHit);
+        assert_eq!(
+            s.ended(Exit::Code(1), t0, t0 + Duration::from_secs(1)),
+            Decision::StartLimitHit
+        );
     }
 
     #[test]
@@ -142,7 +145,10 @@ mod tests {
         assert_eq!(s.ended(Exit::Signal(9), t0, t0), Decision::Done);
         let mut s = RestartState::new(&cfg(RestartPolicy::Always));
         s.started(t0);
-        assert!(matches!(s.ended(Exit::Code(0), t0, t0), Decision::RestartAfter(_)));
+        assert!(matches!(
+            s.ended(Exit::Code(0), t0, t0),
+            Decision::RestartAfter(_)
+        ));
     }
 
     #[test]

@@ -10,7 +10,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use ipc_types::ports::{FrameReceiver, Receiver};
 use ipc_types::runtime::{Flow, ServiceRuntime, Wake};
 use ipc_types::{
-    Detections, DeploymentConfig, GlobalTracks, GuidanceCommand, Stage, Targets, Topic, Traced,
+    DeploymentConfig, Detections, GlobalTracks, GuidanceCommand, Stage, Targets, Topic, Traced,
     Tracks, monotonic_ns,
 };
 use skyweave_cli::stats::StreamStats;
@@ -121,11 +121,19 @@ pub struct ProbeArgs {
 
 pub fn run(args: ProbeArgs) -> Result<()> {
     let topics: Vec<Topic> = if args.topics.is_empty() {
-        args.config.drones.iter().map(|d| Topic::Frame(d.id)).collect()
+        args.config
+            .drones
+            .iter()
+            .map(|d| Topic::Frame(d.id))
+            .collect()
     } else {
         args.topics
             .iter()
-            .map(|t| Topic::parse(t).with_context(|| format!("unknown topic {t:?} (e.g. drone/0/frame, global/tracks)")))
+            .map(|t| {
+                Topic::parse(t).with_context(|| {
+                    format!("unknown topic {t:?} (e.g. drone/0/frame, global/tracks)")
+                })
+            })
             .collect::<Result<_>>()?
     };
     let mut rt = ServiceRuntime::new(&args.name, &args.config)?;
@@ -161,8 +169,10 @@ pub fn run(args: ProbeArgs) -> Result<()> {
                     rt.counters.set(ids[1], t.missed);
                     rt.counters.set(ids[2], t.invalid);
                     rt.counters.set(ids[3], (t.rate_hz() * 1000.0) as u64);
-                    rt.counters.set(ids[4], t.hop_percentile_us(50.0).unwrap_or(0.0) as u64);
-                    rt.counters.set(ids[5], t.hop_percentile_us(99.0).unwrap_or(0.0) as u64);
+                    rt.counters
+                        .set(ids[4], t.hop_percentile_us(50.0).unwrap_or(0.0) as u64);
+                    rt.counters
+                        .set(ids[5], t.hop_percentile_us(99.0).unwrap_or(0.0) as u64);
                 }
                 if last_report.elapsed() >= every {
                     last_report = Instant::now();

@@ -57,7 +57,10 @@ impl StreamStats {
     /// Forgets the samples (not the sequence), for a new reporting window.
     pub fn reset_window(&mut self) {
         let last_seq = self.last_seq;
-        *self = StreamStats { last_seq, ..Default::default() };
+        *self = StreamStats {
+            last_seq,
+            ..Default::default()
+        };
     }
 }
 
@@ -92,7 +95,12 @@ mod tests {
     fn gaps_count_as_missed_and_rate_is_per_second() {
         let mut s = StreamStats::default();
         for (i, seq) in [1u64, 2, 3, 6, 7].iter().enumerate() {
-            s.record(*seq, 1_000_000_000 + i as u64 * 250_000_000, Some(1000), None);
+            s.record(
+                *seq,
+                1_000_000_000 + i as u64 * 250_000_000,
+                Some(1000),
+                None,
+            );
         }
         assert_eq!(s.missed, 2);
         assert!((s.rate_hz() - 4.0).abs() < 1e-9);

@@ -5,7 +5,8 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
-use ipc_types::{DeploymentConfig, Health, monotonic_ns, names, ports::Fabric};
+use ipc_types::ports::{Fabric, iceoryx_config};
+use ipc_types::{DeploymentConfig, Health, monotonic_ns, names};
 
 /// One node as iceoryx2 lists it.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -17,20 +18,36 @@ pub struct NodeEntry {
 
 pub fn list_nodes() -> Result<Vec<NodeEntry>> {
     let mut out = Vec::new();
-    Node::<ipc::Service>::list(Config::global_config(), |state| {
+    Node::<ipc::Service>::list(&iceoryx_config(), |state| {
         let entry = match &state {
             NodeState::Alive(v) => NodeEntry {
-                name: v.details().as_ref().map(|d| d.name().to_string()).unwrap_or_default(),
+                name: v
+                    .details()
+                    .as_ref()
+                    .map(|d| d.name().to_string())
+                    .unwrap_or_default(),
                 pid: v.id().pid::<ipc::Service>().ok().map(|p| p.value()),
                 state: "alive",
             },
             NodeState::Dead(v) => NodeEntry {
-                name: v.details().as_ref().map(|d| d.name().to_string()).unwrap_or_default(),
+                name: v
+                    .details()
+                    .as_ref()
+                    .map(|d| d.name().to_string())
+                    .unwrap_or_default(),
                 pid: v.id().pid::<ipc::Service>().ok().map(|p| p.value()),
                 state: "dead",
             },
-            NodeState::Inaccessible(_) => NodeEntry { name: String::new(), pid: None, state: "inaccessible" },
-            NodeState::Undefined(_) => NodeEntry { name: String::new(), pid: None, state: "undefined" },
+            NodeState::Inaccessible(_) => NodeEntry {
+                name: String::new(),
+                pid: None,
+                state: "inaccessible",
+            },
+            NodeState::Undefined(_) => NodeEntry {
+                name: String::new(),
+                pid: None,
+                state: "undefined",
+            },
         };
         out.push(entry);
         CallbackProgression::Continue
@@ -44,7 +61,7 @@ pub fn list_nodes() -> Result<Vec<NodeEntry>> {
 pub fn health_services() -> Result<Vec<String>> {
     let prefix = names::health_prefix();
     let mut out = Vec::new();
-    ipc::Service::list(Config::global_config(), |s| {
+    ipc::Service::list(&iceoryx_config(), |s| {
         let name = s.static_details.name().to_string();
         // The event service of the same name is listed too; dedup below.
         if let Some(unit) = name.strip_prefix(&prefix) {
@@ -59,7 +76,11 @@ pub fn health_services() -> Result<Vec<String>> {
 }
 
 /// The latest health of each unit, waiting up to `timeout` for a heartbeat.
-pub fn read_health(fabric: &Fabric, units: &[String], timeout: Duration) -> Vec<(String, Option<Health>)> {
+pub fn read_health(
+    fabric: &Fabric,
+    units: &[String],
+    timeout: Duration,
+) -> Vec<(String, Option<Health>)> {
     let receivers: Vec<_> = units
         .iter()
         .map(|u| (u.clone(), fabric.health_receiver::<Health>(u).ok()))
@@ -89,7 +110,10 @@ pub fn run(cfg: &DeploymentConfig) -> Result<()> {
         let pid = n.pid.map(|p| p.to_string()).unwrap_or_else(|| "-".into());
         println!("  {:<24} pid {:<8} {}", n.name, pid, n.state);
     }
-    let fabric = Fabric::new(&format!("skyweave-status-{}", std::process::id()), &cfg.fabric)?;
+    let fabric = Fabric::new(
+        &format!("skyweave-status-{}", std::process::id()),
+        &cfg.fabric,
+    )?;
     let units = health_services()?;
     let wait = Duration::from_millis(cfg.fabric.health_interval_ms * 3 / 2 + 100);
     println!("health:");
@@ -98,7 +122,10 @@ pub fn run(cfg: &DeploymentConfig) -> Result<()> {
             Some(h) => {
                 let age_ms = monotonic_ns().saturating_sub(h.now_ns) as f64 / 1e6;
                 let up_s = h.now_ns.saturating_sub(h.started_ns) as f64 / 1e9;
-                println!("  {unit:<24} pid {:<8} up {up_s:.1} s, heartbeat {:.0} ms ago", h.pid, age_ms);
+                println!(
+                    "  {unit:<24} pid {:<8} up {up_s:.1} s, heartbeat {:.0} ms ago",
+                    h.pid, age_ms
+                );
                 for c in h.counters.iter() {
                     println!("      {:<26} {}", c.name.as_str(), c.value);
                 }

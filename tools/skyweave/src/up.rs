@@ -70,10 +70,28 @@ fn spawn(unit: &Unit, config_path: &Path) -> Result<Child> {
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .with_context(|| format!("cannot start {} ({})", unit.cfg.name, unit.program.display()))?;
+        .with_context(|| {
+            format!(
+                "cannot start {} ({})",
+                unit.cfg.name,
+                unit.program.display()
+            )
+        })?;
     for (stream, is_err) in [
-        (child.stdout.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>), false),
-        (child.stderr.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>), true),
+        (
+            child
+                .stdout
+                .take()
+                .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+            false,
+        ),
+        (
+            child
+                .stderr
+                .take()
+                .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+            true,
+        ),
     ] {
         if let Some(s) = stream {
             let name = unit.cfg.name.clone();
@@ -128,9 +146,15 @@ pub fn run(args: UpArgs) -> Result<i32> {
         .iter()
         .map(|s| Unit {
             program: resolve_program(&s.program),
-            args: s.args.iter().map(|a| a.replace("{config}", &config_str)).collect(),
+            args: s
+                .args
+                .iter()
+                .map(|a| a.replace("{config}", &config_str))
+                .collect(),
             restart: RestartState::new(s),
-            state: UnitState::Waiting { until: Instant::now() },
+            state: UnitState::Waiting {
+                until: Instant::now(),
+            },
             last_exit: None,
             starts: 0,
             health: fabric.health_receiver::<Health>(&s.name).ok(),
@@ -163,7 +187,10 @@ pub fn run(args: UpArgs) -> Result<i32> {
                             u.restart.started(now);
                             u.starts += 1;
                             tracing::info!(unit = %u.cfg.name, pid = child.id(), "started");
-                            u.state = UnitState::Running { child, started: now };
+                            u.state = UnitState::Running {
+                                child,
+                                started: now,
+                            };
                         }
                         Err(e) => {
                             tracing::error!("{e:#}");
@@ -196,7 +223,10 @@ pub fn run(args: UpArgs) -> Result<i32> {
                 _ => {}
             }
         }
-        if units.iter().all(|u| matches!(u.state, UnitState::Done | UnitState::Failed)) {
+        if units
+            .iter()
+            .all(|u| matches!(u.state, UnitState::Done | UnitState::Failed))
+        {
             stop_reason = "all services ended";
             break;
         }
@@ -230,7 +260,9 @@ fn stop_all(units: &mut [Unit]) {
             let status = loop {
                 match child.try_wait() {
                     Ok(Some(s)) => break Some(s),
-                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
+                    Ok(None) if Instant::now() < deadline => {
+                        std::thread::sleep(Duration::from_millis(20))
+                    }
                     _ => {
                         tracing::warn!(unit = %u.cfg.name, "did not end after SIGTERM; killing");
                         let _ = child.kill();
@@ -265,7 +297,12 @@ fn write_summary(path: &Path, config: &str, ran: Duration, units: &[Unit]) -> Re
                 last_exit: u.last_exit.map(|e| format!("{e:?}")),
                 counters: u
                     .last_health
-                    .map(|h| h.counters.iter().map(|c| (c.name.as_str().to_string(), c.value)).collect())
+                    .map(|h| {
+                        h.counters
+                            .iter()
+                            .map(|c| (c.name.as_str().to_string(), c.value))
+                            .collect()
+                    })
                     .unwrap_or_default(),
             })
             .collect(),
