@@ -4,4 +4,9 @@
 
 pub mod flight;
 pub mod ground;
+pub mod render;
+pub mod sim;
 pub mod world;
+
+pub use render::{RenderError, RenderStyle, key_colour};
+pub use sim::{SimError, Simulator};

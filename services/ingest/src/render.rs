@@ -1,0 +1,877 @@
+//! The renderer: RGB8 frames of the world as one drone camera sees it, written into a
+//! caller-provided buffer, with the ground-truth boxes taken from the same rasterisation.
+//!
+//! * Camera: only `CameraInfo::world_from_camera` / `pixel_ray` / `project_with` from
+//!   ipc-types. The ray of pixel `(i, j)` is taken at the pixel centre `(i + 0.5, j + 0.5)`;
+//!   since `pixel_ray` is linear in `(u, v)`, the renderer evaluates it at three pixels and
+//!   steps it incrementally.
+//! * Ground: the plane `z = 0`, i.e. one homography from pixel to ground. With a gimbal
+//!   (camera roll 0) a pixel row has constant ray `z`, so each row is an affine walk
+//!   through the mip-mapped ground texture (one division per row); otherwise one division
+//!   per pixel. Sky above the horizon, haze toward it.
+//! * Actors and trees: spheroids (legs, torso, arms, head; canopy) and a cylinder (trunk),
+//!   ray-cast per pixel inside their projected bounding box, depth-tested against a depth
+//!   buffer, Lambert-shaded from the sun; their shadows darken the ground (projected along
+//!   the sun direction, exact ellipses for spheroids).
+//! * Truth: an id buffer is written with the depth buffer (0 ground, actor index + 1,
+//!   [`ID_TREE`]); see [`Renderer::boxes`] for the box definitions.
+
+use ipc_types::{BoxPx, CameraInfo, Pose, TruthBox};
+use nalgebra::{Point3, Vector3};
+
+use crate::ground::{Ground, Level, Light, MipChain, pack};
+use crate::world::{Actor, Rgb, Tree, World};
+
+/// Id-buffer value of the ground and sky.
+pub const ID_NONE: u16 = 0;
+/// Id-buffer value of trees.
+pub const ID_TREE: u16 = u16::MAX;
+/// Id-buffer value of ground darkened by a shadow (still ground).
+const ID_SHADOW: u16 = u16::MAX - 1;
+
+/// Distance over which haze takes half the contrast, m.
+const HAZE_M: f64 = 700.0;
+
+/// How frames are coloured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RenderStyle {
+    /// The normal, lit picture.
+    #[default]
+    Shaded,
+    /// A debugging / segmentation picture: ground and sky black, trees pure green
+    /// (0, 255, 0), actor `i` flat [`key_colour`]`(i)`, no shadows or haze.
+    Keyed,
+}
+
+/// Flat colour of actor index `i` in [`RenderStyle::Keyed`] frames.
+pub fn key_colour(i: usize) -> [u8; 3] {
+    [255, (i as u8).wrapping_add(1), 0]
+}
+
+/// Colour of keyed trees.
+pub const KEY_TREE: [u8; 3] = [0, 255, 0];
+
+/// Why a frame cannot be rendered.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RenderError {
+    #[error("stride {stride} is shorter than a row of {width} RGB pixels")]
+    StrideTooShort { width: u32, stride: usize },
+    #[error(
+        "buffer of {got} bytes is too small for {width}x{height} at stride {stride} ({needed} needed)"
+    )]
+    BufferTooSmall {
+        width: u32,
+        height: u32,
+        stride: usize,
+        needed: usize,
+        got: usize,
+    },
+    #[error("camera is not valid: {0:?}")]
+    InvalidCamera(Box<CameraInfo>),
+    #[error("pose is not finite: {0:?}")]
+    InvalidPose(Box<Pose>),
+    #[error("no drone with index {0}")]
+    NoSuchDrone(usize),
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Shape {
+    /// Vertical spheroid: horizontal radius `r`, vertical half-height `h`, centre `c`.
+    Spheroid,
+    /// Vertical cylinder of radius `r`, axis through `c` (x, y), from world z 0 to `h`.
+    Cylinder,
+}
+
+/// One primitive, in coordinates relative to the camera position.
+#[derive(Debug, Clone, Copy)]
+struct Part {
+    shape: Shape,
+    c: [f32; 3],
+    r: f32,
+    h: f32,
+    albedo: Rgb,
+    leafy: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Figure {
+    id: u16,
+    parts: (usize, usize),
+    /// Shadow ellipses: (start, end) into the shadow list.
+    shadows: (usize, usize),
+    /// World-space bounding box: min, max.
+    lo: [f64; 3],
+    hi: [f64; 3],
+}
+
+/// A shadow ellipse on the ground (world x, y): centre, unit major axis, semi-axes.
+#[derive(Debug, Clone, Copy)]
+struct ShadowEllipse {
+    g: [f64; 2],
+    along: f64,
+    across: f64,
+}
+
+/// Per-actor rasterisation counts of the last frame.
+#[derive(Debug, Clone, Copy, Default)]
+struct ActorCount {
+    projected: u32,
+    full: Option<[i32; 4]>,
+}
+
+/// Per-frame camera set-up: the pixel-to-ray linear map, camera-relative.
+#[derive(Debug, Clone, Copy)]
+struct View {
+    /// Ray at pixel centre (0, 0), and its steps per pixel in u and v.
+    r0: Vector3<f64>,
+    du: Vector3<f64>,
+    dv: Vector3<f64>,
+    p: Point3<f64>,
+    w: usize,
+    h: usize,
+}
+
+impl View {
+    fn ray(&self, i: f64, j: f64) -> Vector3<f64> {
+        self.r0 + self.du * i + self.dv * j
+    }
+
+    /// Ground point seen through pixel centre (i, j).
+    fn ground(&self, i: f64, j: f64) -> Option<(f64, f64)> {
+        let d = self.ray(i, j);
+        if d.z >= -1e-12 {
+            return None;
+        }
+        let t = -self.p.z / d.z;
+        Some((self.p.x + t * d.x, self.p.y + t * d.y))
+    }
+}
+
+/// The renderer with its reusable scratch buffers (no allocation per frame once warm).
+#[derive(Debug, Clone)]
+pub struct Renderer {
+    ground: Ground,
+    light: Light,
+    style: RenderStyle,
+    /// Horizontal unit vector toward the sun and cot(elevation).
+    sun_dir: [f64; 2],
+    cot_elev: f64,
+    depth: Vec<f32>,
+    ids: Vec<u16>,
+    parts: Vec<Part>,
+    figures: Vec<Figure>,
+    shadows: Vec<ShadowEllipse>,
+    counts: Vec<ActorCount>,
+    boxes: Vec<TruthBox>,
+}
+
+impl Renderer {
+    pub fn new(ground: Ground, light: Light) -> Self {
+        let h = (light.sun[0] as f64).hypot(light.sun[1] as f64);
+        let sun_dir = if h > 1e-6 {
+            [light.sun[0] as f64 / h, light.sun[1] as f64 / h]
+        } else {
+            [1.0, 0.0]
+        };
+        let cot_elev = h / (light.sun[2] as f64).max(1e-3);
+        Self {
+            ground,
+            light,
+            style: RenderStyle::Shaded,
+            sun_dir,
+            cot_elev,
+            depth: Vec::new(),
+            ids: Vec::new(),
+            parts: Vec::new(),
+            figures: Vec::new(),
+            shadows: Vec::new(),
+            counts: Vec::new(),
+            boxes: Vec::new(),
+        }
+    }
+
+    pub fn style(&self) -> RenderStyle {
+        self.style
+    }
+
+    pub fn set_style(&mut self, style: RenderStyle) {
+        self.style = style;
+    }
+
+    /// Truth boxes of the last rendered frame, one per actor with at least one visible
+    /// pixel, in actor order. Boxes are in pixel-edge coordinates: a pixel `(i, j)` spans
+    /// `[i, i+1] x [j, j+1]`, so the box of a set of pixels is
+    /// `[min i, min j, max i + 1, max j + 1]`.
+    /// * `bbox`: tight box of the actor's pixels in the id buffer (after all occlusion).
+    /// * `full_bbox`: tight box of all pixels whose ray hits the actor's figure, occluded or
+    ///   not, inside the frame.
+    /// * `visible_fraction`: visible pixels / pixels whose ray hits the figure on the
+    ///   unbounded image plane (pixels beyond the frame edge count as hidden, as the
+    ///   message documents).
+    pub fn boxes(&self) -> &[TruthBox] {
+        &self.boxes
+    }
+
+    /// The id buffer of the last frame (row-major, `width` entries per row).
+    pub fn ids(&self) -> &[u16] {
+        &self.ids
+    }
+
+    /// Renders `world` seen by `cam` at `pose` into `out` (RGB8, rows `stride` bytes apart;
+    /// bytes between rows are left untouched), and computes [`boxes`](Self::boxes).
+    pub fn render(
+        &mut self,
+        world: &World,
+        cam: &CameraInfo,
+        pose: &Pose,
+        out: &mut [u8],
+        stride: usize,
+    ) -> Result<(), RenderError> {
+        if !cam.is_valid() {
+            return Err(RenderError::InvalidCamera(Box::new(*cam)));
+        }
+        if !pose.is_finite() {
+            return Err(RenderError::InvalidPose(Box::new(*pose)));
+        }
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        if stride < w * 3 {
+            return Err(RenderError::StrideTooShort {
+                width: cam.width,
+                stride,
+            });
+        }
+        let needed = stride * (h - 1) + w * 3;
+        if out.len() < needed {
+            return Err(RenderError::BufferTooSmall {
+                width: cam.width,
+                height: cam.height,
+                stride,
+                needed,
+                got: out.len(),
+            });
+        }
+        let r0 = cam.pixel_ray(pose, 0.5, 0.5);
+        let view = View {
+            r0,
+            du: cam.pixel_ray(pose, 1.5, 0.5) - r0,
+            dv: cam.pixel_ray(pose, 0.5, 1.5) - r0,
+            p: pose.position(),
+            w,
+            h,
+        };
+        self.depth.clear();
+        self.depth.resize(w * h, f32::INFINITY);
+        self.ids.clear();
+        self.ids.resize(w * h, ID_NONE);
+
+        self.draw_ground(&view, out, stride);
+        self.build_figures(world, &view);
+        if self.style == RenderStyle::Shaded {
+            self.draw_shadows(cam, pose, &view, out, stride);
+        }
+        let rot = cam.world_from_camera(pose);
+        self.counts.clear();
+        self.counts
+            .resize(world.actors.len(), ActorCount::default());
+        for f in 0..self.figures.len() {
+            self.draw_figure(f, cam, &rot, pose, &view, out, stride);
+        }
+        self.collect_boxes(w, h);
+        Ok(())
+    }
+
+    fn sky_colour(&self, d: &Vector3<f64>) -> [u8; 3] {
+        if self.style == RenderStyle::Keyed {
+            return [0, 0, 0];
+        }
+        let el = (d.z / d.norm().max(1e-12)).clamp(0.0, 1.0) as f32;
+        let b = (self.light.ambient[1] / 0.42).min(1.6);
+        let hz = [200.0, 214.0, 228.0];
+        let ze = [95.0, 145.0, 215.0];
+        let t = el.sqrt();
+        std::array::from_fn(|c| ((hz[c] + (ze[c] - hz[c]) * t) * b).min(255.0) as u8)
+    }
+
+    fn draw_ground(&self, v: &View, out: &mut [u8], stride: usize) {
+        let keyed = self.style == RenderStyle::Keyed;
+        let fast = v.du.z.abs() <= 1e-9 * v.du.norm();
+        let haze_rgb = self.sky_colour(&Vector3::new(1.0, 0.0, 0.0));
+        for j in 0..v.h {
+            let row = &mut out[j * stride..j * stride + v.w * 3];
+            let a = v.ray(0.0, j as f64);
+            let mid = v.ray(v.w as f64 * 0.5, j as f64);
+            if mid.z >= -1e-9 && fast {
+                let c = self.sky_colour(&mid);
+                for px in row.chunks_exact_mut(3) {
+                    px.copy_from_slice(&c);
+                }
+                continue;
+            }
+            if keyed {
+                row.fill(0);
+                continue;
+            }
+            // Footprint of one pixel on the ground (m) picks the mip level.
+            let t_mid = if mid.z < -1e-12 { -v.p.z / mid.z } else { 1e9 };
+            let fu = t_mid * v.du.x.hypot(v.du.y);
+            let g0 = v.ground(v.w as f64 * 0.5, j as f64);
+            let g1 = v.ground(v.w as f64 * 0.5, j as f64 + 1.0);
+            let fv = match (g0, g1) {
+                (Some(a), Some(b)) => (a.0 - b.0).hypot(a.1 - b.1),
+                _ => 1e9,
+            };
+            let foot = (fu * fv).sqrt().max(1e-9);
+            let haze = 1.0 - (-(t_mid * mid.norm()) / HAZE_M * std::f64::consts::LN_2).exp();
+            if haze > 0.985 {
+                row.chunks_exact_mut(3)
+                    .for_each(|px| px.copy_from_slice(&haze_rgb));
+                continue;
+            }
+            let area = pick_level(&self.ground.area, foot);
+            let plain = pick_level(&self.ground.plain, foot);
+            if fast {
+                let t = -v.p.z / a.z;
+                let gx0 = v.p.x + t * a.x;
+                let gy0 = v.p.y + t * a.y;
+                let (gdx, gdy) = (t * v.du.x, t * v.du.y);
+                ground_row_affine(
+                    row,
+                    [gx0, gy0, gdx, gdy],
+                    area,
+                    [self.ground.x0, self.ground.y1],
+                    plain,
+                );
+            } else {
+                for (i, px) in row.chunks_exact_mut(3).enumerate() {
+                    let d = a + v.du * i as f64;
+                    if d.z >= -1e-9 {
+                        px.copy_from_slice(&self.sky_colour(&d));
+                        continue;
+                    }
+                    let t = -v.p.z / d.z;
+                    let (gx, gy) = (v.p.x + t * d.x, v.p.y + t * d.y);
+                    let c = sample(area, plain, [self.ground.x0, self.ground.y1], gx, gy);
+                    px.copy_from_slice(&c.to_le_bytes()[..3]);
+                }
+            }
+            if haze > 0.01 {
+                let k = (haze * 256.0) as u32;
+                for px in row.chunks_exact_mut(3) {
+                    for c in 0..3 {
+                        px[c] = ((px[c] as u32 * (256 - k) + haze_rgb[c] as u32 * k) >> 8) as u8;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Builds the camera-relative primitives of every actor and tree.
+    fn build_figures(&mut self, world: &World, v: &View) {
+        self.parts.clear();
+        self.figures.clear();
+        self.shadows.clear();
+        for (i, a) in world.actors.iter().enumerate() {
+            let p0 = self.parts.len();
+            actor_parts(a, &mut self.parts);
+            self.push_figure((i + 1).min(ID_SHADOW as usize - 1) as u16, p0, v);
+        }
+        for t in &world.trees {
+            let p0 = self.parts.len();
+            tree_parts(t, &mut self.parts);
+            self.push_figure(ID_TREE, p0, v);
+        }
+    }
+
+    /// Turns the world-space parts `p0..` into a figure: bounds, shadows, then makes the
+    /// parts camera-relative.
+    fn push_figure(&mut self, id: u16, p0: usize, v: &View) {
+        let mut lo = [f64::MAX; 3];
+        let mut hi = [f64::MIN; 3];
+        let s0 = self.shadows.len();
+        for part in &mut self.parts[p0..] {
+            let c = part.c.map(|x| x as f64);
+            let (r, hh) = (part.r as f64, part.h as f64);
+            let (zlo, zhi, zc, hz) = match part.shape {
+                Shape::Spheroid => (c[2] - hh, c[2] + hh, c[2], hh),
+                Shape::Cylinder => (0.0, hh, hh * 0.5, hh * 0.5),
+            };
+            lo = [lo[0].min(c[0] - r), lo[1].min(c[1] - r), lo[2].min(zlo)];
+            hi = [hi[0].max(c[0] + r), hi[1].max(c[1] + r), hi[2].max(zhi)];
+            // Shadow of a spheroid (r, r, hz) centred at height zc, projected along the sun:
+            // an ellipse, semi-axes r across and sqrt(r^2 + (hz cot e)^2) along.
+            let g = [
+                c[0] - self.sun_dir[0] * zc * self.cot_elev,
+                c[1] - self.sun_dir[1] * zc * self.cot_elev,
+            ];
+            self.shadows.push(ShadowEllipse {
+                g,
+                along: (r * r + (hz * self.cot_elev).powi(2)).sqrt(),
+                across: r,
+            });
+            part.c = [
+                (c[0] - v.p.x) as f32,
+                (c[1] - v.p.y) as f32,
+                (c[2] - v.p.z) as f32,
+            ];
+            if let Shape::Cylinder = part.shape {
+                // store the cylinder's z range relative to the camera: [c.z, c.z + h]
+                part.c[2] = (0.0 - v.p.z) as f32;
+            }
+        }
+        self.figures.push(Figure {
+            id,
+            parts: (p0, self.parts.len()),
+            shadows: (s0, self.shadows.len()),
+            lo,
+            hi,
+        });
+    }
+
+    fn draw_shadows(
+        &mut self,
+        cam: &CameraInfo,
+        pose: &Pose,
+        v: &View,
+        out: &mut [u8],
+        stride: usize,
+    ) {
+        let rot = cam.world_from_camera(pose);
+        let k = (self.light.shadow_factor() * 256.0) as u32;
+        for f in &self.figures {
+            let ells = &self.shadows[f.shadows.0..f.shadows.1];
+            // ground bounding box of the union of ellipses
+            let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+            for e in ells {
+                let m = e.along.max(e.across);
+                lo = [lo[0].min(e.g[0] - m), lo[1].min(e.g[1] - m)];
+                hi = [hi[0].max(e.g[0] + m), hi[1].max(e.g[1] + m)];
+            }
+            let corners = [
+                [lo[0], lo[1]],
+                [hi[0], lo[1]],
+                [lo[0], hi[1]],
+                [hi[0], hi[1]],
+            ];
+            let Some(bb) = screen_bounds(
+                cam,
+                &rot,
+                pose,
+                corners.iter().map(|c| Point3::new(c[0], c[1], 0.0)),
+                v,
+            ) else {
+                continue;
+            };
+            let [x0, y0, x1, y1] = clip(bb, v.w, v.h);
+            for j in y0..y1 {
+                for i in x0..x1 {
+                    let idx = j * v.w + i;
+                    if self.ids[idx] != ID_NONE {
+                        continue;
+                    }
+                    let Some((gx, gy)) = v.ground(i as f64, j as f64) else {
+                        continue;
+                    };
+                    let inside = ells.iter().any(|e| {
+                        let (qx, qy) = (gx - e.g[0], gy - e.g[1]);
+                        let a = qx * self.sun_dir[0] + qy * self.sun_dir[1];
+                        let b = -qx * self.sun_dir[1] + qy * self.sun_dir[0];
+                        (a / e.along).powi(2) + (b / e.across).powi(2) <= 1.0
+                    });
+                    if inside {
+                        self.ids[idx] = ID_SHADOW;
+                        let o = j * stride + i * 3;
+                        for c in &mut out[o..o + 3] {
+                            *c = ((*c as u32 * k) >> 8) as u8;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn draw_figure(
+        &mut self,
+        f: usize,
+        cam: &CameraInfo,
+        rot: &nalgebra::Matrix3<f64>,
+        pose: &Pose,
+        v: &View,
+        out: &mut [u8],
+        stride: usize,
+    ) {
+        let fig = self.figures[f];
+        let (lo, hi) = (fig.lo, fig.hi);
+        let corners = (0..8).map(|k| {
+            Point3::new(
+                if k & 1 == 0 { lo[0] } else { hi[0] },
+                if k & 2 == 0 { lo[1] } else { hi[1] },
+                if k & 4 == 0 { lo[2] } else { hi[2] },
+            )
+        });
+        let Some(bb) = screen_bounds(cam, rot, pose, corners, v) else {
+            return;
+        };
+        let is_actor = fig.id != ID_TREE;
+        // Actors are rasterised beyond the frame edge too (counting only), so the
+        // visible fraction accounts for truncation; limited to one frame size around.
+        let (w, h) = (v.w as i64, v.h as i64);
+        let lim = if is_actor {
+            [-w, -h, 2 * w, 2 * h]
+        } else {
+            [0, 0, w, h]
+        };
+        let x0 = bb[0].max(lim[0]);
+        let y0 = bb[1].max(lim[1]);
+        let x1 = bb[2].min(lim[2]);
+        let y1 = bb[3].min(lim[3]);
+        if x0 >= x1 || y0 >= y1 {
+            return;
+        }
+        let parts = &self.parts[fig.parts.0..fig.parts.1];
+        let r0 = v.r0.map(|x| x as f32);
+        let du = v.du.map(|x| x as f32);
+        let dv = v.dv.map(|x| x as f32);
+        let keyed = self.style == RenderStyle::Keyed;
+        let key = if is_actor {
+            key_colour(fig.id as usize - 1)
+        } else {
+            KEY_TREE
+        };
+        let mut count = ActorCount::default();
+        let cam_z = v.p.z as f32;
+        let cam_xyz = [v.p.x as f32, v.p.y as f32, cam_z];
+        for j in y0..y1 {
+            let inside_row = j >= 0 && j < h;
+            let rj = r0 + dv * j as f32;
+            for i in x0..x1 {
+                let d = rj + du * i as f32;
+                let d = [d.x, d.y, d.z];
+                let mut best = f32::INFINITY;
+                let mut best_k = usize::MAX;
+                for (k, p) in parts.iter().enumerate() {
+                    let t = intersect(p, d, cam_z);
+                    if t < best {
+                        best = t;
+                        best_k = k;
+                    }
+                }
+                if best_k == usize::MAX {
+                    continue;
+                }
+                let inside = inside_row && i >= 0 && i < w;
+                if is_actor {
+                    count.projected += 1;
+                    if inside {
+                        let (ii, jj) = (i as i32, j as i32);
+                        count.full = Some(match count.full {
+                            None => [ii, jj, ii, jj],
+                            Some(b) => [b[0].min(ii), b[1].min(jj), b[2].max(ii), b[3].max(jj)],
+                        });
+                    }
+                }
+                if !inside {
+                    continue;
+                }
+                let idx = j as usize * v.w + i as usize;
+                if best >= self.depth[idx] {
+                    continue;
+                }
+                self.depth[idx] = best;
+                self.ids[idx] = fig.id;
+                let rgb = if keyed {
+                    key
+                } else {
+                    let p = &parts[best_k];
+                    let hit = [d[0] * best, d[1] * best, d[2] * best];
+                    let n = normal(p, hit);
+                    let mut c = self.light.shade(p.albedo, n);
+                    if p.leafy {
+                        let q = |k: usize| ((hit[k] + cam_xyz[k]) * 4.0).floor() as i32;
+                        let hsh = (q(0).wrapping_mul(73_856_093)
+                            ^ q(1).wrapping_mul(19_349_663)
+                            ^ q(2).wrapping_mul(83_492_791))
+                            as u32;
+                        let jit = 0.8 + 0.4 * ((hsh >> 8) & 0xff) as f32 / 255.0;
+                        c = c.map(|x| x * jit);
+                    }
+                    let u = pack(c).to_le_bytes();
+                    [u[0], u[1], u[2]]
+                };
+                let o = j as usize * stride + i as usize * 3;
+                out[o..o + 3].copy_from_slice(&rgb);
+            }
+        }
+        if is_actor {
+            let slot = fig.id as usize - 1;
+            if let Some(c) = self.counts.get_mut(slot) {
+                *c = count;
+            }
+        }
+    }
+
+    fn collect_boxes(&mut self, w: usize, _h: usize) {
+        self.boxes.clear();
+        for (a, c) in self.counts.iter().enumerate() {
+            let Some(full) = c.full else { continue };
+            let id = (a + 1) as u16;
+            let mut vis = 0u32;
+            let mut bb = [i32::MAX, i32::MAX, i32::MIN, i32::MIN];
+            for j in full[1]..=full[3] {
+                let row = &self.ids[j as usize * w..(j as usize + 1) * w];
+                for i in full[0]..=full[2] {
+                    if row[i as usize] == id {
+                        vis += 1;
+                        bb = [bb[0].min(i), bb[1].min(j), bb[2].max(i), bb[3].max(j)];
+                    }
+                }
+            }
+            if vis == 0 {
+                continue;
+            }
+            let to_box = |b: [i32; 4]| {
+                BoxPx::new(
+                    b[0] as f32,
+                    b[1] as f32,
+                    (b[2] + 1) as f32,
+                    (b[3] + 1) as f32,
+                )
+            };
+            self.boxes.push(TruthBox {
+                actor_id: a as u32,
+                visible_fraction: vis as f32 / c.projected.max(1) as f32,
+                bbox: to_box(bb),
+                full_bbox: to_box(full),
+            });
+        }
+    }
+}
+
+fn pick_level(chain: &MipChain, foot_m: f64) -> (&Level, f64) {
+    let f = foot_m / chain.texel_m;
+    let k = if f <= 1.0 { 0 } else { f.log2() as usize };
+    let k = k.min(chain.levels.len() - 1);
+    (&chain.levels[k], chain.texel_m * (1u64 << k) as f64)
+}
+
+/// Offset that keeps plain-texture coordinates positive (a multiple of every level size).
+const PLAIN_OFFSET: f64 = (1u64 << 22) as f64;
+
+#[inline]
+fn sample(area: (&Level, f64), plain: (&Level, f64), origin: [f64; 2], gx: f64, gy: f64) -> u32 {
+    let (lv, ts) = area;
+    let tx = (gx - origin[0]) / ts;
+    let ty = (origin[1] - gy) / ts;
+    if tx >= 0.0 && ty >= 0.0 && (tx as usize) < lv.size && (ty as usize) < lv.size {
+        return lv.texels[ty as usize * lv.size + tx as usize];
+    }
+    let (pl, ps) = plain;
+    let m = pl.size - 1;
+    let px = ((gx / ps + PLAIN_OFFSET) as usize) & m;
+    let py = ((PLAIN_OFFSET - gy / ps) as usize) & m;
+    pl.texels[py * pl.size + px]
+}
+
+/// One ground row whose ground point is affine in the column: `g = g0 + i * dg`.
+fn ground_row_affine(
+    row: &mut [u8],
+    g: [f64; 4],
+    area: (&Level, f64),
+    origin: [f64; 2],
+    plain: (&Level, f64),
+) {
+    let [gx0, gy0, gdx, gdy] = g;
+    let (lv, ts) = area;
+    let tx0 = ((gx0 - origin[0]) / ts) as f32;
+    let ty0 = ((origin[1] - gy0) / ts) as f32;
+    let dtx = (gdx / ts) as f32;
+    let dty = (-gdy / ts) as f32;
+    let (pl, ps) = plain;
+    let pm = (pl.size - 1) as u32;
+    // plain coordinates relative to a wrapped origin keep f32 precise
+    let pbx = gx0 / ps + PLAIN_OFFSET;
+    let pby = PLAIN_OFFSET - gy0 / ps;
+    let pbx_i = pbx.floor();
+    let pby_i = pby.floor();
+    let pfx = (pbx - pbx_i) as f32;
+    let pfy = (pby - pby_i) as f32;
+    let pix = (pbx_i as u64 & pm as u64) as f32;
+    let piy = (pby_i as u64 & pm as u64) as f32;
+    let pdx = (gdx / ps) as f32;
+    let pdy = (-gdy / ps) as f32;
+    let size = lv.size as u32;
+    let sizef = lv.size as f32;
+    let tex = &lv.texels[..];
+    let ptex = &pl.texels[..];
+    let psz = pl.size as u32;
+    for (i, px) in row.chunks_exact_mut(3).enumerate() {
+        let fi = i as f32;
+        let tx = tx0 + fi * dtx;
+        let ty = ty0 + fi * dty;
+        let c = if tx >= 0.0 && ty >= 0.0 && tx < sizef && ty < sizef {
+            let (ix, iy) = ((tx as u32).min(size - 1), (ty as u32).min(size - 1));
+            tex[(iy * size + ix) as usize]
+        } else {
+            // f32 offsets from the wrapped origin may be negative: shift by a multiple of
+            // the size before the mask.
+            let ox = pix + pfx + fi * pdx + (psz * 64) as f32;
+            let oy = piy + pfy + fi * pdy + (psz * 64) as f32;
+            let (ix, iy) = ((ox.max(0.0) as u32) & pm, (oy.max(0.0) as u32) & pm);
+            ptex[(iy * psz + ix) as usize]
+        };
+        let b = c.to_le_bytes();
+        px[0] = b[0];
+        px[1] = b[1];
+        px[2] = b[2];
+    }
+}
+
+/// Pixel bounds `[x0, y0, x1, y1)` (x1, y1 exclusive) of world points, or `None` when all
+/// are behind the camera. Points near or behind the camera plane widen the box to the
+/// whole frame (the figure then straddles the camera).
+fn screen_bounds(
+    cam: &CameraInfo,
+    rot: &nalgebra::Matrix3<f64>,
+    pose: &Pose,
+    pts: impl Iterator<Item = Point3<f64>>,
+    v: &View,
+) -> Option<[i64; 4]> {
+    let mut b = [i64::MAX, i64::MAX, i64::MIN, i64::MIN];
+    let (mut any_front, mut any_behind) = (false, false);
+    for p in pts {
+        match cam.project_with(rot, pose, &p) {
+            Some((u, vv, d)) if d > 0.05 => {
+                any_front = true;
+                let (u, vv) = (u.clamp(-1e6, 1e6), vv.clamp(-1e6, 1e6));
+                b = [
+                    b[0].min(u.floor() as i64 - 1),
+                    b[1].min(vv.floor() as i64 - 1),
+                    b[2].max(u.ceil() as i64 + 1),
+                    b[3].max(vv.ceil() as i64 + 1),
+                ];
+            }
+            _ => any_behind = true,
+        }
+    }
+    if !any_front {
+        return None;
+    }
+    if any_behind {
+        return Some([0, 0, v.w as i64, v.h as i64]);
+    }
+    Some(b)
+}
+
+fn clip(b: [i64; 4], w: usize, h: usize) -> [usize; 4] {
+    let c = |x: i64, m: usize| x.clamp(0, m as i64) as usize;
+    [c(b[0], w), c(b[1], h), c(b[2], w), c(b[3], h)]
+}
+
+/// Ray (from the camera, direction `d`, camera-relative) parameter of the first hit, or
+/// infinity. `cam_z` is the camera's height (the ground is at `-cam_z`).
+#[inline]
+fn intersect(p: &Part, d: [f32; 3], cam_z: f32) -> f32 {
+    match p.shape {
+        Shape::Spheroid => {
+            let k = p.r / p.h;
+            let (dz, cz) = (d[2] * k, p.c[2] * k);
+            let a = d[0] * d[0] + d[1] * d[1] + dz * dz;
+            let b = d[0] * p.c[0] + d[1] * p.c[1] + dz * cz;
+            let cc = p.c[0] * p.c[0] + p.c[1] * p.c[1] + cz * cz - p.r * p.r;
+            let disc = b * b - a * cc;
+            if disc < 0.0 {
+                return f32::INFINITY;
+            }
+            let t = (b - disc.sqrt()) / a;
+            if t > 0.0 { t } else { f32::INFINITY }
+        }
+        Shape::Cylinder => {
+            let a = d[0] * d[0] + d[1] * d[1];
+            if a < 1e-12 {
+                return f32::INFINITY;
+            }
+            let b = d[0] * p.c[0] + d[1] * p.c[1];
+            let cc = p.c[0] * p.c[0] + p.c[1] * p.c[1] - p.r * p.r;
+            let disc = b * b - a * cc;
+            if disc < 0.0 {
+                return f32::INFINITY;
+            }
+            let t = (b - disc.sqrt()) / a;
+            let z = t * d[2] + cam_z; // world height of the hit
+            if t > 0.0 && z >= 0.0 && z <= p.h {
+                t
+            } else {
+                f32::INFINITY
+            }
+        }
+    }
+}
+
+#[inline]
+fn normal(p: &Part, hit: [f32; 3]) -> [f32; 3] {
+    let q = [hit[0] - p.c[0], hit[1] - p.c[1], hit[2] - p.c[2]];
+    let n = match p.shape {
+        Shape::Spheroid => [q[0] / (p.r * p.r), q[1] / (p.r * p.r), q[2] / (p.h * p.h)],
+        Shape::Cylinder => [q[0], q[1], 0.0],
+    };
+    let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-12);
+    n.map(|x| x / l)
+}
+
+fn spheroid(c: [f64; 3], r: f64, h: f64, albedo: Rgb) -> Part {
+    Part {
+        shape: Shape::Spheroid,
+        c: c.map(|x| x as f32),
+        r: r as f32,
+        h: h as f32,
+        albedo,
+        leafy: false,
+    }
+}
+
+/// The figure of a person (world coordinates): two legs, torso, two arms, head.
+fn actor_parts(a: &Actor, out: &mut Vec<Part>) {
+    let (hh, s) = (a.height, a.width / 0.45);
+    let (sn, cs) = a.heading.sin_cos();
+    let left = [-sn, cs];
+    let at = |side: f64, z: f64| [a.pos[0] + left[0] * side, a.pos[1] + left[1] * side, z];
+    let leg = 0.47 * hh;
+    for side in [-1.0, 1.0] {
+        out.push(spheroid(
+            at(side * 0.09 * s, leg / 2.0),
+            0.075 * s,
+            leg / 2.0 + 0.02,
+            a.trousers,
+        ));
+    }
+    out.push(spheroid(at(0.0, 0.66 * hh), 0.15 * s, 0.20 * hh, a.shirt));
+    for side in [-1.0, 1.0] {
+        out.push(spheroid(
+            at(side * 0.175 * s, 0.645 * hh),
+            0.05 * s,
+            0.17 * hh,
+            a.shirt,
+        ));
+    }
+    let head_h = 0.115 * hh / 1.75;
+    out.push(spheroid(at(0.0, hh - head_h), 0.09 * s, head_h, a.skin));
+}
+
+fn tree_parts(t: &Tree, out: &mut Vec<Part>) {
+    out.push(Part {
+        shape: Shape::Cylinder,
+        c: [t.pos[0] as f32, t.pos[1] as f32, 0.0],
+        r: t.trunk_radius as f32,
+        h: t.trunk_height as f32,
+        albedo: [0.35, 0.25, 0.16],
+        leafy: false,
+    });
+    let mut c = spheroid(
+        [t.pos[0], t.pos[1], t.canopy_z],
+        t.canopy_radius,
+        t.canopy_half_height,
+        t.leaves,
+    );
+    c.leafy = true;
+    out.push(c);
+}
