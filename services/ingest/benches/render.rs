@@ -46,7 +46,7 @@ fn bench(c: &mut Criterion) {
             for (i, f) in frames.iter_mut().enumerate() {
                 sim.render_into(i, f, stride).expect("render");
             }
-            sim.fill_truth(&mut truth).expect("truth");
+            sim.fill_truth(&mut truth);
         })
     });
 }

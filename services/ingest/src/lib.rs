@@ -4,6 +4,7 @@
 
 pub mod flight;
 pub mod ground;
+pub mod images;
 pub mod render;
 pub mod sim;
 pub mod world;

@@ -224,8 +224,10 @@ impl Simulator {
     /// Writes the ground truth of the current step into `out` in place: `seq`, `sim_time`,
     /// every actor, and per drone its pose and truth boxes (see
     /// [`Renderer::boxes`](crate::render::Renderer::boxes) for their exact meaning).
-    /// `capture_ns` is left for the caller (it owns the clock).
-    pub fn fill_truth(&mut self, out: &mut SimTruth) -> Result<(), SimError> {
+    /// `capture_ns` is left for the caller (it owns the clock). Infallible: cameras are
+    /// checked in [`new`](Self::new); a drone whose truth could not be rendered (not
+    /// expected) gets no boxes and a warning in the log.
+    pub fn fill_truth(&mut self, out: &mut SimTruth) {
         out.seq = self.seq;
         out.sim_time = self.time;
         out.actors.clear();
@@ -245,17 +247,20 @@ impl Simulator {
         for i in 0..self.drones.len() {
             let pose = self.drones[i].pose();
             let drone = self.drones[i].id;
-            let boxes = self.truth_boxes(i)?;
             let mut dt = DroneTruth {
                 drone,
                 pose,
                 ..DroneTruth::default()
             };
-            for b in boxes {
-                dt.boxes.push(*b);
+            match self.truth_boxes(i) {
+                Ok(boxes) => {
+                    for b in boxes {
+                        dt.boxes.push(*b);
+                    }
+                }
+                Err(e) => tracing::warn!("drone {drone}: no truth boxes: {e}"),
             }
             out.drones.push(dt);
         }
-        Ok(())
     }
 }
