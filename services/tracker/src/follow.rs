@@ -7,9 +7,11 @@
 //! that track at the conclusion of max-age frames and consider it an identity switch."
 //!
 //! Rules as built here, per [`Follower::update`] (one call after each tracker step, with
-//! the tracks that step reported):
-//! - The followed track is *seen* when a reported track has its id and
-//!   `frames_since_update == 0`. Then the status is `Following`, its box is saved, and any
+//! the tracker's live tracks, [`crate::Tracker::live`]):
+//! - A track is *seen* when it was matched this frame (`frames_since_update == 0`). The
+//!   followed track is seen again the frame it is re-matched after an occlusion, before
+//!   SORT's reporting rule would show it again (`min_hits` matches later).
+//! - When the followed track is seen: the status is `Following`, its box is saved, and any
 //!   candidate is forgotten (re-acquired by the original track, no switch).
 //! - Otherwise `frames_missing` grows by one and the status is `Reacquiring`. Without a
 //!   candidate, `closest()` looks among the seen tracks for the one whose box centre is

@@ -228,6 +228,7 @@ pub struct Tracker {
     frame_count: u64,
     next_id: u64,
     reported: Vec<Track>,
+    live: Vec<Track>,
     // scratch
     det_buf: Vec<Detection>,
 }
@@ -240,6 +241,7 @@ impl Tracker {
             frame_count: 0,
             next_id: 1,
             reported: Vec::new(),
+            live: Vec::new(),
             det_buf: Vec::new(),
         }
     }
@@ -356,6 +358,9 @@ impl Tracker {
                 self.tracks.remove(i);
             }
         }
+        self.live.clear();
+        self.live
+            .extend(self.tracks.iter().map(|t| to_track(t, min_hits, dt_s)));
         self.det_buf = dets;
         &self.reported
     }
@@ -380,12 +385,13 @@ impl Tracker {
         &self.reported
     }
 
-    /// Every live track, including unconfirmed and coasting ones, oldest first.
-    pub fn all_tracks(&self, dt_s: f64) -> Vec<Track> {
-        self.tracks
-            .iter()
-            .map(|t| to_track(t, self.config.min_hits, dt_s))
-            .collect()
+    /// Every live track after the last update, oldest first: confirmed, tentative (fewer
+    /// than `min_hits` consecutive matches) and coasting (`state` Lost,
+    /// `frames_since_update > 0`) ones. This is what [`crate::Follower::update`] wants: a
+    /// track that comes back after an occlusion is matched (`frames_since_update == 0`)
+    /// at once, though SORT's rule reports it only after `min_hits` matches again.
+    pub fn live(&self) -> &[Track] {
+        &self.live
     }
 }
 
@@ -416,5 +422,100 @@ fn to_track(trk: &KalmanTrack, min_hits: u32, dt_s: f64) -> Track {
         hits: trk.hits,
         frames_since_update: trk.time_since_update,
         class_id: trk.class_id,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn det(x: f32, score: f32) -> Detection {
+        Detection {
+            bbox: BoxPx::new(x, 10.0, x + 40.0, 110.0),
+            score,
+            class_id: 0,
+        }
+    }
+
+    #[test]
+    fn reference_reporting_rule_and_deletion() {
+        let mut t = Tracker::from_preset(Preset::Sort);
+        // Frames 1..=3: reported while frame_count <= min_hits even with hit_streak < 3.
+        assert_eq!(t.update(&[det(0.0, 0.9)], 1.0).len(), 1);
+        assert_eq!(t.update(&[det(1.0, 0.9)], 1.0).len(), 1);
+        assert_eq!(t.update(&[det(2.0, 0.9)], 1.0).len(), 1);
+        // A new track at frame 4 is not reported until it has 3 hits.
+        let r = t.update(&[det(3.0, 0.9), det(300.0, 0.9)], 1.0);
+        assert_eq!(r.len(), 1);
+        assert_eq!(r[0].id, 1);
+        assert_eq!(
+            TrackState::from_wire(r[0].state),
+            Some(TrackState::Confirmed)
+        );
+        // Missing one frame: not reported, kept (max_age 1); two frames: deleted.
+        assert!(t.update(&[], 1.0).is_empty());
+        assert_eq!(t.live().len(), 2);
+        assert!(t.update(&[], 1.0).is_empty());
+        assert!(t.live().is_empty());
+        // Ids keep counting.
+        t.update(&[det(0.0, 0.9)], 1.0);
+        assert_eq!(t.live()[0].id, 3);
+    }
+
+    #[test]
+    fn byte_low_scores_extend_tracks_but_never_start_them() {
+        let mut t = Tracker::from_preset(Preset::Byte);
+        // A low-score detection alone starts nothing.
+        t.update(&[det(0.0, 0.3)], 1.0);
+        assert!(t.live().is_empty());
+        for k in 0..4 {
+            t.update(&[det(k as f32, 0.9)], 1.0);
+        }
+        assert_eq!(t.live().len(), 1);
+        // The detector's score drops (occlusion): the low round keeps the track matched.
+        for k in 4..8 {
+            let r = t.update(&[det(k as f32, 0.3)], 1.0);
+            assert_eq!(r.len(), 1, "frame {k}");
+            assert_eq!(r[0].frames_since_update, 0);
+        }
+        // Below the low threshold the detection is ignored.
+        assert!(t.update(&[det(8.0, 0.05)], 1.0).is_empty());
+        assert_eq!(t.live().len(), 1);
+        assert_eq!(t.live()[0].frames_since_update, 1);
+    }
+
+    #[test]
+    fn sort_preset_would_start_tracks_from_low_scores() {
+        let mut t = Tracker::from_preset(Preset::Sort);
+        t.update(&[det(0.0, 0.3)], 1.0);
+        assert_eq!(t.live().len(), 1);
+    }
+
+    #[test]
+    fn velocities_are_pixels_per_second() {
+        let mut t = Tracker::from_preset(Preset::Sort);
+        for k in 0..30 {
+            t.update(&[det(3.0 * k as f32, 0.9)], 0.1);
+        }
+        let v = t.live()[0].vx;
+        assert!((v - 30.0).abs() < 1.0, "{v}");
+    }
+
+    #[test]
+    fn update_into_fills_the_message() {
+        let mut t = Tracker::from_preset(Preset::Sort);
+        let mut msg = Tracks::default();
+        let dropped = t.update_into(&[det(0.0, 0.9), det(100.0, 0.9)], 1.0, &mut msg);
+        assert_eq!(dropped, 0);
+        assert_eq!(msg.tracks.len(), 2);
+    }
+
+    #[test]
+    fn invalid_boxes_are_ignored() {
+        let mut t = Tracker::from_preset(Preset::Sort);
+        let mut bad = det(0.0, 0.9);
+        bad.bbox.x2 = f32::NAN;
+        t.update(&[bad], 1.0);
+        assert!(t.live().is_empty());
     }
 }
