@@ -2,6 +2,7 @@
 //! ground, renderer, ground truth), the recorded-image source and the dataset exporter.
 //! No IPC here; `main.rs` publishes what these produce.
 
+pub mod dataset;
 pub mod flight;
 pub mod ground;
 pub mod images;
