@@ -672,6 +672,13 @@ fn sample(area: (&Level, f64), plain: (&Level, f64), origin: [f64; 2], gx: f64, 
     pl.texels[py * pl.size + px]
 }
 
+/// `floor` of a finite f32 as i32 (saturating), without a libm call.
+#[inline]
+fn floor_i32(x: f32) -> i32 {
+    let i = x as i32;
+    i - (x < i as f32) as i32
+}
+
 /// One ground row whose ground point is affine in the column: `g = g0 + i * dg`.
 fn ground_row_affine(
     row: &mut [u8],
@@ -712,11 +719,9 @@ fn ground_row_affine(
             let (ix, iy) = ((tx as u32).min(size - 1), (ty as u32).min(size - 1));
             tex[(iy * size + ix) as usize]
         } else {
-            // f32 offsets from the wrapped origin may be negative: shift by a multiple of
-            // the size before the mask.
-            let ox = pix + pfx + fi * pdx + (psz * 64) as f32;
-            let oy = piy + pfy + fi * pdy + (psz * 64) as f32;
-            let (ix, iy) = ((ox.max(0.0) as u32) & pm, (oy.max(0.0) as u32) & pm);
+            let ox = pix + pfx + fi * pdx;
+            let oy = piy + pfy + fi * pdy;
+            let (ix, iy) = (floor_i32(ox) as u32 & pm, floor_i32(oy) as u32 & pm);
             ptex[(iy * psz + ix) as usize]
         };
         let b = c.to_le_bytes();
