@@ -14,7 +14,7 @@ use anyhow::{Context, Result, bail};
 
 /// Bench harnesses that are binaries rather than criterion benches: (binary, package dir).
 /// Each runs with `cargo run --release` after `cargo bench`.
-const BENCH_BINARIES: &[(&str, &str)] = &[];
+const BENCH_BINARIES: &[(&str, &str)] = &[("skyweave-bench-hop", "tools/bench-hop")];
 
 /// How long `cargo xtask demo` runs the fabric unless `--for` says otherwise.
 const DEMO_DURATION: &str = "30s";

@@ -1,1 +1,273 @@
-fn main() {}
+//! `skyweave-ingest`: publishes every drone's frames (simulated or from an image folder) and,
+//! in simulation, the ground truth; applies guidance commands to the simulated drones.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use ingest::images::ImageFolder;
+use ingest::sim::Simulator;
+use ipc_types::config::{Pacing, SourceKind};
+use ipc_types::ports::{FrameSender, Receiver, Sender};
+use ipc_types::runtime::{
+    Flow, ServiceRuntime, Wake, cannot_start, init_logging, load_config_or_exit,
+};
+use ipc_types::{
+    DeploymentConfig, GuidanceCommand, GuidanceMode, PixelFormat, SimTruth, Stage, Topic,
+    monotonic_ns,
+};
+
+#[derive(Parser)]
+#[command(
+    name = "skyweave-ingest",
+    about = "skyweave frame source: simulator or image folder"
+)]
+struct Args {
+    #[arg(long, default_value = "configs/default.toml")]
+    config: PathBuf,
+    /// Unit name (node name and health topic).
+    #[arg(long, default_value = "ingest")]
+    name: String,
+    /// Render a dataset into DIR instead of publishing (images, YOLO labels, COCO JSON).
+    #[arg(long, value_name = "DIR")]
+    export_dataset: Option<PathBuf>,
+    /// Steps to export.
+    #[arg(long, default_value_t = 300)]
+    steps: u64,
+    /// Keep every n-th step when exporting.
+    #[arg(long, default_value_t = 10)]
+    every: u64,
+    /// Override the config's `sim.seed`.
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
+fn main() {
+    init_logging();
+    let args = Args::parse();
+    let mut cfg = load_config_or_exit(&args.config);
+    if let Some(seed) = args.seed {
+        cfg.sim.seed = seed;
+    }
+    let result = if let Some(dir) = &args.export_dataset {
+        ingest::dataset::export_dataset(&cfg, dir, args.steps, args.every)
+            .with_context(|| format!("exporting the dataset to {}", dir.display()))
+            .map(|n| tracing::info!("wrote {n} samples to {}", dir.display()))
+    } else {
+        match cfg.ingest.source {
+            SourceKind::Sim => run_sim(&args, &cfg),
+            SourceKind::Images => run_images(&args, &cfg),
+        }
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+/// Counters every ingest mode keeps.
+struct Ids {
+    steps: ipc_types::runtime::CounterId,
+    frames_sent: ipc_types::runtime::CounterId,
+    render_us: ipc_types::runtime::CounterId,
+    no_consumer: ipc_types::runtime::CounterId,
+    commands: ipc_types::runtime::CounterId,
+}
+
+fn register(rt: &mut ServiceRuntime) -> Ids {
+    Ids {
+        steps: rt.counters.register("steps"),
+        frames_sent: rt.counters.register("frames_sent"),
+        render_us: rt.counters.register("render_us"),
+        no_consumer: rt.counters.register("consumer_timeouts"),
+        commands: rt.counters.register("commands_applied"),
+    }
+}
+
+/// In consumer pacing, waits until every connected frame receiver took the last frames.
+fn wait_for_consumers(senders: &[FrameSender], rt: &mut ServiceRuntime, ids: &Ids) {
+    for s in senders {
+        let n = s.subscribers();
+        if n > 0 && s.wait_consumed(n, Duration::from_secs(1)) < n {
+            rt.counters.inc(ids.no_consumer);
+        }
+    }
+}
+
+fn run_sim(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
+    let mut sim = Simulator::new(cfg)
+        .unwrap_or_else(|e| cannot_start(format!("{}: {e}", args.config.display())));
+    let mut rt = ServiceRuntime::new(&args.name, cfg)?;
+    let senders: Vec<FrameSender> = (0..sim.drone_count())
+        .map(|i| {
+            let cam = sim.camera(i);
+            let bytes = cam.width as usize * cam.height as usize * 3;
+            rt.fabric().frame_sender(sim.drone_id(i), bytes)
+        })
+        .collect::<Result<_, _>>()?;
+    let truth: Sender<SimTruth> = rt.fabric().sender(Topic::SimTruth)?;
+    let commands: Vec<Receiver<GuidanceCommand>> = (0..sim.drone_count())
+        .map(|i| rt.fabric().receiver(Topic::Command(sim.drone_id(i))))
+        .collect::<Result<_, _>>()?;
+    let ids = register(&mut rt);
+    let dt = 1.0 / cfg.fabric.rate_hz;
+    let pacing = cfg.ingest.pacing;
+    let max_steps = cfg.ingest.max_steps;
+    let tick = match pacing {
+        Pacing::Realtime => Duration::from_secs_f64(dt),
+        // Paced by the consumers' acknowledgements; the tick only keeps the loop turning.
+        Pacing::Consumers => Duration::from_millis(1),
+    };
+    let listeners: Vec<_> = commands.iter().map(|c| c.listener()).collect();
+    let mut steps = 0u64;
+    rt.run(&listeners, Some(tick), |wake, rt| {
+        match wake {
+            Wake::Input(i) => {
+                while let Ok(Some(s)) = commands[i].receive() {
+                    let c = s.payload();
+                    let ok = [c.vx, c.vy, c.vz, c.yaw_rate].iter().all(|v| v.is_finite())
+                        && GuidanceMode::from_wire(c.mode).is_some();
+                    if !ok {
+                        rt.counters.problem(
+                            "commands_invalid",
+                            format!("drone {}: {c:?}", sim.drone_id(i)),
+                        );
+                        continue;
+                    }
+                    sim.apply_command(sim.drone_id(i), [c.vx, c.vy, c.vz], c.yaw_rate);
+                    rt.counters.inc(ids.commands);
+                }
+            }
+            Wake::Tick => {
+                if pacing == Pacing::Consumers && senders.iter().all(|s| s.subscribers() == 0) {
+                    return Flow::Continue;
+                }
+                sim.step(dt);
+                let started = monotonic_ns();
+                for (i, tx) in senders.iter().enumerate() {
+                    let cam = sim.camera(i);
+                    let (w, h) = (cam.width, cam.height);
+                    let capture = monotonic_ns();
+                    let r = tx.publish(w as usize * h as usize * 3, |hdr, px| {
+                        sim.render_into(i, px, w as usize * 3);
+                        hdr.origin.drone = sim.drone_id(i);
+                        hdr.origin.seq = sim.seq();
+                        hdr.origin.capture_ns = capture;
+                        hdr.origin.pose = sim.drone_pose(i);
+                        hdr.origin.camera = cam;
+                        hdr.width = w;
+                        hdr.height = h;
+                        hdr.stride = w * 3;
+                        hdr.pixel_format = PixelFormat::Rgb8 as u32;
+                        hdr.trace.stamp(Stage::Capture, capture);
+                        hdr.trace.stamp(Stage::IngestSend, monotonic_ns());
+                    });
+                    match r {
+                        Ok(_) => rt.counters.inc(ids.frames_sent),
+                        Err(e) => rt.counters.problem("frames_send_failed", e),
+                    }
+                }
+                rt.counters
+                    .set(ids.render_us, (monotonic_ns() - started) / 1000);
+                if let Err(e) = truth.publish(|t| sim.fill_truth(t)) {
+                    rt.counters.problem("truth_send_failed", e);
+                }
+                rt.counters.inc(ids.steps);
+                steps += 1;
+                if pacing == Pacing::Consumers {
+                    wait_for_consumers(&senders, rt, &ids);
+                }
+                if max_steps > 0 && steps >= max_steps {
+                    return Flow::Stop;
+                }
+            }
+        }
+        Flow::Continue
+    })?;
+    Ok(())
+}
+
+fn run_images(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
+    let dir = cfg.ingest.images_dir.clone().unwrap_or_default();
+    let folder =
+        ImageFolder::open(&dir, cfg.ingest.images_pose_csv.as_deref()).unwrap_or_else(|e| {
+            cannot_start(format!("{}: ingest.images_dir: {e}", args.config.display()))
+        });
+    let drone_id = cfg.ingest.images_drone;
+    let drone = cfg
+        .drone(drone_id)
+        .unwrap_or_else(|| cannot_start("ingest.images_drone: no such drone"));
+    let mut cam = cfg.camera_of(drone).info();
+    let (w, h) = folder.frame_size();
+    cam.width = w;
+    cam.height = h;
+    let mut rt = ServiceRuntime::new(&args.name, cfg)?;
+    let tx = rt
+        .fabric()
+        .frame_sender(drone_id, w as usize * h as usize * 3)?;
+    let ids = register(&mut rt);
+    let pacing = cfg.ingest.pacing;
+    let tick = match pacing {
+        Pacing::Realtime => Duration::from_secs_f64(1.0 / cfg.fabric.rate_hz),
+        Pacing::Consumers => Duration::from_millis(1),
+    };
+    let (looping, max_steps) = (cfg.ingest.images_loop, cfg.ingest.max_steps);
+    let mut index = 0usize;
+    let mut seq = 0u64;
+    let senders = [tx];
+    rt.run(&[], Some(tick), |_, rt| {
+        if index >= folder.len() {
+            if !looping {
+                tracing::info!("end of {} after {seq} frames", dir.display());
+                return Flow::Stop;
+            }
+            index = 0;
+        }
+        if pacing == Pacing::Consumers && senders[0].subscribers() == 0 {
+            return Flow::Continue;
+        }
+        seq += 1;
+        let capture = monotonic_ns();
+        let mut failed = None;
+        let r = senders[0].publish_if(w as usize * h as usize * 3, |hdr, px| {
+            match folder.load_into(index, px, w as usize * 3) {
+                Ok(pose) => hdr.origin.pose = pose,
+                Err(e) => {
+                    failed = Some(e);
+                    return false;
+                }
+            }
+            hdr.origin.drone = drone_id;
+            hdr.origin.seq = seq;
+            hdr.origin.capture_ns = capture;
+            hdr.origin.camera = cam;
+            hdr.width = w;
+            hdr.height = h;
+            hdr.stride = w * 3;
+            hdr.pixel_format = PixelFormat::Rgb8 as u32;
+            hdr.trace.stamp(Stage::Capture, capture);
+            hdr.trace.stamp(Stage::IngestSend, monotonic_ns());
+            true
+        });
+        if let Some(e) = failed {
+            // A bad file is reported and skipped; the replay goes on.
+            rt.counters.problem("images_unreadable", e);
+        }
+        match r {
+            Ok(Some(_)) => rt.counters.inc(ids.frames_sent),
+            Ok(None) => {}
+            Err(e) => rt.counters.problem("frames_send_failed", e),
+        }
+        index += 1;
+        rt.counters.inc(ids.steps);
+        if pacing == Pacing::Consumers {
+            wait_for_consumers(&senders, rt, &ids);
+        }
+        if max_steps > 0 && seq >= max_steps {
+            return Flow::Stop;
+        }
+        Flow::Continue
+    })?;
+    Ok(())
+}
