@@ -53,7 +53,7 @@ fn main() {
     let result = if let Some(dir) = &args.export_dataset {
         ingest::dataset::export_dataset(&cfg, dir, args.steps, args.every)
             .with_context(|| format!("exporting the dataset to {}", dir.display()))
-            .map(|n| tracing::info!("wrote {n} samples to {}", dir.display()))
+            .map(|summary| tracing::info!("wrote {summary:?} to {}", dir.display()))
     } else {
         match cfg.ingest.source {
             SourceKind::Sim => run_sim(&args, &cfg),
@@ -135,8 +135,11 @@ fn run_sim(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
                         );
                         continue;
                     }
-                    sim.apply_command(sim.drone_id(i), [c.vx, c.vy, c.vz], c.yaw_rate);
-                    rt.counters.inc(ids.commands);
+                    let now = sim.sim_time();
+                    match sim.apply_command(sim.drone_id(i), c.vx, c.vy, c.vz, c.yaw_rate, now) {
+                        Ok(()) => rt.counters.inc(ids.commands),
+                        Err(e) => rt.counters.problem("commands_invalid", e),
+                    }
                 }
             }
             Wake::Tick => {
@@ -149,8 +152,12 @@ fn run_sim(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
                     let cam = sim.camera(i);
                     let (w, h) = (cam.width, cam.height);
                     let capture = monotonic_ns();
-                    let r = tx.publish(w as usize * h as usize * 3, |hdr, px| {
-                        sim.render_into(i, px, w as usize * 3);
+                    let mut failed = None;
+                    let r = tx.publish_if(w as usize * h as usize * 3, |hdr, px| {
+                        if let Err(e) = sim.render_into(i, px, w as usize * 3) {
+                            failed = Some(e);
+                            return false;
+                        }
                         hdr.origin.drone = sim.drone_id(i);
                         hdr.origin.seq = sim.seq();
                         hdr.origin.capture_ns = capture;
@@ -162,15 +169,23 @@ fn run_sim(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
                         hdr.pixel_format = PixelFormat::Rgb8 as u32;
                         hdr.trace.stamp(Stage::Capture, capture);
                         hdr.trace.stamp(Stage::IngestSend, monotonic_ns());
+                        true
                     });
+                    if let Some(e) = failed {
+                        rt.counters.problem("render_failed", e);
+                    }
                     match r {
-                        Ok(_) => rt.counters.inc(ids.frames_sent),
+                        Ok(Some(_)) => rt.counters.inc(ids.frames_sent),
+                        Ok(None) => {}
                         Err(e) => rt.counters.problem("frames_send_failed", e),
                     }
                 }
                 rt.counters
                     .set(ids.render_us, (monotonic_ns() - started) / 1000);
-                if let Err(e) = truth.publish(|t| sim.fill_truth(t)) {
+                if let Err(e) = truth.publish(|t| {
+                    sim.fill_truth(t);
+                    t.capture_ns = started;
+                }) {
                     rt.counters.problem("truth_send_failed", e);
                 }
                 rt.counters.inc(ids.steps);
