@@ -4,13 +4,17 @@
 //!   association ([`Tracker::update`] once per frame);
 //! - [`follow`]: the paper's re-acquisition of the followed target ([`Follower`]);
 //! - [`mot`]: MOTChallenge text in and out (file mode);
+//! - [`service`]: one drone's tracker as the service runs it (input checks, frame gaps,
+//!   following, the `tracks` message), without IPC;
 //! - [`assignment`]: SciPy-compatible rectangular linear sum assignment.
 
 pub mod assignment;
 pub mod follow;
 pub mod kalman;
 pub mod mot;
+pub mod service;
 pub mod sort;
 
 pub use follow::{Follower, FollowerConfig};
+pub use service::{DroneTracker, FollowMode, ServiceSettings};
 pub use sort::{Association, Preset, Tracker, TrackerConfig};

@@ -1,6 +1,10 @@
-//! `skyweave-tracker`: the per-drone tracker. Today: file mode over MOTChallenge text.
-//! The `--drone D` service mode (iceoryx2) is another branch of [`Mode`], added by the
-//! service shell.
+//! `skyweave-tracker`: the per-drone tracker.
+//! - Service mode: `skyweave-tracker --drone D [--config FILE] [--preset paper|sort|byte]
+//!   [--follow first|none] [--name tracker-D]` subscribes `drone/{D}/detections` and
+//!   `drone/{D}/select` and publishes `drone/{D}/tracks`. The algorithm (input checks, frame
+//!   gaps, following) is [`tracker::DroneTracker`]; this shell receives, loans the outgoing
+//!   sample, stamps the trace, sends and counts.
+//! - File mode: `--mot DET_TXT --out TRACKS_TXT` over MOTChallenge text.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -8,12 +12,30 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Parser;
+use ipc_types::ports::{Receiver, Sender};
+use ipc_types::runtime::{
+    CounterId, Flow, ServiceRuntime, cannot_start, init_logging, load_config_or_exit,
+};
+use ipc_types::{Detections, Stage, TargetSelection, Topic, Tracks, monotonic_ns};
 use tracker::mot::{MotFile, track_file};
-use tracker::{Preset, Tracker};
+use tracker::{DroneTracker, FollowMode, Preset, ServiceSettings, Tracker};
 
 #[derive(Debug, Parser)]
 #[command(name = "skyweave-tracker", about = "skyweave per-drone tracker")]
 struct Cli {
+    /// Service mode: track this drone's detections.
+    #[arg(long, value_name = "D", conflicts_with = "mot")]
+    drone: Option<u32>,
+    /// Service mode: the deployment config.
+    #[arg(long, default_value = "configs/default.toml")]
+    config: PathBuf,
+    /// Service mode: unit name (node and health topic); default tracker-D.
+    #[arg(long)]
+    name: Option<String>,
+    /// Service mode: whom to follow while the operator selected nobody: first (the oldest
+    /// confirmed track) or none.
+    #[arg(long, default_value = "first")]
+    follow: FollowMode,
     /// File mode: MOTChallenge detections to track (det.txt).
     #[arg(long, value_name = "DET_TXT", requires = "out")]
     mot: Option<PathBuf>,
@@ -21,12 +43,13 @@ struct Cli {
     #[arg(long, value_name = "TRACKS_TXT", requires = "mot")]
     out: Option<PathBuf>,
     /// Parameter set: sort (reference SORT), paper (max_age 60, min_hits 7), byte.
-    #[arg(long, default_value = "sort")]
-    preset: Preset,
-    /// Ignore detections scoring below this.
+    /// Default: paper in service mode (as the paper ran it), sort in file mode.
+    #[arg(long)]
+    preset: Option<Preset>,
+    /// File mode: ignore detections scoring below this.
     #[arg(long, value_name = "X")]
     min_confidence: Option<f32>,
-    /// Seconds between frames (only scales reported velocities).
+    /// File mode: seconds between frames (only scales reported velocities).
     #[arg(long, default_value_t = 1.0 / 30.0)]
     dt: f64,
 }
@@ -34,30 +57,29 @@ struct Cli {
 /// What the process was asked to do.
 enum Mode {
     File { det: PathBuf, out: PathBuf },
+    Service { drone: u32 },
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    init_logging();
     let cli = Cli::parse();
-    let mode = match (&cli.mot, &cli.out) {
-        (Some(det), Some(out)) => Mode::File {
+    let mode = match (&cli.mot, &cli.out, cli.drone) {
+        (_, _, Some(drone)) => Mode::Service { drone },
+        (Some(det), Some(out), None) => Mode::File {
             det: det.clone(),
             out: out.clone(),
         },
         _ => {
-            eprintln!("skyweave-tracker: nothing to do: give --mot DET_TXT --out TRACKS_TXT");
+            eprintln!(
+                "skyweave-tracker: nothing to do: give --drone D (service) or \
+                 --mot DET_TXT --out TRACKS_TXT (file)"
+            );
             return ExitCode::from(2);
         }
     };
     let result = match mode {
         Mode::File { det, out } => run_file(&cli, &det, &out),
+        Mode::Service { drone } => run_service(&cli, drone),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -68,9 +90,170 @@ fn main() -> ExitCode {
     }
 }
 
+/// Health counters of the service.
+struct Ids {
+    messages_in: CounterId,
+    tracks_out: CounterId,
+    overflow: CounterId,
+    frames_gap: CounterId,
+    selections: CounterId,
+}
+
+fn run_service(cli: &Cli, drone: u32) -> anyhow::Result<()> {
+    let cfg = load_config_or_exit(&cli.config);
+    let Some(drone_cfg) = cfg.drone(drone) else {
+        cannot_start(format!(
+            "{}: no [[drone]] with id = {drone}; give --drone one of {:?}",
+            cli.config.display(),
+            cfg.drones.iter().map(|d| d.id).collect::<Vec<_>>()
+        ));
+    };
+    let camera = cfg.camera_of(drone_cfg);
+    let name = cli
+        .name
+        .clone()
+        .unwrap_or_else(|| format!("tracker-{drone}"));
+    let preset = cli.preset.unwrap_or(Preset::Paper);
+    let mut rt = ServiceRuntime::new(&name, &cfg)
+        .unwrap_or_else(|e| cannot_start(format!("{name}: cannot join the fabric: {e}")));
+    let open = |e: ipc_types::ports::PortError| -> ! { cannot_start(format!("{name}: {e}")) };
+    let tx: Sender<Tracks> = rt
+        .fabric()
+        .sender(Topic::Tracks(drone))
+        .unwrap_or_else(|e| open(e));
+    let det_rx: Receiver<Detections> = rt
+        .fabric()
+        .receiver(Topic::Detections(drone))
+        .unwrap_or_else(|e| open(e));
+    let sel_rx: Receiver<TargetSelection> = rt
+        .fabric()
+        .receiver(Topic::Select(drone))
+        .unwrap_or_else(|e| open(e));
+    let ids = Ids {
+        messages_in: rt.counters.register("messages_in"),
+        tracks_out: rt.counters.register("tracks_out"),
+        overflow: rt.counters.register("overflow"),
+        frames_gap: rt.counters.register("frames_gap"),
+        selections: rt.counters.register("selections"),
+    };
+    let mut core = DroneTracker::new(ServiceSettings {
+        drone,
+        preset,
+        follow: cli.follow,
+        nominal_dt_s: 1.0 / cfg.fabric.rate_hz,
+        frame_w: camera.width,
+        frame_h: camera.height,
+        started_ns: monotonic_ns(),
+    });
+    tracing::info!(
+        drone,
+        preset = preset.name(),
+        follow = ?cli.follow,
+        "tracking {} into {}",
+        Topic::Detections(drone),
+        Topic::Tracks(drone)
+    );
+    rt.run(&[det_rx.listener(), sel_rx.listener()], None, |_, rt| {
+        // Selections first, so one sent before a frame applies to that frame.
+        drain_selections(&sel_rx, &mut core, rt, &ids);
+        drain_detections(&det_rx, &tx, &mut core, rt, &ids);
+        Flow::Continue
+    })?;
+    Ok(())
+}
+
+fn drain_selections(
+    rx: &Receiver<TargetSelection>,
+    core: &mut DroneTracker,
+    rt: &mut ServiceRuntime,
+    ids: &Ids,
+) {
+    loop {
+        match rx.receive() {
+            Ok(Some(s)) => match core.select(s.payload()) {
+                Ok(()) => {
+                    rt.counters.inc(ids.selections);
+                    tracing::info!(track = s.payload().track_id, "selection");
+                }
+                Err(r) => rt.counters.problem(r.kind(), r),
+            },
+            Ok(None) => break,
+            Err(e) => {
+                rt.counters.problem("receive_failed", e);
+                break;
+            }
+        }
+    }
+}
+
+fn drain_detections(
+    rx: &Receiver<Detections>,
+    tx: &Sender<Tracks>,
+    core: &mut DroneTracker,
+    rt: &mut ServiceRuntime,
+    ids: &Ids,
+) {
+    loop {
+        let s = match rx.receive() {
+            Ok(Some(s)) => s,
+            Ok(None) => break,
+            Err(e) => {
+                rt.counters.problem("receive_failed", e);
+                break;
+            }
+        };
+        let recv_ns = monotonic_ns();
+        rt.counters.inc(ids.messages_in);
+        let mut out = match tx.loan() {
+            Ok(o) => o,
+            Err(e) => {
+                rt.counters.problem("send_failed", e);
+                continue;
+            }
+        };
+        let msg = out.payload_mut();
+        let p = match core.process(s.payload(), msg) {
+            Ok(p) => p,
+            Err(r) => {
+                // The loan goes back unsent.
+                rt.counters.problem(r.kind(), r);
+                continue;
+            }
+        };
+        drop(s);
+        rt.counters.add(ids.frames_gap, p.gap);
+        rt.counters.add(ids.overflow, p.overflow as u64);
+        if p.invalid_boxes > 0 {
+            rt.counters.problem(
+                "invalid_box",
+                format_args!("{} non-finite or inverted boxes dropped", p.invalid_boxes),
+            );
+            let id = rt.counters.register("invalid_box");
+            rt.counters.add(id, p.invalid_boxes as u64 - 1);
+        }
+        if p.stream_restarted {
+            rt.counters
+                .problem("stream_restarts", "frame numbers began again; new stream");
+        }
+        if p.capture_time_stuck {
+            rt.counters.problem(
+                "capture_time_stuck",
+                "capture time did not advance; nominal frame period used",
+            );
+        }
+        msg.trace.stamp(Stage::TrackerRecv, recv_ns);
+        msg.trace.stamp(Stage::TrackerSend, monotonic_ns());
+        match tx.send(out) {
+            Ok(_) => rt.counters.inc(ids.tracks_out),
+            Err(e) => rt.counters.problem("send_failed", e),
+        }
+    }
+}
+
 fn run_file(cli: &Cli, det: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
     let file = MotFile::read(det)?;
-    let mut config = cli.preset.config();
+    let preset = cli.preset.unwrap_or(Preset::Sort);
+    let mut config = preset.config();
     if let Some(c) = cli.min_confidence {
         config.min_confidence = c;
     }
@@ -85,7 +268,7 @@ fn run_file(cli: &Cli, det: &std::path::Path, out: &std::path::Path) -> anyhow::
     tracing::info!(
         det = %det.display(),
         out = %out.display(),
-        preset = cli.preset.name(),
+        preset = preset.name(),
         frames,
         skipped_lines = file.bad_lines.len(),
         "tracked"

@@ -117,9 +117,12 @@ struct KalmanTrack {
 }
 
 impl KalmanTrack {
-    fn predict(&mut self) -> BoxF64 {
-        self.filter.predict();
-        self.age += 1;
+    /// Predicts `steps` frames ahead (`steps >= 1`); the bookkeeping counts one update.
+    fn predict(&mut self, steps: u32) -> BoxF64 {
+        for _ in 0..steps.max(1) {
+            self.filter.predict();
+        }
+        self.age = self.age.saturating_add(steps.max(1));
         if self.time_since_update > 0 {
             self.hit_streak = 0;
         }
@@ -268,6 +271,22 @@ impl Tracker {
     ///
     /// Detections with a non-finite or empty box are ignored.
     pub fn update(&mut self, detections: &[Detection], dt_s: f64) -> &[Track] {
+        self.update_steps(detections, 1, dt_s)
+    }
+
+    /// Like [`Tracker::update`] for a frame that comes `steps` frames after the previous
+    /// update (`steps > 1` when the frames in between never reached the tracker, e.g. they
+    /// were dropped as stale before detection). The motion model predicts `steps` frame
+    /// steps (`x = F^k x`, `P` propagated k times with `Q` added each step: the exact
+    /// discrete-time prediction of the reference's unit-step model), but the bookkeeping
+    /// counts one update: a frame that was never observed is not a missed observation, so
+    /// `time_since_update`, `hit_streak`, `min_hits` and `max_age` advance as for one frame.
+    /// `age` advances by `steps` (it counts frames). `dt_s` is the time since the previous
+    /// update; velocities are reported as per-frame motion over `dt_s / steps`.
+    /// `steps == 0` is taken as 1.
+    pub fn update_steps(&mut self, detections: &[Detection], steps: u32, dt_s: f64) -> &[Track] {
+        let steps = steps.max(1);
+        let dt_s = dt_s / steps as f64;
         self.frame_count += 1;
         let mut dets = std::mem::take(&mut self.det_buf);
         dets.clear();
@@ -281,7 +300,7 @@ impl Tracker {
         let mut predicted: Vec<BoxPx> = Vec::with_capacity(self.tracks.len());
         let mut keep = Vec::with_capacity(self.tracks.len());
         for trk in &mut self.tracks {
-            let b = trk.predict();
+            let b = trk.predict(steps);
             let ok = b.iter().all(|v| !v.is_nan());
             keep.push(ok);
             if ok {
