@@ -549,13 +549,27 @@ pub struct FrameSender {
 
 impl FrameSender {
     /// Loans `len` bytes, lets `fill` write header and pixels in place, sends and notifies.
-    /// `fill` gets the header (with `payload_len` preset to `len`) and the uninitialised
-    /// bytes as a zeroed slice (zeroing keeps this safe; it is a memset of one frame).
+    /// `fill` gets the header (with `payload_len` preset to `len`) and the loaned bytes
+    /// zeroed (zeroing keeps this safe; it is a memset of one frame).
     pub fn publish(
         &self,
         len: usize,
         fill: impl FnOnce(&mut FrameHeader, &mut [u8]),
     ) -> Result<usize, PortError> {
+        self.publish_if(len, |h, px| {
+            fill(h, px);
+            true
+        })
+        .map(|n| n.unwrap_or(0))
+    }
+
+    /// As [`publish`](Self::publish), but `fill` may decline (return `false`, e.g. an
+    /// unreadable source image): the loan goes back unsent and `None` is returned.
+    pub fn publish_if(
+        &self,
+        len: usize,
+        fill: impl FnOnce(&mut FrameHeader, &mut [u8]) -> bool,
+    ) -> Result<Option<usize>, PortError> {
         if len > self.max_frame_bytes {
             return Err(PortError::Send {
                 service: self.name.clone(),
@@ -577,7 +591,9 @@ impl FrameSender {
             payload_len: len as u64,
             ..FrameHeader::default()
         };
-        fill(&mut header, sample.payload_mut());
+        if !fill(&mut header, sample.payload_mut()) {
+            return Ok(None);
+        }
         *sample.user_header_mut() = header;
         let n = sample.send().map_err(|e| PortError::Send {
             service: self.name.clone(),
@@ -589,7 +605,7 @@ impl FrameSender {
         {
             tracing::debug!(service = %self.name, "notify failed: {e:?}");
         }
-        Ok(n)
+        Ok(Some(n))
     }
 
     /// Frame receivers now connected.
