@@ -51,9 +51,25 @@ fn bench(c: &mut Criterion) {
     });
 }
 
+fn bench_ground_only(c: &mut Criterion) {
+    let mut cfg = config();
+    cfg.sim.actors = 0;
+    cfg.sim.trees = 0;
+    let mut sim = ingest::Simulator::new(&cfg).expect("simulator");
+    let cam = sim.camera(0);
+    let stride = cam.width as usize * 3;
+    let mut frame = vec![0u8; stride * cam.height as usize];
+    c.bench_function("render one frame, ground only", |b| {
+        b.iter(|| {
+            sim.step(1.0 / 30.0);
+            sim.render_into(0, &mut frame, stride).expect("render");
+        })
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(4));
-    targets = bench
+    targets = bench, bench_ground_only
 }
 criterion_main!(benches);

@@ -19,11 +19,36 @@ pub const MAX_SIZE: usize = 2048;
 const PLAIN_TEXEL_M: f64 = 0.06;
 const PLAIN_SIZE: usize = 512;
 
-/// One square level of a mip chain, packed `0x00BBGGRR`.
+/// One square level of a mip chain, packed `0x00BBGGRR`, stored in 4x4-texel tiles (one
+/// 64-byte cache line each) so that walks across the texture in any direction stay
+/// cache-friendly; see [`Level::index`].
 #[derive(Debug, Clone)]
 pub struct Level {
     pub size: usize,
     pub texels: Vec<u32>,
+}
+
+impl Level {
+    /// Index into `texels` of texel `(x, y)` (x east, y south), both `< size`.
+    #[inline(always)]
+    pub fn index(size: usize, x: usize, y: usize) -> usize {
+        (((y >> 2) * (size >> 2) + (x >> 2)) << 4) | ((y & 3) << 2) | (x & 3)
+    }
+
+    #[inline(always)]
+    pub fn at(&self, x: usize, y: usize) -> u32 {
+        self.texels[Self::index(self.size, x, y)]
+    }
+
+    fn tiled(size: usize, row_major: &[u32]) -> Self {
+        let mut texels = vec![0u32; size * size];
+        for y in 0..size {
+            for x in 0..size {
+                texels[Self::index(size, x, y)] = row_major[y * size + x];
+            }
+        }
+        Self { size, texels }
+    }
 }
 
 /// A mip chain: level `k` has texels `2^k` times the level-0 size.
@@ -35,10 +60,11 @@ pub struct MipChain {
 }
 
 impl MipChain {
+    /// Builds the chain from a row-major level 0 (`size` a power of two, at least 4).
     fn from_level0(size: usize, texels: Vec<u32>, texel_m: f64) -> Self {
-        let mut levels = vec![Level { size, texels }];
-        while levels.last().map(|l| l.size).unwrap_or(1) > 4 {
-            let prev = levels.last().expect("non-empty");
+        let mut rows = vec![Level { size, texels }];
+        while rows.last().map(|l| l.size).unwrap_or(1) > 4 {
+            let prev = rows.last().expect("non-empty");
             let n = prev.size / 2;
             let mut out = vec![0u32; n * n];
             for j in 0..n {
@@ -58,11 +84,15 @@ impl MipChain {
                     out[j * n + i] = px;
                 }
             }
-            levels.push(Level {
+            rows.push(Level {
                 size: n,
                 texels: out,
             });
         }
+        let levels = rows
+            .iter()
+            .map(|l| Level::tiled(l.size, &l.texels))
+            .collect();
         Self { levels, texel_m }
     }
 }

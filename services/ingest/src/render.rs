@@ -91,6 +91,9 @@ struct Part {
     h: f32,
     albedo: Rgb,
     leafy: bool,
+    /// Precomputed (camera-relative): `r / h` and the constant of the quadratic.
+    k: f32,
+    cc: f32,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -320,7 +323,9 @@ impl Renderer {
                 (Some(a), Some(b)) => (a.0 - b.0).hypot(a.1 - b.1),
                 _ => 1e9,
             };
-            let foot = (fu * fv).sqrt().max(1e-9);
+            // LOD from the major axis of the pixel footprint (as GL does): no shimmer
+            // along the foreshortened direction, and a small texture working set.
+            let foot = fu.max(fv).max(1e-9);
             let haze = 1.0 - (-(t_mid * mid.norm()) / HAZE_M * std::f64::consts::LN_2).exp();
             if haze > 0.985 {
                 row.chunks_exact_mut(3)
@@ -334,13 +339,22 @@ impl Renderer {
                 let gx0 = v.p.x + t * a.x;
                 let gy0 = v.p.y + t * a.y;
                 let (gdx, gdy) = (t * v.du.x, t * v.du.y);
+                let hz = (haze > 0.01).then(|| {
+                    let k = (haze * 256.0) as u32;
+                    Haze {
+                        k,
+                        rgb_k: haze_rgb.map(|c| c as u32 * k),
+                    }
+                });
                 ground_row_affine(
                     row,
                     [gx0, gy0, gdx, gdy],
                     area,
                     [self.ground.x0, self.ground.y1],
                     plain,
+                    hz,
                 );
+                continue;
             } else {
                 for (i, px) in row.chunks_exact_mut(3).enumerate() {
                     let d = a + v.du * i as f64;
@@ -413,9 +427,18 @@ impl Renderer {
                 (c[1] - v.p.y) as f32,
                 (c[2] - v.p.z) as f32,
             ];
-            if let Shape::Cylinder = part.shape {
-                // store the cylinder's z range relative to the camera: [c.z, c.z + h]
-                part.c[2] = (0.0 - v.p.z) as f32;
+            let [x, y, z] = part.c;
+            match part.shape {
+                Shape::Spheroid => {
+                    part.k = part.r / part.h;
+                    let zk = z * part.k;
+                    part.cc = x * x + y * y + zk * zk - part.r * part.r;
+                }
+                Shape::Cylinder => {
+                    // the cylinder stands on the ground: its base centre, camera-relative
+                    part.c[2] = (0.0 - v.p.z) as f32;
+                    part.cc = x * x + y * y - part.r * part.r;
+                }
             }
         }
         self.figures.push(Figure {
@@ -462,20 +485,36 @@ impl Renderer {
                 continue;
             };
             let [x0, y0, x1, y1] = clip(bb, v.w, v.h);
+            let (sx, sy) = (self.sun_dir[0], self.sun_dir[1]);
+            let fast = v.du.z.abs() <= 1e-9 * v.du.norm();
             for j in y0..y1 {
+                let a = v.ray(0.0, j as f64);
+                let row_t = -v.p.z / a.z;
+                if fast && a.z >= -1e-12 {
+                    continue;
+                }
                 for i in x0..x1 {
                     let idx = j * v.w + i;
                     if self.ids[idx] != ID_NONE {
                         continue;
                     }
-                    let Some((gx, gy)) = v.ground(i as f64, j as f64) else {
-                        continue;
+                    let (gx, gy) = if fast {
+                        let fi = i as f64;
+                        (
+                            v.p.x + row_t * (a.x + fi * v.du.x),
+                            v.p.y + row_t * (a.y + fi * v.du.y),
+                        )
+                    } else {
+                        match v.ground(i as f64, j as f64) {
+                            Some(g) => g,
+                            None => continue,
+                        }
                     };
                     let inside = ells.iter().any(|e| {
                         let (qx, qy) = (gx - e.g[0], gy - e.g[1]);
-                        let a = qx * self.sun_dir[0] + qy * self.sun_dir[1];
-                        let b = -qx * self.sun_dir[1] + qy * self.sun_dir[0];
-                        (a / e.along).powi(2) + (b / e.across).powi(2) <= 1.0
+                        let a = (qx * sx + qy * sy) / e.along;
+                        let b = (qy * sx - qx * sy) / e.across;
+                        a * a + b * b <= 1.0
                     });
                     if inside {
                         self.ids[idx] = ID_SHADOW;
@@ -529,6 +568,34 @@ impl Renderer {
             return;
         }
         let parts = &self.parts[fig.parts.0..fig.parts.1];
+        // Screen box of each part: a pixel outside it cannot hit the part.
+        let mut part_bb = [[0i64; 4]; 8];
+        for (pb, p) in part_bb.iter_mut().zip(parts) {
+            let c = [
+                p.c[0] as f64 + v.p.x,
+                p.c[1] as f64 + v.p.y,
+                p.c[2] as f64 + v.p.z,
+            ];
+            let (r, hh) = (p.r as f64, p.h as f64);
+            let (zlo, zhi) = match p.shape {
+                Shape::Spheroid => (c[2] - hh, c[2] + hh),
+                Shape::Cylinder => (0.0, hh),
+            };
+            let corners = (0..8).map(|k| {
+                Point3::new(
+                    c[0] + if k & 1 == 0 { -r } else { r },
+                    c[1] + if k & 2 == 0 { -r } else { r },
+                    if k & 4 == 0 { zlo } else { zhi },
+                )
+            });
+            *pb = screen_bounds(cam, rot, pose, corners, v).unwrap_or([0, 0, -1, -1]);
+            if *pb == [0, 0, v.w as i64, v.h as i64] {
+                // straddles the camera plane: no useful bound
+                *pb = [i64::MIN, i64::MIN, i64::MAX, i64::MAX];
+            }
+        }
+        let part_bb = &part_bb[..parts.len().min(8)];
+        let parts = &parts[..part_bb.len()];
         let r0 = v.r0.map(|x| x as f32);
         let du = v.du.map(|x| x as f32);
         let dv = v.dv.map(|x| x as f32);
@@ -549,7 +616,10 @@ impl Renderer {
                 let d = [d.x, d.y, d.z];
                 let mut best = f32::INFINITY;
                 let mut best_k = usize::MAX;
-                for (k, p) in parts.iter().enumerate() {
+                for (k, (p, pb)) in parts.iter().zip(part_bb).enumerate() {
+                    if i < pb[0] || i >= pb[2] || j < pb[1] || j >= pb[3] {
+                        continue;
+                    }
                     let t = intersect(p, d, cam_z);
                     if t < best {
                         best = t;
@@ -587,7 +657,7 @@ impl Renderer {
                     let n = normal(p, hit);
                     let mut c = self.light.shade(p.albedo, n);
                     if p.leafy {
-                        let q = |k: usize| ((hit[k] + cam_xyz[k]) * 4.0).floor() as i32;
+                        let q = |k: usize| floor_i32((hit[k] + cam_xyz[k]) * 4.0);
                         let hsh = (q(0).wrapping_mul(73_856_093)
                             ^ q(1).wrapping_mul(19_349_663)
                             ^ q(2).wrapping_mul(83_492_791))
@@ -663,13 +733,13 @@ fn sample(area: (&Level, f64), plain: (&Level, f64), origin: [f64; 2], gx: f64, 
     let tx = (gx - origin[0]) / ts;
     let ty = (origin[1] - gy) / ts;
     if tx >= 0.0 && ty >= 0.0 && (tx as usize) < lv.size && (ty as usize) < lv.size {
-        return lv.texels[ty as usize * lv.size + tx as usize];
+        return lv.at(tx as usize, ty as usize);
     }
     let (pl, ps) = plain;
     let m = pl.size - 1;
     let px = ((gx / ps + PLAIN_OFFSET) as usize) & m;
     let py = ((PLAIN_OFFSET - gy / ps) as usize) & m;
-    pl.texels[py * pl.size + px]
+    pl.at(px, py)
 }
 
 /// `floor` of a finite f32 as i32 (saturating), without a libm call.
@@ -679,56 +749,165 @@ fn floor_i32(x: f32) -> i32 {
     i - (x < i as f32) as i32
 }
 
-/// One ground row whose ground point is affine in the column: `g = g0 + i * dg`.
+/// Real interval of `i` where `0 <= t0 + i * dt < size`.
+fn axis_span(t0: f64, dt: f64, size: f64) -> (f64, f64) {
+    if dt.abs() < 1e-12 {
+        if t0 >= 0.0 && t0 < size {
+            (f64::NEG_INFINITY, f64::INFINITY)
+        } else {
+            (0.0, -1.0)
+        }
+    } else {
+        let (a, b) = (-t0 / dt, (size - t0) / dt);
+        (a.min(b), a.max(b))
+    }
+}
+
+/// Haze of a row: weight `k` of 256 and the haze colour premultiplied by it.
+#[derive(Clone, Copy)]
+struct Haze {
+    k: u32,
+    rgb_k: [u32; 3],
+}
+
+#[inline(always)]
+fn blend<const HAZE: bool>(c: u32, hz: Haze) -> u32 {
+    if HAZE {
+        let k1 = 256 - hz.k;
+        let r = ((c & 0xff) * k1 + hz.rgb_k[0]) >> 8;
+        let g = (((c >> 8) & 0xff) * k1 + hz.rgb_k[1]) >> 8;
+        let b = (((c >> 16) & 0xff) * k1 + hz.rgb_k[2]) >> 8;
+        r | (g << 8) | (b << 16)
+    } else {
+        c
+    }
+}
+
+/// Walks `n` pixels through a tiled texture level in 16.16 fixed point from `(fx, fy)` by
+/// `(dx, dy)` per pixel, writing RGB at the start of `out`. `mask` wraps (a plain, tiling
+/// texture) when `WRAP`, else clamps to `[0, mask]`. All pixels but the last are written
+/// with one 4-byte store (its 4th byte is overwritten by the next pixel), so nothing past
+/// the `3 * n` bytes is touched.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn walk<const HAZE: bool, const WRAP: bool>(
+    out: &mut [u8],
+    n: usize,
+    lv: &Level,
+    [mut fx, mut fy]: [i64; 2],
+    [dx, dy]: [i64; 2],
+    hz: Haze,
+) {
+    if n == 0 {
+        return;
+    }
+    let out = &mut out[..3 * n];
+    let size = lv.size;
+    let mask = (size - 1) as i64;
+    let tex = &lv.texels[..];
+    for k in 0..n - 1 {
+        let c = texel::<HAZE, WRAP>(tex, size, mask, fx, fy, hz);
+        fx = fx.wrapping_add(dx);
+        fy = fy.wrapping_add(dy);
+        out[3 * k..3 * k + 4].copy_from_slice(&c.to_le_bytes());
+    }
+    let c = texel::<HAZE, WRAP>(tex, size, mask, fx, fy, hz).to_le_bytes();
+    out[3 * n - 3..].copy_from_slice(&c[..3]);
+}
+
+#[inline(always)]
+fn texel<const HAZE: bool, const WRAP: bool>(
+    tex: &[u32],
+    size: usize,
+    mask: i64,
+    fx: i64,
+    fy: i64,
+    hz: Haze,
+) -> u32 {
+    let (ix, iy) = if WRAP {
+        (((fx >> 16) & mask) as usize, ((fy >> 16) & mask) as usize)
+    } else {
+        // rounding at the span ends may step a hair outside the texture
+        (
+            (fx >> 16).clamp(0, mask) as usize,
+            (fy >> 16).clamp(0, mask) as usize,
+        )
+    };
+    let c = tex[Level::index(size, ix, iy)];
+    blend::<HAZE>(c, hz)
+}
+
+/// 16.16 fixed point.
+const FP: f64 = 65536.0;
+
+/// One ground row whose ground point is affine in the column: `g = g0 + i * dg`. The row
+/// is split into the span inside the area texture and the plain spans either side; each is
+/// walked in 16.16 fixed point.
 fn ground_row_affine(
     row: &mut [u8],
     g: [f64; 4],
     area: (&Level, f64),
     origin: [f64; 2],
     plain: (&Level, f64),
+    haze: Option<Haze>,
 ) {
+    match haze {
+        Some(h) => ground_row::<true>(row, g, area, origin, plain, h),
+        None => ground_row::<false>(
+            row,
+            g,
+            area,
+            origin,
+            plain,
+            Haze {
+                k: 0,
+                rgb_k: [0; 3],
+            },
+        ),
+    }
+}
+
+fn ground_row<const HAZE: bool>(
+    row: &mut [u8],
+    g: [f64; 4],
+    area: (&Level, f64),
+    origin: [f64; 2],
+    plain: (&Level, f64),
+    hz: Haze,
+) {
+    let w = row.len() / 3;
     let [gx0, gy0, gdx, gdy] = g;
     let (lv, ts) = area;
-    let tx0 = ((gx0 - origin[0]) / ts) as f32;
-    let ty0 = ((origin[1] - gy0) / ts) as f32;
-    let dtx = (gdx / ts) as f32;
-    let dty = (-gdy / ts) as f32;
+    let txd = (gx0 - origin[0]) / ts;
+    let tyd = (origin[1] - gy0) / ts;
+    let dtxd = gdx / ts;
+    let dtyd = -gdy / ts;
+    let size = lv.size;
+    let (ax0, ax1) = axis_span(txd, dtxd, size as f64);
+    let (ay0, ay1) = axis_span(tyd, dtyd, size as f64);
+    let lo = ax0.max(ay0).ceil().clamp(0.0, w as f64) as usize;
+    let hi = (ax1.min(ay1).ceil().clamp(0.0, w as f64) as usize).max(lo);
+
     let (pl, ps) = plain;
-    let pm = (pl.size - 1) as u32;
-    // plain coordinates relative to a wrapped origin keep f32 precise
-    let pbx = gx0 / ps + PLAIN_OFFSET;
-    let pby = PLAIN_OFFSET - gy0 / ps;
-    let pbx_i = pbx.floor();
-    let pby_i = pby.floor();
-    let pfx = (pbx - pbx_i) as f32;
-    let pfy = (pby - pby_i) as f32;
-    let pix = (pbx_i as u64 & pm as u64) as f32;
-    let piy = (pby_i as u64 & pm as u64) as f32;
-    let pdx = (gdx / ps) as f32;
-    let pdy = (-gdy / ps) as f32;
-    let size = lv.size as u32;
-    let sizef = lv.size as f32;
-    let tex = &lv.texels[..];
-    let ptex = &pl.texels[..];
-    let psz = pl.size as u32;
-    for (i, px) in row.chunks_exact_mut(3).enumerate() {
-        let fi = i as f32;
-        let tx = tx0 + fi * dtx;
-        let ty = ty0 + fi * dty;
-        let c = if tx >= 0.0 && ty >= 0.0 && tx < sizef && ty < sizef {
-            let (ix, iy) = ((tx as u32).min(size - 1), (ty as u32).min(size - 1));
-            tex[(iy * size + ix) as usize]
-        } else {
-            let ox = pix + pfx + fi * pdx;
-            let oy = piy + pfy + fi * pdy;
-            let (ix, iy) = (floor_i32(ox) as u32 & pm, floor_i32(oy) as u32 & pm);
-            ptex[(iy * psz + ix) as usize]
-        };
-        let b = c.to_le_bytes();
-        px[0] = b[0];
-        px[1] = b[1];
-        px[2] = b[2];
-    }
+    // Plain texture: start from a wrapped origin so the fixed-point values stay small;
+    // wrapping arithmetic and the mask keep it tiling in both directions.
+    let pbx = (gx0 / ps).rem_euclid(pl.size as f64);
+    let pby = (-gy0 / ps).rem_euclid(pl.size as f64);
+    let pd = [(gdx / ps * FP) as i64, (-gdy / ps * FP) as i64];
+    let pstart = |i: usize| {
+        [
+            (pbx * FP) as i64 + i as i64 * pd[0],
+            (pby * FP) as i64 + i as i64 * pd[1],
+        ]
+    };
+    walk::<HAZE, true>(row, lo, pl, pstart(0), pd, hz);
+    walk::<HAZE, true>(&mut row[3 * hi..], w - hi, pl, pstart(hi), pd, hz);
+    let d = [(dtxd * FP) as i64, (dtyd * FP) as i64];
+    let start = [
+        ((txd + lo as f64 * dtxd) * FP) as i64,
+        ((tyd + lo as f64 * dtyd) * FP) as i64,
+    ];
+    walk::<HAZE, false>(&mut row[3 * lo..], hi - lo, lv, start, d, hz);
 }
 
 /// Pixel bounds `[x0, y0, x1, y1)` (x1, y1 exclusive) of world points, or `None` when all
@@ -778,12 +957,10 @@ fn clip(b: [i64; 4], w: usize, h: usize) -> [usize; 4] {
 fn intersect(p: &Part, d: [f32; 3], cam_z: f32) -> f32 {
     match p.shape {
         Shape::Spheroid => {
-            let k = p.r / p.h;
-            let (dz, cz) = (d[2] * k, p.c[2] * k);
+            let dz = d[2] * p.k;
             let a = d[0] * d[0] + d[1] * d[1] + dz * dz;
-            let b = d[0] * p.c[0] + d[1] * p.c[1] + dz * cz;
-            let cc = p.c[0] * p.c[0] + p.c[1] * p.c[1] + cz * cz - p.r * p.r;
-            let disc = b * b - a * cc;
+            let b = d[0] * p.c[0] + d[1] * p.c[1] + dz * (p.c[2] * p.k);
+            let disc = b * b - a * p.cc;
             if disc < 0.0 {
                 return f32::INFINITY;
             }
@@ -796,8 +973,7 @@ fn intersect(p: &Part, d: [f32; 3], cam_z: f32) -> f32 {
                 return f32::INFINITY;
             }
             let b = d[0] * p.c[0] + d[1] * p.c[1];
-            let cc = p.c[0] * p.c[0] + p.c[1] * p.c[1] - p.r * p.r;
-            let disc = b * b - a * cc;
+            let disc = b * b - a * p.cc;
             if disc < 0.0 {
                 return f32::INFINITY;
             }
@@ -831,6 +1007,8 @@ fn spheroid(c: [f64; 3], r: f64, h: f64, albedo: Rgb) -> Part {
         h: h as f32,
         albedo,
         leafy: false,
+        k: 1.0,
+        cc: 0.0,
     }
 }
 
@@ -870,6 +1048,8 @@ fn tree_parts(t: &Tree, out: &mut Vec<Part>) {
         h: t.trunk_height as f32,
         albedo: [0.35, 0.25, 0.16],
         leafy: false,
+        k: 1.0,
+        cc: 0.0,
     });
     let mut c = spheroid(
         [t.pos[0], t.pos[1], t.canopy_z],
