@@ -36,7 +36,8 @@ pub struct FabricConfig {
     pub rate_hz: f64,
     /// Most subscribers of one drone's frame topic (detector, recorder, probe, viewer).
     pub frame_subscribers: usize,
-    /// Frames a slow frame subscriber may hold queued; older ones are overwritten (counted).
+    /// Frames queued for a subscriber; when full the oldest is overwritten (a stale frame
+    /// dropped for a newer one, counted by the receiver as a sequence gap). 1 = newest only.
     pub frame_buffer: usize,
     /// Most subscribers of any other topic.
     pub message_subscribers: usize,
@@ -48,6 +49,49 @@ pub struct FabricConfig {
     pub nodes: usize,
     /// Interval of health heartbeats, ms.
     pub health_interval_ms: u64,
+    /// /dev/shm the fabric may use, MiB (a 64 MB /dev/shm is common on small ground PCs);
+    /// a config whose services could outgrow it is refused at load.
+    pub shm_budget_mib: u64,
+}
+
+/// Units (health topics) the budget allows for: ingest, detector, global tracker, probe and
+/// supervisor, plus tracker, localizer and guidance per drone.
+const FIXED_UNITS: usize = 5;
+const UNITS_PER_DRONE: usize = 3;
+
+impl FabricConfig {
+    /// Samples one publisher of a topic preallocates (iceoryx2's rule: every subscriber's
+    /// buffer and borrowed samples, the history, and the publisher's own loans).
+    fn samples(subscribers: usize, buffer: usize, history: usize, loans: usize) -> u64 {
+        (subscribers * (buffer + crate::ports::BORROWED) + history + loans) as u64
+    }
+
+    /// Upper bound of the /dev/shm the fabric's data segments reach when every sample of
+    /// every pool is in use, for drones with frames of `frame_bytes` each.
+    pub fn shm_estimate(&self, frame_bytes: &[usize]) -> u64 {
+        use std::mem::size_of;
+        let per_msg = |size: usize| {
+            Self::samples(self.message_subscribers, self.message_buffer, 0, 2) * size as u64
+        };
+        let frames: u64 = frame_bytes
+            .iter()
+            .map(|&b| Self::samples(self.frame_subscribers, self.frame_buffer, 0, 1) * b as u64)
+            .sum();
+        let per_drone = per_msg(size_of::<crate::Detections>())
+            + per_msg(size_of::<crate::Tracks>())
+            + per_msg(size_of::<crate::Targets>())
+            + per_msg(size_of::<crate::GuidanceCommand>())
+            + Self::samples(self.message_subscribers, 2, 1, 2)
+                * size_of::<crate::TargetSelection>() as u64;
+        let health =
+            Self::samples(self.message_subscribers, 2, 1, 2) * size_of::<crate::Health>() as u64;
+        let n = frame_bytes.len();
+        frames
+            + n as u64 * per_drone
+            + per_msg(size_of::<crate::GlobalTracks>())
+            + per_msg(size_of::<crate::SimTruth>())
+            + (FIXED_UNITS + UNITS_PER_DRONE * n) as u64 * health
+    }
 }
 
 impl Default for FabricConfig {
@@ -55,12 +99,13 @@ impl Default for FabricConfig {
         Self {
             rate_hz: 30.0,
             frame_subscribers: 4,
-            frame_buffer: 2,
-            message_subscribers: 8,
-            message_buffer: 8,
+            frame_buffer: 1,
+            message_subscribers: 6,
+            message_buffer: 4,
             publishers: 2,
             nodes: 32,
             health_interval_ms: 500,
+            shm_budget_mib: 64,
         }
     }
 }
@@ -477,6 +522,25 @@ impl DeploymentConfig {
             validate_path(&format!("{key}.path"), &d.path)?;
         }
 
+        let frames: Vec<usize> = self
+            .drones
+            .iter()
+            .map(|d| self.camera_of(d).frame_bytes())
+            .collect();
+        let need = f.shm_estimate(&frames);
+        if need > f.shm_budget_mib << 20 {
+            return Err((
+                "fabric.shm_budget_mib".into(),
+                format!(
+                    "{} drones' services can take {:.1} MiB of /dev/shm, over the budget of {} MiB \
+                     (lower fabric.frame_subscribers, frame_buffer or message_buffer, or raise the budget)",
+                    frames.len(),
+                    need as f64 / (1u64 << 20) as f64,
+                    f.shm_budget_mib
+                ),
+            ));
+        }
+
         let s = &self.sim;
         in_range_usize("sim.actors", s.actors, 0, MAX_ACTORS)?;
         in_range_usize("sim.trees", s.trees, 0, 256)?;
@@ -706,6 +770,19 @@ mod tests {
         let text = format!("{MINIMAL}{MINIMAL}");
         let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
         assert_eq!(e.key, "drone[1].id");
+    }
+
+    #[test]
+    fn four_default_drones_fit_the_default_budget_and_sixteen_do_not() {
+        let c = DeploymentConfig::parse(MINIMAL, "t.toml").unwrap();
+        let four = c.fabric.shm_estimate(&[640 * 360 * 3; 4]);
+        assert!(four < 64 << 20, "{four}");
+        let mut text = String::from("[fabric]\nframe_buffer = 4\n");
+        for i in 0..8 {
+            text.push_str(&format!("[[drone]]\nid = {i}\nstart = [0.0, 0.0, 20.0]\n"));
+        }
+        let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
+        assert_eq!(e.key, "fabric.shm_budget_mib", "{e}");
     }
 
     #[test]

@@ -55,6 +55,9 @@ pub enum PortError {
 struct Sizing {
     subscribers: usize,
     buffer: usize,
+    /// Samples one subscriber may hold at once (two: the newest is received before the
+    /// previous one is released).
+    borrowed: usize,
     history: usize,
     publishers: usize,
     nodes: usize,
@@ -65,6 +68,7 @@ fn sizing(topic_kind: TopicKind, cfg: &FabricConfig) -> Sizing {
         TopicKind::Frame => Sizing {
             subscribers: cfg.frame_subscribers,
             buffer: cfg.frame_buffer,
+            borrowed: BORROWED,
             history: 0,
             publishers: cfg.publishers,
             nodes: cfg.nodes,
@@ -72,6 +76,7 @@ fn sizing(topic_kind: TopicKind, cfg: &FabricConfig) -> Sizing {
         TopicKind::Message => Sizing {
             subscribers: cfg.message_subscribers,
             buffer: cfg.message_buffer,
+            borrowed: BORROWED,
             history: 0,
             publishers: cfg.publishers,
             nodes: cfg.nodes,
@@ -80,12 +85,17 @@ fn sizing(topic_kind: TopicKind, cfg: &FabricConfig) -> Sizing {
         TopicKind::Latest => Sizing {
             subscribers: cfg.message_subscribers,
             buffer: 2,
+            borrowed: BORROWED,
             history: 1,
             publishers: cfg.publishers,
             nodes: cfg.nodes,
         },
     }
 }
+
+/// Samples a subscriber may borrow at once (see [`Sizing::borrowed`]); the shared-memory
+/// budget in [`crate::config::FabricConfig::shm_estimate`] counts the same.
+pub const BORROWED: usize = 2;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum TopicKind {
@@ -191,6 +201,7 @@ impl Fabric {
             .max_publishers(s.publishers)
             .max_subscribers(s.subscribers)
             .subscriber_max_buffer_size(s.buffer)
+            .subscriber_max_borrowed_samples(s.borrowed)
             .history_size(s.history)
             .max_nodes(s.nodes)
             .open_or_create()
@@ -301,6 +312,7 @@ impl Fabric {
             .max_publishers(s.publishers)
             .max_subscribers(s.subscribers)
             .subscriber_max_buffer_size(s.buffer)
+            .subscriber_max_borrowed_samples(s.borrowed)
             .history_size(0)
             .max_nodes(s.nodes)
             .open_or_create()

@@ -328,6 +328,15 @@ pub mod proc {
                 .sum()
         }
 
+        /// Bytes its files could occupy once every page is touched (apparent sizes).
+        pub fn shm_apparent_bytes(&self) -> u64 {
+            self.shm_files()
+                .iter()
+                .filter_map(|n| std::fs::metadata(format!("/dev/shm/{n}")).ok())
+                .map(|m| m.len())
+                .sum()
+        }
+
         pub fn command(&self, program: PathBuf) -> Command {
             let mut c = Command::new(program);
             c.env(NAMESPACE_ENV, &self.0).current_dir(repo());

@@ -52,18 +52,32 @@ fn four_drones_with_every_frame_subscriber_fit_in_64_mb_of_dev_shm() {
             sees_frames(p, d);
         }
     }
-    let bytes = ns.shm_bytes();
+    // Pages are allocated as samples are first used; the apparent sizes are what the fabric
+    // can grow to when every sample of every pool is in use, and that must fit too.
+    let used = ns.shm_bytes();
+    let reserved = ns.shm_apparent_bytes();
+    let mib = |b: u64| b as f64 / (1 << 20) as f64;
     eprintln!(
-        "/dev/shm in use by the fabric: {:.1} MiB",
-        bytes as f64 / (1 << 20) as f64
+        "/dev/shm of the fabric: {:.1} MiB in use, {:.1} MiB reserved",
+        mib(used),
+        mib(reserved)
     );
     assert!(
-        bytes < 64 << 20,
-        "the fabric takes {bytes} bytes of /dev/shm, over 64 MiB"
+        reserved < 64 << 20,
+        "the fabric can take {reserved} bytes of /dev/shm, over 64 MiB"
+    );
+    assert!(used <= reserved);
+    let cfg =
+        ipc_types::DeploymentConfig::load(std::path::Path::new(&default_config())).expect("config");
+    let estimate = cfg.fabric.shm_estimate(&[640 * 360 * 3; 4]);
+    eprintln!("estimate for the whole fabric: {:.1} MiB", mib(estimate));
+    assert!(
+        reserved <= estimate,
+        "the budget estimate {estimate} is below what ingest and probes already take"
     );
     assert!(
-        bytes > 4 * 640 * 360 * 3,
-        "implausibly small: {bytes} bytes"
+        reserved > 4 * 640 * 360 * 3,
+        "implausibly small: {reserved} bytes"
     );
 }
 
