@@ -263,6 +263,7 @@ fn stream(cfg: &DeploymentConfig, rate: f64, name: &str) -> Result<()> {
     let mut rt = ServiceRuntime::new(name, cfg)?;
     let frames = rt.fabric().frame_sender(0, FRAME_CAP)?;
     let det = rt.fabric().sender::<Detections>(Topic::Detections(0))?;
+    say(&format!("started pid {}", std::process::id()));
     let mut seq = 0u64;
     rt.run(&[], Some(Duration::from_secs_f64(1.0 / rate)), |_, rt| {
         seq += 1;

@@ -1,0 +1,110 @@
+//! `skyweave up`: starts the config's services, restarts a killed one by its policy, gives up
+//! on one that keeps failing, ends all on SIGTERM, and writes its summary.
+
+use std::time::Duration;
+
+use skyweave_tests::proc::{Namespace, Proc, bin, repo};
+
+const T: Duration = Duration::from_secs(30);
+
+fn write_config(dir: &std::path::Path, services: &str) -> std::path::PathBuf {
+    let base =
+        std::fs::read_to_string(repo().join("tests/configs/fabric.toml")).expect("base config");
+    let path = dir.join("up.toml");
+    std::fs::write(&path, format!("{base}\n{services}")).expect("write config");
+    path
+}
+
+fn up(ns: &Namespace, config: &std::path::Path, summary: &std::path::Path, extra: &[&str]) -> Proc {
+    let mut c = ns.command(bin("skyweave"));
+    c.arg("up")
+        .arg(config)
+        .arg("--summary")
+        .arg(summary)
+        .args(extra);
+    Proc::spawn("up", c)
+}
+
+fn pid_in(line: &str) -> Option<i32> {
+    line.split("started pid ").nth(1)?.trim().parse().ok()
+}
+
+#[test]
+fn a_killed_service_is_restarted_and_sigterm_ends_everything_cleanly() {
+    let ns = Namespace::new();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let peer = bin("fabric-peer").display().to_string();
+    let config = write_config(
+        dir.path(),
+        &format!(
+            "[[service]]\nname = \"stream\"\nprogram = \"{peer}\"\nargs = [\"--config\", \"{{config}}\", \"stream\", \"--rate\", \"100\"]\n\n\
+             [[service]]\nname = \"listen\"\nprogram = \"{peer}\"\nargs = [\"--config\", \"{{config}}\", \"listen\"]\n"
+        ),
+    );
+    let summary = dir.path().join("summary.json");
+    let mut sup = up(&ns, &config, &summary, &[]);
+    let first = sup.expect_line("the stream's pid", T, |l| {
+        l.starts_with("[stream] started pid")
+    });
+    let first_pid = pid_in(&first).expect("pid");
+    sup.expect_line("frames reaching the listener", T, |l| {
+        l.starts_with("[listen] frame ")
+    });
+    // SAFETY: kill(2) on a process of this test's fabric.
+    unsafe { libc::kill(first_pid, libc::SIGKILL) };
+    let second = sup.expect_line("the restarted stream", T, |l| {
+        l.starts_with("[stream] started pid")
+    });
+    assert_ne!(pid_in(&second), Some(first_pid));
+    // The listener, untouched, receives the new stream (its sequence starts again).
+    sup.expect_line("frames of the new stream", T, |l| {
+        l.strip_prefix("[listen] frame ")
+            .and_then(|r| r.split_whitespace().next())
+            .and_then(|n| n.parse::<u64>().ok())
+            .is_some_and(|n| n < 50)
+    });
+    sup.signal(libc::SIGTERM);
+    assert_eq!(sup.wait(T).code(), Some(0));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary")).expect("json");
+    let svc = |name: &str| {
+        s["services"]
+            .as_array()
+            .and_then(|a| a.iter().find(|x| x["name"] == name))
+            .cloned()
+            .expect(name)
+    };
+    assert_eq!(svc("stream")["restarts"], 1);
+    assert_eq!(svc("listen")["restarts"], 0);
+    assert_eq!(
+        svc("listen")["last_exit"],
+        "Code(0)",
+        "SIGTERM should end the children cleanly"
+    );
+    let left: Vec<_> = ns
+        .shm_files()
+        .into_iter()
+        .filter(|f| !f.ends_with(".global_mgmt"))
+        .collect();
+    assert!(left.is_empty(), "shared memory left behind: {left:?}");
+}
+
+#[test]
+fn a_service_that_keeps_failing_hits_the_start_limit() {
+    let ns = Namespace::new();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = write_config(
+        dir.path(),
+        "[[service]]\nname = \"broken\"\nprogram = \"/bin/false\"\nrestart_sec = 0.05\nstart_limit_burst = 3\n",
+    );
+    let summary = dir.path().join("summary.json");
+    let mut sup = up(&ns, &config, &summary, &["--for", "20s"]);
+    // It gives up (exit 1) well before --for ends.
+    assert_eq!(sup.wait(T).code(), Some(1));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary")).expect("json");
+    let b = &s["services"][0];
+    assert_eq!(b["state"], "failed");
+    assert_eq!(b["starts"], 3);
+    assert!(s["ran_s"].as_f64().is_some_and(|t| t < 15.0), "{s}");
+}
