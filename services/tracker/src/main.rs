@@ -154,9 +154,7 @@ fn run_service(cli: &Cli, drone: u32) -> anyhow::Result<()> {
         Topic::Tracks(drone)
     );
     rt.run(&[det_rx.listener(), sel_rx.listener()], None, |_, rt| {
-        // Selections first, so one sent before a frame applies to that frame.
-        drain_selections(&sel_rx, &mut core, rt, &ids);
-        drain_detections(&det_rx, &tx, &mut core, rt, &ids);
+        drain(&det_rx, &sel_rx, &tx, &mut core, rt, &ids);
         Flow::Continue
     })?;
     Ok(())
@@ -186,14 +184,19 @@ fn drain_selections(
     }
 }
 
-fn drain_detections(
+/// Handles everything queued. Before each detections message the selections are drained,
+/// so a selection published before a frame applies to that frame, even when that frame
+/// arrived while the previous one was being processed.
+fn drain(
     rx: &Receiver<Detections>,
+    sel_rx: &Receiver<TargetSelection>,
     tx: &Sender<Tracks>,
     core: &mut DroneTracker,
     rt: &mut ServiceRuntime,
     ids: &Ids,
 ) {
     loop {
+        drain_selections(sel_rx, core, rt, ids);
         let s = match rx.receive() {
             Ok(Some(s)) => s,
             Ok(None) => break,

@@ -7,7 +7,7 @@
 //! - `tracks seq=S origin_ok=0|1 trace_ok=0|1 follow=STATUS:FOLLOWED tracks=ID:STATE:HITS:X1,...`
 //!   (STATE t/c/l; origin and trace checked against what was sent for that frame);
 //! - `timeout S` when no tracks came for frame S in time;
-//! - `health NAME=VALUE ...` for each heartbeat of `--health UNIT`.
+//! - `health pid=P beat=N NAME=VALUE ...` for each heartbeat of `--health UNIT`.
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -253,7 +253,12 @@ fn main() -> Result<()> {
                         .iter()
                         .map(|c| format!("{}={}", c.name.as_str(), c.value))
                         .collect();
-                    say(&format!("health pid={} {}", h.pid, kv.join(" ")));
+                    say(&format!(
+                        "health pid={} beat={} {}",
+                        h.pid,
+                        h.heartbeat,
+                        kv.join(" ")
+                    ));
                 }
             }
         }
