@@ -299,3 +299,34 @@ fn bad_detections_are_counted_and_skipped_and_the_next_good_message_is_processed
         l.starts_with("health ") && counter(l, "pid") == pid && counter(l, "beat") > beat
     });
 }
+
+#[test]
+fn a_tracker_for_a_drone_missing_from_the_config_exits_2_naming_file_and_flag() {
+    let ns = Namespace::new();
+    let out = ns
+        .command(bin("skyweave-tracker"))
+        .args(["--drone", "9", "--config"])
+        .arg(config())
+        .output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with("error:"))
+        .unwrap_or_else(|| panic!("no error line: {stderr}"));
+    assert!(
+        line.contains("fabric.toml") && line.contains("--drone") && line.contains("id = 9"),
+        "{line}"
+    );
+}
+
+#[test]
+fn sigterm_ends_the_tracker_with_exit_0() {
+    let ns = Namespace::new();
+    let mut trk = tracker(&ns, "tracker");
+    let mut feed = feeder(&ns, &["--frames", "3"]);
+    feed.expect_line("done", T, |l| l == "done");
+    trk.signal(libc::SIGTERM);
+    assert_eq!(trk.wait(T).code(), Some(0));
+}

@@ -61,8 +61,20 @@ enum Mode {
 }
 
 fn main() -> ExitCode {
-    init_logging();
     let cli = Cli::parse();
+    if cli.drone.is_some() {
+        init_logging();
+    } else {
+        // File mode: plain text when stderr is not a terminal (its lines are grepped).
+        tracing_subscriber::fmt()
+            .with_env_filter(
+                tracing_subscriber::EnvFilter::try_from_default_env()
+                    .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+            )
+            .with_writer(std::io::stderr)
+            .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+            .init();
+    }
     let mode = match (&cli.mot, &cli.out, cli.drone) {
         (_, _, Some(drone)) => Mode::Service { drone },
         (Some(det), Some(out), None) => Mode::File {
