@@ -67,9 +67,28 @@ fn bench_ground_only(c: &mut Criterion) {
     });
 }
 
+fn bench_two_threads(c: &mut Criterion) {
+    let cfg = config();
+    let mut sim = ingest::Simulator::new(&cfg).expect("simulator");
+    sim.set_render_threads(2);
+    let cam = sim.camera(0);
+    let stride = cam.width as usize * 3;
+    let mut frames = vec![vec![0u8; stride * cam.height as usize]; 4];
+    let mut truth = Box::<SimTruth>::default();
+    c.bench_function("four-drone step, 2 render threads", |b| {
+        b.iter(|| {
+            sim.step(1.0 / 30.0);
+            for (i, f) in frames.iter_mut().enumerate() {
+                sim.render_into(i, f, stride).expect("render");
+            }
+            sim.fill_truth(&mut truth);
+        })
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(4));
-    targets = bench, bench_ground_only
+    targets = bench, bench_ground_only, bench_two_threads
 }
 criterion_main!(benches);

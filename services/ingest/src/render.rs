@@ -156,6 +156,7 @@ pub struct Renderer {
     ground: Ground,
     light: Light,
     style: RenderStyle,
+    threads: usize,
     /// Horizontal unit vector toward the sun and cot(elevation).
     sun_dir: [f64; 2],
     cot_elev: f64,
@@ -166,6 +167,10 @@ pub struct Renderer {
     shadows: Vec<ShadowEllipse>,
     counts: Vec<ActorCount>,
     boxes: Vec<TruthBox>,
+    /// Size of the depth / id buffers and the regions of them the last frame wrote
+    /// (`[x0, y0, x1, y1)`): only those are cleared for the next frame.
+    buf_size: (usize, usize),
+    dirty: Vec<[usize; 4]>,
 }
 
 impl Renderer {
@@ -181,6 +186,7 @@ impl Renderer {
             ground,
             light,
             style: RenderStyle::Shaded,
+            threads: 1,
             sun_dir,
             cot_elev,
             depth: Vec::new(),
@@ -190,6 +196,8 @@ impl Renderer {
             shadows: Vec::new(),
             counts: Vec::new(),
             boxes: Vec::new(),
+            buf_size: (0, 0),
+            dirty: Vec::new(),
         }
     }
 
@@ -199,6 +207,12 @@ impl Renderer {
 
     pub fn set_style(&mut self, style: RenderStyle) {
         self.style = style;
+    }
+
+    /// Threads a frame may use (1 or 2; the ground pass is split in two with 2). The
+    /// frames are byte-identical either way.
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads = threads.clamp(1, 2);
     }
 
     /// Truth boxes of the last rendered frame, one per actor with at least one visible
@@ -262,10 +276,7 @@ impl Renderer {
             w,
             h,
         };
-        self.depth.clear();
-        self.depth.resize(w * h, f32::INFINITY);
-        self.ids.clear();
-        self.ids.resize(w * h, ID_NONE);
+        self.clear_buffers(w, h);
 
         self.draw_ground(&view, out, stride);
         self.build_figures(world, &view);
@@ -283,6 +294,26 @@ impl Renderer {
         Ok(())
     }
 
+    /// Depth to infinity and ids to ground everywhere: all of the buffers after a size
+    /// change, else only where the last frame wrote.
+    fn clear_buffers(&mut self, w: usize, h: usize) {
+        if self.buf_size != (w, h) {
+            self.depth.clear();
+            self.depth.resize(w * h, f32::INFINITY);
+            self.ids.clear();
+            self.ids.resize(w * h, ID_NONE);
+            self.buf_size = (w, h);
+        } else {
+            for &[x0, y0, x1, y1] in &self.dirty {
+                for j in y0..y1 {
+                    self.depth[j * w + x0..j * w + x1].fill(f32::INFINITY);
+                    self.ids[j * w + x0..j * w + x1].fill(ID_NONE);
+                }
+            }
+        }
+        self.dirty.clear();
+    }
+
     fn sky_colour(&self, d: &Vector3<f64>) -> [u8; 3] {
         if self.style == RenderStyle::Keyed {
             return [0, 0, 0];
@@ -295,12 +326,37 @@ impl Renderer {
         std::array::from_fn(|c| ((hz[c] + (ze[c] - hz[c]) * t) * b).min(255.0) as u8)
     }
 
+    /// The ground and sky of every row; split over two threads when
+    /// [`threads`](Self::set_threads) allows (rows are independent, so the picture is the
+    /// same either way).
     fn draw_ground(&self, v: &View, out: &mut [u8], stride: usize) {
+        if self.threads >= 2 && v.h >= 64 {
+            let m = v.h / 2;
+            let (top, bottom) = out.split_at_mut(m * stride);
+            std::thread::scope(|s| {
+                s.spawn(|| self.draw_ground_rows(v, top, stride, 0..m));
+                self.draw_ground_rows(v, bottom, stride, m..v.h);
+            });
+        } else {
+            self.draw_ground_rows(v, out, stride, 0..v.h);
+        }
+    }
+
+    /// Rows `rows` of the ground; row `j` starts at `(j - rows.start) * stride` in `out`.
+    fn draw_ground_rows(
+        &self,
+        v: &View,
+        out: &mut [u8],
+        stride: usize,
+        rows: std::ops::Range<usize>,
+    ) {
         let keyed = self.style == RenderStyle::Keyed;
         let fast = v.du.z.abs() <= 1e-9 * v.du.norm();
         let haze_rgb = self.sky_colour(&Vector3::new(1.0, 0.0, 0.0));
-        for j in 0..v.h {
-            let row = &mut out[j * stride..j * stride + v.w * 3];
+        let j0 = rows.start;
+        for j in rows {
+            let o = (j - j0) * stride;
+            let row = &mut out[o..o + v.w * 3];
             let a = v.ray(0.0, j as f64);
             let mid = v.ray(v.w as f64 * 0.5, j as f64);
             if mid.z >= -1e-9 && fast {
@@ -339,7 +395,7 @@ impl Renderer {
                 let gx0 = v.p.x + t * a.x;
                 let gy0 = v.p.y + t * a.y;
                 let (gdx, gdy) = (t * v.du.x, t * v.du.y);
-                let hz = (haze > 0.01).then(|| {
+                let hz = (haze > 0.03).then(|| {
                     let k = (haze * 256.0) as u32;
                     Haze {
                         k,
@@ -368,7 +424,7 @@ impl Renderer {
                     px.copy_from_slice(&c.to_le_bytes()[..3]);
                 }
             }
-            if haze > 0.01 {
+            if haze > 0.03 {
                 let k = (haze * 256.0) as u32;
                 for px in row.chunks_exact_mut(3) {
                     for c in 0..3 {
@@ -485,6 +541,9 @@ impl Renderer {
                 continue;
             };
             let [x0, y0, x1, y1] = clip(bb, v.w, v.h);
+            if x0 < x1 && y0 < y1 {
+                self.dirty.push([x0, y0, x1, y1]);
+            }
             let (sx, sy) = (self.sun_dir[0], self.sun_dir[1]);
             let fast = v.du.z.abs() <= 1e-9 * v.du.norm();
             for j in y0..y1 {
@@ -566,6 +625,12 @@ impl Renderer {
         let y1 = bb[3].min(lim[3]);
         if x0 >= x1 || y0 >= y1 {
             return;
+        }
+        {
+            let c = clip([x0, y0, x1, y1], v.w, v.h);
+            if c[0] < c[2] && c[1] < c[3] {
+                self.dirty.push(c);
+            }
         }
         let parts = &self.parts[fig.parts.0..fig.parts.1];
         // Screen box of each part: a pixel outside it cannot hit the part.

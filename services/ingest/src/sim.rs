@@ -152,6 +152,12 @@ impl Simulator {
         &mut self.world
     }
 
+    /// Threads one `render_into` may use: 1 (default) or 2 (the ground pass is split
+    /// between the caller and a scoped helper thread). Frames are identical either way.
+    pub fn set_render_threads(&mut self, threads: usize) {
+        self.renderer.set_threads(threads);
+    }
+
     pub fn set_render_style(&mut self, style: RenderStyle) {
         self.renderer.set_style(style);
         self.truth.iter_mut().for_each(|t| t.seq = None);
