@@ -387,6 +387,52 @@ fn bench(args: &[String]) -> Result<()> {
 // demo
 
 /// The demo, step by step: build, run the fabric for `duration`, show what it did.
+/// Prints what the fabric did, from the health counters `skyweave up` collected.
+fn print_demo_summary(text: &str) -> Result<()> {
+    let v: serde_json::Value = serde_json::from_str(text).context("summary is not JSON")?;
+    let services = v["services"].as_array().cloned().unwrap_or_default();
+    let counters = |name: &str| {
+        services
+            .iter()
+            .find(|s| s["name"] == name)
+            .map(|s| s["counters"].clone())
+            .unwrap_or(serde_json::Value::Null)
+    };
+    println!(
+        "\n== skyweave demo: {:.0} s of the four-drone simulation ==",
+        v["ran_s"].as_f64().unwrap_or(0.0)
+    );
+    for s in &services {
+        println!(
+            "  {:<10} starts {}  restarts {}  last exit {}",
+            s["name"].as_str().unwrap_or("?"),
+            s["starts"],
+            s["restarts"],
+            s["last_exit"].as_str().unwrap_or("-")
+        );
+    }
+    let ingest = counters("ingest");
+    println!(
+        "ingest: {} steps, {} frames sent, last four-drone render {} us",
+        ingest["steps"], ingest["frames_sent"], ingest["render_us"]
+    );
+    let probe = counters("probe");
+    println!("per drone, as the probe received them (hop = ingest send -> probe woken):");
+    for d in 0..16 {
+        let k = |f: &str| probe[format!("d{d}.frame.{f}")].as_u64();
+        let Some(msgs) = k("msgs") else { continue };
+        println!(
+            "  drone {d}: {msgs} frames, {:.1} Hz, hop p50 {} us, p99 {} us, missed {}, invalid {}",
+            k("rate_mhz").unwrap_or(0) as f64 / 1000.0,
+            k("hop_p50_us").unwrap_or(0),
+            k("hop_p99_us").unwrap_or(0),
+            k("missed").unwrap_or(0),
+            k("invalid").unwrap_or(0),
+        );
+    }
+    Ok(())
+}
+
 fn demo(duration: String) -> Result<()> {
     setup::setup()?;
 
@@ -405,7 +451,30 @@ fn demo(duration: String) -> Result<()> {
         Err(e) => return Err(e).with_context(|| format!("cannot remove {}", summary.display())),
     }
 
-    let mut c = command(target_dir().join("release").join("skyweave"));
+    let skyweave = target_dir().join("release").join("skyweave");
+    // A second probe saves a few 2x2 mosaics of what the drones see while the fabric runs.
+    let secs = duration
+        .trim_end_matches('s')
+        .parse::<f64>()
+        .ok()
+        .filter(|s| *s > 4.0)
+        .unwrap_or(30.0);
+    let mut snap = command(skyweave.clone());
+    snap.args([
+        "probe",
+        "--config",
+        "configs/default.toml",
+        "--name",
+        "demo-snapshots",
+    ])
+    .args(["--every", &format!("{}s", (secs / 4.0).max(1.0))])
+    .args(["--for", &format!("{}s", secs - 2.0)])
+    .arg("--snapshot")
+    .arg(&out_dir)
+    .stdout(std::process::Stdio::null());
+    let mut snap = snap.spawn().context("cannot start the snapshot probe")?;
+
+    let mut c = command(skyweave);
     c.args([
         "up",
         "configs/default.toml",
@@ -414,7 +483,9 @@ fn demo(duration: String) -> Result<()> {
         "--summary",
     ])
     .arg(&summary);
-    run_cmd(c)?;
+    let up = run_cmd(c);
+    let _ = snap.wait();
+    up?;
 
     let text = std::fs::read_to_string(&summary).with_context(|| {
         format!(
@@ -422,8 +493,21 @@ fn demo(duration: String) -> Result<()> {
             summary.display()
         )
     })?;
-    println!("{}:", summary.display());
-    println!("{}", text.trim_end());
+    print_demo_summary(&text)?;
+    let mut mosaics: Vec<_> = std::fs::read_dir(&out_dir)?
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "png"))
+        .collect();
+    mosaics.sort();
+    println!(
+        "\nsaved {} mosaics of the four drones' frames:",
+        mosaics.len()
+    );
+    for m in &mosaics {
+        println!("  {}", m.display());
+    }
+    println!("summary: {}", summary.display());
     Ok(())
 }
 

@@ -49,6 +49,9 @@ enum Cmd {
         /// Unit name (node name and health topic).
         #[arg(long, default_value = "probe")]
         name: String,
+        /// Save a 2x2 mosaic of the first four frame topics into DIR every report.
+        #[arg(long, value_name = "DIR")]
+        snapshot: Option<PathBuf>,
     },
 }
 
@@ -76,6 +79,7 @@ fn main() {
             duration,
             every,
             name,
+            snapshot,
         } => {
             let cfg = load_config_or_exit(&config);
             probe::run(probe::ProbeArgs {
@@ -84,6 +88,7 @@ fn main() {
                 duration,
                 every,
                 name,
+                snapshot,
             })
             .map(|_| 0)
         }

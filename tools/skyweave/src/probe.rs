@@ -51,12 +51,14 @@ impl Input {
         }
     }
 
-    /// Takes everything queued into `stats`.
-    fn drain(&self, stats: &mut TotalAndWindow) {
+    /// Takes everything queued into `stats`; keeps a copy of the newest frame in `keep`
+    /// when one is asked for (snapshots only, off the measured path).
+    fn drain(&self, stats: &mut TotalAndWindow, keep: Option<&mut Option<Snapshot>>) {
         match self {
             Input::Frame(r) => {
                 // Every frame is measured, not only the newest: the probe reports what the
                 // fabric delivers.
+                let mut keep = keep;
                 while let Ok(Some(s)) = r.receive() {
                     let h = *s.user_header();
                     if h.validate(s.payload().len()).is_err() {
@@ -65,6 +67,12 @@ impl Input {
                         continue;
                     }
                     record(stats, &h, Stage::IngestSend);
+                    if let Some(slot) = keep.as_deref_mut() {
+                        *slot = Some(Snapshot {
+                            header: h,
+                            pixels: s.payload().to_vec(),
+                        });
+                    }
                 }
             }
             Input::Detections(r) => drain_typed(r, stats),
@@ -73,6 +81,71 @@ impl Input {
             Input::Command(r) => drain_typed(r, stats),
             Input::Global(r) => drain_typed(r, stats),
         }
+    }
+}
+
+/// A copy of one frame, for a saved mosaic.
+struct Snapshot {
+    header: ipc_types::FrameHeader,
+    pixels: Vec<u8>,
+}
+
+/// Saves 2x2 mosaics of the first four frame topics (drone order: top-left, top-right,
+/// bottom-left, bottom-right), as the detector will see them.
+struct Snapshotter {
+    dir: std::path::PathBuf,
+    every: Duration,
+    last: Option<Instant>,
+    armed: bool,
+    slots: Vec<Option<Snapshot>>,
+    saved: u32,
+}
+
+impl Snapshotter {
+    fn due(&mut self) -> bool {
+        if !self.armed && self.last.is_none_or(|t| t.elapsed() >= self.every) {
+            self.armed = true;
+            self.slots.iter_mut().for_each(|s| *s = None);
+        }
+        self.armed
+    }
+
+    fn try_save(&mut self) -> Result<Option<std::path::PathBuf>> {
+        if !self.armed || self.slots.iter().any(|s| s.is_none()) {
+            return Ok(None);
+        }
+        let (w, h) = self.slots.iter().flatten().fold((0, 0), |(w, h), s| {
+            (w.max(s.header.width), h.max(s.header.height))
+        });
+        let mut img = image::RgbImage::new(w * 2, h * 2);
+        for (q, s) in self.slots.iter().flatten().enumerate().take(4) {
+            let (ox, oy) = ((q as u32 % 2) * w, (q as u32 / 2) * h);
+            let stride = s.header.stride as usize;
+            for y in 0..s.header.height {
+                for x in 0..s.header.width {
+                    let i = y as usize * stride + x as usize * 3;
+                    img.put_pixel(
+                        ox + x,
+                        oy + y,
+                        image::Rgb([s.pixels[i], s.pixels[i + 1], s.pixels[i + 2]]),
+                    );
+                }
+            }
+        }
+        std::fs::create_dir_all(&self.dir)?;
+        let seq = self.slots[0]
+            .as_ref()
+            .map(|s| s.header.origin.seq)
+            .unwrap_or(0);
+        let path = self
+            .dir
+            .join(format!("mosaic-{:02}-seq{seq}.png", self.saved));
+        img.save(&path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        self.saved += 1;
+        self.armed = false;
+        self.last = Some(Instant::now());
+        Ok(Some(path))
     }
 }
 
@@ -117,6 +190,8 @@ pub struct ProbeArgs {
     pub duration: Option<Duration>,
     pub every: Duration,
     pub name: String,
+    /// Save a mosaic of the frame topics into this folder every `every`.
+    pub snapshot: Option<std::path::PathBuf>,
 }
 
 pub fn run(args: ProbeArgs) -> Result<()> {
@@ -155,13 +230,41 @@ pub fn run(args: ProbeArgs) -> Result<()> {
     }
     let listeners: Vec<_> = inputs.iter().map(|i| i.listener()).collect();
     let mut stats: Vec<TotalAndWindow> = topics.iter().map(|_| TotalAndWindow::default()).collect();
+    let frame_topics: Vec<usize> = topics
+        .iter()
+        .enumerate()
+        .filter(|(_, t)| matches!(t, Topic::Frame(_)))
+        .map(|(i, _)| i)
+        .take(4)
+        .collect();
+    let mut snap = args.snapshot.clone().map(|dir| Snapshotter {
+        dir,
+        every: args.every,
+        last: None,
+        armed: false,
+        slots: frame_topics.iter().map(|_| None).collect(),
+        saved: 0,
+    });
 
     let started = Instant::now();
     let mut last_report = Instant::now();
     let (every, duration) = (args.every, args.duration);
     rt.run(&listeners, Some(Duration::from_millis(100)), |wake, rt| {
         match wake {
-            Wake::Input(i) => inputs[i].drain(&mut stats[i]),
+            Wake::Input(i) => {
+                let slot = match (&mut snap, frame_topics.iter().position(|&t| t == i)) {
+                    (Some(s), Some(q)) => s.due().then(|| &mut s.slots[q]),
+                    _ => None,
+                };
+                inputs[i].drain(&mut stats[i], slot);
+                if let Some(s) = &mut snap {
+                    match s.try_save() {
+                        Ok(Some(p)) => println!("saved {}", p.display()),
+                        Ok(None) => {}
+                        Err(e) => rt.counters.problem("snapshot_failed", format!("{e:#}")),
+                    }
+                }
+            }
             Wake::Tick => {
                 for (s, ids) in stats.iter().zip(&ids) {
                     let t = &s.total;
