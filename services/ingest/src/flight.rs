@@ -388,9 +388,9 @@ impl Drone {
         }
         let old_r = self.yaw_rate;
         self.yaw_rate += (r_sp - self.yaw_rate) * alpha;
-        for i in 0..3 {
-            self.pos[i] += 0.5 * (old[i] + self.vel[i]) * dt;
-            self.acc[i] = (self.vel[i] - old[i]) / dt;
+        for (i, o) in old.iter().enumerate() {
+            self.pos[i] += 0.5 * (o + self.vel[i]) * dt;
+            self.acc[i] = (self.vel[i] - o) / dt;
         }
         if self.pos[2] < MIN_ALTITUDE {
             self.pos[2] = MIN_ALTITUDE;
