@@ -158,8 +158,7 @@ mod tests {
 
     #[test]
     fn corrupt_length_is_clamped() {
-        let mut l = FixedList::<u32, 2>::default();
-        l.len = 1000;
+        let l = FixedList::<u32, 2> { len: 1000, ..Default::default() };
         assert!(l.is_corrupt());
         assert_eq!(l.len(), 2);
     }

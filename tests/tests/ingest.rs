@@ -138,3 +138,95 @@ fn ingest_with_a_bad_config_exits_2_naming_the_key() {
         "{stderr}"
     );
 }
+
+#[test]
+fn status_lists_the_live_ingest_node_and_its_health_counters() {
+    let ns = Namespace::new();
+    let mut p = probe(&ns, "probe");
+    let _i = ingest(&ns, &default_config());
+    sees_frames(&mut p, 0);
+    let out = ns
+        .command(bin("skyweave"))
+        .args(["status", "--config", &default_config()])
+        .output()
+        .expect("status");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    let node = text
+        .lines()
+        .find(|l| l.trim_start().starts_with("ingest ") && l.ends_with("alive"));
+    assert!(node.is_some(), "ingest not listed alive: {text}");
+    let steps = text
+        .lines()
+        .find_map(|l| {
+            l.trim()
+                .strip_prefix("steps")
+                .map(|v| v.trim().parse::<u64>())
+        })
+        .and_then(|v| v.ok());
+    assert!(steps.is_some_and(|n| n > 0), "no steps counter: {text}");
+    assert!(
+        text.contains("d0.frame.msgs"),
+        "the probe's counters are missing: {text}"
+    );
+}
+
+#[test]
+fn the_images_source_replays_a_folder_of_frames_with_their_poses() {
+    let ns = Namespace::new();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let img1 = dir.path().join("seq/img1");
+    std::fs::create_dir_all(&img1).expect("mkdir");
+    for i in 1..=5u8 {
+        let img = image::RgbImage::from_fn(64, 48, |x, y| image::Rgb([i * 40, x as u8, y as u8]));
+        img.save(img1.join(format!("{i:06}.png"))).expect("png");
+    }
+    let poses = dir.path().join("poses.csv");
+    std::fs::write(
+        &poses,
+        "frame,x,y,z,roll,pitch,yaw\n1,1,2,30,0,0,0.5\nnot,a,pose\n3,3,4,31,0,0,0.5\n",
+    )
+    .expect("csv");
+    let config = dir.path().join("images.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[camera]\nwidth = 64\nheight = 48\n\n[ingest]\nsource = \"images\"\npacing = \"realtime\"\n\
+             images_dir = \"{}\"\nimages_pose_csv = \"{}\"\nimages_drone = 0\n\n\
+             [[drone]]\nid = 0\nstart = [0.0, 0.0, 20.0]\n",
+            dir.path().join("seq").display(),
+            poses.display()
+        ),
+    )
+    .expect("config");
+    let mut listen = {
+        let mut c = ns.command(bin("fabric-peer"));
+        c.arg("--config").arg(&config).arg("listen");
+        Proc::spawn("listen", c)
+    };
+    listen.expect_line("ready", T, |l| l == "ready");
+    let mut ingest = {
+        let mut c = ns.command(bin("skyweave-ingest"));
+        c.arg("--config").arg(&config);
+        Proc::spawn("ingest", c)
+    };
+    // Five files, played once: frames 1..5 arrive, then ingest ends by itself with 0.
+    listen.expect_line("frame 5", T, |l| l.starts_with("frame 5 "));
+    assert_eq!(ingest.wait(T).code(), Some(0));
+    assert!(
+        !listen.seen.iter().any(|l| l.starts_with("invalid")),
+        "{:?}",
+        listen.seen
+    );
+    // Poses come from the CSV; frame 2 has none (its line is malformed, reported, skipped).
+    let x_of = |seq: u32| {
+        listen
+            .seen
+            .iter()
+            .find(|l| l.starts_with(&format!("frame {seq} ")))
+            .and_then(|l| l.rsplit(' ').next())
+            .map(|x| x.to_string())
+    };
+    assert_eq!(x_of(1).as_deref(), Some("1"));
+    assert_eq!(x_of(3).as_deref(), Some("3"));
+}

@@ -301,11 +301,10 @@ fn listen(cfg: &DeploymentConfig, name: &str, ack: bool) -> Result<()> {
                         say(&format!("invalid {e}"));
                     }
                     if let Some(f) = l.frame {
+                        let o = f.user_header().origin;
                         say(&format!(
-                            "frame {} stale {} missed {}",
-                            f.user_header().origin.seq,
-                            l.skipped_stale,
-                            l.missed
+                            "frame {} stale {} missed {} x {}",
+                            o.seq, l.skipped_stale, l.missed, o.pose.x
                         ));
                     }
                 }
