@@ -552,22 +552,50 @@ impl Renderer {
                 if fast && a.z >= -1e-12 {
                     continue;
                 }
+                if fast {
+                    // Along the row the ground point is affine in i, so each ellipse
+                    // covers one span: solve its quadratic instead of testing pixels.
+                    let (gx0, gy0) = (v.p.x + row_t * a.x, v.p.y + row_t * a.y);
+                    let (gdx, gdy) = (row_t * v.du.x, row_t * v.du.y);
+                    for e in ells {
+                        let (qx, qy) = (gx0 - e.g[0], gy0 - e.g[1]);
+                        let a0 = (qx * sx + qy * sy) / e.along;
+                        let a1 = (gdx * sx + gdy * sy) / e.along;
+                        let b0 = (qy * sx - qx * sy) / e.across;
+                        let b1 = (gdy * sx - gdx * sy) / e.across;
+                        let qa = a1 * a1 + b1 * b1;
+                        let qb = a0 * a1 + b0 * b1;
+                        let qc = a0 * a0 + b0 * b0 - 1.0;
+                        let disc = qb * qb - qa * qc;
+                        if qa <= 0.0 || disc < 0.0 {
+                            continue;
+                        }
+                        let r = disc.sqrt();
+                        let lo = ((-qb - r) / qa).ceil().max(x0 as f64);
+                        let hi = ((-qb + r) / qa).floor().min(x1 as f64 - 1.0);
+                        if lo > hi {
+                            continue;
+                        }
+                        for i in lo as usize..=hi as usize {
+                            let idx = j * v.w + i;
+                            if self.ids[idx] == ID_NONE {
+                                self.ids[idx] = ID_SHADOW;
+                                let o = j * stride + i * 3;
+                                for c in &mut out[o..o + 3] {
+                                    *c = ((*c as u32 * k) >> 8) as u8;
+                                }
+                            }
+                        }
+                    }
+                    continue;
+                }
                 for i in x0..x1 {
                     let idx = j * v.w + i;
                     if self.ids[idx] != ID_NONE {
                         continue;
                     }
-                    let (gx, gy) = if fast {
-                        let fi = i as f64;
-                        (
-                            v.p.x + row_t * (a.x + fi * v.du.x),
-                            v.p.y + row_t * (a.y + fi * v.du.y),
-                        )
-                    } else {
-                        match v.ground(i as f64, j as f64) {
-                            Some(g) => g,
-                            None => continue,
-                        }
+                    let Some((gx, gy)) = v.ground(i as f64, j as f64) else {
+                        continue;
                     };
                     let inside = ells.iter().any(|e| {
                         let (qx, qy) = (gx - e.g[0], gy - e.g[1]);
