@@ -158,7 +158,10 @@ mod tests {
 
     #[test]
     fn corrupt_length_is_clamped() {
-        let l = FixedList::<u32, 2> { len: 1000, ..Default::default() };
+        let l = FixedList::<u32, 2> {
+            len: 1000,
+            ..Default::default()
+        };
         assert!(l.is_corrupt());
         assert_eq!(l.len(), 2);
     }

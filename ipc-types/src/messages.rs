@@ -193,6 +193,16 @@ pub enum FrameError {
 }
 
 impl FrameHeader {
+    /// Describes a tightly packed RGB8 frame of `width` x `height` from `origin` (the sender
+    /// presets `payload_len`; the trace is left to the caller).
+    pub fn set_rgb8(&mut self, origin: Origin, width: u32, height: u32) {
+        self.origin = origin;
+        self.width = width;
+        self.height = height;
+        self.stride = width * PixelFormat::Rgb8.bytes_per_pixel() as u32;
+        self.pixel_format = PixelFormat::Rgb8 as u32;
+    }
+
     /// Checks that the header describes exactly the payload that came with it.
     pub fn validate(&self, payload_len: usize) -> Result<PixelFormat, FrameError> {
         let fmt = PixelFormat::from_wire(self.pixel_format)

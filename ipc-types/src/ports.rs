@@ -510,20 +510,7 @@ impl<T: Debug + ZeroCopySend> Receiver<T> {
         })
     }
 
-    /// Consumes pending wake-ups; returns whether a peer died (then the caller should run
-    /// [`Fabric::cleanup_dead_nodes`]).
-    pub fn drain_events(&self) -> bool {
-        drain(&self.listener)
-    }
-
-    /// Blocks until an event arrives or `timeout` passes (for tools and tests; services use
-    /// the runtime's WaitSet).
-    pub fn wait(&self, timeout: Duration) -> bool {
-        let mut any = false;
-        let _ = self.listener.timed_wait(|_| any = true, timeout);
-        any
-    }
-
+    /// What a WaitSet waits on; the runtime consumes its events before the handler runs.
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.listener
     }
@@ -536,16 +523,6 @@ impl<T: Debug + ZeroCopySend> Receiver<T> {
     pub fn publishers(&self) -> usize {
         self._service.dynamic_config().number_of_publishers()
     }
-}
-
-fn drain(listener: &Listener<ipc::Service>) -> bool {
-    let mut died = false;
-    let _ = listener.try_wait(|ev| {
-        if ev.id == EventId::new(event::PEER_DIED) {
-            died = true;
-        }
-    });
-    died
 }
 
 /// Publishes one drone's frames: loan a slice of shared memory, write the pixels in place,
@@ -729,17 +706,7 @@ impl FrameReceiver {
         Ok(out)
     }
 
-    /// Consumes pending wake-ups; returns whether a peer died.
-    pub fn drain_events(&self) -> bool {
-        drain(&self.listener)
-    }
-
-    pub fn wait(&self, timeout: Duration) -> bool {
-        let mut any = false;
-        let _ = self.listener.timed_wait(|_| any = true, timeout);
-        any
-    }
-
+    /// What a WaitSet waits on; the runtime consumes its events before the handler runs.
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.listener
     }

@@ -318,6 +318,15 @@ pub mod proc {
                 .unwrap_or_default()
         }
 
+        /// Its /dev/shm files other than iceoryx2's process-wide management segment, which
+        /// outlives the processes: what a process that ended cleanly must not leave behind.
+        pub fn leftover_shm(&self) -> Vec<String> {
+            self.shm_files()
+                .into_iter()
+                .filter(|f| !f.ends_with(".global_mgmt"))
+                .collect()
+        }
+
         /// Bytes its files occupy in /dev/shm (allocated blocks, not apparent sizes).
         pub fn shm_bytes(&self) -> u64 {
             use std::os::unix::fs::MetadataExt;

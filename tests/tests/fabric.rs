@@ -111,11 +111,7 @@ fn sigterm_ends_a_service_with_exit_0_and_releases_its_shared_memory() {
     assert_eq!(status.code(), Some(0), "SIGTERM should end it with 0");
     // iceoryx2 keeps one process-wide management segment per fabric; everything of the node
     // and its services must be gone.
-    let left: Vec<_> = ns
-        .shm_files()
-        .into_iter()
-        .filter(|f| !f.ends_with(".global_mgmt"))
-        .collect();
+    let left = ns.leftover_shm();
     assert!(left.is_empty(), "shared memory left behind: {left:?}");
 }
 

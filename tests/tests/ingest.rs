@@ -91,11 +91,7 @@ fn sigterm_ends_ingest_with_exit_0_and_releases_its_shared_memory() {
     assert_eq!(i.wait(T).code(), Some(0));
     p.signal(libc::SIGTERM);
     assert_eq!(p.wait(T).code(), Some(0));
-    let left: Vec<_> = ns
-        .shm_files()
-        .into_iter()
-        .filter(|f| !f.ends_with(".global_mgmt"))
-        .collect();
+    let left = ns.leftover_shm();
     assert!(left.is_empty(), "shared memory left behind: {left:?}");
 }
 

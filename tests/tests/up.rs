@@ -81,11 +81,7 @@ fn a_killed_service_is_restarted_and_sigterm_ends_everything_cleanly() {
         "Code(0)",
         "SIGTERM should end the children cleanly"
     );
-    let left: Vec<_> = ns
-        .shm_files()
-        .into_iter()
-        .filter(|f| !f.ends_with(".global_mgmt"))
-        .collect();
+    let left = ns.leftover_shm();
     assert!(left.is_empty(), "shared memory left behind: {left:?}");
 }
 

@@ -14,7 +14,7 @@ use clap::{Parser, ValueEnum};
 use ipc_types::config::FabricConfig;
 use ipc_types::ports::{Fabric, FrameReceiver, FrameSender};
 use ipc_types::runtime::{Flow, ServiceRuntime, Wake};
-use ipc_types::{DeploymentConfig, FrameHeader, PixelFormat, monotonic_ns};
+use ipc_types::{DeploymentConfig, FrameHeader, Origin, monotonic_ns};
 
 const W: u32 = 640;
 const H: u32 = 360;
@@ -231,13 +231,13 @@ fn run_case(args: &Args, t: Transport, drones: u32, src: &[u8]) -> Result<Case> 
                 for (d, s) in senders.iter().enumerate() {
                     s.publish(FRAME, |h, px| {
                         px.copy_from_slice(src);
-                        h.origin.drone = d as u32;
-                        h.origin.seq = seq;
-                        h.origin.capture_ns = t0;
-                        h.width = W;
-                        h.height = H;
-                        h.stride = W * 3;
-                        h.pixel_format = PixelFormat::Rgb8 as u32;
+                        let origin = Origin {
+                            drone: d as u32,
+                            seq,
+                            capture_ns: t0,
+                            ..Origin::default()
+                        };
+                        h.set_rgb8(origin, W, H);
                     })?;
                 }
             }
@@ -268,11 +268,14 @@ fn run_case(args: &Args, t: Transport, drones: u32, src: &[u8]) -> Result<Case> 
         Transport::Shm => {
             for s in &senders {
                 s.publish(FRAME, |h, _| {
-                    h.origin.seq = END;
-                    h.width = W;
-                    h.height = H;
-                    h.stride = W * 3;
-                    h.pixel_format = PixelFormat::Rgb8 as u32;
+                    h.set_rgb8(
+                        Origin {
+                            seq: END,
+                            ..Origin::default()
+                        },
+                        W,
+                        H,
+                    );
                 })?;
             }
         }
