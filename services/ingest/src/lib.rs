@@ -6,6 +6,7 @@ pub mod dataset;
 pub mod flight;
 pub mod ground;
 pub mod images;
+pub mod mot_export;
 pub mod render;
 pub mod sim;
 pub mod world;

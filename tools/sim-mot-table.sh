@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# MOTA / MOTP / IDF1 / ID switches of each tracker preset on simulated four-drone sequences,
+# scored against sim truth (issue 4). Detections are the truth boxes corrupted like a
+# detector's output (ingest --export-mot --noise ...) until the bundled detector exists.
+#
+#   tools/sim-mot-table.sh                 # 900 steps (30 s at 30 Hz), default noise
+#   STEPS=300 NOISE=heavy tools/sim-mot-table.sh
+#   SCENARIOS="configs/default.toml" PRESETS="sort byte" tools/sim-mot-table.sh
+#
+# Writes target/sim-mot/<noise>/<scenario>/{drone*/gt,det, tracks-<preset>/, eval-<preset>.txt}
+# and prints a markdown table; every row sums the four drones (py-motmetrics' OVERALL).
+# MOTP is the mean IoU of matched pairs in percent (as MOTChallenge prints it).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+STEPS=${STEPS:-900}
+NOISE=${NOISE:-default}
+SEED=${SEED:-}
+SCENARIOS=${SCENARIOS:-"configs/default.toml configs/scenarios/tracking-cross.toml"}
+PRESETS=${PRESETS:-"sort paper byte"}
+OUT=target/sim-mot/$NOISE
+
+cargo build --release --quiet -p ingest --bin skyweave-ingest \
+    -p tracker --bin skyweave-tracker -p skyweave-eval --bin skyweave-eval
+BIN=target/release
+
+rows=()
+for cfg in $SCENARIOS; do
+    name=$(basename "$cfg" .toml)
+    dir=$OUT/$name
+    rm -rf "$dir"
+    mkdir -p "$dir"
+    RUST_LOG=warn "$BIN/skyweave-ingest" --config "$cfg" --export-mot "$dir" \
+        --steps "$STEPS" --noise "$NOISE" ${SEED:+--seed "$SEED"}
+    for preset in $PRESETS; do
+        trk=$dir/tracks-$preset
+        mkdir -p "$trk"
+        for seq in "$dir"/drone*/; do
+            d=$(basename "$seq")
+            RUST_LOG=warn "$BIN/skyweave-tracker" --mot "$seq/det/det.txt" \
+                --out "$trk/$d.txt" --preset "$preset"
+        done
+        "$BIN/skyweave-eval" mot "$dir" "$trk" | tee "$dir/eval-$preset.txt" >&2
+        # Columns: name IDF1 IDP IDR Rcll Prcn GT MT PT ML FP FN IDs FM MOTA MOTP MOTP% MOTAL
+        row=$(awk -v p="$preset" -v s="$name" '$1 == "OVERALL" {
+            printf "| %s | %s | %s | %s | %s | %s | %s | %s | %s |", p, s, $15, $17, $2, $13, $11, $12, $5
+        }' "$dir/eval-$preset.txt")
+        rows+=("$row")
+    done
+done
+
+echo
+echo "Sim truth, $STEPS steps, noise '$NOISE', four drones summed:"
+echo
+echo "| preset | scenario | MOTA % | MOTP (IoU %) | IDF1 % | IDSW | FP | FN | Recall % |"
+echo "|---|---|---:|---:|---:|---:|---:|---:|---:|"
+printf '%s\n' "${rows[@]}"
