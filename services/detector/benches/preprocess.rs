@@ -1,0 +1,3 @@
+//! Preprocessing benchmark (next commit).
+
+fn main() {}

@@ -1,0 +1,29 @@
+//! The batched detector, without IPC: how the drones' frames are laid into the model input
+//! ([`plan`]), written there from shared memory ([`preprocess`]), run through ONNX Runtime
+//! ([`model`]), decoded ([`decode`]) and mapped back per drone ([`pipeline`]), and when a batch
+//! goes out ([`batch`]). `main.rs` is the service shell around it.
+
+pub mod batch;
+pub mod decode;
+pub mod model;
+pub mod pipeline;
+pub mod plan;
+pub mod preprocess;
+
+pub use decode::{Layout, ModelMeta};
+pub use model::{Model, ModelError, ModelOptions, ort_dylib_path};
+pub use pipeline::{Pipeline, PipelineError, PipelineOptions};
+pub use plan::InputPlan;
+pub use preprocess::FrameView;
+
+impl ModelOptions {
+    /// The model settings of the `[detector]` config section.
+    pub fn from_config(c: &ipc_types::config::DetectorConfig) -> Self {
+        Self {
+            path: c.model.clone(),
+            execution_provider: c.execution_provider,
+            intra_threads: c.intra_threads,
+            input_size: c.input_size,
+        }
+    }
+}

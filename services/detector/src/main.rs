@@ -1,0 +1,3 @@
+//! `skyweave-detector`: the service shell (coming next commit).
+
+fn main() {}

@@ -1,0 +1,202 @@
+//! Frames in, per-drone detections out: the plan, the preprocessor, the model, the decoder and
+//! the way back into each drone's pixels, put together (no IPC: the service shell feeds it
+//! frames borrowed from shared memory, tests and benchmarks feed it buffers).
+
+use ipc_types::Detection;
+use ipc_types::config::{DetectorConfig, DetectorMode, OutputLayout};
+
+use crate::decode::{Candidate, DecodeError, DecodeParams, Decoder, Layout, detect_layout};
+use crate::model::{Model, ModelError};
+use crate::plan::{InputPlan, PlanError};
+use crate::preprocess::{FrameView, PreprocessError, Preprocessor};
+
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error("{0}")]
+    Plan(#[from] PlanError),
+    #[error("model {path}: {source}")]
+    Layout {
+        path: String,
+        #[source]
+        source: DecodeError,
+    },
+    #[error("decoding: {0}")]
+    Decode(#[from] DecodeError),
+}
+
+/// The decoding and batching settings of a pipeline.
+#[derive(Debug, Clone)]
+pub struct PipelineOptions {
+    pub mode: DetectorMode,
+    pub layout: OutputLayout,
+    pub params: DecodeParams,
+    pub max_detections: usize,
+}
+
+impl PipelineOptions {
+    pub fn from_config(c: &DetectorConfig) -> Self {
+        Self {
+            mode: c.mode,
+            layout: c.layout,
+            params: DecodeParams {
+                conf_threshold: c.conf_threshold,
+                iou_threshold: c.iou_threshold,
+                classes: c.classes.clone(),
+                ..DecodeParams::default()
+            },
+            max_detections: c.max_detections,
+        }
+    }
+}
+
+pub struct Pipeline {
+    pre: Preprocessor,
+    model: Model,
+    layout: Layout,
+    decoder: Decoder,
+    opts: PipelineOptions,
+    /// Images per run.
+    chunk: usize,
+    candidates: Vec<Vec<Candidate>>,
+}
+
+impl Pipeline {
+    /// Plans `frames` (width, height of each drone slot, config order) into `model`'s input,
+    /// runs the warm-up inference and finds the output layout from what it returned.
+    pub fn new(
+        model: Model,
+        frames: &[(u32, u32)],
+        opts: PipelineOptions,
+    ) -> Result<Self, PipelineError> {
+        let plan = InputPlan::new(opts.mode, frames, model.input_w, model.input_h)?;
+        let chunk = match opts.mode {
+            DetectorMode::Single => 1,
+            DetectorMode::Mosaic | DetectorMode::Batch => {
+                model.batch.unwrap_or(plan.images).min(plan.images)
+            }
+        };
+        if opts.mode == DetectorMode::Batch && chunk < plan.images {
+            tracing::warn!(
+                "model {} has a fixed batch of {chunk}: {} images take {} runs",
+                model.path().display(),
+                plan.images,
+                plan.images.div_ceil(chunk)
+            );
+        }
+        let mut p = Self {
+            pre: Preprocessor::new(plan),
+            model,
+            layout: Layout::End2end,
+            decoder: Decoder::default(),
+            opts,
+            chunk,
+            candidates: Vec::new(),
+        };
+        // Warm-up on the empty input; its output shape tells the layout.
+        let len = p.pre.image_len() * chunk;
+        let shape = p
+            .model
+            .run(&p.pre.tensor()[..len], chunk, |s, _| s.to_vec())?;
+        let (w, h) = (p.model.input_w, p.model.input_h);
+        p.layout =
+            detect_layout(&shape, &p.model.meta, (w, h), p.opts.layout).map_err(|source| {
+                PipelineError::Layout {
+                    path: p.model.path().display().to_string(),
+                    source,
+                }
+            })?;
+        if let Some((mh, mw)) = p.model.meta.imgsz
+            && (mw, mh) != (w, h)
+        {
+            tracing::warn!("model was exported for {mw}x{mh} and runs at {w}x{h}");
+        }
+        tracing::info!(
+            model = %p.model.path().display(),
+            layout = ?p.layout,
+            input = format!("{w}x{h}"),
+            images = p.pre.plan().images,
+            per_run = chunk,
+            "detector model ready"
+        );
+        Ok(p)
+    }
+
+    pub fn layout(&self) -> Layout {
+        self.layout
+    }
+
+    pub fn plan(&self) -> &InputPlan {
+        self.pre.plan()
+    }
+
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// Writes drone slot `slot`'s frame into the input (`None`: its place stays empty).
+    pub fn write(
+        &mut self,
+        slot: usize,
+        frame: Option<&FrameView<'_>>,
+    ) -> Result<(), PreprocessError> {
+        self.pre.write(slot, frame)
+    }
+
+    /// Runs the model over the images that hold a frame of a `present` slot and puts each
+    /// present slot's detections (its own pixels, best first) into `out[slot]`.
+    pub fn infer(
+        &mut self,
+        present: &[bool],
+        out: &mut Vec<Vec<Detection>>,
+    ) -> Result<(), PipelineError> {
+        let plan = self.pre.plan();
+        let images = plan.images;
+        out.resize_with(plan.tiles.len(), Vec::new);
+        out.iter_mut().for_each(|v| v.clear());
+        let needed: Vec<bool> = (0..images)
+            .map(|img| {
+                plan.tiles
+                    .iter()
+                    .zip(present)
+                    .any(|(t, &p)| p && t.image == img)
+            })
+            .collect();
+        let per = self.pre.image_len();
+        let mut start = 0;
+        while start < images {
+            let n = self.chunk.min(images - start);
+            if !needed[start..start + n].iter().any(|&b| b) {
+                start += n;
+                continue;
+            }
+            let data = &self.pre.tensor()[start * per..(start + n) * per];
+            let (layout, params) = (self.layout, &self.opts.params);
+            let (decoder, cands) = (&mut self.decoder, &mut self.candidates);
+            self.model.run(data, n, |shape, values| {
+                decoder.decode(layout, shape, values, n, params, cands)
+            })??;
+            let plan = self.pre.plan();
+            for (j, cs) in self.candidates.iter().enumerate() {
+                for c in cs {
+                    if let Some((slot, b)) = plan.map_box(start + j, &c.bbox)
+                        && present.get(slot).copied().unwrap_or(false)
+                    {
+                        out[slot].push(Detection {
+                            bbox: b,
+                            score: c.score,
+                            class_id: c.class_id,
+                        });
+                    }
+                }
+            }
+            start += n;
+        }
+        for v in out.iter_mut() {
+            v.sort_by(|a, b| b.score.total_cmp(&a.score));
+            v.truncate(self.opts.max_detections);
+        }
+        Ok(())
+    }
+}
