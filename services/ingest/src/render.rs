@@ -94,6 +94,12 @@ struct Part {
     /// Precomputed (camera-relative): `r / h` and the constant of the quadratic.
     k: f32,
     cc: f32,
+    /// `1 / r^2`, `1 / h^2` (normals).
+    inv_r2: f32,
+    inv_h2: f32,
+    /// Lit colour = `lit0 + lit1 * max(0, n . sun)` (0..=255 units).
+    lit0: [f32; 3],
+    lit1: [f32; 3],
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -484,6 +490,10 @@ impl Renderer {
                 (c[2] - v.p.z) as f32,
             ];
             let [x, y, z] = part.c;
+            part.inv_r2 = 1.0 / (part.r * part.r);
+            part.inv_h2 = 1.0 / (part.h * part.h);
+            part.lit0 = std::array::from_fn(|c| part.albedo[c] * self.light.ambient[c] * 255.0);
+            part.lit1 = std::array::from_fn(|c| part.albedo[c] * self.light.direct[c] * 255.0);
             match part.shape {
                 Shape::Spheroid => {
                     part.k = part.r / part.h;
@@ -748,7 +758,9 @@ impl Renderer {
                     let p = &parts[best_k];
                     let hit = [d[0] * best, d[1] * best, d[2] * best];
                     let n = normal(p, hit);
-                    let mut c = self.light.shade(p.albedo, n);
+                    let sun = self.light.sun;
+                    let lam = (n[0] * sun[0] + n[1] * sun[1] + n[2] * sun[2]).max(0.0);
+                    let mut c: [f32; 3] = std::array::from_fn(|k| p.lit0[k] + p.lit1[k] * lam);
                     if p.leafy {
                         let q = |k: usize| floor_i32((hit[k] + cam_xyz[k]) * 4.0);
                         let hsh = (q(0).wrapping_mul(73_856_093)
@@ -1085,11 +1097,11 @@ fn intersect(p: &Part, d: [f32; 3], cam_z: f32) -> f32 {
 fn normal(p: &Part, hit: [f32; 3]) -> [f32; 3] {
     let q = [hit[0] - p.c[0], hit[1] - p.c[1], hit[2] - p.c[2]];
     let n = match p.shape {
-        Shape::Spheroid => [q[0] / (p.r * p.r), q[1] / (p.r * p.r), q[2] / (p.h * p.h)],
+        Shape::Spheroid => [q[0] * p.inv_r2, q[1] * p.inv_r2, q[2] * p.inv_h2],
         Shape::Cylinder => [q[0], q[1], 0.0],
     };
-    let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-12);
-    n.map(|x| x / l)
+    let inv = 1.0 / (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-12);
+    n.map(|x| x * inv)
 }
 
 fn spheroid(c: [f64; 3], r: f64, h: f64, albedo: Rgb) -> Part {
@@ -1102,6 +1114,10 @@ fn spheroid(c: [f64; 3], r: f64, h: f64, albedo: Rgb) -> Part {
         leafy: false,
         k: 1.0,
         cc: 0.0,
+        inv_r2: 0.0,
+        inv_h2: 0.0,
+        lit0: [0.0; 3],
+        lit1: [0.0; 3],
     }
 }
 
@@ -1143,6 +1159,10 @@ fn tree_parts(t: &Tree, out: &mut Vec<Part>) {
         leafy: false,
         k: 1.0,
         cc: 0.0,
+        inv_r2: 0.0,
+        inv_h2: 0.0,
+        lit0: [0.0; 3],
+        lit1: [0.0; 3],
     });
     let mut c = spheroid(
         [t.pos[0], t.pos[1], t.canopy_z],
