@@ -1,0 +1,76 @@
+//! The tracker presets against simulator truth: one drone of `configs/default.toml`,
+//! 150 steps (5 s), detections from `ingest::mot_export` with the default noise (jitter
+//! 5 %, miss 10 %, 0.2 false positives per frame), tracked and scored as
+//! `tools/sim-mot-table.sh` does.
+//!
+//! The floors guard against regressions in the exporter, the trackers or the metrics; they
+//! sit well below what was measured and are not tuned values. The paper preset scores low
+//! on MOTA by design: with min_hits 7 and independent per-frame drop-outs a track is
+//! reported only after 7 consecutive detections (0.9^7 = 48 % of frames).
+
+use std::path::Path;
+
+use ingest::mot_export::{DetectionNoise, export_mot};
+use ipc_types::DeploymentConfig;
+use skyweave_eval::mot::{MotCounts, evaluate};
+use tracker::mot::{MotFile, track_file};
+use tracker::{Preset, Tracker};
+
+fn run(preset: Preset, seq: &Path) -> MotCounts {
+    let det = MotFile::read(&seq.join("det/det.txt")).unwrap();
+    let gt = MotFile::read(&seq.join("gt/gt.txt")).unwrap();
+    assert!(det.bad_lines.is_empty() && gt.bad_lines.is_empty());
+    let mut out = Vec::new();
+    track_file(
+        &det,
+        &mut Tracker::from_preset(preset),
+        1.0 / 30.0,
+        &mut out,
+    )
+    .unwrap();
+    let hyp = MotFile::parse(out.as_slice()).unwrap();
+    evaluate(&gt, &hyp, 0.5)
+}
+
+#[test]
+fn presets_reach_a_mota_floor_against_sim_truth() {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
+    let mut cfg = DeploymentConfig::load(&p).unwrap();
+    cfg.drones.truncate(1);
+    let dir = tempfile::tempdir().unwrap();
+    let s = export_mot(&cfg, dir.path(), 150, &DetectionNoise::default()).unwrap();
+    assert!(s.gt_boxes > 300, "{s}");
+    let seq = dir.path().join("drone0");
+    let mut scores = Vec::new();
+    for preset in [Preset::Sort, Preset::Paper, Preset::Byte] {
+        let c = run(preset, &seq);
+        let m = c.metrics();
+        eprintln!(
+            "{:<5} MOTA {:.3} IDF1 {:.3} IDSW {} FP {} FN {} MOTP(IoU%) {:.1}",
+            preset.name(),
+            m.mota,
+            m.idf1,
+            c.switches,
+            c.false_positives,
+            c.misses,
+            m.motp_iou_percent
+        );
+        scores.push((preset, c));
+    }
+    let get = |p: Preset| scores.iter().find(|(q, _)| *q == p).unwrap().1;
+    let (sort, paper, byte) = (get(Preset::Sort), get(Preset::Paper), get(Preset::Byte));
+    // Measured (2026-12, this seed): MOTA sort 0.680, paper 0.441, byte 0.706; IDF1 sort
+    // 0.619, paper 0.578, byte 0.800; MOTP about 86 % IoU. Floors, not targets.
+    assert!(sort.metrics().mota > 0.55, "sort {:?}", sort.metrics());
+    assert!(paper.metrics().mota > 0.30, "paper {:?}", paper.metrics());
+    assert!(byte.metrics().mota > 0.55, "byte {:?}", byte.metrics());
+    assert!(byte.metrics().idf1 > 0.65, "byte {:?}", byte.metrics());
+    for (p, c) in &scores {
+        assert!(
+            c.metrics().motp_iou_percent > 75.0,
+            "{p:?} {:?}",
+            c.metrics()
+        );
+        assert!(c.false_positives < 30, "{p:?} {c:?}");
+    }
+}
