@@ -310,7 +310,8 @@ impl Decoder {
                     let t = &data[img * a * c..(img + 1) * a * c];
                     for row in t.chunks_exact(c) {
                         let obj = row[4];
-                        if !(obj >= p.conf_threshold) {
+                        // NaN objectness is skipped too.
+                        if obj.is_nan() || obj < p.conf_threshold {
                             continue;
                         }
                         let (k, cls) = row[5..]
@@ -380,7 +381,7 @@ impl Decoder {
 
 /// A class id or batch index written as a float.
 fn class_of(v: f32) -> Option<u32> {
-    (v.is_finite() && v >= 0.0 && v < 1e6).then(|| v.round() as u32)
+    (0.0..1e6).contains(&v).then(|| v.round() as u32)
 }
 
 fn from_cxcywh(cx: f32, cy: f32, w: f32, h: f32) -> BoxPx {

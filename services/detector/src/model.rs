@@ -19,7 +19,7 @@ pub enum ModelError {
     #[error("ONNX Runtime: {detail}; {SETUP_HINT}")]
     Runtime { detail: String },
     #[error(
-        "model file {path} does not exist: set detector.model in the config to an ONNX detector (the bundled one is models/person-832.onnx)"
+        "model file {path} does not exist: set detector.model in the config to an ONNX detector (the bundled models/person-832.onnx comes from tools/train-detector, see models/README.md)"
     )]
     Missing { path: PathBuf },
     #[error("model {path} cannot be loaded: {detail}")]

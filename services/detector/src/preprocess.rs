@@ -317,8 +317,8 @@ mod tests {
             .enumerate()
         {
             for (x, y) in [(x0, y0), (x0 + 208, y0 + 117), (x0 + 415, y0 + 233)] {
-                for c in 0..3 {
-                    let want = COLOURS[q][c] as f32 / 255.0;
+                for (c, &v) in COLOURS[q].iter().enumerate() {
+                    let want = v as f32 / 255.0;
                     assert!(
                         (at(&p, 0, c, x, y) - want).abs() < 1e-6,
                         "q{q} c{c} at ({x},{y})"
