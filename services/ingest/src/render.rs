@@ -714,13 +714,32 @@ impl Renderer {
         for j in y0..y1 {
             let inside_row = j >= 0 && j < h;
             let rj = r0 + dv * j as f32;
-            for i in x0..x1 {
+            // Columns of this row each part can hit (inclusive), from its screen box and
+            // the analytic span of its discriminant; the row's hull of them.
+            let mut spans = [(0i64, -1i64); 8];
+            let (mut row_lo, mut row_hi) = (i64::MAX, i64::MIN);
+            let rjd = v.r0 + v.dv * j as f64;
+            for ((sp, p), pb) in spans.iter_mut().zip(parts).zip(part_bb) {
+                if j < pb[1] || j >= pb[3] {
+                    continue;
+                }
+                let (lo, hi) = row_span(p, &rjd, &v.du, pb[0].max(x0), pb[2].min(x1) - 1);
+                if lo <= hi {
+                    *sp = (lo, hi);
+                    row_lo = row_lo.min(lo);
+                    row_hi = row_hi.max(hi);
+                }
+            }
+            if row_lo > row_hi {
+                continue;
+            }
+            for i in row_lo..=row_hi {
                 let d = rj + du * i as f32;
                 let d = [d.x, d.y, d.z];
                 let mut best = f32::INFINITY;
                 let mut best_k = usize::MAX;
-                for (k, (p, pb)) in parts.iter().zip(part_bb).enumerate() {
-                    if i < pb[0] || i >= pb[2] || j < pb[1] || j >= pb[3] {
+                for (k, (p, sp)) in parts.iter().zip(&spans).enumerate() {
+                    if i < sp.0 || i > sp.1 {
                         continue;
                     }
                     let t = intersect(p, d, cam_z);
@@ -1054,6 +1073,40 @@ fn screen_bounds(
 fn clip(b: [i64; 4], w: usize, h: usize) -> [usize; 4] {
     let c = |x: i64, m: usize| x.clamp(0, m as i64) as usize;
     [c(b[0], w), c(b[1], h), c(b[2], w), c(b[3], h)]
+}
+
+/// Columns `lo..=hi` (within the given bounds) of the row whose rays `r + i * du` can hit
+/// part `p`: where the discriminant of [`intersect`]'s quadratic, itself quadratic in `i`,
+/// is not negative, widened by a pixel for rounding. Misses are cut, never hits.
+fn row_span(p: &Part, r: &Vector3<f64>, du: &Vector3<f64>, lo: i64, hi: i64) -> (i64, i64) {
+    let kz = match p.shape {
+        Shape::Spheroid => p.k as f64,
+        Shape::Cylinder => 0.0,
+    };
+    let rp = [r.x, r.y, r.z * kz];
+    let up = [du.x, du.y, du.z * kz];
+    let cp = [p.c[0] as f64, p.c[1] as f64, p.c[2] as f64 * kz];
+    let dot = |a: &[f64; 3], b: &[f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let cc = p.cc as f64;
+    let (a2, a1, a0) = (dot(&up, &up), 2.0 * dot(&rp, &up), dot(&rp, &rp));
+    let (b1, b0) = (dot(&up, &cp), dot(&rp, &cp));
+    let q2 = b1 * b1 - a2 * cc;
+    let q1 = 2.0 * b0 * b1 - a1 * cc;
+    let q0 = b0 * b0 - a0 * cc;
+    if q2 >= -1e-12 {
+        // not a bounded interval (camera inside or degenerate): keep the bounds
+        return (lo, hi);
+    }
+    let disc = q1 * q1 - 4.0 * q2 * q0;
+    if disc < 0.0 {
+        return (0, -1);
+    }
+    let sq = disc.sqrt();
+    let (ra, rb) = ((-q1 + sq) / (2.0 * q2), (-q1 - sq) / (2.0 * q2));
+    let (r0, r1) = (ra.min(rb), ra.max(rb));
+    let l = (r0.floor() - 1.0).clamp(lo as f64, (hi + 1) as f64) as i64;
+    let h = (r1.ceil() + 1.0).clamp((lo - 1) as f64, hi as f64) as i64;
+    (l.max(lo), h.min(hi))
 }
 
 /// Ray (from the camera, direction `d`, camera-relative) parameter of the first hit, or
