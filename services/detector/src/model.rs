@@ -65,7 +65,8 @@ static ENV: OnceLock<Result<Environment, String>> = OnceLock::new();
 pub fn environment() -> Result<&'static Environment, ModelError> {
     ENV.get_or_init(|| {
         let path = ort_dylib_path();
-        if !path.exists() {
+        // (A relative ORT_DYLIB_PATH is ort's to resolve: beside the executable, then as is.)
+        if path.is_absolute() && !path.exists() {
             return Err(format!("{} does not exist", path.display()));
         }
         let builder = ort::init_from(&path).map_err(|e| e.to_string())?;
@@ -275,5 +276,27 @@ fn with_provider(
                 })
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_bundled_onnx_runtime_is_the_default() {
+        if std::env::var_os("ORT_DYLIB_PATH").is_some_and(|v| !v.is_empty()) {
+            assert_eq!(
+                ort_dylib_path(),
+                PathBuf::from(std::env::var_os("ORT_DYLIB_PATH").unwrap_or_default())
+            );
+            return;
+        }
+        let p = ort_dylib_path();
+        assert!(
+            p.ends_with("onnxruntime/lib/libonnxruntime.so"),
+            "{}",
+            p.display()
+        );
     }
 }
