@@ -1079,6 +1079,9 @@ fn clip(b: [i64; 4], w: usize, h: usize) -> [usize; 4] {
 /// part `p`: where the discriminant of [`intersect`]'s quadratic, itself quadratic in `i`,
 /// is not negative, widened by a pixel for rounding. Misses are cut, never hits.
 fn row_span(p: &Part, r: &Vector3<f64>, du: &Vector3<f64>, lo: i64, hi: i64) -> (i64, i64) {
+    if lo > hi {
+        return (0, -1);
+    }
     let kz = match p.shape {
         Shape::Spheroid => p.k as f64,
         Shape::Cylinder => 0.0,
@@ -1225,4 +1228,32 @@ fn tree_parts(t: &Tree, out: &mut Vec<Part>) {
     );
     c.leafy = true;
     out.push(c);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sphere_ahead() -> Part {
+        // a 1 m sphere 10 m ahead along +x of a camera at the origin
+        let mut p = spheroid([10.0, 0.0, 0.0], 1.0, 1.0, [0.5; 3]);
+        p.k = 1.0;
+        p.cc = 100.0 - 1.0;
+        p
+    }
+
+    #[test]
+    fn row_span_handles_empty_bounds_and_misses() {
+        let p = sphere_ahead();
+        let r = Vector3::new(1.0, -0.5, 0.0);
+        let du = Vector3::new(0.0, 0.01, 0.0);
+        // empty column bounds: no span, no panic
+        assert_eq!(row_span(&p, &r, &du, 642, 640), (0, -1));
+        // the row through the centre: rays y = -0.5 + 0.01 i hit for |y| < 0.1 (i ~ 40..60)
+        let (lo, hi) = row_span(&p, &r, &du, 0, 100);
+        assert!(lo <= 41 && hi >= 59 && lo >= 38 && hi <= 62, "{lo} {hi}");
+        // a row that misses the sphere entirely
+        let high = Vector3::new(1.0, -0.5, 0.5);
+        assert_eq!(row_span(&p, &high, &du, 0, 100), (0, -1));
+    }
 }
