@@ -14,8 +14,7 @@ use ipc_types::runtime::{
     Flow, ServiceRuntime, Wake, cannot_start, init_logging, load_config_or_exit,
 };
 use ipc_types::{
-    DeploymentConfig, GuidanceCommand, GuidanceMode, PixelFormat, SimTruth, Stage, Topic,
-    monotonic_ns,
+    DeploymentConfig, GuidanceCommand, GuidanceMode, Origin, SimTruth, Stage, Topic, monotonic_ns,
 };
 
 #[derive(Parser)]
@@ -188,15 +187,15 @@ fn run_sim(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
                             failed = Some(e);
                             return false;
                         }
-                        hdr.origin.drone = sim.drone_id(i);
-                        hdr.origin.seq = sim.seq();
-                        hdr.origin.capture_ns = capture;
-                        hdr.origin.pose = sim.drone_pose(i);
-                        hdr.origin.camera = cam;
-                        hdr.width = w;
-                        hdr.height = h;
-                        hdr.stride = w * 3;
-                        hdr.pixel_format = PixelFormat::Rgb8 as u32;
+                        let origin = Origin {
+                            drone: sim.drone_id(i),
+                            seq: sim.seq(),
+                            capture_ns: capture,
+                            pose: sim.drone_pose(i),
+                            camera: cam,
+                            ..Origin::default()
+                        };
+                        hdr.set_rgb8(origin, w, h);
                         hdr.trace.stamp(Stage::Capture, capture);
                         hdr.trace.stamp(Stage::IngestSend, monotonic_ns());
                         true
@@ -276,21 +275,22 @@ fn run_images(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
         let capture = monotonic_ns();
         let mut failed = None;
         let r = senders[0].publish_if(w as usize * h as usize * 3, |hdr, px| {
-            match folder.load_into(index, px, w as usize * 3) {
-                Ok(pose) => hdr.origin.pose = pose,
+            let pose = match folder.load_into(index, px, w as usize * 3) {
+                Ok(pose) => pose,
                 Err(e) => {
                     failed = Some(e);
                     return false;
                 }
-            }
-            hdr.origin.drone = drone_id;
-            hdr.origin.seq = seq;
-            hdr.origin.capture_ns = capture;
-            hdr.origin.camera = cam;
-            hdr.width = w;
-            hdr.height = h;
-            hdr.stride = w * 3;
-            hdr.pixel_format = PixelFormat::Rgb8 as u32;
+            };
+            let origin = Origin {
+                drone: drone_id,
+                seq,
+                capture_ns: capture,
+                pose,
+                camera: cam,
+                ..Origin::default()
+            };
+            hdr.set_rgb8(origin, w, h);
             hdr.trace.stamp(Stage::Capture, capture);
             hdr.trace.stamp(Stage::IngestSend, monotonic_ns());
             true
