@@ -1,0 +1,247 @@
+"""Shared pieces of the bundled person detector: model, letterbox, label I/O, NMS, AP.
+
+Input convention (services/detector/src/plan.rs, preprocess.rs): the 2x2 mosaic of four
+640x360 frames (1280x720) is resized bilinearly to 832x468 and centred in an 832x832 canvas
+filled with 114 (rows 182..649 hold the picture), RGB, NCHW, float in [0, 1].
+"""
+import glob
+import math
+import os
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+IMGSZ = 832
+PAD = 114
+STRIDE = 8
+
+
+# ----------------------------------------------------------------------------- letterbox
+def letterbox_geometry(w, h, size=IMGSZ):
+    s = min(size / w, size / h)
+    nw, nh = min(max(round(w * s), 1), size), min(max(round(h * s), 1), size)
+    return s, (size - nw) // 2, (size - nh) // 2, nw, nh
+
+
+def load_letterboxed(path):
+    """PNG -> (content uint8 [nh, nw, 3] resized like the Rust preprocessing, geometry)."""
+    from PIL import Image
+
+    im = Image.open(path).convert("RGB")
+    s, x0, y0, nw, nh = letterbox_geometry(*im.size)
+    im = im.resize((nw, nh), Image.BILINEAR)
+    return np.asarray(im, dtype=np.uint8), (im.size, s, x0, y0)
+
+
+def read_yolo_labels(path, w, h, s, x0, y0):
+    """YOLO txt (normalised to the w x h mosaic) -> boxes [n, 4] x1 y1 x2 y2 in input pixels."""
+    out = []
+    if os.path.exists(path):
+        for line in open(path):
+            p = line.split()
+            if len(p) < 5:
+                continue
+            cx, cy, bw, bh = (float(v) for v in p[1:5])
+            cx, cy, bw, bh = cx * w * s + x0, cy * h * s + y0, bw * w * s, bh * h * s
+            out.append([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2])
+    return np.array(out, dtype=np.float32).reshape(-1, 4)
+
+
+def mosaic_files(root, split):
+    """Sorted (image, label) pairs of DIR/<split>/scene*/mosaic."""
+    imgs = sorted(glob.glob(os.path.join(root, split, "scene*", "mosaic", "images", "*.png")))
+    return [(p, p.replace("/images/", "/labels/")[:-4] + ".txt") for p in imgs]
+
+
+def build_cache(root, split, cache_dir):
+    """Decodes and letterboxes a split once: images.npy uint8 [N, 468, 832, 3] (content rows
+    only), boxes.npy float32 [M, 4] in 832-input pixels, index.npy int64 [N + 1] offsets."""
+    os.makedirs(cache_dir, exist_ok=True)
+    ip, bp, xp = (os.path.join(cache_dir, n) for n in ("images.npy", "boxes.npy", "index.npy"))
+    files = mosaic_files(root, split)
+    if os.path.exists(xp) and len(np.load(xp)) == len(files) + 1:
+        return np.load(ip, mmap_mode="r"), np.load(bp), np.load(xp)
+    assert files, f"no mosaics under {root}/{split}"
+    first, _ = load_letterboxed(files[0][0])
+    imgs = np.lib.format.open_memmap(ip + ".tmp", mode="w+", dtype=np.uint8, shape=(len(files),) + first.shape)
+    boxes, index = [], [0]
+    for i, (im, lb) in enumerate(files):
+        content, ((w, h), s, x0, y0) = load_letterboxed(im)
+        from PIL import Image
+        W, H = Image.open(im).size
+        imgs[i] = content
+        b = read_yolo_labels(lb, W, H, s, x0, y0)
+        boxes.append(b)
+        index.append(index[-1] + len(b))
+    imgs.flush()
+    del imgs
+    os.replace(ip + ".tmp", ip)
+    np.save(bp, np.concatenate(boxes) if boxes else np.zeros((0, 4), np.float32))
+    np.save(xp, np.array(index, dtype=np.int64))
+    return np.load(ip, mmap_mode="r"), np.load(bp), np.load(xp)
+
+
+def full_input(content, size=IMGSZ):
+    """Content rows [nh, nw, 3] -> padded uint8 canvas [size, size, 3] (centred)."""
+    nh, nw = content.shape[:2]
+    canvas = np.full((size, size, 3), PAD, dtype=np.uint8)
+    y0, x0 = (size - nh) // 2, (size - nw) // 2
+    canvas[y0:y0 + nh, x0:x0 + nw] = content
+    return canvas
+
+
+# ----------------------------------------------------------------------------- model
+def conv(c1, c2, k=3, s=1, g=1):
+    return nn.Sequential(
+        nn.Conv2d(c1, c2, k, s, k // 2, groups=g, bias=False),
+        nn.BatchNorm2d(c2),
+        nn.LeakyReLU(0.1, inplace=True),
+    )
+
+
+class ELAN(nn.Module):
+    """YOLOv7-tiny style aggregation: two 1x1 branches, two stacked 3x3 on one, concat, 1x1."""
+
+    def __init__(self, c, h=None):
+        super().__init__()
+        h = h or c // 2
+        self.a, self.b = conv(c, h, 1), conv(c, h, 1)
+        self.b1, self.b2 = conv(h, h, 3), conv(h, h, 3)
+        self.out = conv(4 * h, c, 1)
+
+    def forward(self, x):
+        a, b = self.a(x), self.b(x)
+        b1 = self.b1(b)
+        b2 = self.b2(b1)
+        return self.out(torch.cat([a, b, b1, b2], 1))
+
+
+class PersonNet(nn.Module):
+    """Small-object one-class detector: backbone to stride 16, top-down merge into one
+    stride-8 anchor-free head. Raw output [B, 5, H/8, W/8]: dx, dy, tw, th, class logit."""
+
+    def __init__(self, w=(8, 16, 40, 80)):
+        super().__init__()
+        c1, c2, c3, c4 = w
+        self.stem = nn.Sequential(conv(3, c1, 3, 2), conv(c1, c2, 3, 2))  # /4
+        self.p3 = nn.Sequential(conv(c2, c3, 3, 2), ELAN(c3))  # /8
+        self.p4 = nn.Sequential(conv(c3, c4, 3, 2), ELAN(c4))  # /16
+        self.lat = conv(c4, c3, 1)
+        self.fuse = conv(2 * c3, c3, 1)
+        self.head = nn.Sequential(conv(c3, c3, 3, 1, g=c3), conv(c3, c3, 1), conv(c3, c3, 3, 1, g=c3), conv(c3, c3, 1))
+        self.pred = nn.Conv2d(c3, 5, 1)
+        nn.init.zeros_(self.pred.weight)
+        with torch.no_grad():
+            self.pred.bias.copy_(torch.tensor([0.0, 0.0, 0.0, 0.0, -math.log(99.0)]))
+
+    def forward(self, x):
+        p3 = self.p3(self.stem(x))
+        p4 = self.p4(p3)
+        up = F.interpolate(self.lat(p4), scale_factor=2.0, mode="nearest")
+        f = self.fuse(torch.cat([p3, up], 1))
+        return self.pred(self.head(f))
+
+
+def decode_raw(raw, stride=STRIDE):
+    """Raw [B, 5, H, W] -> boxes cx, cy, w, h in input pixels [B, 4, A] and logits [B, A]."""
+    B, _, H, W = raw.shape
+    gy, gx = torch.meshgrid(
+        torch.arange(H, device=raw.device, dtype=raw.dtype),
+        torch.arange(W, device=raw.device, dtype=raw.dtype),
+        indexing="ij",
+    )
+    t = raw.sigmoid()
+    cx = (gx + 0.5 + (t[:, 0] * 4.0 - 2.0)) * stride
+    cy = (gy + 0.5 + (t[:, 1] * 4.0 - 2.0)) * stride
+    w = (t[:, 2] * 4.0) ** 2 * stride
+    h = (t[:, 3] * 4.0) ** 2 * stride
+    boxes = torch.stack([cx, cy, w, h], 1).reshape(B, 4, H * W)
+    return boxes, raw[:, 4].reshape(B, H * W)
+
+
+class Exported(nn.Module):
+    """YOLOv8 layout [1, 5, A]: cx, cy, w, h (input pixels), sigmoid class score."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net = net
+
+    def forward(self, images):
+        boxes, logits = decode_raw(self.net(images))
+        return torch.cat([boxes, logits.sigmoid().unsqueeze(1)], 1)
+
+
+# ----------------------------------------------------------------------------- metrics
+def box_iou_np(a, b):
+    """[n, 4] x [m, 4] (x1 y1 x2 y2) -> [n, m]."""
+    if len(a) == 0 or len(b) == 0:
+        return np.zeros((len(a), len(b)), np.float32)
+    lt = np.maximum(a[:, None, :2], b[None, :, :2])
+    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = np.clip(rb - lt, 0, None).prod(-1)
+    aa = (a[:, 2:] - a[:, :2]).prod(-1)
+    ab = (b[:, 2:] - b[:, :2]).prod(-1)
+    return inter / np.maximum(aa[:, None] + ab[None, :] - inter, 1e-9)
+
+
+def nms_np(boxes, scores, iou_thr):
+    order = np.argsort(-scores, kind="stable")
+    keep = []
+    while len(order):
+        i = order[0]
+        keep.append(i)
+        if len(order) == 1:
+            break
+        iou = box_iou_np(boxes[i:i + 1], boxes[order[1:]])[0]
+        order = order[1:][iou <= iou_thr]
+    return np.array(keep, dtype=np.int64)
+
+
+def postprocess(out, conf=0.001, iou_thr=0.45, max_det=300):
+    """One [5, A] output -> (boxes x1y1x2y2 [n, 4], scores [n]) after threshold and NMS."""
+    s = out[4]
+    m = s >= conf
+    cxcywh, s = out[:4, m].T, s[m]
+    if len(s) > 3000:
+        top = np.argsort(-s)[:3000]
+        cxcywh, s = cxcywh[top], s[top]
+    b = np.concatenate([cxcywh[:, :2] - cxcywh[:, 2:] / 2, cxcywh[:, :2] + cxcywh[:, 2:] / 2], 1)
+    k = nms_np(b, s, iou_thr)[:max_det]
+    return b[k], s[k]
+
+
+def match(preds, gts, iou_thr=0.5):
+    """Greedy by score (COCO/VOC style): returns per-prediction (score, is_tp) and #gt."""
+    pb, ps = preds
+    order = np.argsort(-ps, kind="stable")
+    pb, ps = pb[order], ps[order]
+    iou = box_iou_np(pb, gts)
+    used = np.zeros(len(gts), bool)
+    tp = np.zeros(len(pb), bool)
+    for i in range(len(pb)):
+        if len(gts) == 0:
+            break
+        cand = np.where(~used & (iou[i] >= iou_thr))[0]
+        if len(cand):
+            j = cand[np.argmax(iou[i, cand])]
+            used[j] = True
+            tp[i] = True
+    return ps, tp, len(gts)
+
+
+def average_precision(scores, tps, n_gt):
+    """All-point interpolated AP (VOC2010+ / area under the monotone precision envelope)."""
+    if n_gt == 0:
+        return float("nan")
+    order = np.argsort(-scores, kind="stable")
+    tp = tps[order].astype(np.float64)
+    ctp, cfp = np.cumsum(tp), np.cumsum(1 - tp)
+    rec = ctp / n_gt
+    prec = ctp / np.maximum(ctp + cfp, 1e-12)
+    mrec = np.concatenate([[0.0], rec, [rec[-1] if len(rec) else 0.0]])
+    mpre = np.concatenate([[1.0], prec, [0.0]])
+    mpre = np.flip(np.maximum.accumulate(np.flip(mpre)))
+    i = np.where(mrec[1:] != mrec[:-1])[0]
+    return float(np.sum((mrec[i + 1] - mrec[i]) * mpre[i + 1]))

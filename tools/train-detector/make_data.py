@@ -1,0 +1,123 @@
+#!/usr/bin/env python3
+"""Generates the detector's training and held-out test data with skyweave-ingest.
+
+Writes one random four-drone deployment config per scene into a temp dir and calls
+`skyweave-ingest --config CFG --export-dataset OUT/<split>/<scene> --steps S --every K`.
+Training scenes use ground park or field, the held-out test scenes use ground plaza (never
+seen in training) and a disjoint seed range. Per scene: sim seed, actor count, walking
+pattern and speed (actor looks are drawn from the seed), trees, sun elevation / azimuth,
+brightness; per drone: altitude 8-30 m, off-nadir 0-60 degrees, hfov 75-100 degrees, a
+hover or orbit path aimed at the walking area.
+
+    python3 tools/train-detector/make_data.py --out target/train-data \
+        --train-scenes 400 --test-scenes 60 --jobs 2
+"""
+import argparse
+import math
+import os
+import random
+import subprocess
+import sys
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+
+
+def scene_toml(rng: random.Random, seed: int, ground: str) -> str:
+    hx = rng.uniform(12.0, 30.0)
+    hy = rng.uniform(12.0, 30.0)
+    actors = rng.randint(4, 24)
+    pattern = rng.choice(["random_walk", "random_walk", "straight_line", "cross_path", "static"])
+    v0 = rng.uniform(0.5, 1.2)
+    lines = [
+        "[fabric]", "rate_hz = 30.0", "",
+        "[camera]", "width = 640", "height = 360", "hfov_deg = 90.0",
+        "off_nadir_deg = 45.0", 'mount = "gimbal"', "",
+        "[ingest]", 'source = "sim"', "",
+        "[sim]",
+        f"seed = {seed}",
+        f"half_extent = [{hx:.2f}, {hy:.2f}]",
+        f"actors = {actors}",
+        f'pattern = "{pattern}"',
+        f"actor_speed = [{v0:.2f}, {v0 + rng.uniform(0.2, 1.0):.2f}]",
+        f"trees = {rng.randint(0, 25)}",
+        f'ground = "{ground}"',
+        f"sun_elevation_deg = {rng.uniform(20.0, 85.0):.1f}",
+        f"sun_azimuth_deg = {rng.uniform(0.0, 360.0):.1f}",
+        f"brightness = {rng.uniform(0.55, 1.3):.2f}",
+        "",
+    ]
+    for d in range(4):
+        z = rng.uniform(8.0, 30.0)
+        th = rng.uniform(0.0, 60.0)
+        hfov = rng.uniform(75.0, 100.0)
+        # the point the optical axis meets the ground: somewhere in the walking area
+        lx, ly = rng.uniform(-0.6, 0.6) * hx, rng.uniform(-0.6, 0.6) * hy
+        yaw = rng.uniform(-math.pi, math.pi)
+        reach = z * math.tan(math.radians(th))
+        x, y = lx - reach * math.cos(yaw), ly - reach * math.sin(yaw)
+        lines += [
+            "[[drone]]", f"id = {d}",
+            f"start = [{x:.2f}, {y:.2f}, {z:.2f}]",
+            f"yaw_deg = {math.degrees(yaw):.2f}",
+        ]
+        if rng.random() < 0.3:
+            r = max(3.0, math.hypot(x, y))
+            lines.append(
+                f"path = {{ kind = \"orbit\", center = [0.0, 0.0], radius = {r:.2f}, "
+                f"speed = {rng.uniform(0.5, 2.5):.2f}, clockwise = {str(rng.random() < 0.5).lower()}, "
+                f"look_at_center = {str(th > 10.0).lower()} }}"
+            )
+        lines += [
+            "[drone.camera]", "width = 640", "height = 360",
+            f"hfov_deg = {hfov:.1f}", f"off_nadir_deg = {th:.2f}", 'mount = "gimbal"', "",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default=os.path.join(ROOT, "target/train-data"))
+    ap.add_argument("--ingest", default=os.path.join(ROOT, "target/release/skyweave-ingest"))
+    ap.add_argument("--train-scenes", type=int, default=400)
+    ap.add_argument("--test-scenes", type=int, default=60)
+    ap.add_argument("--steps", type=int, default=120, help="sim steps per scene (30 Hz)")
+    ap.add_argument("--every", type=int, default=30, help="keep every n-th step")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=2026, help="generator seed")
+    a = ap.parse_args()
+
+    rng = random.Random(a.seed)
+    jobs = []
+    for i in range(a.train_scenes):
+        jobs.append(("train", i, 100_000 + i, rng.choice(["park", "field"])))
+    for i in range(a.test_scenes):
+        jobs.append(("test", i, 900_000 + i, "plaza"))
+    tmp = tempfile.mkdtemp(prefix="skyweave-train-cfg-")
+
+    def run(job):
+        split, i, seed, ground = job
+        out = os.path.join(a.out, split, f"scene{i:04d}")
+        if os.path.exists(os.path.join(out, "mosaic", "annotations.json")):
+            return 0
+        cfg = os.path.join(tmp, f"{split}{i:04d}.toml")
+        with open(cfg, "w") as f:
+            f.write(scene_toml(random.Random(seed), seed, ground))
+        p = subprocess.run(
+            [a.ingest, "--config", cfg, "--export-dataset", out,
+             "--steps", str(a.steps), "--every", str(a.every)],
+            capture_output=True, text=True)
+        if p.returncode != 0:
+            print(f"{split} scene {i}: exit {p.returncode}: {p.stderr.strip()[-400:]}", file=sys.stderr)
+        return p.returncode
+
+    with ThreadPoolExecutor(a.jobs) as ex:
+        rcs = list(ex.map(run, jobs))
+    bad = sum(1 for r in rcs if r != 0)
+    print(f"{len(jobs) - bad}/{len(jobs)} scenes written under {a.out} (configs in {tmp})")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
