@@ -1,3 +1,7 @@
 //! skyweave metrics. [`mot`]: CLEAR-MOT and identity metrics as py-motmetrics computes them.
+//! [`detect`]: detection counts, precision, recall, F1 and AP; [`det_files`]: reading YOLO
+//! and COCO ground truth and predictions for it.
 
+pub mod det_files;
+pub mod detect;
 pub mod mot;

@@ -1,11 +1,14 @@
 //! `skyweave-eval`: metrics. `skyweave-eval mot GT HYP [--iou 0.5]` prints CLEAR-MOT and
-//! identity metrics per sequence and overall.
+//! identity metrics per sequence and overall. `skyweave-eval detect LABELS PREDICTIONS` prints
+//! detection counts, recall, precision, F1 and AP@IoU per class and overall.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
+use skyweave_eval::det_files::{read_ground_truth, read_predictions};
+use skyweave_eval::detect::{self, DetectMetrics, DetectOptions};
 use skyweave_eval::mot::{MotCounts, evaluate};
 use tracker::mot::MotFile;
 
@@ -30,6 +33,29 @@ enum Command {
         #[arg(long, default_value_t = 0.5)]
         iou: f64,
     },
+    /// Detection metrics: total positives, TP, FP, FN, recall, precision, F1 and AP.
+    ///
+    /// LABELS: a folder of YOLO label files (`class cx cy w h`, normalised, one `.txt` per
+    /// image) or a COCO ground-truth JSON. PREDICTIONS: a folder of YOLO files with a score
+    /// column (`class cx cy w h score`) or a COCO results JSON
+    /// (`[{image_id, category_id, bbox, score}]`, with COCO ground truth). Predictions are
+    /// matched greedily by descending score, each ground-truth box at most once, per class;
+    /// counts are at `--conf`, AP over every prediction, in all-point (VOC2010+) and COCO
+    /// 101-point interpolation. Malformed lines are reported and skipped.
+    Detect {
+        labels: PathBuf,
+        predictions: PathBuf,
+        /// Smallest IoU at which a prediction matches a ground-truth box.
+        #[arg(long, default_value_t = 0.5)]
+        iou: f32,
+        /// Score from which a prediction counts for TP/FP/FN, recall, precision and F1.
+        #[arg(long, default_value_t = 0.25)]
+        conf: f32,
+        /// Classes to evaluate (YOLO class ids; COCO categories by their index in ascending
+        /// id order); default: all that occur.
+        #[arg(long, num_args = 1.., value_delimiter = ',')]
+        classes: Vec<u32>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -44,6 +70,13 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match cli.command {
         Command::Mot { gt, hyp, iou } => run_mot(&gt, &hyp, iou),
+        Command::Detect {
+            labels,
+            predictions,
+            iou,
+            conf,
+            classes,
+        } => run_detect(&labels, &predictions, &DetectOptions { iou, conf, classes }),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
@@ -157,5 +190,79 @@ fn print_row(name: &str, c: &MotCounts) {
         m.motp,
         m.motp_iou_percent,
         p(m.motal)
+    );
+}
+
+fn run_detect(labels: &Path, predictions: &Path, opts: &DetectOptions) -> anyhow::Result<()> {
+    if !(0.0..=1.0).contains(&opts.iou) {
+        bail!("--iou {} is outside [0, 1]", opts.iou);
+    }
+    if !opts.conf.is_finite() {
+        bail!("--conf {} is not a number", opts.conf);
+    }
+    let gt = read_ground_truth(labels)?;
+    let preds = read_predictions(predictions, &gt)?;
+    for m in gt.malformed.iter().chain(&preds.malformed) {
+        eprintln!("skyweave-eval: {m} (skipped)");
+    }
+    let r = detect::evaluate(&gt.boxes, &preds.boxes, opts);
+    println!(
+        "{} images, {} ground-truth boxes, {} predictions; IoU >= {}, counts at score >= {}, AP over all predictions",
+        gt.images,
+        gt.boxes.len(),
+        preds.boxes.len(),
+        opts.iou,
+        opts.conf
+    );
+    let ap = format!("{:.2}", opts.iou);
+    println!(
+        "{:<16} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>10} {:>10}",
+        "class",
+        "GT",
+        "TP",
+        "FP",
+        "FN",
+        "Rcll",
+        "Prcn",
+        "F1",
+        format!("AP{ap}-all"),
+        format!("AP{ap}-101")
+    );
+    for (c, m) in &r.per_class {
+        let name = match gt.class_names.get(c) {
+            Some(n) => format!("{c} {n}"),
+            None => c.to_string(),
+        };
+        print_detect_row(&name, m);
+    }
+    print_detect_row("all", &r.all);
+    println!(
+        "AP{ap}-all: all-point interpolation (PASCAL VOC 2010+): area under the precision envelope at every recall step"
+    );
+    println!(
+        "AP{ap}-101: COCO 101-point interpolation: mean envelope precision at recall 0, 0.01, ..., 1"
+    );
+    println!(
+        "all: counts summed over classes; AP the mean over the {} class(es) with ground truth",
+        r.ap_classes
+    );
+    Ok(())
+}
+
+fn print_detect_row(name: &str, m: &DetectMetrics) {
+    let p = |v: f64| 100.0 * v;
+    let ap = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.2}", p(v)));
+    println!(
+        "{:<16} {:>7} {:>7} {:>7} {:>7} {:>7.2} {:>7.2} {:>7.2} {:>10} {:>10}",
+        name,
+        m.positives,
+        m.tp,
+        m.fp,
+        m.fn_,
+        p(m.recall),
+        p(m.precision),
+        p(m.f1),
+        ap(m.ap_all_point),
+        ap(m.ap_coco101)
     );
 }
