@@ -24,7 +24,7 @@ use crate::names::Topic;
 pub mod event {
     /// A sender published a sample.
     pub const SENT: usize = 1;
-    /// A frame receiver took a frame (only in consumer pacing, where ingest waits for it).
+    /// A frame receiver took a frame (on the frame's `/consumed` event service).
     pub const CONSUMED: usize = 2;
     /// A participant of the service died; its stale resources can be cleaned up.
     pub const PEER_DIED: usize = 3;
@@ -323,6 +323,17 @@ impl Fabric {
         Ok((name, service, s))
     }
 
+    /// The event service on which frame receivers announce each frame they took, so ingest
+    /// can pace itself by its consumers. Separate from the frame's own event service: in
+    /// real-time pacing nobody waits on it, and no receiver is woken by another's notes.
+    fn consumed_service(
+        &self,
+        frame_service: &str,
+        s: Sizing,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, PortError> {
+        self.event_service(&format!("{frame_service}/consumed"), s)
+    }
+
     /// The frame sender of `drone`, with room for frames of up to `max_frame_bytes`.
     pub fn frame_sender(
         &self,
@@ -331,6 +342,7 @@ impl Fabric {
     ) -> Result<FrameSender, PortError> {
         let (name, service, s) = self.frame_service(drone)?;
         let events = self.event_service(&name, s)?;
+        let consumed = self.consumed_service(&name, s)?;
         let port_err = |e: String| PortError::Port {
             service: name.clone(),
             detail: e,
@@ -346,7 +358,7 @@ impl Fabric {
             .notifier_builder()
             .create()
             .map_err(|e| port_err(format!("{e:?}")))?;
-        let listener = events
+        let listener = consumed
             .listener_builder()
             .create()
             .map_err(|e| port_err(format!("{e:?}")))?;
@@ -360,15 +372,12 @@ impl Fabric {
         })
     }
 
-    /// The frame receiver of `drone`. With `acknowledge`, each received frame is announced
-    /// with a [`event::CONSUMED`] event (consumer pacing).
-    pub fn frame_receiver(
-        &self,
-        drone: u32,
-        acknowledge: bool,
-    ) -> Result<FrameReceiver, PortError> {
+    /// The frame receiver of `drone`. Each frame it takes is announced with an
+    /// [`event::CONSUMED`] event to whoever paces by its consumers (ingest in consumer pacing).
+    pub fn frame_receiver(&self, drone: u32) -> Result<FrameReceiver, PortError> {
         let (name, service, s) = self.frame_service(drone)?;
         let events = self.event_service(&name, s)?;
+        let consumed = self.consumed_service(&name, s)?;
         let port_err = |e: String| PortError::Port {
             service: name.clone(),
             detail: e,
@@ -382,22 +391,16 @@ impl Fabric {
             .listener_builder()
             .create()
             .map_err(|e| port_err(format!("{e:?}")))?;
-        let notifier = if acknowledge {
-            Some(
-                events
-                    .notifier_builder()
-                    .create()
-                    .map_err(|e| port_err(format!("{e:?}")))?,
-            )
-        } else {
-            None
-        };
+        let notifier = consumed
+            .notifier_builder()
+            .create()
+            .map_err(|e| port_err(format!("{e:?}")))?;
         Ok(FrameReceiver {
             name,
             drone,
             subscriber,
             listener,
-            notifier,
+            consumed: notifier,
             last_seq: std::cell::Cell::new(None),
             _service: service,
         })
@@ -642,7 +645,7 @@ pub struct FrameReceiver {
     drone: u32,
     subscriber: Subscriber<ipc::Service, [u8], FrameHeader>,
     listener: Listener<ipc::Service>,
-    notifier: Option<Notifier<ipc::Service>>,
+    consumed: Notifier<ipc::Service>,
     last_seq: std::cell::Cell<Option<u64>>,
     _service: FramePubSub,
 }
@@ -667,10 +670,10 @@ impl FrameReceiver {
             service: self.name.clone(),
             detail: format!("{e:?}"),
         })?;
-        if s.is_some()
-            && let Some(n) = &self.notifier
-        {
-            let _ = n.notify_with_custom_event_id(EventId::new(event::CONSUMED));
+        if s.is_some() {
+            let _ = self
+                .consumed
+                .notify_with_custom_event_id(EventId::new(event::CONSUMED));
         }
         Ok(s)
     }

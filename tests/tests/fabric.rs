@@ -118,7 +118,7 @@ fn sigterm_ends_a_service_with_exit_0_and_releases_its_shared_memory() {
 #[test]
 fn a_frame_whose_header_disagrees_with_its_payload_is_counted_and_skipped() {
     let ns = Namespace::new();
-    let mut rx = peer(&ns, "listen", &["listen", "--ack"]);
+    let mut rx = peer(&ns, "listen", &["listen"]);
     rx.expect_line("ready", T, |l| l == "ready");
     let mut tx = peer(&ns, "bad", &["send-bad-frame"]);
     let invalid = rx.expect_line("invalid frame", T, |l| l.starts_with("invalid "));

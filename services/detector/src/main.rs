@@ -88,7 +88,7 @@ fn run(
             Ok(Slot {
                 drone: dr.id,
                 size,
-                frames: rt.fabric().frame_receiver(dr.id, false)?,
+                frames: rt.fabric().frame_receiver(dr.id)?,
                 detections: rt.fabric().sender(Topic::Detections(dr.id))?,
             })
         })

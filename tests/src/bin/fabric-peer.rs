@@ -46,9 +46,6 @@ enum Cmd {
     Listen {
         #[arg(long, default_value = "peer-listen")]
         name: String,
-        /// Announce each consumed frame (consumer pacing).
-        #[arg(long)]
-        ack: bool,
     },
     /// Send one frame whose header disagrees with its payload, then one good frame.
     SendBadFrame,
@@ -62,7 +59,7 @@ fn main() -> Result<()> {
         Cmd::SendAll { count } => send_all(&cfg, count),
         Cmd::RecvAll { count } => recv_all(&cfg, count),
         Cmd::Stream { rate, name } => stream(&cfg, rate, &name),
-        Cmd::Listen { name, ack } => listen(&cfg, &name, ack),
+        Cmd::Listen { name } => listen(&cfg, &name),
         Cmd::SendBadFrame => send_bad_frame(&cfg),
     }
 }
@@ -165,7 +162,7 @@ fn recv_all(cfg: &DeploymentConfig, count: u64) -> Result<()> {
     let glb = Checker::new("global", f.receiver::<GlobalTracks>(Topic::GlobalTracks)?);
     let tru = Checker::new("truth", f.receiver::<SimTruth>(Topic::SimTruth)?);
     let hl = Checker::new("health", f.health_receiver::<Health>("peer-health")?);
-    let frames = f.frame_receiver(0, true)?;
+    let frames = f.frame_receiver(0)?;
     let mut frames_ok = 0u64;
     let mut failures = Vec::new();
 
@@ -286,9 +283,9 @@ fn stream(cfg: &DeploymentConfig, rate: f64, name: &str) -> Result<()> {
     Ok(())
 }
 
-fn listen(cfg: &DeploymentConfig, name: &str, ack: bool) -> Result<()> {
+fn listen(cfg: &DeploymentConfig, name: &str) -> Result<()> {
     let mut rt = ServiceRuntime::new(name, cfg)?;
-    let frames = rt.fabric().frame_receiver(0, ack)?;
+    let frames = rt.fabric().frame_receiver(0)?;
     let det = rt.fabric().receiver::<Detections>(Topic::Detections(0))?;
     let invalid = rt.counters.register("frames_invalid");
     say("ready");

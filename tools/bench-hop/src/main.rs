@@ -312,7 +312,7 @@ fn subscriber(args: &Args) -> Result<()> {
             cfg.fabric = fabric_cfg();
             let mut rt = ServiceRuntime::new(&format!("bench-sub-{}", std::process::id()), &cfg)?;
             let rx: Vec<FrameReceiver> = (0..drones)
-                .map(|d| rt.fabric().frame_receiver(d, false))
+                .map(|d| rt.fabric().frame_receiver(d))
                 .collect::<Result<_, _>>()?;
             println!("ready");
             std::io::stdout().flush()?;
@@ -404,7 +404,7 @@ fn idle_subscriber() -> Result<()> {
         DeploymentConfig::parse("[[drone]]\nid = 0\nstart = [0.0, 0.0, 10.0]\n", "bench")?;
     cfg.fabric = fabric_cfg();
     let mut rt = ServiceRuntime::new(&format!("bench-idle-{}", std::process::id()), &cfg)?;
-    let rx = rt.fabric().frame_receiver(0, false)?;
+    let rx = rt.fabric().frame_receiver(0)?;
     println!("ready");
     std::io::stdout().flush()?;
     rt.run(&[rx.listener()], None, |_, _| Flow::Continue)?;

@@ -28,7 +28,7 @@ impl Input {
     fn open(rt: &ServiceRuntime, topic: Topic) -> Result<Input> {
         let f = rt.fabric();
         Ok(match topic {
-            Topic::Frame(d) => Input::Frame(Box::new(f.frame_receiver(d, false)?)),
+            Topic::Frame(d) => Input::Frame(Box::new(f.frame_receiver(d)?)),
             Topic::Detections(_) => Input::Detections(f.receiver(topic)?),
             Topic::Tracks(_) => Input::Tracks(f.receiver(topic)?),
             Topic::Targets(_) => Input::Targets(f.receiver(topic)?),
