@@ -20,6 +20,14 @@ use crate::config::FabricConfig;
 use crate::messages::{FrameError, FrameHeader};
 use crate::names::Topic;
 
+/// Maps an iceoryx2 port-creation error of service `name` into a [`PortError`].
+fn port_err<E: Debug>(name: &str) -> impl Fn(E) -> PortError + '_ {
+    move |e| PortError::Port {
+        service: name.to_string(),
+        detail: format!("{e:?}"),
+    }
+}
+
 /// Event ids on a topic's event service.
 pub mod event {
     /// A sender published a sample.
@@ -251,19 +259,15 @@ impl Fabric {
         let s = sizing(kind, &self.cfg);
         let service = self.typed_service::<T>(name, s)?;
         let events = self.event_service(name, s)?;
-        let port_err = |e: String| PortError::Port {
-            service: name.into(),
-            detail: e,
-        };
         let publisher = service
             .publisher_builder()
             .max_loaned_samples(2)
             .create()
-            .map_err(|e| port_err(format!("{e:?}")))?;
+            .map_err(port_err(name))?;
         let notifier = events
             .notifier_builder()
             .create()
-            .map_err(|e| port_err(format!("{e:?}")))?;
+            .map_err(port_err(name))?;
         Ok(Sender {
             name: name.into(),
             publisher,
@@ -280,19 +284,15 @@ impl Fabric {
         let s = sizing(kind, &self.cfg);
         let service = self.typed_service::<T>(name, s)?;
         let events = self.event_service(name, s)?;
-        let port_err = |e: String| PortError::Port {
-            service: name.into(),
-            detail: e,
-        };
         let subscriber = service
             .subscriber_builder()
             .buffer_size(s.buffer)
             .create()
-            .map_err(|e| port_err(format!("{e:?}")))?;
+            .map_err(port_err(name))?;
         let listener = events
             .listener_builder()
             .create()
-            .map_err(|e| port_err(format!("{e:?}")))?;
+            .map_err(port_err(name))?;
         Ok(Receiver {
             name: name.into(),
             subscriber,
@@ -343,25 +343,21 @@ impl Fabric {
         let (name, service, s) = self.frame_service(drone)?;
         let events = self.event_service(&name, s)?;
         let consumed = self.consumed_service(&name, s)?;
-        let port_err = |e: String| PortError::Port {
-            service: name.clone(),
-            detail: e,
-        };
         let publisher = service
             .publisher_builder()
             .initial_max_slice_len(max_frame_bytes)
             .allocation_strategy(AllocationStrategy::Static)
             .max_loaned_samples(1)
             .create()
-            .map_err(|e| port_err(format!("{e:?}")))?;
+            .map_err(port_err(&name))?;
         let notifier = events
             .notifier_builder()
             .create()
-            .map_err(|e| port_err(format!("{e:?}")))?;
+            .map_err(port_err(&name))?;
         let listener = consumed
             .listener_builder()
             .create()
-            .map_err(|e| port_err(format!("{e:?}")))?;
+            .map_err(port_err(&name))?;
         Ok(FrameSender {
             name,
             max_frame_bytes,
@@ -378,23 +374,19 @@ impl Fabric {
         let (name, service, s) = self.frame_service(drone)?;
         let events = self.event_service(&name, s)?;
         let consumed = self.consumed_service(&name, s)?;
-        let port_err = |e: String| PortError::Port {
-            service: name.clone(),
-            detail: e,
-        };
         let subscriber = service
             .subscriber_builder()
             .buffer_size(s.buffer)
             .create()
-            .map_err(|e| port_err(format!("{e:?}")))?;
+            .map_err(port_err(&name))?;
         let listener = events
             .listener_builder()
             .create()
-            .map_err(|e| port_err(format!("{e:?}")))?;
+            .map_err(port_err(&name))?;
         let notifier = consumed
             .notifier_builder()
             .create()
-            .map_err(|e| port_err(format!("{e:?}")))?;
+            .map_err(port_err(&name))?;
         Ok(FrameReceiver {
             name,
             drone,

@@ -14,7 +14,8 @@ use ipc_types::runtime::{
     Flow, ServiceRuntime, Wake, cannot_start, init_logging, load_config_or_exit,
 };
 use ipc_types::{
-    DeploymentConfig, GuidanceCommand, GuidanceMode, Origin, SimTruth, Stage, Topic, monotonic_ns,
+    DeploymentConfig, GuidanceCommand, GuidanceMode, Origin, Pose, SimTruth, Stage, Topic,
+    monotonic_ns,
 };
 
 #[derive(Parser)]
@@ -114,6 +115,49 @@ fn register(rt: &mut ServiceRuntime) -> Ids {
     }
 }
 
+/// Publishes one frame: `write` fills the pixels in shared memory and gives the pose at
+/// capture, or refuses (counted under `failed_kind`; the loan goes back unsent).
+fn send_frame<E: std::fmt::Display>(
+    tx: &FrameSender,
+    rt: &mut ServiceRuntime,
+    ids: &Ids,
+    origin: Origin,
+    (w, h): (u32, u32),
+    failed_kind: &'static str,
+    write: impl FnOnce(&mut [u8]) -> Result<Pose, E>,
+) {
+    let capture = monotonic_ns();
+    let mut failed = None;
+    let r = tx.publish_if(w as usize * h as usize * 3, |hdr, px| match write(px) {
+        Ok(pose) => {
+            hdr.set_rgb8(
+                Origin {
+                    capture_ns: capture,
+                    pose,
+                    ..origin
+                },
+                w,
+                h,
+            );
+            hdr.trace.stamp(Stage::Capture, capture);
+            hdr.trace.stamp(Stage::IngestSend, monotonic_ns());
+            true
+        }
+        Err(e) => {
+            failed = Some(e);
+            false
+        }
+    });
+    if let Some(e) = failed {
+        rt.counters.problem(failed_kind, e);
+    }
+    match r {
+        Ok(Some(_)) => rt.counters.inc(ids.frames_sent),
+        Ok(None) => {}
+        Err(e) => rt.counters.problem("frames_send_failed", e),
+    }
+}
+
 /// In consumer pacing, waits until every connected frame receiver took the last frames.
 fn wait_for_consumers(senders: &[FrameSender], rt: &mut ServiceRuntime, ids: &Ids) {
     for s in senders {
@@ -180,34 +224,16 @@ fn run_sim(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
                 for (i, tx) in senders.iter().enumerate() {
                     let cam = sim.camera(i);
                     let (w, h) = (cam.width, cam.height);
-                    let capture = monotonic_ns();
-                    let mut failed = None;
-                    let r = tx.publish_if(w as usize * h as usize * 3, |hdr, px| {
-                        if let Err(e) = sim.render_into(i, px, w as usize * 3) {
-                            failed = Some(e);
-                            return false;
-                        }
-                        let origin = Origin {
-                            drone: sim.drone_id(i),
-                            seq: sim.seq(),
-                            capture_ns: capture,
-                            pose: sim.drone_pose(i),
-                            camera: cam,
-                            ..Origin::default()
-                        };
-                        hdr.set_rgb8(origin, w, h);
-                        hdr.trace.stamp(Stage::Capture, capture);
-                        hdr.trace.stamp(Stage::IngestSend, monotonic_ns());
-                        true
+                    let origin = Origin {
+                        drone: sim.drone_id(i),
+                        seq: sim.seq(),
+                        camera: cam,
+                        ..Origin::default()
+                    };
+                    send_frame(tx, rt, &ids, origin, (w, h), "render_failed", |px| {
+                        sim.render_into(i, px, w as usize * 3)?;
+                        Ok::<_, ingest::sim::SimError>(sim.drone_pose(i))
                     });
-                    if let Some(e) = failed {
-                        rt.counters.problem("render_failed", e);
-                    }
-                    match r {
-                        Ok(Some(_)) => rt.counters.inc(ids.frames_sent),
-                        Ok(None) => {}
-                        Err(e) => rt.counters.problem("frames_send_failed", e),
-                    }
                 }
                 rt.counters
                     .set(ids.render_us, (monotonic_ns() - started) / 1000);
@@ -272,38 +298,22 @@ fn run_images(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
             return Flow::Continue;
         }
         seq += 1;
-        let capture = monotonic_ns();
-        let mut failed = None;
-        let r = senders[0].publish_if(w as usize * h as usize * 3, |hdr, px| {
-            let pose = match folder.load_into(index, px, w as usize * 3) {
-                Ok(pose) => pose,
-                Err(e) => {
-                    failed = Some(e);
-                    return false;
-                }
-            };
-            let origin = Origin {
-                drone: drone_id,
-                seq,
-                capture_ns: capture,
-                pose,
-                camera: cam,
-                ..Origin::default()
-            };
-            hdr.set_rgb8(origin, w, h);
-            hdr.trace.stamp(Stage::Capture, capture);
-            hdr.trace.stamp(Stage::IngestSend, monotonic_ns());
-            true
-        });
-        if let Some(e) = failed {
-            // A bad file is reported and skipped; the replay goes on.
-            rt.counters.problem("images_unreadable", e);
-        }
-        match r {
-            Ok(Some(_)) => rt.counters.inc(ids.frames_sent),
-            Ok(None) => {}
-            Err(e) => rt.counters.problem("frames_send_failed", e),
-        }
+        let origin = Origin {
+            drone: drone_id,
+            seq,
+            camera: cam,
+            ..Origin::default()
+        };
+        // A bad file is reported and skipped; the replay goes on.
+        send_frame(
+            &senders[0],
+            rt,
+            &ids,
+            origin,
+            (w, h),
+            "images_unreadable",
+            |px| folder.load_into(index, px, w as usize * 3),
+        );
         index += 1;
         rt.counters.inc(ids.steps);
         if pacing == Pacing::Consumers {

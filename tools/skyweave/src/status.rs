@@ -19,35 +19,27 @@ pub struct NodeEntry {
 pub fn list_nodes() -> Result<Vec<NodeEntry>> {
     let mut out = Vec::new();
     Node::<ipc::Service>::list(&iceoryx_config(), |state| {
+        fn seen(v: &impl NodeView, state: &'static str) -> NodeEntry {
+            NodeEntry {
+                name: v
+                    .details()
+                    .as_ref()
+                    .map(|d| d.name().to_string())
+                    .unwrap_or_default(),
+                pid: v.id().pid::<ipc::Service>().ok().map(|p| p.value()),
+                state,
+            }
+        }
+        let unknown = |state| NodeEntry {
+            name: String::new(),
+            pid: None,
+            state,
+        };
         let entry = match &state {
-            NodeState::Alive(v) => NodeEntry {
-                name: v
-                    .details()
-                    .as_ref()
-                    .map(|d| d.name().to_string())
-                    .unwrap_or_default(),
-                pid: v.id().pid::<ipc::Service>().ok().map(|p| p.value()),
-                state: "alive",
-            },
-            NodeState::Dead(v) => NodeEntry {
-                name: v
-                    .details()
-                    .as_ref()
-                    .map(|d| d.name().to_string())
-                    .unwrap_or_default(),
-                pid: v.id().pid::<ipc::Service>().ok().map(|p| p.value()),
-                state: "dead",
-            },
-            NodeState::Inaccessible(_) => NodeEntry {
-                name: String::new(),
-                pid: None,
-                state: "inaccessible",
-            },
-            NodeState::Undefined(_) => NodeEntry {
-                name: String::new(),
-                pid: None,
-                state: "undefined",
-            },
+            NodeState::Alive(v) => seen(v, "alive"),
+            NodeState::Dead(v) => seen(v, "dead"),
+            NodeState::Inaccessible(_) => unknown("inaccessible"),
+            NodeState::Undefined(_) => unknown("undefined"),
         };
         out.push(entry);
         CallbackProgression::Continue
