@@ -551,20 +551,32 @@ pub trait Traced {
     fn seq(&self) -> u64;
     fn capture_ns(&self) -> u64;
     fn trace(&self) -> &Trace;
+    /// Objects the message reports (boxes, tracks, targets); 0 for the rest.
+    fn items(&self) -> usize {
+        0
+    }
 }
 
 macro_rules! traced_by_origin {
-    ($($t:ty),*) => {$(
+    ($t:ty $(, $list:ident)?) => {
         impl Traced for $t {
             fn seq(&self) -> u64 { self.origin.seq }
             fn capture_ns(&self) -> u64 { self.origin.capture_ns }
             fn trace(&self) -> &Trace { &self.trace }
+            $(fn items(&self) -> usize { self.$list.len() })?
         }
-    )*};
+    };
 }
-traced_by_origin!(FrameHeader, Detections, Tracks, Targets, GuidanceCommand);
+traced_by_origin!(FrameHeader);
+traced_by_origin!(GuidanceCommand);
+traced_by_origin!(Detections, detections);
+traced_by_origin!(Tracks, tracks);
+traced_by_origin!(Targets, targets);
 
 impl Traced for GlobalTracks {
+    fn items(&self) -> usize {
+        self.tracks.len()
+    }
     fn seq(&self) -> u64 {
         self.step
     }

@@ -264,10 +264,7 @@ impl Fabric {
             .max_loaned_samples(2)
             .create()
             .map_err(port_err(name))?;
-        let notifier = events
-            .notifier_builder()
-            .create()
-            .map_err(port_err(name))?;
+        let notifier = events.notifier_builder().create().map_err(port_err(name))?;
         Ok(Sender {
             name: name.into(),
             publisher,
@@ -289,10 +286,7 @@ impl Fabric {
             .buffer_size(s.buffer)
             .create()
             .map_err(port_err(name))?;
-        let listener = events
-            .listener_builder()
-            .create()
-            .map_err(port_err(name))?;
+        let listener = events.listener_builder().create().map_err(port_err(name))?;
         Ok(Receiver {
             name: name.into(),
             subscriber,

@@ -163,6 +163,8 @@ fn record<T: Traced>(stats: &mut TotalAndWindow, m: &T, send_stage: Stage) {
     let age = (m.capture_ns() > 0).then(|| now.saturating_sub(m.capture_ns()));
     stats.total.record(m.seq(), now, hop, age);
     stats.window.record(m.seq(), now, hop, age);
+    stats.total.items += m.items() as u64;
+    stats.window.items += m.items() as u64;
 }
 
 fn drain_typed<T: Traced + Debug + ZeroCopySend>(r: &Receiver<T>, stats: &mut TotalAndWindow) {
@@ -226,6 +228,7 @@ pub fn run(args: ProbeArgs) -> Result<()> {
             rt.counters.register(leak(format!("{n}.rate_mhz"))),
             rt.counters.register(leak(format!("{n}.hop_p50_us"))),
             rt.counters.register(leak(format!("{n}.hop_p99_us"))),
+            rt.counters.register(leak(format!("{n}.items"))),
         ]);
     }
     let listeners: Vec<_> = inputs.iter().map(|i| i.listener()).collect();
@@ -276,6 +279,7 @@ pub fn run(args: ProbeArgs) -> Result<()> {
                         .set(ids[4], t.hop_percentile_us(50.0).unwrap_or(0.0) as u64);
                     rt.counters
                         .set(ids[5], t.hop_percentile_us(99.0).unwrap_or(0.0) as u64);
+                    rt.counters.set(ids[6], t.items);
                 }
                 if last_report.elapsed() >= every {
                     last_report = Instant::now();
@@ -302,8 +306,9 @@ pub fn run(args: ProbeArgs) -> Result<()> {
 fn report_line(topic: &Topic, s: &StreamStats) -> String {
     let f = |v: Option<f64>| v.map(|x| format!("{x:.0}")).unwrap_or_else(|| "-".into());
     format!(
-        "{topic}: {} msgs, {:.1} Hz, hop p50 {} us p99 {} us, age p50 {} us, missed {}, invalid {}",
+        "{topic}: {} msgs, {} items, {:.1} Hz, hop p50 {} us p99 {} us, age p50 {} us, missed {}, invalid {}",
         s.messages,
+        s.items,
         s.rate_hz(),
         f(s.hop_percentile_us(50.0)),
         f(s.hop_percentile_us(99.0)),

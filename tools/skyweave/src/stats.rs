@@ -4,6 +4,8 @@
 #[derive(Debug, Default, Clone)]
 pub struct StreamStats {
     pub messages: u64,
+    /// Objects the messages reported (boxes, tracks, ...).
+    pub items: u64,
     /// Sequence gaps: messages that never arrived.
     pub missed: u64,
     /// Malformed messages (counted and skipped).
