@@ -25,6 +25,8 @@ pub struct DeploymentConfig {
     pub sim: SimConfig,
     #[serde(default)]
     pub detector: DetectorConfig,
+    #[serde(default)]
+    pub localizer: LocalizerConfig,
     /// Processes `skyweave up` starts, in order.
     #[serde(default, rename = "service")]
     pub services: Vec<ServiceConfig>,
@@ -455,6 +457,32 @@ impl Default for DetectorConfig {
     }
 }
 
+/// The per-drone localizer (track box -> ground point in ENU).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct LocalizerConfig {
+    /// Height of the ground plane the targets stand on, ENU metres.
+    pub ground_z: f64,
+    /// Standard deviation of the foot point in the image, pixels (box noise).
+    pub pixel_sigma_px: f64,
+    /// Standard deviation of the camera height above the ground, metres.
+    pub altitude_sigma_m: f64,
+    /// Rays meeting the ground further than this from its normal (90 = grazing) are
+    /// refused as too oblique to trust, degrees.
+    pub max_incidence_deg: f64,
+}
+
+impl Default for LocalizerConfig {
+    fn default() -> Self {
+        Self {
+            ground_z: 0.0,
+            pixel_sigma_px: 2.0,
+            altitude_sigma_m: 0.3,
+            max_incidence_deg: 85.0,
+        }
+    }
+}
+
 /// When `skyweave up` restarts a child (the systemd `Restart=` values it mirrors).
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -691,6 +719,17 @@ impl DeploymentConfig {
             crate::messages::MAX_DETECTIONS,
         )?;
 
+        let l = &self.localizer;
+        in_range("localizer.ground_z", l.ground_z, -1000.0, 10_000.0)?;
+        in_range("localizer.pixel_sigma_px", l.pixel_sigma_px, 0.0, 100.0)?;
+        in_range("localizer.altitude_sigma_m", l.altitude_sigma_m, 0.0, 100.0)?;
+        in_range(
+            "localizer.max_incidence_deg",
+            l.max_incidence_deg,
+            1.0,
+            89.9,
+        )?;
+
         for (i, s) in self.services.iter().enumerate() {
             let key = format!("service[{i}]");
             if s.name.is_empty()
@@ -913,6 +952,26 @@ mod tests {
         let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
         assert_eq!(e.key, "detector.iou_threshold");
         let text = format!("[detector]\nmodle = \"x.onnx\"\n{MINIMAL}");
+        assert!(DeploymentConfig::parse(&text, "t.toml").is_err());
+    }
+
+    #[test]
+    fn localizer_section_defaults_and_ranges() {
+        let c = DeploymentConfig::parse(MINIMAL, "t.toml").unwrap();
+        assert_eq!(c.localizer, LocalizerConfig::default());
+        let text = format!("[localizer]\nground_z = 1.5\nmax_incidence_deg = 80.0\n{MINIMAL}");
+        let c = DeploymentConfig::parse(&text, "t.toml").unwrap();
+        assert_eq!(
+            (c.localizer.ground_z, c.localizer.max_incidence_deg),
+            (1.5, 80.0)
+        );
+        let text = format!("[localizer]\nmax_incidence_deg = 90.0\n{MINIMAL}");
+        let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
+        assert_eq!(e.key, "localizer.max_incidence_deg");
+        let text = format!("[localizer]\npixel_sigma_px = -1.0\n{MINIMAL}");
+        let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
+        assert_eq!(e.key, "localizer.pixel_sigma_px");
+        let text = format!("[localizer]\nground = 0.0\n{MINIMAL}");
         assert!(DeploymentConfig::parse(&text, "t.toml").is_err());
     }
 

@@ -1,0 +1,17 @@
+//! Per-drone localization, free of IPC so the service shell, the JSONL file mode and the
+//! evaluation share it:
+//! - [`geometry`]: one pixel (the foot point of a box) to a ground point in ENU with its 2x2
+//!   first-order covariance, or a counted reason why not (horizon, grazing);
+//! - [`service`]: one `tracks` message to one `targets` message, written in place, with the
+//!   input checks the service counts;
+//! - [`jsonl`]: the file mode's line format (`skyweave-localizer --jsonl`).
+//!
+//! The camera model is [`ipc_types::CameraInfo`], the one the simulator renders with: this
+//! crate never projects or unprojects on its own.
+
+pub mod geometry;
+pub mod jsonl;
+pub mod service;
+
+pub use geometry::{GroundFix, Refusal, Settings, localize_pixel};
+pub use service::{Localizer, Processed, Rejected};

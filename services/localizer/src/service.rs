@@ -1,0 +1,275 @@
+//! One drone's localizer as the service runs it, free of IPC: checks a `tracks` message and
+//! writes the `targets` message in place. The shell in `main.rs` receives, loans, stamps
+//! the trace, sends and counts.
+//!
+//! Choices made here:
+//! - **Foot point.** The bottom-centre of the track box ([`BoxPx::bottom_centre`]), as the
+//!   paper does: where a standing target touches the ground.
+//! - **Which tracks.** Every track of the message with its state (confirmed, tentative,
+//!   coasting): consumers choose; the state travels in `track_state`.
+//! - **Pose and camera.** Those of the message's `Origin` (the drone at capture time), never
+//!   the config's: a camera that is not valid or a non-finite pose makes the whole message
+//!   unusable ([`Rejected`]); so does a corrupt list length or another drone's id.
+//! - **Refused tracks.** A box whose ray meets no ground (horizon) or meets it too obliquely
+//!   (grazing) yields no target and is counted in the message's `rejected_horizon` /
+//!   `rejected_grazing`. A non-finite or inverted box is dropped and counted
+//!   ([`Processed::invalid_boxes`]).
+//!
+//! [`BoxPx::bottom_centre`]: ipc_types::BoxPx::bottom_centre
+
+use std::fmt;
+
+use ipc_types::messages::{Target, Targets, Tracks};
+
+use crate::geometry::{Refusal, Settings, localize_pixel};
+
+/// Why a message was not used. [`Rejected::kind`] is its health counter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rejected {
+    WrongDrone { got: u32, want: u32 },
+    CorruptList,
+    InvalidCamera,
+    InvalidPose,
+}
+
+impl Rejected {
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Rejected::WrongDrone { .. } => "wrong_drone",
+            Rejected::CorruptList => "corrupt_list",
+            Rejected::InvalidCamera => "invalid_camera",
+            Rejected::InvalidPose => "invalid_pose",
+        }
+    }
+}
+
+impl fmt::Display for Rejected {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Rejected::WrongDrone { got, want } => {
+                write!(f, "tracks of drone {got} on drone {want}'s topic, skipped")
+            }
+            Rejected::CorruptList => write!(
+                f,
+                "tracks message whose list length exceeds its capacity, skipped"
+            ),
+            Rejected::InvalidCamera => write!(
+                f,
+                "tracks message whose camera is not valid (intrinsics, size or mount), skipped"
+            ),
+            Rejected::InvalidPose => {
+                write!(f, "tracks message with a non-finite pose, skipped")
+            }
+        }
+    }
+}
+
+/// What one processed message amounted to (for the health counters).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Processed {
+    pub targets: usize,
+    pub horizon: u32,
+    pub grazing: u32,
+    /// Tracks dropped for a non-finite or inverted box.
+    pub invalid_boxes: usize,
+    /// Camera at or below the ground plane (the ground plane is set wrong, or the pose is).
+    pub not_above_ground: usize,
+    /// Targets that did not fit into the message.
+    pub overflow: usize,
+}
+
+/// One drone's localizer.
+#[derive(Debug, Clone)]
+pub struct Localizer {
+    drone: u32,
+    settings: Settings,
+}
+
+impl Localizer {
+    pub fn new(drone: u32, settings: Settings) -> Self {
+        Self { drone, settings }
+    }
+
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// Localizes every track of `tracks` into `out` (overwritten whole: origin, trace,
+    /// counts and targets; the caller stamps the localizer's stages).
+    pub fn process(&self, tracks: &Tracks, out: &mut Targets) -> Result<Processed, Rejected> {
+        let o = &tracks.origin;
+        if o.drone != self.drone {
+            return Err(Rejected::WrongDrone {
+                got: o.drone,
+                want: self.drone,
+            });
+        }
+        if tracks.tracks.is_corrupt() {
+            return Err(Rejected::CorruptList);
+        }
+        if !o.camera.is_valid() {
+            return Err(Rejected::InvalidCamera);
+        }
+        if !o.pose.is_finite() {
+            return Err(Rejected::InvalidPose);
+        }
+        out.origin = *o;
+        out.trace = tracks.trace;
+        out.rejected_horizon = 0;
+        out.rejected_grazing = 0;
+        out.targets.clear();
+        let mut p = Processed::default();
+        for t in tracks.tracks.iter() {
+            if !t.bbox.is_valid() {
+                p.invalid_boxes += 1;
+                continue;
+            }
+            let (u, v) = t.bbox.bottom_centre();
+            match localize_pixel(&o.camera, &o.pose, u as f64, v as f64, &self.settings) {
+                Ok(fix) => {
+                    let pushed = out.targets.push(Target {
+                        track_id: t.id,
+                        x: fix.x,
+                        y: fix.y,
+                        z: fix.z,
+                        cov: fix.cov,
+                        bbox: t.bbox,
+                        track_state: t.state,
+                        _reserved: 0,
+                    });
+                    if pushed {
+                        p.targets += 1;
+                    } else {
+                        p.overflow += 1;
+                    }
+                }
+                Err(Refusal::Horizon) => p.horizon += 1,
+                Err(Refusal::Grazing) => p.grazing += 1,
+                Err(Refusal::CameraNotAboveGround) => p.not_above_ground += 1,
+                // Pixel finite (valid box), camera and pose checked above.
+                Err(Refusal::InvalidInput) => p.invalid_boxes += 1,
+            }
+        }
+        out.rejected_horizon = p.horizon;
+        out.rejected_grazing = p.grazing;
+        Ok(p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_types::{BoxPx, CameraInfo, Origin, Pose, Stage, Track, TrackState};
+    use nalgebra::Point3;
+
+    fn tracks() -> Tracks {
+        let pose = Pose {
+            x: 3.0,
+            y: -2.0,
+            z: 20.0,
+            yaw: 2.2,
+            ..Default::default()
+        };
+        let camera = CameraInfo::from_hfov(640, 360, 90f64.to_radians(), 75f64.to_radians());
+        let mut m = Tracks {
+            origin: Origin {
+                drone: 1,
+                seq: 42,
+                capture_ns: 123,
+                pose,
+                camera,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        m.trace.stamp(Stage::Capture, 100);
+        m.trace.stamp(Stage::TrackerSend, 200);
+        // A person 8 m in front of the drone (below the centre row), one above the horizon,
+        // one grazing, one inverted box.
+        let world = Point3::new(3.0 + 8.0 * 2.2f64.cos(), -2.0 + 8.0 * 2.2f64.sin(), 0.0);
+        let (u, v, _) = camera.project(&pose, &world).unwrap();
+        let (u, v) = (u as f32, v as f32);
+        let horizon_v = (camera.cy - camera.fy * 15f64.to_radians().tan()) as f32;
+        for (id, b) in [
+            (1, BoxPx::new(u - 10.0, v - 60.0, u + 10.0, v)),
+            (2, BoxPx::new(300.0, 0.0, 320.0, 20.0)),
+            (3, BoxPx::new(300.0, 0.0, 320.0, horizon_v + 4.0)),
+            (4, BoxPx::new(300.0, 50.0, 280.0, 60.0)),
+        ] {
+            m.tracks.push(Track {
+                id,
+                bbox: b,
+                state: TrackState::Confirmed as u32,
+                ..Default::default()
+            });
+        }
+        m
+    }
+
+    #[test]
+    fn a_tracks_message_becomes_targets_with_origin_trace_and_refusals() {
+        let loc = Localizer::new(1, Settings::default());
+        let m = tracks();
+        // Left-overs of a previous message in the loaned sample are overwritten.
+        let mut out = Targets {
+            rejected_horizon: 9,
+            ..Default::default()
+        };
+        out.targets.push(Target::default());
+        let p = loc.process(&m, &mut out).unwrap();
+        assert_eq!(
+            p,
+            Processed {
+                targets: 1,
+                horizon: 1,
+                grazing: 1,
+                invalid_boxes: 1,
+                ..Default::default()
+            }
+        );
+        assert_eq!(out.origin, m.origin);
+        assert_eq!(out.trace, m.trace);
+        assert_eq!((out.rejected_horizon, out.rejected_grazing), (1, 1));
+        assert_eq!(out.targets.len(), 1);
+        let t = out.targets.as_slice()[0];
+        assert_eq!(t.track_id, 1);
+        assert_eq!(t.track_state, TrackState::Confirmed as u32);
+        assert_eq!(t.bbox, m.tracks.as_slice()[0].bbox);
+        let want = (3.0 + 8.0 * 2.2f64.cos(), -2.0 + 8.0 * 2.2f64.sin());
+        // The box edge was rounded to f32: a few micrometres at 8 m.
+        assert!(
+            (t.x - want.0).abs() < 1e-3 && (t.y - want.1).abs() < 1e-3,
+            "{t:?}"
+        );
+        assert!(t.cov[0] > 0.0 && t.cov[3] > 0.0);
+    }
+
+    #[test]
+    fn unusable_messages_are_rejected() {
+        let loc = Localizer::new(1, Settings::default());
+        let mut out = Targets::default();
+        let mut m = tracks();
+        m.origin.drone = 2;
+        assert_eq!(
+            loc.process(&m, &mut out),
+            Err(Rejected::WrongDrone { got: 2, want: 1 })
+        );
+        let mut m = tracks();
+        m.origin.camera.fx = f64::NAN;
+        assert_eq!(loc.process(&m, &mut out), Err(Rejected::InvalidCamera));
+        let mut m = tracks();
+        m.origin.camera.mount = 7;
+        assert_eq!(loc.process(&m, &mut out), Err(Rejected::InvalidCamera));
+        let mut m = tracks();
+        m.origin.pose.yaw = f64::INFINITY;
+        assert_eq!(loc.process(&m, &mut out), Err(Rejected::InvalidPose));
+        let mut m = tracks();
+        // SAFETY: `FixedList` is `#[repr(C)]` with its `u32` length first.
+        unsafe { *std::ptr::from_mut(&mut m.tracks).cast::<u32>() = 9999 };
+        assert_eq!(loc.process(&m, &mut out), Err(Rejected::CorruptList));
+        let mut m = tracks();
+        m.origin.pose.z = -1.0;
+        let p = loc.process(&m, &mut out).unwrap();
+        assert_eq!((p.targets, p.not_above_ground), (0, 3));
+    }
+}
