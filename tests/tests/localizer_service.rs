@@ -1,0 +1,279 @@
+//! `skyweave-localizer --drone 0` as a real process, fed frame by frame by `tracks-feed`
+//! (two people at known foot points, a box above the horizon and a grazing one; the feeder
+//! sends a frame once the targets of the previous one came back, and prints every `targets`
+//! message and heartbeat it receives). Also the file mode (`--jsonl`) as a process.
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use skyweave_tests::proc::{Namespace, Proc, bin, repo};
+
+const T: Duration = Duration::from_secs(20);
+
+fn config() -> String {
+    repo()
+        .join("tests/configs/fabric.toml")
+        .display()
+        .to_string()
+}
+
+fn localizer(ns: &Namespace, name: &str) -> Proc {
+    let mut c = ns.command(bin("skyweave-localizer"));
+    c.args(["--drone", "0", "--config"]).arg(config());
+    Proc::spawn(name, c)
+}
+
+fn feeder(ns: &Namespace, args: &[&str]) -> Proc {
+    let mut c = ns.command(bin("tracks-feed"));
+    c.arg("--config").arg(config()).args(args);
+    Proc::spawn("tracks-feed", c)
+}
+
+/// One `targets ...` line of the feeder.
+#[derive(Debug)]
+struct Line {
+    seq: u64,
+    origin_ok: bool,
+    trace_ok: bool,
+    horizon: u32,
+    grazing: u32,
+    /// `(track id, error m)`.
+    targets: Vec<(u64, f64)>,
+}
+
+fn fields(line: &str) -> HashMap<&str, &str> {
+    line.split_whitespace()
+        .filter_map(|kv| kv.split_once('='))
+        .collect()
+}
+
+fn parse(line: &str) -> Option<Line> {
+    line.strip_prefix("targets ")?;
+    let f = fields(line);
+    let targets = match *f.get("targets")? {
+        "-" => Vec::new(),
+        list => list
+            .split(',')
+            .map(|t| {
+                let (id, err) = t.split_once(':')?;
+                Some((id.parse().ok()?, err.parse().ok()?))
+            })
+            .collect::<Option<_>>()?,
+    };
+    Some(Line {
+        seq: f.get("seq")?.parse().ok()?,
+        origin_ok: *f.get("origin_ok")? == "1",
+        trace_ok: *f.get("trace_ok")? == "1",
+        horizon: f.get("horizon")?.parse().ok()?,
+        grazing: f.get("grazing")?.parse().ok()?,
+        targets,
+    })
+}
+
+fn collect_until_done(feed: &mut Proc) -> Vec<Line> {
+    let mut out = Vec::new();
+    loop {
+        let l = feed.expect_line("targets or done", T, |l| {
+            l.starts_with("targets ") || l == "done"
+        });
+        if l == "done" {
+            return out;
+        }
+        out.push(parse(&l).unwrap_or_else(|| panic!("unparsable: {l}")));
+    }
+}
+
+fn counter(line: &str, name: &str) -> Option<u64> {
+    fields(line).get(name)?.parse().ok()
+}
+
+fn expect_counters(feed: &mut Proc, want: &[(&str, u64)]) -> String {
+    feed.expect_line(&format!("health with {want:?}"), T, |l| {
+        l.starts_with("health ") && want.iter().all(|&(n, v)| counter(l, n) == Some(v))
+    })
+}
+
+fn check_frame(l: &Line) {
+    assert!(l.origin_ok, "origin not carried: {l:?}");
+    assert!(l.trace_ok, "trace not carried or not stamped: {l:?}");
+    assert_eq!((l.horizon, l.grazing), (1, 1), "{l:?}");
+    let ids: Vec<u64> = l.targets.iter().map(|t| t.0).collect();
+    assert_eq!(ids, [1, 2], "{l:?}");
+    for &(id, err) in &l.targets {
+        // Only the f32 box corners round: well under a millimetre at 36 m.
+        assert!(err < 1e-3, "track {id} {err} m off: {l:?}");
+    }
+}
+
+#[test]
+fn tracks_become_targets_at_the_true_foot_points_with_origin_and_refusals_counted() {
+    let ns = Namespace::new();
+    let _loc = localizer(&ns, "localizer");
+    let mut feed = feeder(
+        &ns,
+        &[
+            "--frames",
+            "24",
+            "--bad",
+            "5:corrupt",
+            "--bad",
+            "9:drone",
+            "--bad",
+            "13:camera",
+            "--health",
+            "localizer-0",
+        ],
+    );
+    feed.expect_line("ready", T, |l| l == "ready");
+    let lines = collect_until_done(&mut feed);
+    let seqs: Vec<u64> = lines.iter().map(|l| l.seq).collect();
+    assert_eq!(
+        seqs,
+        (1..=24).collect::<Vec<_>>(),
+        "one targets message per good frame, none for the bad ones"
+    );
+    for l in &lines {
+        check_frame(l);
+    }
+    let health = expect_counters(
+        &mut feed,
+        &[
+            ("messages_in", 27),
+            ("messages_out", 24),
+            ("targets_out", 48),
+            ("rejected_horizon", 24),
+            ("rejected_grazing", 24),
+            ("corrupt_list", 1),
+            ("wrong_drone", 1),
+            ("invalid_camera", 1),
+        ],
+    );
+    // Still the same process, still beating.
+    let pid = counter(&health, "pid");
+    let beat = counter(&health, "beat");
+    feed.expect_line("a later heartbeat of the same localizer", T, |l| {
+        l.starts_with("health ") && counter(l, "pid") == pid && counter(l, "beat") > beat
+    });
+}
+
+#[test]
+fn a_localizer_killed_mid_stream_is_restarted_and_publishes_again_within_a_second() {
+    let ns = Namespace::new();
+    let mut first = localizer(&ns, "localizer-a");
+    let mut feed = feeder(&ns, &["--reply-timeout-ms", "50"]);
+    feed.expect_line("ready", T, |l| l == "ready");
+    feed.expect_line("targets of frame 10", T, |l| {
+        parse(l).is_some_and(|l| l.seq >= 10)
+    });
+    first.signal(libc::SIGKILL);
+    first.wait(T);
+    let l = feed.expect_line("a frame without an answer", T, |l| {
+        l.starts_with("timeout ")
+    });
+    let unanswered: u64 = l["timeout ".len()..].parse().expect("timeout SEQ");
+
+    let started = Instant::now();
+    let _second = localizer(&ns, "localizer-b");
+    let l = feed.expect_line("targets from the restarted localizer", T, |l| {
+        parse(l).is_some_and(|l| l.seq > unanswered)
+    });
+    let took = started.elapsed();
+    eprintln!("the restarted localizer published after {took:?}");
+    assert!(
+        took < Duration::from_secs(1),
+        "the restarted localizer took {took:?} to publish"
+    );
+    check_frame(&parse(&l).unwrap());
+    let mut last = parse(&l).unwrap().seq;
+    for _ in 0..10 {
+        let l = feed.expect_line("more targets", T, |l| l.starts_with("targets "));
+        let l = parse(&l).expect("targets line");
+        assert!(l.seq > last, "{l:?}");
+        check_frame(&l);
+        last = l.seq;
+    }
+}
+
+#[test]
+fn sigterm_ends_the_localizer_with_exit_0() {
+    let ns = Namespace::new();
+    let mut loc = localizer(&ns, "localizer");
+    let mut feed = feeder(&ns, &["--frames", "3"]);
+    feed.expect_line("done", T, |l| l == "done");
+    loc.signal(libc::SIGTERM);
+    assert_eq!(loc.wait(T).code(), Some(0));
+}
+
+#[test]
+fn a_localizer_for_a_drone_missing_from_the_config_exits_2_naming_file_and_flag() {
+    let ns = Namespace::new();
+    let out = ns
+        .command(bin("skyweave-localizer"))
+        .args(["--drone", "9", "--config"])
+        .arg(config())
+        .output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with("error:"))
+        .unwrap_or_else(|| panic!("no error line: {stderr}"));
+    assert!(
+        line.contains("fabric.toml") && line.contains("--drone") && line.contains("id = 9"),
+        "{line}"
+    );
+}
+
+#[test]
+fn jsonl_mode_answers_every_line_and_goes_on_after_bad_ones() {
+    let good = r#"{"u": 320, "v": 180, "pose": {"x": 1, "y": 2, "z": 10, "roll": 0, "pitch": 0, "yaw": 0}, "off_nadir_deg": 45, "camera": {"fx": 320, "fy": 320, "cx": 320, "cy": 180, "width": 640, "height": 360, "mount": "gimbal"}}"#;
+    let horizon = good.replace("45,", "90,");
+    let input = format!("{good}\n{{\"u\": 1\n{horizon}\n{good}\n");
+    let mut child = std::process::Command::new(bin("skyweave-localizer"))
+        .arg("--jsonl")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start");
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 4, "{lines:?}");
+    for i in [0, 3] {
+        assert!(
+            (lines[i]["x"].as_f64().unwrap() - 11.0).abs() < 1e-9,
+            "{lines:?}"
+        );
+        assert!(
+            (lines[i]["y"].as_f64().unwrap() - 2.0).abs() < 1e-9,
+            "{lines:?}"
+        );
+    }
+    assert_eq!(lines[1]["line"], 2);
+    assert!(lines[1]["error"].is_string());
+    assert_eq!(lines[2], serde_json::json!({"error": "horizon", "line": 3}));
+    // A file that cannot be opened: exit 2.
+    let out = std::process::Command::new(bin("skyweave-localizer"))
+        .args(["--jsonl", "/nonexistent/in.jsonl"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}
