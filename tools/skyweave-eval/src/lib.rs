@@ -1,7 +1,9 @@
 //! skyweave metrics. [`mot`]: CLEAR-MOT and identity metrics as py-motmetrics computes them.
 //! [`detect`]: detection counts, precision, recall, F1 and AP; [`det_files`]: reading YOLO
-//! and COCO ground truth and predictions for it.
+//! and COCO ground truth and predictions for it. [`localize`]: localization error against
+//! simulator truth (stats, the paper's bins, histogram PNG).
 
 pub mod det_files;
 pub mod detect;
+pub mod localize;
 pub mod mot;

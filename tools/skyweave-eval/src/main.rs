@@ -1,6 +1,9 @@
 //! `skyweave-eval`: metrics. `skyweave-eval mot GT HYP [--iou 0.5]` prints CLEAR-MOT and
 //! identity metrics per sequence and overall. `skyweave-eval detect LABELS PREDICTIONS` prints
 //! detection counts, recall, precision, F1 and AP@IoU per class and overall.
+//! `skyweave-eval localize [--config C] [--steps N] [--png H.png]` runs the simulator in
+//! process and prints the localization error of the exact foot points and of the truth
+//! boxes (mean, geometric mean, median, max, the paper's bins).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -56,6 +59,37 @@ enum Command {
         #[arg(long, num_args = 1.., value_delimiter = ',')]
         classes: Vec<u32>,
     },
+    /// Localization error over a simulated run, in process: each drone's truth boxes
+    /// become a tracks message, the localizer library places them on the ground, each
+    /// target is matched to its sim-truth actor through the truth boxes (IoU) and its
+    /// horizontal distance from the actor's feet is the error. The exact projected foot
+    /// points are localized too (the geometry alone, expected ~0).
+    Localize {
+        /// Deployment config: drones, cameras, scene and `[localizer]`.
+        #[arg(long, default_value = "configs/default.toml")]
+        config: PathBuf,
+        /// Simulated steps (frames per drone).
+        #[arg(long, default_value_t = 150)]
+        steps: u64,
+        /// Seconds per step (default: 1 / fabric.rate_hz).
+        #[arg(long)]
+        dt: Option<f64>,
+        /// Drones to use (default: all).
+        #[arg(long, num_args = 1.., value_delimiter = ',')]
+        drones: Vec<u32>,
+        /// Smallest visible fraction of an actor whose truth box is used.
+        #[arg(long, default_value_t = 0.95)]
+        min_visible: f32,
+        /// Histogram of the truth-box errors as a PNG.
+        #[arg(long)]
+        png: Option<PathBuf>,
+        /// Histogram bars.
+        #[arg(long, default_value_t = 40)]
+        bins: usize,
+        /// Histogram range, metres (default: the largest error).
+        #[arg(long)]
+        range: Option<f64>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -77,6 +111,25 @@ fn main() -> ExitCode {
             conf,
             classes,
         } => run_detect(&labels, &predictions, &DetectOptions { iou, conf, classes }),
+        Command::Localize {
+            config,
+            steps,
+            dt,
+            drones,
+            min_visible,
+            png,
+            bins,
+            range,
+        } => run_localize(
+            &config,
+            steps,
+            dt,
+            drones,
+            min_visible,
+            png.as_deref(),
+            bins,
+            range,
+        ),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
@@ -265,4 +318,70 @@ fn print_detect_row(name: &str, m: &DetectMetrics) {
         ap(m.ap_all_point),
         ap(m.ap_coco101)
     );
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_localize(
+    config: &Path,
+    steps: u64,
+    dt: Option<f64>,
+    drones: Vec<u32>,
+    min_visible: f32,
+    png: Option<&Path>,
+    bins: usize,
+    range: Option<f64>,
+) -> anyhow::Result<()> {
+    use skyweave_eval::localize::{ErrorStats, SimRunOptions, histogram_png, run_sim};
+    let cfg = ipc_types::DeploymentConfig::load(config)?;
+    let dt_s = dt.unwrap_or(1.0 / cfg.fabric.rate_hz);
+    if !(dt_s > 0.0 && dt_s.is_finite()) {
+        bail!("--dt {dt_s} must be a positive number of seconds");
+    }
+    let opts = SimRunOptions {
+        steps,
+        dt_s,
+        min_visible,
+        drones,
+        ..SimRunOptions::default()
+    };
+    let r = run_sim(&cfg, &opts)?;
+    println!(
+        "{}: {} steps of {:.4} s, {} drone(s); truth boxes used {}, left out {} (occluded, \
+         at the frame edge or under {} visible), refused {}, unmatched {}",
+        config.display(),
+        steps,
+        dt_s,
+        if opts.drones.is_empty() {
+            cfg.drones.len()
+        } else {
+            opts.drones.len()
+        },
+        r.truth_box_errors.len(),
+        r.skipped_boxes,
+        min_visible,
+        r.refused,
+        r.unmatched
+    );
+    let show = |name: &str, e: &[f64]| match ErrorStats::of(e) {
+        Some(s) => println!("{name:<12} {s}"),
+        None => println!("{name:<12} no samples"),
+    };
+    show("foot points", &r.foot_point_errors);
+    show("truth boxes", &r.truth_box_errors);
+    show("figure box", &r.figure_box_errors);
+    show("residual", &r.residuals);
+    if let Some(p) = png {
+        let max = range
+            .or_else(|| ErrorStats::of(&r.truth_box_errors).map(|s| s.max * 1.0001))
+            .filter(|m| *m > 0.0 && m.is_finite())
+            .unwrap_or(1.2);
+        histogram_png(&r.truth_box_errors, bins, max, p)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+        println!(
+            "histogram of the truth-box errors: {} ({bins} bars of {:.4} m from 0 to {max:.4} m)",
+            p.display(),
+            max / bins as f64
+        );
+    }
+    Ok(())
 }

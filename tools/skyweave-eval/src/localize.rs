@@ -1,0 +1,527 @@
+//! Localization error against simulator truth (the paper's section 4.3): each target is
+//! matched to a sim-truth actor through the truth boxes of its drone and frame (the truth
+//! box with the largest IoU with the target's box), and its error is the horizontal
+//! distance between the target and the actor's feet. Reported: mean, geometric mean,
+//! median, max, the paper's bins (< 0.3, 0.3-0.6, 0.6-0.9, 0.9-1.2 m, and beyond) and a
+//! histogram PNG.
+//!
+//! [`run_sim`] does a whole simulated run in process: simulator truth boxes -> a `tracks`
+//! message -> [`localizer::Localizer`] -> errors against the actors of the same
+//! [`SimTruth`]. It measures two things separately:
+//! - **foot points**: each visible actor's true foot point projected with
+//!   [`CameraInfo::project`] and localized back; this is the geometry alone and must be
+//!   numerically zero;
+//! - **truth boxes**: the bottom-centre of the truth box, as a detector box would be used.
+//!   That is the lowest visible pixel row of the figure (its lower pixel edge), not the
+//!   foot point: the figure's legs have depth, so the lowest image point is the near side
+//!   of the feet, and the row is quantised to whole pixels (on the ground a pixel spans
+//!   about `range / (f cos(incidence))` along the view). Its error is small but not zero.
+//!
+//! [`CameraInfo::project`]: ipc_types::CameraInfo::project
+
+use std::fmt;
+use std::path::Path;
+
+use ingest::sim::{SimError, Simulator};
+use ipc_types::config::DeploymentConfig;
+use ipc_types::{
+    BoxPx, CameraInfo, Origin, Pose, SimTruth, Stage, Targets, Track, TrackState, Tracks, TruthBox,
+};
+use localizer::{Localizer, Settings, localize_pixel};
+use nalgebra::Point3;
+
+/// Upper edges of the paper's bins, metres; a fifth bin holds the rest.
+pub const BIN_EDGES: [f64; 4] = [0.3, 0.6, 0.9, 1.2];
+
+/// Errors below this count as this in the geometric mean (a zero would make it zero).
+pub const GEOMETRIC_FLOOR_M: f64 = 1e-9;
+
+/// Summary of a set of errors, metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ErrorStats {
+    pub n: usize,
+    pub mean: f64,
+    pub geometric_mean: f64,
+    pub median: f64,
+    pub max: f64,
+    /// Counts in `[0, 0.3)`, `[0.3, 0.6)`, `[0.6, 0.9)`, `[0.9, 1.2)`, `[1.2, inf)`.
+    pub bins: [usize; 5],
+}
+
+impl ErrorStats {
+    /// `None` for no errors; non-finite errors are not expected and are ignored.
+    pub fn of(errors: &[f64]) -> Option<Self> {
+        let mut e: Vec<f64> = errors.iter().copied().filter(|v| v.is_finite()).collect();
+        if e.is_empty() {
+            return None;
+        }
+        e.sort_by(f64::total_cmp);
+        let n = e.len();
+        let mean = e.iter().sum::<f64>() / n as f64;
+        let geometric_mean =
+            (e.iter().map(|v| v.max(GEOMETRIC_FLOOR_M).ln()).sum::<f64>() / n as f64).exp();
+        let median = if n % 2 == 1 {
+            e[n / 2]
+        } else {
+            0.5 * (e[n / 2 - 1] + e[n / 2])
+        };
+        let mut bins = [0usize; 5];
+        for v in &e {
+            bins[BIN_EDGES.iter().position(|edge| v < edge).unwrap_or(4)] += 1;
+        }
+        Some(Self {
+            n,
+            mean,
+            geometric_mean,
+            median,
+            max: e[n - 1],
+            bins,
+        })
+    }
+
+    /// Share of the errors in bin `i`.
+    pub fn fraction(&self, i: usize) -> f64 {
+        self.bins[i] as f64 / self.n as f64
+    }
+}
+
+/// Metres with four decimals, or in scientific notation below a millimetre.
+fn metres(v: f64) -> String {
+    if v != 0.0 && v.abs() < 1e-3 {
+        format!("{v:.2e}")
+    } else {
+        format!("{v:.4}")
+    }
+}
+
+impl fmt::Display for ErrorStats {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "n {} mean {} m, geometric mean {} m, median {} m, max {} m; \
+             <0.3 {:.1} %, 0.3-0.6 {:.1} %, 0.6-0.9 {:.1} %, 0.9-1.2 {:.1} %, >=1.2 {:.1} %",
+            self.n,
+            metres(self.mean),
+            metres(self.geometric_mean),
+            metres(self.median),
+            metres(self.max),
+            100.0 * self.fraction(0),
+            100.0 * self.fraction(1),
+            100.0 * self.fraction(2),
+            100.0 * self.fraction(3),
+            100.0 * self.fraction(4)
+        )
+    }
+}
+
+/// A target matched to an actor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Matched {
+    pub track_id: u64,
+    pub actor_id: u32,
+    pub iou: f32,
+    /// Horizontal distance from the actor's feet, metres.
+    pub error_m: f64,
+}
+
+/// Outcome of matching one `targets` message.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MatchResult {
+    pub matched: Vec<Matched>,
+    /// Targets whose box overlaps no truth box by `min_iou`.
+    pub unmatched: usize,
+}
+
+/// Matches each target of `targets` to the actor whose truth box (drone and frame of the
+/// message) overlaps its box most, if by at least `min_iou`. A `truth` of another frame
+/// matches nothing (every target unmatched).
+pub fn match_targets(targets: &Targets, truth: &SimTruth, min_iou: f32) -> MatchResult {
+    let mut r = MatchResult::default();
+    let drone = truth
+        .drones
+        .iter()
+        .find(|d| d.drone == targets.origin.drone)
+        .filter(|_| truth.seq == targets.origin.seq);
+    for t in targets.targets.iter() {
+        let best = drone.and_then(|d| {
+            d.boxes
+                .iter()
+                .map(|b| (b, b.bbox.iou(&t.bbox)))
+                .filter(|(_, iou)| *iou >= min_iou)
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+        });
+        let actor = best.and_then(|(b, iou)| {
+            truth
+                .actors
+                .iter()
+                .find(|a| a.id == b.actor_id)
+                .map(|a| (a, iou))
+        });
+        match actor {
+            Some((a, iou)) => r.matched.push(Matched {
+                track_id: t.track_id,
+                actor_id: a.id,
+                iou,
+                error_m: (t.x - a.x).hypot(t.y - a.y),
+            }),
+            None => r.unmatched += 1,
+        }
+    }
+    r
+}
+
+/// Options of [`run_sim`].
+#[derive(Debug, Clone)]
+pub struct SimRunOptions {
+    pub steps: u64,
+    pub dt_s: f64,
+    /// Only truth boxes at least this visible (and not cut by the frame edge or an
+    /// occluder at their bottom row) become tracks: the foot point must be in the picture.
+    pub min_visible: f32,
+    /// Drones to use (empty = all).
+    pub drones: Vec<u32>,
+    /// Smallest IoU of a target's box with a truth box to match.
+    pub min_iou: f32,
+}
+
+impl Default for SimRunOptions {
+    fn default() -> Self {
+        Self {
+            steps: 150,
+            dt_s: 1.0 / 30.0,
+            min_visible: 0.95,
+            drones: Vec::new(),
+            min_iou: 0.5,
+        }
+    }
+}
+
+/// What a simulated run measured.
+#[derive(Debug, Clone, Default)]
+pub struct SimRun {
+    /// Errors of the truth boxes' bottom-centres, metres.
+    pub truth_box_errors: Vec<f64>,
+    /// Errors of the exact projected foot points, metres.
+    pub foot_point_errors: Vec<f64>,
+    /// Errors of the bottom-centres of the [`figure_box`] estimates, metres: the error a
+    /// tight box of the figure is expected to have.
+    pub figure_box_errors: Vec<f64>,
+    /// Per truth box, distance between its target and the [`figure_box`] estimate's
+    /// ground point, metres: what the estimate does not explain.
+    pub residuals: Vec<f64>,
+    /// Truth boxes left out (occluded, cut by the frame edge, too little visible).
+    pub skipped_boxes: usize,
+    /// Tracks the localizer refused (horizon, grazing).
+    pub refused: usize,
+    /// Targets that matched no actor.
+    pub unmatched: usize,
+    /// Messages the localizer rejected (not expected).
+    pub rejected_messages: usize,
+}
+
+/// The box that the simulator's figure of a person (`height`, `width`, facing `heading`,
+/// feet at `(x, y)` on the plane `z = ground_z`) projects to, from points on the surfaces
+/// of its parts: two legs, torso, two arms and head, spheroids with the proportions of
+/// `ingest`'s renderer (`actor_parts`). It estimates where a tight box of the figure lies
+/// without rendering: with it the truth-box error splits into what any tight box has (a
+/// tall figure seen off-centre by a tilted camera leans in the image, so the box's centre
+/// column is not the feet's column) and the rest (pixel quantisation, occlusion details).
+#[allow(clippy::too_many_arguments)]
+pub fn figure_box(
+    camera: &CameraInfo,
+    pose: &Pose,
+    x: f64,
+    y: f64,
+    ground_z: f64,
+    height: f64,
+    width: f64,
+    heading: f64,
+) -> Option<BoxPx> {
+    let (hh, s) = (height, width / 0.45);
+    let left = [-heading.sin(), heading.cos()];
+    let leg = 0.47 * hh;
+    let head_h = 0.115 * hh / 1.75;
+    // (sideways offset, centre height, horizontal radius, vertical half-height)
+    let parts = [
+        (-0.09 * s, leg / 2.0, 0.075 * s, leg / 2.0 + 0.02),
+        (0.09 * s, leg / 2.0, 0.075 * s, leg / 2.0 + 0.02),
+        (0.0, 0.66 * hh, 0.15 * s, 0.20 * hh),
+        (-0.175 * s, 0.645 * hh, 0.05 * s, 0.17 * hh),
+        (0.175 * s, 0.645 * hh, 0.05 * s, 0.17 * hh),
+        (0.0, hh - head_h, 0.09 * s, head_h),
+    ];
+    let r = camera.world_from_camera(pose);
+    let mut b: Option<BoxPx> = None;
+    for (side, zc, rh, hv) in parts {
+        let c = [x + left[0] * side, y + left[1] * side, ground_z + zc];
+        for i in 0..=24 {
+            let el = -std::f64::consts::FRAC_PI_2 + i as f64 * std::f64::consts::PI / 24.0;
+            for k in 0..48 {
+                let az = k as f64 * std::f64::consts::TAU / 48.0;
+                let p = Point3::new(
+                    c[0] + rh * el.cos() * az.cos(),
+                    c[1] + rh * el.cos() * az.sin(),
+                    c[2] + hv * el.sin(),
+                );
+                let (u, v, _) = camera.project_with(&r, pose, &p)?;
+                let (u, v) = (u as f32, v as f32);
+                b = Some(match b {
+                    None => BoxPx::new(u, v, u, v),
+                    Some(b) => BoxPx::new(b.x1.min(u), b.y1.min(v), b.x2.max(u), b.y2.max(v)),
+                });
+            }
+        }
+    }
+    b
+}
+
+/// Whether a truth box's bottom-centre is the figure's own lowest pixel: enough of the
+/// actor visible, and neither an occluder nor the frame edge cutting its bottom row.
+fn usable(b: &TruthBox, width: u32, height: u32, min_visible: f32) -> bool {
+    b.visible_fraction >= min_visible
+        && b.bbox == b.full_bbox
+        && b.bbox.is_valid()
+        && b.bbox.x1 > 0.0
+        && b.bbox.y1 > 0.0
+        && b.bbox.x2 < width as f32
+        && b.bbox.y2 < height as f32
+}
+
+/// Runs the simulator of `cfg` for `opts.steps` steps and localizes every usable truth
+/// box of every (chosen) drone with the `[localizer]` settings of `cfg`.
+pub fn run_sim(cfg: &DeploymentConfig, opts: &SimRunOptions) -> Result<SimRun, SimError> {
+    let mut sim = Simulator::new(cfg)?;
+    let settings = Settings::from(&cfg.localizer);
+    let mut truth: Box<SimTruth> = Box::default();
+    let mut tracks: Box<Tracks> = Box::default();
+    let mut targets: Box<Targets> = Box::default();
+    let mut out = SimRun::default();
+    for _ in 0..opts.steps {
+        sim.step(opts.dt_s);
+        sim.fill_truth(&mut truth);
+        for i in 0..sim.drone_count() {
+            let drone = sim.drone_id(i);
+            if !opts.drones.is_empty() && !opts.drones.contains(&drone) {
+                continue;
+            }
+            let camera = sim.camera(i);
+            let Some(dt) = truth.drones.iter().find(|d| d.drone == drone) else {
+                continue;
+            };
+            let pose = dt.pose;
+            *tracks = Tracks {
+                origin: Origin {
+                    drone,
+                    _reserved: 0,
+                    seq: truth.seq,
+                    capture_ns: 0,
+                    pose,
+                    camera,
+                },
+                ..Default::default()
+            };
+            tracks.trace.stamp(Stage::TrackerSend, 1);
+            for b in dt.boxes.iter() {
+                if !usable(b, camera.width, camera.height, opts.min_visible) {
+                    out.skipped_boxes += 1;
+                    continue;
+                }
+                tracks.tracks.push(Track {
+                    id: b.actor_id as u64 + 1,
+                    bbox: b.bbox,
+                    score: 1.0,
+                    state: TrackState::Confirmed as u32,
+                    ..Default::default()
+                });
+                // The geometry alone: the actor's exact foot point, projected and back.
+                if let Some(a) = truth.actors.iter().find(|a| a.id == b.actor_id) {
+                    let feet = Point3::new(a.x, a.y, settings.ground_z);
+                    if let Some((u, v, _)) = camera.project(&pose, &feet)
+                        && let Ok(fix) = localize_pixel(&camera, &pose, u, v, &settings)
+                    {
+                        out.foot_point_errors.push((fix.x - a.x).hypot(fix.y - a.y));
+                    }
+                    let (tu, tv) = b.bbox.bottom_centre();
+                    if let Some(fb) = figure_box(
+                        &camera,
+                        &pose,
+                        a.x,
+                        a.y,
+                        settings.ground_z,
+                        a.height,
+                        a.width,
+                        a.vy.atan2(a.vx),
+                    ) && let (fu, fv) = fb.bottom_centre()
+                        && let Ok(f) =
+                            localize_pixel(&camera, &pose, fu as f64, fv as f64, &settings)
+                        && let Ok(t) =
+                            localize_pixel(&camera, &pose, tu as f64, tv as f64, &settings)
+                    {
+                        out.figure_box_errors.push((f.x - a.x).hypot(f.y - a.y));
+                        out.residuals.push((f.x - t.x).hypot(f.y - t.y));
+                    }
+                }
+            }
+            let loc = Localizer::new(drone, settings);
+            match loc.process(&tracks, &mut targets) {
+                Ok(p) => {
+                    out.refused += (p.horizon + p.grazing) as usize;
+                    let m = match_targets(&targets, &truth, opts.min_iou);
+                    out.unmatched += m.unmatched;
+                    out.truth_box_errors
+                        .extend(m.matched.iter().map(|m| m.error_m));
+                }
+                Err(_) => out.rejected_messages += 1,
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Writes a histogram of `errors` as a PNG: `bins` bars from 0 to `max_m` (the last bar
+/// also holds everything beyond), bar heights relative to the fullest bar, on a white
+/// background with the axis in black and the paper's bin edges as grey ticks where they
+/// fall in range.
+pub fn histogram_png(
+    errors: &[f64],
+    bins: usize,
+    max_m: f64,
+    path: &Path,
+) -> Result<(), image::ImageError> {
+    let bins = bins.max(1);
+    let (w, h, margin) = (640u32, 360u32, 20u32);
+    let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
+    let mut counts = vec![0usize; bins];
+    for &e in errors.iter().filter(|e| e.is_finite()) {
+        let k = ((e / max_m) * bins as f64).floor();
+        let k = if k.is_nan() || k < 0.0 {
+            0
+        } else {
+            (k as usize).min(bins - 1)
+        };
+        counts[k] += 1;
+    }
+    let top = counts.iter().copied().max().unwrap_or(0).max(1);
+    let (plot_w, plot_h) = (w - 2 * margin, h - 2 * margin);
+    let bar_w = plot_w as f64 / bins as f64;
+    for (k, &c) in counts.iter().enumerate() {
+        let x0 = margin + (k as f64 * bar_w).round() as u32;
+        let x1 = margin + (((k + 1) as f64 * bar_w).round() as u32).saturating_sub(1);
+        let bar_h = (c as f64 / top as f64 * plot_h as f64).round() as u32;
+        for x in x0..x1.max(x0 + 1).min(w - margin) {
+            for y in (h - margin - bar_h)..(h - margin) {
+                img.put_pixel(x, y, image::Rgb([60, 110, 190]));
+            }
+        }
+    }
+    for x in margin..w - margin {
+        img.put_pixel(x, h - margin, image::Rgb([0, 0, 0]));
+    }
+    for y in margin..=h - margin {
+        img.put_pixel(margin - 1, y, image::Rgb([0, 0, 0]));
+    }
+    for edge in BIN_EDGES.iter().filter(|&&e| e < max_m) {
+        let x = margin + (edge / max_m * plot_w as f64).round() as u32;
+        for y in h - margin..(h - margin / 2) {
+            img.put_pixel(x.min(w - 1), y, image::Rgb([128, 128, 128]));
+        }
+    }
+    img.save(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_types::{ActorTruth, BoxPx, DroneTruth, Target};
+
+    #[test]
+    fn stats_by_hand() {
+        let s = ErrorStats::of(&[0.1, 0.4, 0.2, 1.0, 2.0]).unwrap();
+        assert_eq!(s.n, 5);
+        assert!((s.mean - 0.74).abs() < 1e-12);
+        assert_eq!(s.median, 0.4);
+        assert_eq!(s.max, 2.0);
+        let g = (0.1f64 * 0.4 * 0.2 * 1.0 * 2.0).powf(0.2);
+        assert!((s.geometric_mean - g).abs() < 1e-12);
+        assert_eq!(s.bins, [2, 1, 0, 1, 1]);
+        let even = ErrorStats::of(&[0.3, 0.1, 0.6, 0.9]).unwrap();
+        assert!((even.median - 0.45).abs() < 1e-12);
+        // Bin edges belong to the bin above.
+        assert_eq!(even.bins, [1, 1, 1, 1, 0]);
+        assert!(ErrorStats::of(&[]).is_none());
+    }
+
+    #[test]
+    fn targets_match_the_actor_of_the_best_overlapping_truth_box_of_their_frame() {
+        let mut truth = SimTruth {
+            seq: 7,
+            ..Default::default()
+        };
+        truth.actors.push(ActorTruth {
+            id: 3,
+            x: 1.0,
+            y: 2.0,
+            ..Default::default()
+        });
+        truth.actors.push(ActorTruth {
+            id: 5,
+            x: -4.0,
+            y: 0.0,
+            ..Default::default()
+        });
+        let mut d = DroneTruth {
+            drone: 1,
+            ..Default::default()
+        };
+        for (id, b) in [
+            (3, BoxPx::new(0.0, 0.0, 10.0, 20.0)),
+            (5, BoxPx::new(8.0, 0.0, 18.0, 20.0)),
+        ] {
+            d.boxes.push(TruthBox {
+                actor_id: id,
+                visible_fraction: 1.0,
+                bbox: b,
+                full_bbox: b,
+            });
+        }
+        truth.drones.push(d);
+        let mut targets = Targets::default();
+        targets.origin.drone = 1;
+        targets.origin.seq = 7;
+        for (id, x, b) in [
+            (1, 1.0, BoxPx::new(1.0, 0.0, 11.0, 20.0)),
+            (2, -4.5, BoxPx::new(8.0, 1.0, 18.0, 21.0)),
+            (3, 0.0, BoxPx::new(100.0, 0.0, 110.0, 20.0)),
+        ] {
+            targets.targets.push(Target {
+                track_id: id,
+                x,
+                y: if id == 1 { 2.3 } else { 0.0 },
+                bbox: b,
+                ..Default::default()
+            });
+        }
+        let r = match_targets(&targets, &truth, 0.5);
+        assert_eq!(r.unmatched, 1);
+        assert_eq!(r.matched.len(), 2);
+        assert_eq!((r.matched[0].track_id, r.matched[0].actor_id), (1, 3));
+        assert!((r.matched[0].error_m - 0.3).abs() < 1e-12);
+        assert_eq!((r.matched[1].track_id, r.matched[1].actor_id), (2, 5));
+        assert!((r.matched[1].error_m - 0.5).abs() < 1e-12);
+        // Another frame's truth matches nothing.
+        truth.seq = 8;
+        let r = match_targets(&targets, &truth, 0.5);
+        assert_eq!((r.matched.len(), r.unmatched), (0, 3));
+    }
+
+    #[test]
+    fn histogram_is_a_png_of_bars() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("h.png");
+        histogram_png(&[0.05, 0.1, 0.1, 0.5, 3.0], 12, 1.2, &p).unwrap();
+        let img = image::open(&p).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (640, 360));
+        let blue = img.pixels().filter(|p| p.0 == [60, 110, 190]).count();
+        assert!(blue > 1000, "{blue}");
+    }
+}

@@ -1,0 +1,97 @@
+//! Localization against simulator truth, in process: `configs/default.toml` (four drones at
+//! the paper's 53.2392 degrees off nadir, six walkers), 60 steps. Simulator truth boxes
+//! become tracks, the localizer library places them, each target is matched to its actor
+//! through the truth boxes and measured against the actor's feet (`SimTruth`).
+//!
+//! - The geometry alone (each actor's exact foot point projected with the camera model and
+//!   localized back) must come back within 1e-6 m.
+//! - The truth boxes' bottom-centres are not foot points: a tall figure seen off-centre by a
+//!   tilted camera leans in the image, so the box's centre column is off the feet's, and
+//!   the bottom row is whole pixels. Measured (2026-12, this seed, 60 steps, 1228 boxes):
+//!   mean 0.209 m, geometric mean 0.175 m, median 0.171 m, max 0.524 m; a box computed
+//!   from the figure's own shape (`figure_box`, no rendering) predicts mean 0.207 m, and
+//!   the two differ by a median of 4.5 cm (pixel quantisation). The bounds below sit above
+//!   what was measured.
+
+use std::path::Path;
+
+use ipc_types::DeploymentConfig;
+use skyweave_eval::localize::{ErrorStats, SimRunOptions, histogram_png, run_sim};
+
+fn config() -> DeploymentConfig {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
+    DeploymentConfig::load(&p).unwrap()
+}
+
+#[test]
+fn foot_points_come_back_exactly_and_truth_boxes_within_the_figure_lean() {
+    let cfg = config();
+    let r = run_sim(
+        &cfg,
+        &SimRunOptions {
+            steps: 60,
+            ..SimRunOptions::default()
+        },
+    )
+    .unwrap();
+    let foot = ErrorStats::of(&r.foot_point_errors).unwrap();
+    let boxes = ErrorStats::of(&r.truth_box_errors).unwrap();
+    let figure = ErrorStats::of(&r.figure_box_errors).unwrap();
+    let residual = ErrorStats::of(&r.residuals).unwrap();
+    eprintln!("foot points  {foot}");
+    eprintln!("truth boxes  {boxes}");
+    eprintln!("figure box   {figure}");
+    eprintln!("residual     {residual}");
+    eprintln!(
+        "left out {} refused {} unmatched {} rejected {}",
+        r.skipped_boxes, r.refused, r.unmatched, r.rejected_messages
+    );
+    assert!(boxes.n >= 500, "{boxes}");
+    assert_eq!(foot.n, boxes.n, "every used box has its foot point checked");
+    assert!(foot.max < 1e-6, "{foot}");
+    assert_eq!((r.unmatched, r.rejected_messages, r.refused), (0, 0, 0));
+    assert!(boxes.mean < 0.3 && boxes.max < 0.8, "{boxes}");
+    // The figure's lean explains the truth-box error up to a few pixels' worth.
+    assert!(
+        (figure.mean - boxes.mean).abs() < 0.05,
+        "{figure} vs {boxes}"
+    );
+    assert!(residual.median < 0.1, "{residual}");
+
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("hist.png");
+    histogram_png(&r.truth_box_errors, 40, boxes.max * 1.0001, &png).unwrap();
+    assert!(std::fs::metadata(&png).unwrap().len() > 100);
+}
+
+#[test]
+fn the_localize_command_prints_the_tables_and_writes_the_histogram() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("h.png");
+    let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_skyweave-eval"))
+        .arg("localize")
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--steps", "3", "--drones", "0,1", "--png"])
+        .arg(&png)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for want in [
+        "2 drone(s)",
+        "foot points",
+        "truth boxes",
+        "geometric mean",
+        "0.3-0.6",
+        "histogram",
+    ] {
+        assert!(stdout.contains(want), "{want:?} missing: {stdout}");
+    }
+    assert!(image::open(&png).is_ok());
+}
