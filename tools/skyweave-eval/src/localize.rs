@@ -132,42 +132,161 @@ pub struct MatchResult {
     pub unmatched: usize,
 }
 
+/// One drone's frame as the evaluation needs it: the actors' feet, the drone's truth boxes
+/// and the localizer's targets. One JSON object a line in a records file (what
+/// `skyweave-eval localize --records` reads and `--write-records` or a recorder writes):
+///
+/// ```json
+/// {"drone": 0, "seq": 12, "actors": [{"id": 3, "x": 1.5, "y": -2.0}],
+///  "truth_boxes": [{"actor_id": 3, "bbox": [x1, y1, x2, y2]}],
+///  "targets": [{"track_id": 7, "x": 1.4, "y": -2.1, "bbox": [x1, y1, x2, y2]}]}
+/// ```
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Record {
+    pub drone: u32,
+    pub seq: u64,
+    pub actors: Vec<RecordActor>,
+    pub truth_boxes: Vec<RecordBox>,
+    pub targets: Vec<RecordTarget>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordActor {
+    pub id: u32,
+    pub x: f64,
+    pub y: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordBox {
+    pub actor_id: u32,
+    pub bbox: [f32; 4],
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordTarget {
+    pub track_id: u64,
+    pub x: f64,
+    pub y: f64,
+    pub bbox: [f32; 4],
+}
+
+fn corners(b: &BoxPx) -> [f32; 4] {
+    [b.x1, b.y1, b.x2, b.y2]
+}
+
+fn from_corners(c: &[f32; 4]) -> BoxPx {
+    BoxPx::new(c[0], c[1], c[2], c[3])
+}
+
+impl Record {
+    /// The record of `targets` with the truth of its frame; `None` when `truth` is of
+    /// another frame or has no entry for the drone.
+    pub fn from_messages(targets: &Targets, truth: &SimTruth) -> Option<Record> {
+        if truth.seq != targets.origin.seq {
+            return None;
+        }
+        let d = truth
+            .drones
+            .iter()
+            .find(|d| d.drone == targets.origin.drone)?;
+        Some(Record {
+            drone: targets.origin.drone,
+            seq: targets.origin.seq,
+            actors: truth
+                .actors
+                .iter()
+                .map(|a| RecordActor {
+                    id: a.id,
+                    x: a.x,
+                    y: a.y,
+                })
+                .collect(),
+            truth_boxes: d
+                .boxes
+                .iter()
+                .map(|b| RecordBox {
+                    actor_id: b.actor_id,
+                    bbox: corners(&b.bbox),
+                })
+                .collect(),
+            targets: targets
+                .targets
+                .iter()
+                .map(|t| RecordTarget {
+                    track_id: t.track_id,
+                    x: t.x,
+                    y: t.y,
+                    bbox: corners(&t.bbox),
+                })
+                .collect(),
+        })
+    }
+
+    /// Matches each target to the actor whose truth box overlaps its box most, if by at
+    /// least `min_iou`.
+    pub fn matches(&self, min_iou: f32) -> MatchResult {
+        let mut r = MatchResult::default();
+        for t in &self.targets {
+            let tb = from_corners(&t.bbox);
+            let best = self
+                .truth_boxes
+                .iter()
+                .map(|b| (b, from_corners(&b.bbox).iou(&tb)))
+                .filter(|(_, iou)| *iou >= min_iou)
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            let actor = best.and_then(|(b, iou)| {
+                self.actors
+                    .iter()
+                    .find(|a| a.id == b.actor_id)
+                    .map(|a| (a, iou))
+            });
+            match actor {
+                Some((a, iou)) => r.matched.push(Matched {
+                    track_id: t.track_id,
+                    actor_id: a.id,
+                    iou,
+                    error_m: (t.x - a.x).hypot(t.y - a.y),
+                }),
+                None => r.unmatched += 1,
+            }
+        }
+        r
+    }
+}
+
+/// Reads a records file: the records, and `line N: problem` for each malformed line
+/// (skipped). Blank lines are ignored.
+pub fn read_records(input: impl std::io::BufRead) -> std::io::Result<(Vec<Record>, Vec<String>)> {
+    let (mut records, mut bad) = (Vec::new(), Vec::new());
+    for (i, line) in input.lines().enumerate() {
+        let line = line?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        match serde_json::from_str::<Record>(&line) {
+            Ok(r) => records.push(r),
+            Err(e) => bad.push(format!("line {}: {e}", i + 1)),
+        }
+    }
+    Ok((records, bad))
+}
+
 /// Matches each target of `targets` to the actor whose truth box (drone and frame of the
 /// message) overlaps its box most, if by at least `min_iou`. A `truth` of another frame
 /// matches nothing (every target unmatched).
 pub fn match_targets(targets: &Targets, truth: &SimTruth, min_iou: f32) -> MatchResult {
-    let mut r = MatchResult::default();
-    let drone = truth
-        .drones
-        .iter()
-        .find(|d| d.drone == targets.origin.drone)
-        .filter(|_| truth.seq == targets.origin.seq);
-    for t in targets.targets.iter() {
-        let best = drone.and_then(|d| {
-            d.boxes
-                .iter()
-                .map(|b| (b, b.bbox.iou(&t.bbox)))
-                .filter(|(_, iou)| *iou >= min_iou)
-                .max_by(|a, b| a.1.total_cmp(&b.1))
-        });
-        let actor = best.and_then(|(b, iou)| {
-            truth
-                .actors
-                .iter()
-                .find(|a| a.id == b.actor_id)
-                .map(|a| (a, iou))
-        });
-        match actor {
-            Some((a, iou)) => r.matched.push(Matched {
-                track_id: t.track_id,
-                actor_id: a.id,
-                iou,
-                error_m: (t.x - a.x).hypot(t.y - a.y),
-            }),
-            None => r.unmatched += 1,
-        }
+    match Record::from_messages(targets, truth) {
+        Some(r) => r.matches(min_iou),
+        None => MatchResult {
+            matched: Vec::new(),
+            unmatched: targets.targets.len(),
+        },
     }
-    r
 }
 
 /// Options of [`run_sim`].
@@ -182,6 +301,8 @@ pub struct SimRunOptions {
     pub drones: Vec<u32>,
     /// Smallest IoU of a target's box with a truth box to match.
     pub min_iou: f32,
+    /// Keep every frame's [`Record`] in [`SimRun::records`].
+    pub keep_records: bool,
 }
 
 impl Default for SimRunOptions {
@@ -192,6 +313,7 @@ impl Default for SimRunOptions {
             min_visible: 0.95,
             drones: Vec::new(),
             min_iou: 0.5,
+            keep_records: false,
         }
     }
 }
@@ -217,6 +339,8 @@ pub struct SimRun {
     pub unmatched: usize,
     /// Messages the localizer rejected (not expected).
     pub rejected_messages: usize,
+    /// Every frame's record, with [`SimRunOptions::keep_records`].
+    pub records: Vec<Record>,
 }
 
 /// The box that the simulator's figure of a person (`height`, `width`, facing `heading`,
@@ -366,10 +490,17 @@ pub fn run_sim(cfg: &DeploymentConfig, opts: &SimRunOptions) -> Result<SimRun, S
             match loc.process(&tracks, &mut targets) {
                 Ok(p) => {
                     out.refused += (p.horizon + p.grazing) as usize;
-                    let m = match_targets(&targets, &truth, opts.min_iou);
+                    let Some(rec) = Record::from_messages(&targets, &truth) else {
+                        out.unmatched += targets.targets.len();
+                        continue;
+                    };
+                    let m = rec.matches(opts.min_iou);
                     out.unmatched += m.unmatched;
                     out.truth_box_errors
                         .extend(m.matched.iter().map(|m| m.error_m));
+                    if opts.keep_records {
+                        out.records.push(rec);
+                    }
                 }
                 Err(_) => out.rejected_messages += 1,
             }
@@ -512,6 +643,41 @@ mod tests {
         truth.seq = 8;
         let r = match_targets(&targets, &truth, 0.5);
         assert_eq!((r.matched.len(), r.unmatched), (0, 3));
+    }
+
+    #[test]
+    fn records_round_trip_through_json_lines_and_bad_lines_are_reported() {
+        let rec = Record {
+            drone: 2,
+            seq: 9,
+            actors: vec![RecordActor {
+                id: 1,
+                x: 0.5,
+                y: -1.0,
+            }],
+            truth_boxes: vec![RecordBox {
+                actor_id: 1,
+                bbox: [10.0, 10.0, 20.0, 40.0],
+            }],
+            targets: vec![RecordTarget {
+                track_id: 4,
+                x: 0.5,
+                y: -0.6,
+                bbox: [11.0, 10.0, 21.0, 40.0],
+            }],
+        };
+        let text = format!(
+            "{}\n\n{{\"drone\": 1}}\n{}\n",
+            serde_json::to_string(&rec).unwrap(),
+            serde_json::to_string(&rec).unwrap()
+        );
+        let (recs, bad) = read_records(text.as_bytes()).unwrap();
+        assert_eq!(recs, vec![rec.clone(), rec.clone()]);
+        assert_eq!(bad.len(), 1);
+        assert!(bad[0].starts_with("line 3:"), "{bad:?}");
+        let m = rec.matches(0.5);
+        assert_eq!(m.unmatched, 0);
+        assert!((m.matched[0].error_m - 0.4).abs() < 1e-12);
     }
 
     #[test]

@@ -89,6 +89,16 @@ enum Command {
         /// Histogram range, metres (default: the largest error).
         #[arg(long)]
         range: Option<f64>,
+        /// Evaluate this records file (JSON lines of drone, seq, actors, truth boxes and
+        /// targets, as a recorder writes them) instead of simulating.
+        #[arg(long, value_name = "FILE")]
+        records: Option<PathBuf>,
+        /// Also write the simulated run's records to FILE.
+        #[arg(long, value_name = "FILE", conflicts_with = "records")]
+        write_records: Option<PathBuf>,
+        /// Smallest IoU of a target's box with a truth box to match.
+        #[arg(long, default_value_t = 0.5)]
+        iou: f32,
     },
 }
 
@@ -120,16 +130,22 @@ fn main() -> ExitCode {
             png,
             bins,
             range,
-        } => run_localize(
-            &config,
+            records,
+            write_records,
+            iou,
+        } => run_localize(LocalizeArgs {
+            config,
             steps,
             dt,
             drones,
             min_visible,
-            png.as_deref(),
+            png,
             bins,
             range,
-        ),
+            records,
+            write_records,
+            iou,
+        }),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
@@ -320,67 +336,127 @@ fn print_detect_row(name: &str, m: &DetectMetrics) {
     );
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_localize(
-    config: &Path,
+struct LocalizeArgs {
+    config: PathBuf,
     steps: u64,
     dt: Option<f64>,
     drones: Vec<u32>,
     min_visible: f32,
-    png: Option<&Path>,
+    png: Option<PathBuf>,
     bins: usize,
     range: Option<f64>,
-) -> anyhow::Result<()> {
-    use skyweave_eval::localize::{ErrorStats, SimRunOptions, histogram_png, run_sim};
-    let cfg = ipc_types::DeploymentConfig::load(config)?;
-    let dt_s = dt.unwrap_or(1.0 / cfg.fabric.rate_hz);
-    if !(dt_s > 0.0 && dt_s.is_finite()) {
-        bail!("--dt {dt_s} must be a positive number of seconds");
-    }
-    let opts = SimRunOptions {
-        steps,
-        dt_s,
-        min_visible,
-        drones,
-        ..SimRunOptions::default()
+    records: Option<PathBuf>,
+    write_records: Option<PathBuf>,
+    iou: f32,
+}
+
+fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
+    use skyweave_eval::localize::{
+        ErrorStats, SimRunOptions, histogram_png, read_records, run_sim,
     };
-    let r = run_sim(&cfg, &opts)?;
-    println!(
-        "{}: {} steps of {:.4} s, {} drone(s); truth boxes used {}, left out {} (occluded, \
-         at the frame edge or under {} visible), refused {}, unmatched {}",
-        config.display(),
-        steps,
-        dt_s,
-        if opts.drones.is_empty() {
-            cfg.drones.len()
-        } else {
-            opts.drones.len()
-        },
-        r.truth_box_errors.len(),
-        r.skipped_boxes,
-        min_visible,
-        r.refused,
-        r.unmatched
-    );
+    if !(0.0..=1.0).contains(&a.iou) {
+        bail!("--iou {} is outside [0, 1]", a.iou);
+    }
     let show = |name: &str, e: &[f64]| match ErrorStats::of(e) {
         Some(s) => println!("{name:<12} {s}"),
         None => println!("{name:<12} no samples"),
     };
-    show("foot points", &r.foot_point_errors);
-    show("truth boxes", &r.truth_box_errors);
-    show("figure box", &r.figure_box_errors);
-    show("residual", &r.residuals);
-    if let Some(p) = png {
-        let max = range
-            .or_else(|| ErrorStats::of(&r.truth_box_errors).map(|s| s.max * 1.0001))
+    let errors = if let Some(path) = &a.records {
+        let f =
+            std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
+        let (records, bad) = read_records(std::io::BufReader::new(f))
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        for b in &bad {
+            eprintln!("skyweave-eval: {}: {b} (skipped)", path.display());
+        }
+        let (mut errors, mut unmatched, mut targets) = (Vec::new(), 0, 0);
+        for r in records
+            .iter()
+            .filter(|r| a.drones.is_empty() || a.drones.contains(&r.drone))
+        {
+            let m = r.matches(a.iou);
+            targets += r.targets.len();
+            unmatched += m.unmatched;
+            errors.extend(m.matched.iter().map(|m| m.error_m));
+        }
+        println!(
+            "{}: {} records, {} targets, {} matched to an actor (IoU >= {}), {} unmatched, {} malformed lines",
+            path.display(),
+            records.len(),
+            targets,
+            errors.len(),
+            a.iou,
+            unmatched,
+            bad.len()
+        );
+        show("targets", &errors);
+        errors
+    } else {
+        let cfg = ipc_types::DeploymentConfig::load(&a.config)?;
+        let dt_s = a.dt.unwrap_or(1.0 / cfg.fabric.rate_hz);
+        if !(dt_s > 0.0 && dt_s.is_finite()) {
+            bail!("--dt {dt_s} must be a positive number of seconds");
+        }
+        let opts = SimRunOptions {
+            steps: a.steps,
+            dt_s,
+            min_visible: a.min_visible,
+            drones: a.drones.clone(),
+            min_iou: a.iou,
+            keep_records: a.write_records.is_some(),
+        };
+        let r = run_sim(&cfg, &opts)?;
+        println!(
+            "{}: {} steps of {:.4} s, {} drone(s); truth boxes used {}, left out {} (occluded, \
+             at the frame edge or under {} visible), refused {}, unmatched {}",
+            a.config.display(),
+            a.steps,
+            dt_s,
+            if opts.drones.is_empty() {
+                cfg.drones.len()
+            } else {
+                opts.drones.len()
+            },
+            r.truth_box_errors.len(),
+            r.skipped_boxes,
+            a.min_visible,
+            r.refused,
+            r.unmatched
+        );
+        show("foot points", &r.foot_point_errors);
+        show("truth boxes", &r.truth_box_errors);
+        show("figure box", &r.figure_box_errors);
+        show("residual", &r.residuals);
+        println!(
+            "foot points: exact projected feet localized back (the geometry alone); truth boxes: \
+             bottom-centre of each truth box; figure box: bottom-centre of the box the figure's \
+             shape projects to (the lean of a tall figure); residual: truth-box target to \
+             figure-box target"
+        );
+        if let Some(p) = &a.write_records {
+            let mut text = String::new();
+            for rec in &r.records {
+                text.push_str(&serde_json::to_string(rec)?);
+                text.push('\n');
+            }
+            std::fs::write(p, text).with_context(|| format!("cannot write {}", p.display()))?;
+            println!("records: {} ({} lines)", p.display(), r.records.len());
+        }
+        r.truth_box_errors
+    };
+    if let Some(p) = &a.png {
+        let max = a
+            .range
+            .or_else(|| ErrorStats::of(&errors).map(|s| s.max * 1.0001))
             .filter(|m| *m > 0.0 && m.is_finite())
             .unwrap_or(1.2);
-        histogram_png(&r.truth_box_errors, bins, max, p)
+        histogram_png(&errors, a.bins, max, p)
             .with_context(|| format!("cannot write {}", p.display()))?;
         println!(
-            "histogram of the truth-box errors: {} ({bins} bars of {:.4} m from 0 to {max:.4} m)",
+            "histogram: {} ({} bars of {:.4} m from 0 to {max:.4} m)",
             p.display(),
-            max / bins as f64
+            a.bins,
+            max / a.bins as f64
         );
     }
     Ok(())

@@ -75,6 +75,8 @@ fn the_localize_command_prints_the_tables_and_writes_the_histogram() {
         .arg(&cfg)
         .args(["--steps", "3", "--drones", "0,1", "--png"])
         .arg(&png)
+        .arg("--write-records")
+        .arg(dir.path().join("rec.jsonl"))
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -94,4 +96,28 @@ fn the_localize_command_prints_the_tables_and_writes_the_histogram() {
         assert!(stdout.contains(want), "{want:?} missing: {stdout}");
     }
     assert!(image::open(&png).is_ok());
+    let truth_line = stdout
+        .lines()
+        .find(|l| l.starts_with("truth boxes"))
+        .unwrap()
+        .to_string();
+
+    // The records it wrote give the same truth-box figures when read back.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_skyweave-eval"))
+        .args(["localize", "--records"])
+        .arg(dir.path().join("rec.jsonl"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(stdout.contains("6 records"), "{stdout}");
+    assert!(
+        stdout.contains("0 unmatched, 0 malformed lines"),
+        "{stdout}"
+    );
+    let targets_line = stdout.lines().find(|l| l.starts_with("targets")).unwrap();
+    assert_eq!(
+        targets_line["targets".len()..].trim(),
+        truth_line["truth boxes".len()..].trim()
+    );
 }
