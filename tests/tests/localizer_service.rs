@@ -1,7 +1,9 @@
 //! `skyweave-localizer --drone 0` as a real process, fed frame by frame by `tracks-feed`
 //! (two people at known foot points, a box above the horizon and a grazing one; the feeder
 //! sends a frame once the targets of the previous one came back, and prints every `targets`
-//! message and heartbeat it receives). Also the file mode (`--jsonl`) as a process.
+//! message and heartbeat it receives). Also the file mode (`--jsonl`) as a process, and the
+//! whole chain ingest -> detector (fixture) -> tracker -> localizer -> `loc-recorder`, whose
+//! records `skyweave-eval localize --records` reads.
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -276,4 +278,66 @@ fn jsonl_mode_answers_every_line_and_goes_on_after_bad_ones() {
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn the_whole_chain_from_the_simulator_to_recorded_targets() {
+    const STEPS: u64 = 40;
+    const FRAMES: u64 = 5;
+    let ns = Namespace::new();
+    let dir = tempfile::tempdir().expect("tempdir");
+    // One drone, small frames, the detector fixture (one constant box on drone 0).
+    let cfg = dir.path().join("chain.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[fabric]\nrate_hz = 10.0\nhealth_interval_ms = 200\n\n[camera]\nwidth = 128\nheight = 72\n\n\
+             [ingest]\npacing = \"consumers\"\nmax_steps = {STEPS}\n\n\
+             [sim]\nseed = 7\nactors = 3\ntrees = 0\nhalf_extent = [8.0, 8.0]\n\n\
+             [detector]\nmodel = \"services/detector/tests/fixtures/yolov8.onnx\"\nintra_threads = 1\n\
+             batch_timeout_ms = 2000\n\n\
+             [[drone]]\nid = 0\nstart = [10.0, 10.0, 15.0]\nyaw_deg = -135.0\n"
+        ),
+    )
+    .expect("write config");
+    let cfg = cfg.display().to_string();
+    let spawn = |program: &str, extra: &[&str]| {
+        let mut c = ns.command(bin(program));
+        c.arg("--config").arg(&cfg).args(extra);
+        Proc::spawn(program, c)
+    };
+    let records = dir.path().join("records.jsonl");
+    let frames = FRAMES.to_string();
+    let mut rec = spawn(
+        "loc-recorder",
+        &["--out", records.to_str().unwrap(), "--frames", &frames],
+    );
+    rec.expect_line("ready", T, |l| l.starts_with("recorder ready"));
+    let _loc = spawn("skyweave-localizer", &["--drone", "0"]);
+    let _trk = spawn("skyweave-tracker", &["--drone", "0"]);
+    let mut det = spawn("skyweave-detector", &[]);
+    det.expect_line("ready", T, |l| l.starts_with("detector ready"));
+    // Give the tracker and the localizer time to subscribe; frames before are dropped.
+    std::thread::sleep(Duration::from_millis(500));
+    let _ingest = spawn("skyweave-ingest", &[]);
+    rec.expect_line("done", Duration::from_secs(60), |l| l.starts_with("done "));
+    assert!(rec.wait(T).success());
+
+    let f = std::fs::File::open(&records).expect("records");
+    let (recs, bad) =
+        skyweave_eval::localize::read_records(std::io::BufReader::new(f)).expect("read");
+    assert!(bad.is_empty(), "{bad:?}");
+    assert_eq!(recs.len(), FRAMES as usize);
+    for r in &recs {
+        assert_eq!(r.drone, 0);
+        assert_eq!(r.actors.len(), 3, "{r:?}");
+        // The fixture's one box on drone 0 became one track, one target on the ground.
+        assert_eq!(r.targets.len(), 1, "{r:?}");
+        let t = r.targets[0];
+        assert!(t.x.is_finite() && t.y.is_finite(), "{r:?}");
+        // Drone at (10, 10), 15 m up, facing the origin: the target is in front of it.
+        assert!(((t.x - 10.0).hypot(t.y - 10.0)) < 60.0, "{r:?}");
+    }
+    let seqs: Vec<u64> = recs.iter().map(|r| r.seq).collect();
+    assert!(seqs.windows(2).all(|w| w[0] < w[1]), "{seqs:?}");
 }
