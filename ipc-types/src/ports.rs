@@ -32,7 +32,7 @@ fn port_err<E: Debug>(name: &str) -> impl Fn(E) -> PortError + '_ {
 pub mod event {
     /// A sender published a sample.
     pub const SENT: usize = 1;
-    /// A frame receiver took a frame (on the frame's `/consumed` event service).
+    /// Reserved (frame acknowledgements travel as [`super::FrameAck`] messages).
     pub const CONSUMED: usize = 2;
     /// A participant of the service died; its stale resources can be cleaned up.
     pub const PEER_DIED: usize = 3;
@@ -73,6 +73,14 @@ struct Sizing {
 
 fn sizing(topic_kind: TopicKind, cfg: &FabricConfig) -> Sizing {
     match topic_kind {
+        TopicKind::FrameAck => Sizing {
+            subscribers: cfg.publishers,
+            buffer: 4 * cfg.frame_subscribers,
+            borrowed: BORROWED,
+            history: 0,
+            publishers: cfg.frame_subscribers + 1,
+            nodes: cfg.nodes,
+        },
         TopicKind::Frame => Sizing {
             subscribers: cfg.frame_subscribers,
             buffer: cfg.frame_buffer,
@@ -110,6 +118,8 @@ enum TopicKind {
     Frame,
     Message,
     Latest,
+    /// `{frame}/consumed`: every frame receiver publishes, the frame's publishers listen.
+    FrameAck,
 }
 
 fn kind_of(topic: &Topic) -> TopicKind {
@@ -317,17 +327,6 @@ impl Fabric {
         Ok((name, service, s))
     }
 
-    /// The event service on which frame receivers announce each frame they took, so ingest
-    /// can pace itself by its consumers. Separate from the frame's own event service: in
-    /// real-time pacing nobody waits on it, and no receiver is woken by another's notes.
-    fn consumed_service(
-        &self,
-        frame_service: &str,
-        s: Sizing,
-    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, PortError> {
-        self.event_service(&format!("{frame_service}/consumed"), s)
-    }
-
     /// The frame sender of `drone`, with room for frames of up to `max_frame_bytes`.
     pub fn frame_sender(
         &self,
@@ -336,7 +335,8 @@ impl Fabric {
     ) -> Result<FrameSender, PortError> {
         let (name, service, s) = self.frame_service(drone)?;
         let events = self.event_service(&name, s)?;
-        let consumed = self.consumed_service(&name, s)?;
+        let acks =
+            self.receiver_named::<FrameAck>(&format!("{name}/consumed"), TopicKind::FrameAck)?;
         let publisher = service
             .publisher_builder()
             .initial_max_slice_len(max_frame_bytes)
@@ -348,26 +348,24 @@ impl Fabric {
             .notifier_builder()
             .create()
             .map_err(port_err(&name))?;
-        let listener = consumed
-            .listener_builder()
-            .create()
-            .map_err(port_err(&name))?;
         Ok(FrameSender {
             name,
             max_frame_bytes,
             publisher,
             notifier,
-            listener,
+            acks,
+            last_seq: std::cell::Cell::new(None),
             service,
         })
     }
 
-    /// The frame receiver of `drone`. Each frame it takes is announced with an
-    /// [`event::CONSUMED`] event to whoever paces by its consumers (ingest in consumer pacing).
+    /// The frame receiver of `drone`. Each frame it takes is acknowledged with a [`FrameAck`]
+    /// on `{frame}/consumed`, for whoever paces by its consumers (ingest in consumer pacing).
     pub fn frame_receiver(&self, drone: u32) -> Result<FrameReceiver, PortError> {
         let (name, service, s) = self.frame_service(drone)?;
         let events = self.event_service(&name, s)?;
-        let consumed = self.consumed_service(&name, s)?;
+        let acks =
+            self.sender_named::<FrameAck>(&format!("{name}/consumed"), TopicKind::FrameAck)?;
         let subscriber = service
             .subscriber_builder()
             .buffer_size(s.buffer)
@@ -377,16 +375,12 @@ impl Fabric {
             .listener_builder()
             .create()
             .map_err(port_err(&name))?;
-        let notifier = consumed
-            .notifier_builder()
-            .create()
-            .map_err(port_err(&name))?;
         Ok(FrameReceiver {
             name,
             drone,
             subscriber,
             listener,
-            consumed: notifier,
+            acks,
             last_seq: std::cell::Cell::new(None),
             _service: service,
         })
@@ -418,6 +412,13 @@ pub fn iceoryx_config() -> Config {
         }
     }
     cfg
+}
+
+/// A frame receiver's note that it took frame `seq` (`{frame}/consumed`).
+#[derive(Debug, Clone, Copy, Default, bytemuck::Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct FrameAck {
+    pub seq: u64,
 }
 
 type FramePubSub = PubSubFactory<ipc::Service, [u8], FrameHeader>;
@@ -521,7 +522,10 @@ pub struct FrameSender {
     max_frame_bytes: usize,
     publisher: Publisher<ipc::Service, [u8], FrameHeader>,
     notifier: Notifier<ipc::Service>,
-    listener: Listener<ipc::Service>,
+    /// Acknowledgements of the frame receivers (consumer pacing).
+    acks: Receiver<FrameAck>,
+    /// Sequence number of the last frame sent.
+    last_seq: std::cell::Cell<Option<u64>>,
     service: FramePubSub,
 }
 
@@ -573,6 +577,7 @@ impl FrameSender {
             return Ok(None);
         }
         *sample.user_header_mut() = header;
+        self.last_seq.set(Some(header.origin.seq));
         let n = sample.send().map_err(|e| PortError::Send {
             service: self.name.clone(),
             detail: format!("{e:?}"),
@@ -591,30 +596,26 @@ impl FrameSender {
         self.service.dynamic_config().number_of_subscribers()
     }
 
-    /// Waits up to `timeout` until `n` [`event::CONSUMED`] events arrived; returns how many did.
+    /// Waits up to `timeout` until `n` receivers acknowledged the last frame sent; returns
+    /// how many did. Acknowledgements are messages, one per receiver, so none coalesce.
     pub fn wait_consumed(&self, n: usize, timeout: Duration) -> usize {
+        let Some(seq) = self.last_seq.get() else {
+            return 0;
+        };
         let deadline = std::time::Instant::now() + timeout;
         let mut got = 0;
-        while got < n {
+        loop {
+            while let Ok(Some(ack)) = self.acks.receive() {
+                if ack.payload().seq == seq {
+                    got += 1;
+                }
+            }
             let left = deadline.saturating_duration_since(std::time::Instant::now());
-            if left.is_zero() {
-                break;
+            if got >= n || left.is_zero() {
+                return got;
             }
-            let mut any = false;
-            let _ = self.listener.timed_wait(
-                |ev| {
-                    any = true;
-                    if ev.id == EventId::new(event::CONSUMED) {
-                        got += 1;
-                    }
-                },
-                left,
-            );
-            if !any {
-                break;
-            }
+            let _ = self.acks.listener().timed_wait(|_| {}, left);
         }
-        got
     }
 
     pub fn name(&self) -> &str {
@@ -631,7 +632,7 @@ pub struct FrameReceiver {
     drone: u32,
     subscriber: Subscriber<ipc::Service, [u8], FrameHeader>,
     listener: Listener<ipc::Service>,
-    consumed: Notifier<ipc::Service>,
+    acks: Sender<FrameAck>,
     last_seq: std::cell::Cell<Option<u64>>,
     _service: FramePubSub,
 }
@@ -656,10 +657,9 @@ impl FrameReceiver {
             service: self.name.clone(),
             detail: format!("{e:?}"),
         })?;
-        if s.is_some() {
-            let _ = self
-                .consumed
-                .notify_with_custom_event_id(EventId::new(event::CONSUMED));
+        if let Some(sample) = &s {
+            let seq = sample.user_header().origin.seq;
+            let _ = self.acks.publish(|a| a.seq = seq);
         }
         Ok(s)
     }

@@ -14,12 +14,15 @@ const T: Duration = Duration::from_secs(60);
 const FIXTURE: &str = "services/detector/tests/fixtures/yolov8.onnx";
 const STEPS: u64 = 4;
 
+/// Every step must reach the recorder from all four drones: a batch that times out is
+/// partial and loses a drone's detections. The timeout is long so that a loaded CI machine
+/// (all tests in parallel on two cores) cannot split a batch.
 fn write_config(dir: &Path) -> String {
     let mut s = format!(
         "[fabric]\nrate_hz = 10.0\nhealth_interval_ms = 200\n\n[camera]\nwidth = 128\nheight = 72\n\n\
          [ingest]\npacing = \"consumers\"\nmax_steps = {STEPS}\n\n\
          [sim]\nseed = 7\nactors = 3\ntrees = 0\nhalf_extent = [8.0, 8.0]\n\n\
-         [detector]\nmodel = \"{FIXTURE}\"\nintra_threads = 1\nbatch_timeout_ms = 2000\n\n"
+         [detector]\nmodel = \"{FIXTURE}\"\nintra_threads = 1\nbatch_timeout_ms = 10000\n\n"
     );
     for (id, x, y, yaw) in [
         (0, 10.0, 10.0, -135.0),

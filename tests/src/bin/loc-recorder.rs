@@ -122,11 +122,13 @@ fn main() -> Result<()> {
                 pending.insert((m.origin.drone, m.origin.seq), targets_of(m));
             }
         }
-        let ready: Vec<(u32, u64)> = pending
+        let mut ready: Vec<(u32, u64)> = pending
             .keys()
             .filter(|(d, seq)| truth.get(seq).is_some_and(|t| t.boxes.contains_key(d)))
             .copied()
             .collect();
+        // Frames that became joinable together are written in capture order.
+        ready.sort_by_key(|&(d, seq)| (seq, d));
         for (drone, seq) in ready {
             let targets = pending.remove(&(drone, seq)).expect("pending frame");
             let t = &truth[&seq];
