@@ -1,0 +1,107 @@
+#!/usr/bin/env python3
+"""Evaluates the ONNX detector on the held-out plaza mosaics and times inference.
+
+    .venv-train/bin/python tools/train-detector/evaluate.py --model models/person-832.onnx \
+        --data target/train-data --split test --json target/train-run/eval-test.json
+
+Each mosaic PNG (1280x720) is letterboxed as the Rust service does (bilinear to 832x468,
+centred in 832x832, pad 114), run through onnxruntime (CPU, --threads intra-op threads),
+thresholded at --conf and NMS'd at --nms-iou. Predictions match labels greedily by score at
+IoU >= 0.5 (each label at most once). AP@0.5 is all-point interpolated (VOC2010+ style:
+area under the monotone precision envelope) over all predictions with score >= 0.001;
+TP, FP, FN, precision, recall and F1 are at the operating threshold --conf (0.25, the
+service default). Inference time: median (and p90) of onnxruntime `run` on an 832 input
+after warm-up, over all evaluated images.
+"""
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import (average_precision, full_input, load_letterboxed, match, mosaic_files,  # noqa: E402
+                    postprocess, read_yolo_labels)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", default="models/person-832.onnx")
+    ap.add_argument("--data", default="target/train-data")
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--conf", type=float, default=0.25)
+    ap.add_argument("--nms-iou", type=float, default=0.45)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--yolo-out", default=None,
+                    help="also write DIR/labels and DIR/pred (YOLO, one file per mosaic, scene-prefixed "
+                         "names, predictions with a score column) for `skyweave-eval detect`")
+    a = ap.parse_args()
+
+    import onnxruntime as ort
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = a.threads
+    so.inter_op_num_threads = 1
+    s = ort.InferenceSession(a.model, so, providers=["CPUExecutionProvider"])
+    name = s.get_inputs()[0].name
+    files = mosaic_files(a.data, a.split)
+    assert files, f"no mosaics under {a.data}/{a.split}"
+    warm = full_input(load_letterboxed(files[0][0])[0]).transpose(2, 0, 1)[None].astype(np.float32) / 255.0
+    for _ in range(3):
+        s.run(None, {name: warm})
+    times, scores, tps, ngt = [], [], [], 0
+    for img, lab in files:
+        content, ((w, h), sc, x0, y0) = load_letterboxed(img)
+        from PIL import Image
+        W, H = Image.open(img).size
+        gts = read_yolo_labels(lab, W, H, sc, x0, y0)
+        x = full_input(content).transpose(2, 0, 1)[None].astype(np.float32) / 255.0
+        t = time.perf_counter()
+        out = s.run(None, {name: x})[0][0]
+        times.append(time.perf_counter() - t)
+        pred = postprocess(out, conf=0.001, iou_thr=a.nms_iou)
+        if a.yolo_out:
+            stem = img.split("/scene")[1].split("/")[0]
+            stem = f"scene{stem}_{os.path.basename(img)[:-4]}"
+            os.makedirs(os.path.join(a.yolo_out, "labels"), exist_ok=True)
+            os.makedirs(os.path.join(a.yolo_out, "pred"), exist_ok=True)
+            with open(lab) as fi, open(os.path.join(a.yolo_out, "labels", stem + ".txt"), "w") as fo:
+                fo.write(fi.read())
+            with open(os.path.join(a.yolo_out, "pred", stem + ".txt"), "w") as fo:
+                for (bx1, by1, bx2, by2), ps in zip(*pred):
+                    # input pixels -> normalised mosaic coordinates
+                    mx1, mx2 = (bx1 - x0) / sc / W, (bx2 - x0) / sc / W
+                    my1, my2 = (by1 - y0) / sc / H, (by2 - y0) / sc / H
+                    fo.write(f"0 {(mx1 + mx2) / 2:.6f} {(my1 + my2) / 2:.6f} {mx2 - mx1:.6f} {my2 - my1:.6f} {ps:.5f}\n")
+        sc_, tp, n = match(pred, gts)
+        scores.append(sc_); tps.append(tp); ngt += n
+    scores, tps = np.concatenate(scores), np.concatenate(tps)
+    ap50 = average_precision(scores, tps, ngt)
+    m = scores >= a.conf
+    tp = int(tps[m].sum()); fp = int(m.sum() - tp); fn = ngt - tp
+    p = tp / max(tp + fp, 1); r = tp / max(ngt, 1); f1 = 2 * p * r / max(p + r, 1e-12)
+    # best-F1 operating point, for information
+    order = np.argsort(-scores, kind="stable")
+    ctp = np.cumsum(tps[order]); k = np.arange(1, len(order) + 1)
+    f1s = 2 * ctp / (k + ngt)
+    b = int(np.argmax(f1s))
+    res = dict(
+        model=a.model, split=a.split, images=len(files), positives=ngt,
+        conf=a.conf, nms_iou=a.nms_iou, tp=tp, fp=fp, fn=fn,
+        precision=p, recall=r, f1=f1, ap50=ap50, ap_interpolation="all-point (VOC2010+)",
+        best_f1=float(f1s[b]), best_f1_conf=float(scores[order][b]),
+        infer_ms_median=1000 * float(np.median(times)), infer_ms_p90=1000 * float(np.percentile(times, 90)),
+        threads=a.threads, onnxruntime=ort.__version__, cpu=platform.processor() or platform.machine(),
+        cpus=os.cpu_count(),
+    )
+    print(json.dumps(res, indent=2))
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(res, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()

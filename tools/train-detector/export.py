@@ -1,0 +1,77 @@
+#!/usr/bin/env python3
+"""Exports a checkpoint to models/person-832.onnx (YOLOv8 layout) and checks it with onnxruntime.
+
+    .venv-train/bin/python tools/train-detector/export.py --ckpt target/train-run/best.pt \
+        --out models/person-832.onnx
+
+Input `images` [1, 3, 832, 832] float RGB in [0, 1] (letterboxed mosaic, pad 114/255);
+output `output0` [1, 5, 10816]: cx, cy, w, h in input pixels, person score after sigmoid.
+Metadata (Ultralytics-style): names, imgsz, stride, task, description.
+"""
+import argparse
+import os
+import sys
+
+import numpy as np
+import onnx
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import IMGSZ, STRIDE, Exported, PersonNet  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--ckpt", default="target/train-run/best.pt")
+    ap.add_argument("--out", default="models/person-832.onnx")
+    a = ap.parse_args()
+    torch.set_num_threads(2)
+    ck = torch.load(a.ckpt, map_location="cpu", weights_only=False)
+    net = PersonNet()
+    net.load_state_dict(ck["ema"] if "ema" in ck else ck["model"])
+    model = Exported(net).eval()
+    x = torch.rand(1, 3, IMGSZ, IMGSZ)
+    prog = torch.onnx.export(model, (x,), input_names=["images"], output_names=["output0"], dynamo=True)
+    prog.optimize()
+    m = prog.model_proto
+    meta = {
+        "names": "{0: 'person'}",
+        "imgsz": f"[{IMGSZ}, {IMGSZ}]",
+        "stride": str(STRIDE),  # Ultralytics writes the max stride as a plain int
+        "task": "detect",
+        "batch": "1",
+        "description": "skyweave bundled person detector (tools/train-detector), trained on simulator mosaics",
+        "epoch": str(ck.get("epoch", "")),
+    }
+    del m.metadata_props[:]
+    for k, v in meta.items():
+        p = m.metadata_props.add()
+        p.key, p.value = k, v
+    onnx.checker.check_model(m)
+    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
+    onnx.save(m, a.out)
+    size = os.path.getsize(a.out)
+    print(f"wrote {a.out}: {size / 1e6:.2f} MB, opset {m.opset_import[0].version}")
+    assert size <= 10 * 1024 * 1024, "model over 10 MB"
+
+    import onnxruntime as ort
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 2
+    s = ort.InferenceSession(a.out, so, providers=["CPUExecutionProvider"])
+    i, o = s.get_inputs()[0], s.get_outputs()[0]
+    print(f"input {i.name} {i.shape}, output {o.name} {o.shape}, metadata {s.get_modelmeta().custom_metadata_map}")
+    worst = 0.0
+    for seed in range(3):
+        g = torch.Generator().manual_seed(seed)
+        x = torch.rand(1, 3, IMGSZ, IMGSZ, generator=g)
+        with torch.no_grad():
+            ref = model(x).numpy()
+        got = s.run(None, {"images": x.numpy()})[0]
+        assert got.shape == ref.shape == (1, 5, (IMGSZ // STRIDE) ** 2), (got.shape, ref.shape)
+        worst = max(worst, float(np.abs(got - ref).max()))
+    print(f"onnxruntime vs torch: max abs diff {worst:.2e} over 3 random inputs")
+    assert worst < 1e-3
+
+
+if __name__ == "__main__":
+    main()
