@@ -26,7 +26,7 @@ pub const MAX_ACTORS: usize = 128;
 /// Truth boxes per drone in one truth message.
 pub const MAX_TRUTH_BOXES: usize = 128;
 /// Counters one health message may carry.
-pub const MAX_COUNTERS: usize = 32;
+pub const MAX_COUNTERS: usize = 128;
 /// Trace stamps per message, one per [`Stage`].
 pub const MAX_STAGES: usize = 16;
 

@@ -417,18 +417,41 @@ fn print_demo_summary(text: &str) -> Result<()> {
         ingest["steps"], ingest["frames_sent"], ingest["render_us"]
     );
     let probe = counters("probe");
-    println!("per drone, as the probe received them (hop = ingest send -> probe woken):");
+    let det = counters("detector");
+    println!(
+        "detector: {} frames in, {} full and {} partial batches, {} stale frames dropped, last inference {} us",
+        det["frames_in"],
+        det["batches_full"],
+        det["batches_partial"],
+        det["frames_stale"],
+        det["infer_us"]
+    );
+    println!(
+        "per drone, as the probe received them (hop = publisher's send -> probe woken; age = capture -> probe):"
+    );
     for d in 0..16 {
-        let k = |f: &str| probe[format!("d{d}.frame.{f}")].as_u64();
-        let Some(msgs) = k("msgs") else { continue };
+        let k = |topic: &str, f: &str| probe[format!("d{d}.{topic}.{f}")].as_u64();
+        let Some(frames) = k("frame", "msgs") else {
+            continue;
+        };
         println!(
-            "  drone {d}: {msgs} frames, {:.1} Hz, hop p50 {} us, p99 {} us, missed {}, invalid {}",
-            k("rate_mhz").unwrap_or(0) as f64 / 1000.0,
-            k("hop_p50_us").unwrap_or(0),
-            k("hop_p99_us").unwrap_or(0),
-            k("missed").unwrap_or(0),
-            k("invalid").unwrap_or(0),
+            "  drone {d}: frames {frames} at {:.1} Hz (hop p50 {} us, p99 {} us, missed {}, invalid {})",
+            k("frame", "rate_mhz").unwrap_or(0) as f64 / 1000.0,
+            k("frame", "hop_p50_us").unwrap_or(0),
+            k("frame", "hop_p99_us").unwrap_or(0),
+            k("frame", "missed").unwrap_or(0),
+            k("frame", "invalid").unwrap_or(0),
         );
+        for (topic, what) in [("det", "detections"), ("trk", "tracks"), ("tgt", "targets")] {
+            let Some(msgs) = k(topic, "msgs") else {
+                continue;
+            };
+            println!(
+                "           {what:<10} {msgs} messages, {} {what}, age p50 {:.1} ms",
+                k(topic, "items").unwrap_or(0),
+                k(topic, "age_p50_us").unwrap_or(0) as f64 / 1000.0,
+            );
+        }
     }
     Ok(())
 }
@@ -444,6 +467,13 @@ fn demo(duration: String) -> Result<()> {
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create {}", out_dir.display()))?;
     let summary = out_dir.join("summary.json");
+    // Mosaics of an earlier run would be mistaken for this one's.
+    for e in std::fs::read_dir(&out_dir)?.filter_map(|e| e.ok()) {
+        let p = e.path();
+        if p.extension().is_some_and(|x| x == "png") {
+            std::fs::remove_file(&p).with_context(|| format!("cannot remove {}", p.display()))?;
+        }
+    }
     // Never print a summary left by an earlier run.
     match std::fs::remove_file(&summary) {
         Ok(()) => {}

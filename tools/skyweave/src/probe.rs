@@ -229,6 +229,7 @@ pub fn run(args: ProbeArgs) -> Result<()> {
             rt.counters.register(leak(format!("{n}.hop_p50_us"))),
             rt.counters.register(leak(format!("{n}.hop_p99_us"))),
             rt.counters.register(leak(format!("{n}.items"))),
+            rt.counters.register(leak(format!("{n}.age_p50_us"))),
         ]);
     }
     let listeners: Vec<_> = inputs.iter().map(|i| i.listener()).collect();
@@ -280,6 +281,8 @@ pub fn run(args: ProbeArgs) -> Result<()> {
                     rt.counters
                         .set(ids[5], t.hop_percentile_us(99.0).unwrap_or(0.0) as u64);
                     rt.counters.set(ids[6], t.items);
+                    rt.counters
+                        .set(ids[7], t.age_percentile_us(50.0).unwrap_or(0.0) as u64);
                 }
                 if last_report.elapsed() >= every {
                     last_report = Instant::now();
