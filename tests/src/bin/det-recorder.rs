@@ -30,6 +30,9 @@ struct Args {
     /// Joined frames after which to stop.
     #[arg(long)]
     frames: u64,
+    /// Ignore frames after this sequence number (a stream may run on past what is recorded).
+    #[arg(long)]
+    max_seq: Option<u64>,
     #[arg(long, default_value = "det-recorder")]
     name: String,
 }
@@ -134,6 +137,9 @@ fn main() -> Result<()> {
             while let Ok(Some(s)) = det_rx[i - 1].receive() {
                 let m = s.payload();
                 newest = newest.max(m.origin.seq);
+                if args.max_seq.is_some_and(|max| m.origin.seq > max) {
+                    continue;
+                }
                 pending.insert(
                     (m.origin.drone, m.origin.seq),
                     Pending {
