@@ -117,6 +117,92 @@ impl Counters {
     }
 }
 
+/// Why a one-in, one-out stage refused a message: counted under `kind`, logged once.
+pub trait Refusal: Display {
+    fn kind(&self) -> &'static str;
+}
+
+/// The loop of a one-in, one-out stage (tracker, localizer): for each queued input, loans a
+/// zeroed output in place and lets `process` fill it from the input; a refused input is
+/// counted under its kind and its loan goes back unsent. Otherwise the output is stamped
+/// with `recv` (when the input was taken) and `send` and sent, and `counted` records the
+/// stage's own figures (told whether the send succeeded). Inputs and outputs are counted
+/// as `messages_in` and `out_counter`.
+pub fn relay<I, O, P, E>(
+    rt: &mut ServiceRuntime,
+    rx: &crate::ports::Receiver<I>,
+    tx: &Sender<O>,
+    (recv, send): (crate::messages::Stage, crate::messages::Stage),
+    out_counter: &'static str,
+    mut process: impl FnMut(&I, &mut O, &mut ServiceRuntime) -> Result<P, E>,
+    mut counted: impl FnMut(&P, bool, &mut ServiceRuntime),
+) where
+    I: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend,
+    O: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + bytemuck::Zeroable + TraceMut,
+    E: Refusal,
+{
+    let messages_in = rt.counters.register("messages_in");
+    let messages_out = rt.counters.register(out_counter);
+    loop {
+        let input = match rx.receive() {
+            Ok(Some(s)) => s,
+            Ok(None) => break,
+            Err(e) => {
+                rt.counters.problem("receive_failed", e);
+                break;
+            }
+        };
+        let recv_ns = monotonic_ns();
+        rt.counters.inc(messages_in);
+        let mut out = match tx.loan() {
+            Ok(o) => o,
+            Err(e) => {
+                rt.counters.problem("send_failed", e);
+                continue;
+            }
+        };
+        let msg = out.payload_mut();
+        let p = match process(input.payload(), msg, rt) {
+            Ok(p) => p,
+            Err(r) => {
+                rt.counters.problem(r.kind(), r);
+                continue;
+            }
+        };
+        drop(input);
+        msg.trace_mut().stamp(recv, recv_ns);
+        msg.trace_mut().stamp(send, monotonic_ns());
+        let sent = match tx.send(out) {
+            Ok(_) => {
+                rt.counters.inc(messages_out);
+                true
+            }
+            Err(e) => {
+                rt.counters.problem("send_failed", e);
+                false
+            }
+        };
+        counted(&p, sent, rt);
+    }
+}
+
+/// Outputs of a relay stage carry a trace it stamps.
+pub trait TraceMut {
+    fn trace_mut(&mut self) -> &mut crate::messages::Trace;
+}
+
+impl TraceMut for crate::messages::Tracks {
+    fn trace_mut(&mut self) -> &mut crate::messages::Trace {
+        &mut self.trace
+    }
+}
+
+impl TraceMut for crate::messages::Targets {
+    fn trace_mut(&mut self) -> &mut crate::messages::Trace {
+        &mut self.trace
+    }
+}
+
 /// Why a handler woke.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Wake {

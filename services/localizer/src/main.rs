@@ -15,9 +15,9 @@ use clap::Parser;
 use ipc_types::config::LocalizerConfig;
 use ipc_types::ports::{Receiver, Sender};
 use ipc_types::runtime::{
-    CounterId, Flow, ServiceRuntime, cannot_start, init_logging, load_config_or_exit,
+    CounterId, Flow, ServiceRuntime, cannot_start, init_logging, load_config_or_exit, relay,
 };
-use ipc_types::{Stage, Targets, Topic, Tracks, monotonic_ns};
+use ipc_types::{Stage, Targets, Topic, Tracks};
 use localizer::{Localizer, Settings, jsonl};
 
 #[derive(Debug, Parser)]
@@ -83,8 +83,6 @@ fn run_jsonl(cli: &Cli, file: &PathBuf) -> anyhow::Result<()> {
 
 /// Health counters of the service.
 struct Ids {
-    messages_in: CounterId,
-    messages_out: CounterId,
     targets_out: CounterId,
     horizon: CounterId,
     grazing: CounterId,
@@ -120,8 +118,6 @@ fn run_service(cli: &Cli, drone: u32) -> anyhow::Result<()> {
         .receiver(Topic::Tracks(drone))
         .unwrap_or_else(|e| open(e));
     let ids = Ids {
-        messages_in: rt.counters.register("messages_in"),
-        messages_out: rt.counters.register("messages_out"),
         targets_out: rt.counters.register("targets_out"),
         horizon: rt.counters.register("rejected_horizon"),
         grazing: rt.counters.register("rejected_grazing"),
@@ -150,56 +146,31 @@ fn drain(
     rt: &mut ServiceRuntime,
     ids: &Ids,
 ) {
-    loop {
-        let s = match rx.receive() {
-            Ok(Some(s)) => s,
-            Ok(None) => break,
-            Err(e) => {
-                rt.counters.problem("receive_failed", e);
-                break;
+    relay(
+        rt,
+        rx,
+        tx,
+        (Stage::LocalizerRecv, Stage::LocalizerSend),
+        "messages_out",
+        |input, msg, _| core.process(input, msg),
+        |p, sent, rt| {
+            rt.counters.add(ids.horizon, p.horizon as u64);
+            rt.counters.add(ids.grazing, p.grazing as u64);
+            rt.counters.add(ids.overflow, p.overflow as u64);
+            for _ in 0..p.invalid_boxes {
+                rt.counters
+                    .problem("invalid_box", "non-finite or inverted track box dropped");
             }
-        };
-        let recv_ns = monotonic_ns();
-        rt.counters.inc(ids.messages_in);
-        let mut out = match tx.loan() {
-            Ok(o) => o,
-            Err(e) => {
-                rt.counters.problem("send_failed", e);
-                continue;
+            for _ in 0..p.not_above_ground {
+                rt.counters.problem(
+                    "camera_not_above_ground",
+                    "camera at or below localizer.ground_z: no ground point (check the pose and \
+                     [localizer] ground_z)",
+                );
             }
-        };
-        let msg = out.payload_mut();
-        let p = match core.process(s.payload(), msg) {
-            Ok(p) => p,
-            Err(r) => {
-                // The loan goes back unsent.
-                rt.counters.problem(r.kind(), r);
-                continue;
-            }
-        };
-        drop(s);
-        rt.counters.add(ids.horizon, p.horizon as u64);
-        rt.counters.add(ids.grazing, p.grazing as u64);
-        rt.counters.add(ids.overflow, p.overflow as u64);
-        for _ in 0..p.invalid_boxes {
-            rt.counters
-                .problem("invalid_box", "non-finite or inverted track box dropped");
-        }
-        for _ in 0..p.not_above_ground {
-            rt.counters.problem(
-                "camera_not_above_ground",
-                "camera at or below localizer.ground_z: no ground point (check the pose and \
-                 [localizer] ground_z)",
-            );
-        }
-        msg.trace.stamp(Stage::LocalizerRecv, recv_ns);
-        msg.trace.stamp(Stage::LocalizerSend, monotonic_ns());
-        match tx.send(out) {
-            Ok(_) => {
-                rt.counters.inc(ids.messages_out);
+            if sent {
                 rt.counters.add(ids.targets_out, p.targets as u64);
             }
-            Err(e) => rt.counters.problem("send_failed", e),
-        }
-    }
+        },
+    );
 }

@@ -32,6 +32,12 @@ pub enum Rejected {
     InvalidPose,
 }
 
+impl ipc_types::runtime::Refusal for Rejected {
+    fn kind(&self) -> &'static str {
+        Rejected::kind(self)
+    }
+}
+
 impl Rejected {
     pub fn kind(&self) -> &'static str {
         match self {

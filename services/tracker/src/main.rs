@@ -14,7 +14,7 @@ use anyhow::Context;
 use clap::Parser;
 use ipc_types::ports::{Receiver, Sender};
 use ipc_types::runtime::{
-    CounterId, Flow, ServiceRuntime, cannot_start, init_logging, load_config_or_exit,
+    CounterId, Flow, ServiceRuntime, cannot_start, init_logging, load_config_or_exit, relay,
 };
 use ipc_types::{Detections, Stage, TargetSelection, Topic, Tracks, monotonic_ns};
 use tracker::mot::{MotFile, track_file};
@@ -104,8 +104,6 @@ fn main() -> ExitCode {
 
 /// Health counters of the service.
 struct Ids {
-    messages_in: CounterId,
-    tracks_out: CounterId,
     overflow: CounterId,
     frames_gap: CounterId,
     selections: CounterId,
@@ -142,8 +140,6 @@ fn run_service(cli: &Cli, drone: u32) -> anyhow::Result<()> {
         .receiver(Topic::Select(drone))
         .unwrap_or_else(|e| open(e));
     let ids = Ids {
-        messages_in: rt.counters.register("messages_in"),
-        tracks_out: rt.counters.register("tracks_out"),
         overflow: rt.counters.register("overflow"),
         frames_gap: rt.counters.register("frames_gap"),
         selections: rt.counters.register("selections"),
@@ -207,62 +203,39 @@ fn drain(
     rt: &mut ServiceRuntime,
     ids: &Ids,
 ) {
-    loop {
-        drain_selections(sel_rx, core, rt, ids);
-        let s = match rx.receive() {
-            Ok(Some(s)) => s,
-            Ok(None) => break,
-            Err(e) => {
-                rt.counters.problem("receive_failed", e);
-                break;
+    relay(
+        rt,
+        rx,
+        tx,
+        (Stage::TrackerRecv, Stage::TrackerSend),
+        "tracks_out",
+        |input, msg, rt| {
+            drain_selections(sel_rx, core, rt, ids);
+            core.process(input, msg)
+        },
+        |p, _, rt| {
+            rt.counters.add(ids.frames_gap, p.gap);
+            rt.counters.add(ids.overflow, p.overflow as u64);
+            if p.invalid_boxes > 0 {
+                rt.counters.problem(
+                    "invalid_box",
+                    format_args!("{} non-finite or inverted boxes dropped", p.invalid_boxes),
+                );
+                let id = rt.counters.register("invalid_box");
+                rt.counters.add(id, p.invalid_boxes as u64 - 1);
             }
-        };
-        let recv_ns = monotonic_ns();
-        rt.counters.inc(ids.messages_in);
-        let mut out = match tx.loan() {
-            Ok(o) => o,
-            Err(e) => {
-                rt.counters.problem("send_failed", e);
-                continue;
+            if p.stream_restarted {
+                rt.counters
+                    .problem("stream_restarts", "frame numbers began again; new stream");
             }
-        };
-        let msg = out.payload_mut();
-        let p = match core.process(s.payload(), msg) {
-            Ok(p) => p,
-            Err(r) => {
-                // The loan goes back unsent.
-                rt.counters.problem(r.kind(), r);
-                continue;
+            if p.capture_time_stuck {
+                rt.counters.problem(
+                    "capture_time_stuck",
+                    "capture time did not advance; nominal frame period used",
+                );
             }
-        };
-        drop(s);
-        rt.counters.add(ids.frames_gap, p.gap);
-        rt.counters.add(ids.overflow, p.overflow as u64);
-        if p.invalid_boxes > 0 {
-            rt.counters.problem(
-                "invalid_box",
-                format_args!("{} non-finite or inverted boxes dropped", p.invalid_boxes),
-            );
-            let id = rt.counters.register("invalid_box");
-            rt.counters.add(id, p.invalid_boxes as u64 - 1);
-        }
-        if p.stream_restarted {
-            rt.counters
-                .problem("stream_restarts", "frame numbers began again; new stream");
-        }
-        if p.capture_time_stuck {
-            rt.counters.problem(
-                "capture_time_stuck",
-                "capture time did not advance; nominal frame period used",
-            );
-        }
-        msg.trace.stamp(Stage::TrackerRecv, recv_ns);
-        msg.trace.stamp(Stage::TrackerSend, monotonic_ns());
-        match tx.send(out) {
-            Ok(_) => rt.counters.inc(ids.tracks_out),
-            Err(e) => rt.counters.problem("send_failed", e),
-        }
-    }
+        },
+    );
 }
 
 fn run_file(cli: &Cli, det: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {

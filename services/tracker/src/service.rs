@@ -85,6 +85,12 @@ pub enum Rejected {
     SelectStale { track_id: u64 },
 }
 
+impl ipc_types::runtime::Refusal for Rejected {
+    fn kind(&self) -> &'static str {
+        Rejected::kind(self)
+    }
+}
+
 impl Rejected {
     pub fn kind(&self) -> &'static str {
         match self {
