@@ -254,6 +254,11 @@ pub struct IngestConfig {
     pub pacing: Pacing,
     /// Stop after this many steps (0 = run until stopped).
     pub max_steps: u64,
+    /// In consumer pacing, how long to wait for a subscriber to take a frame before the
+    /// step goes on without it (counted as `consumer_timeouts`). Long: consumer pacing is
+    /// for lossless offline runs, and a loaded machine may infer slowly; a subscriber
+    /// that goes away ends the wait at once.
+    pub consumer_timeout_ms: u64,
     /// Folder of frames for `source = "images"` (MOTChallenge `img1/` layout or flat).
     pub images_dir: Option<PathBuf>,
     /// Optional per-frame pose CSV for the images source.
@@ -270,6 +275,7 @@ impl Default for IngestConfig {
             source: SourceKind::Sim,
             pacing: Pacing::Realtime,
             max_steps: 0,
+            consumer_timeout_ms: 60_000,
             images_dir: None,
             images_pose_csv: None,
             images_drone: 0,
@@ -695,6 +701,13 @@ impl DeploymentConfig {
                 format!("no [[drone]] has id {}", self.ingest.images_drone),
             ));
         }
+
+        in_range(
+            "ingest.consumer_timeout_ms",
+            self.ingest.consumer_timeout_ms as f64,
+            1.0,
+            3_600_000.0,
+        )?;
 
         let d = &self.detector;
         if d.model.as_os_str().is_empty() {

@@ -598,11 +598,15 @@ impl FrameSender {
 
     /// Waits up to `timeout` until `n` receivers acknowledged the last frame sent; returns
     /// how many did. Acknowledgements are messages, one per receiver, so none coalesce.
+    /// The wait also ends early when fewer than `n` receivers remain connected (one went
+    /// away: its acknowledgement will never come).
     pub fn wait_consumed(&self, n: usize, timeout: Duration) -> usize {
         let Some(seq) = self.last_seq.get() else {
             return 0;
         };
         let deadline = std::time::Instant::now() + timeout;
+        // Re-checks the receivers now and then: a dead one sends no event.
+        let recheck = Duration::from_millis(200);
         let mut got = 0;
         loop {
             while let Ok(Some(ack)) = self.acks.receive() {
@@ -611,10 +615,10 @@ impl FrameSender {
                 }
             }
             let left = deadline.saturating_duration_since(std::time::Instant::now());
-            if got >= n || left.is_zero() {
+            if got >= n || left.is_zero() || self.subscribers() < n {
                 return got;
             }
-            let _ = self.acks.listener().timed_wait(|_| {}, left);
+            let _ = self.acks.listener().timed_wait(|_| {}, left.min(recheck));
         }
     }
 

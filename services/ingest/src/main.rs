@@ -159,11 +159,26 @@ fn send_frame<E: std::fmt::Display>(
 }
 
 /// In consumer pacing, waits until every connected frame receiver took the last frames.
-fn wait_for_consumers(senders: &[FrameSender], rt: &mut ServiceRuntime, ids: &Ids) {
+fn wait_for_consumers(
+    senders: &[FrameSender],
+    timeout: Duration,
+    rt: &mut ServiceRuntime,
+    ids: &Ids,
+) {
     for s in senders {
         let n = s.subscribers();
-        if n > 0 && s.wait_consumed(n, Duration::from_secs(1)) < n {
+        if n == 0 {
+            continue;
+        }
+        let got = s.wait_consumed(n, timeout);
+        if got < n {
             rt.counters.inc(ids.no_consumer);
+            tracing::warn!(
+                frames = s.name(),
+                subscribers = n,
+                took = got,
+                "a frame subscriber did not take the frame within {timeout:?}: going on without it"
+            );
         }
     }
 }
@@ -187,6 +202,7 @@ fn run_sim(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
     let dt = 1.0 / cfg.fabric.rate_hz;
     let pacing = cfg.ingest.pacing;
     let max_steps = cfg.ingest.max_steps;
+    let consumer_timeout = Duration::from_millis(cfg.ingest.consumer_timeout_ms);
     let tick = match pacing {
         Pacing::Realtime => Duration::from_secs_f64(dt),
         // Paced by the consumers' acknowledgements; the tick only keeps the loop turning.
@@ -246,7 +262,7 @@ fn run_sim(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
                 rt.counters.inc(ids.steps);
                 steps += 1;
                 if pacing == Pacing::Consumers {
-                    wait_for_consumers(&senders, rt, &ids);
+                    wait_for_consumers(&senders, consumer_timeout, rt, &ids);
                 }
                 if max_steps > 0 && steps >= max_steps {
                     return Flow::Stop;
@@ -283,6 +299,7 @@ fn run_images(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
         Pacing::Consumers => Duration::from_millis(1),
     };
     let (looping, max_steps) = (cfg.ingest.images_loop, cfg.ingest.max_steps);
+    let consumer_timeout = Duration::from_millis(cfg.ingest.consumer_timeout_ms);
     let mut index = 0usize;
     let mut seq = 0u64;
     let senders = [tx];
@@ -317,7 +334,7 @@ fn run_images(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
         index += 1;
         rt.counters.inc(ids.steps);
         if pacing == Pacing::Consumers {
-            wait_for_consumers(&senders, rt, &ids);
+            wait_for_consumers(&senders, consumer_timeout, rt, &ids);
         }
         if max_steps > 0 && seq >= max_steps {
             return Flow::Stop;

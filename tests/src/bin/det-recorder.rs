@@ -172,6 +172,14 @@ fn main() -> Result<()> {
             if joined >= args.frames {
                 return Flow::Stop;
             }
+            // Progress, so a stalled run shows how far it got.
+            if joined % 20 == 0 {
+                println!(
+                    "joined {joined} (newest seq {newest}, {} waiting)",
+                    pending.len()
+                );
+                let _ = std::io::stdout().flush();
+            }
         }
         let horizon = newest.saturating_sub(KEEP_STEPS);
         truth.retain(|seq, _| *seq >= horizon);
