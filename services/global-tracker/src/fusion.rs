@@ -1,0 +1,439 @@
+//! One global-tracker step: every drone's targets of a timestep -> Algorithm 1 -> the
+//! measurements (the kept detections, or with covariance fusion the kept ones fused with
+//! what they absorbed) -> [`WorldSort`] -> a `global/tracks` message.
+
+use ipc_types::config::{DeploymentConfig, GlobalFusion};
+use ipc_types::{
+    CameraInfo, Contributor, GlobalTrack, GlobalTracks, MAX_CONTRIBUTORS, Pose, Target, TrackState,
+};
+use nalgebra::{Matrix2, Point3, Vector2};
+
+use crate::algorithm1::{self, Scratch, Selection, WorldDetection};
+use crate::world_sort::{Measurement, SortSettings, UpdateReport, WorldSort};
+
+/// The parameters of a [`Fusion`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FusionSettings {
+    pub cluster_radius_m: f64,
+    pub fusion: GlobalFusion,
+    pub confirmed_only: bool,
+    pub view_margin_px: f64,
+    /// Ground plane height, for what a camera can see.
+    pub ground_z: f64,
+    pub sort: SortSettings,
+}
+
+impl From<&DeploymentConfig> for FusionSettings {
+    fn from(c: &DeploymentConfig) -> Self {
+        Self {
+            cluster_radius_m: c.global.cluster_radius_m,
+            fusion: c.global.fusion,
+            confirmed_only: c.global.confirmed_only,
+            view_margin_px: c.global.view_margin_px,
+            ground_z: c.localizer.ground_z,
+            sort: SortSettings::from(&c.global),
+        }
+    }
+}
+
+/// One drone's targets in a timestep, with the pose and camera they were seen with.
+#[derive(Debug, Clone, Copy)]
+pub struct DroneInput<'a> {
+    pub drone: u32,
+    pub pose: Pose,
+    pub camera: CameraInfo,
+    pub targets: &'a [Target],
+}
+
+/// What one step did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StepReport {
+    /// Targets of all drones that entered the step.
+    pub detections: usize,
+    /// Left by Algorithm 1.
+    pub kept: usize,
+    /// Targets skipped: non-finite, or not confirmed with `confirmed_only`.
+    pub skipped: usize,
+    pub sort: UpdateReport,
+    /// Confirmed objects (the count).
+    pub count: usize,
+}
+
+/// Why a target cannot be used.
+fn usable(t: &Target) -> bool {
+    t.x.is_finite() && t.y.is_finite() && t.cov.iter().all(|v| v.is_finite())
+}
+
+/// The global tracker's state across timesteps.
+#[derive(Debug, Clone)]
+pub struct Fusion {
+    s: FusionSettings,
+    sort: WorldSort,
+    dets: Vec<WorldDetection>,
+    selection: Selection,
+    scratch: Scratch,
+    meas: Vec<Measurement>,
+    last_time_s: Option<f64>,
+    /// Cameras of the last step, for what they see.
+    views: Vec<(Pose, CameraInfo)>,
+    drones_mask: u32,
+    step: u64,
+    time_ns: u64,
+}
+
+impl Fusion {
+    pub fn new(s: FusionSettings) -> Self {
+        Self {
+            s,
+            sort: WorldSort::new(s.sort),
+            dets: Vec::new(),
+            selection: Selection::default(),
+            scratch: Scratch::default(),
+            meas: Vec::new(),
+            last_time_s: None,
+            views: Vec::new(),
+            drones_mask: 0,
+            step: 0,
+            time_ns: 0,
+        }
+    }
+
+    pub fn settings(&self) -> &FusionSettings {
+        &self.s
+    }
+
+    pub fn sort(&self) -> &WorldSort {
+        &self.sort
+    }
+
+    /// The detections of the last step and what Algorithm 1 made of them.
+    pub fn last_selection(&self) -> (&[WorldDetection], &Selection) {
+        (&self.dets, &self.selection)
+    }
+
+    /// One timestep at capture time `time_ns` (monotonic ns) from the drones that reported
+    /// in it. The first step is taken to follow a step of `first_dt_s`.
+    pub fn step(&mut self, time_ns: u64, first_dt_s: f64, inputs: &[DroneInput]) -> StepReport {
+        let mut rep = StepReport::default();
+        let time_s = time_ns as f64 * 1e-9;
+        let dt = match self.last_time_s {
+            Some(t) => time_s - t,
+            None => first_dt_s,
+        };
+        self.last_time_s = Some(match self.last_time_s {
+            Some(t) => t.max(time_s),
+            None => time_s,
+        });
+        self.step += 1;
+        self.time_ns = time_ns;
+        self.dets.clear();
+        self.views.clear();
+        self.drones_mask = 0;
+        for inp in inputs {
+            if inp.drone < 32 {
+                self.drones_mask |= 1 << inp.drone;
+            }
+            self.views.push((inp.pose, inp.camera));
+            let camera = [inp.pose.x, inp.pose.y, inp.pose.z];
+            for t in inp.targets {
+                rep.detections += 1;
+                let state_ok = !self.s.confirmed_only
+                    || TrackState::from_wire(t.track_state) == Some(TrackState::Confirmed);
+                if !usable(t) || !state_ok {
+                    rep.skipped += 1;
+                    continue;
+                }
+                self.dets.push(WorldDetection {
+                    drone: inp.drone,
+                    track_id: t.track_id,
+                    x: t.x,
+                    y: t.y,
+                    cov: t.cov,
+                    camera,
+                });
+            }
+        }
+        algorithm1::select_into(
+            &self.dets,
+            self.s.cluster_radius_m,
+            &mut self.selection,
+            &mut self.scratch,
+        );
+        rep.kept = self.selection.kept.len();
+        self.build_measurements();
+        let (views, margin, gz) = (&self.views, self.s.view_margin_px, self.s.ground_z);
+        let sees = |x: f64, y: f64| sees_any(views, margin, gz, x, y);
+        rep.sort = self.sort.update(dt, &self.meas, sees);
+        rep.count = self.sort.count();
+        rep
+    }
+
+    fn build_measurements(&mut self) {
+        let sel = &self.selection;
+        // Reuse the measurement buffers.
+        self.meas.truncate(sel.kept.len());
+        while self.meas.len() < sel.kept.len() {
+            self.meas.push(Measurement {
+                x: 0.0,
+                y: 0.0,
+                cov: [0.0; 4],
+                sources: Vec::new(),
+            });
+        }
+        for (m, &k) in self.meas.iter_mut().zip(&sel.kept) {
+            let d = &self.dets[k];
+            m.x = d.x;
+            m.y = d.y;
+            m.cov = d.cov;
+            m.sources.clear();
+            m.sources.push((d.drone, d.track_id));
+        }
+        // Absorbed detections: their per-drone tracks, and with covariance fusion their
+        // information.
+        let fuse = self.s.fusion == GlobalFusion::Covariance;
+        let mut info: Vec<(Matrix2<f64>, Vector2<f64>)> = Vec::new();
+        if fuse {
+            info.extend(sel.kept.iter().map(|&k| information(&self.dets[k])));
+        }
+        for (j, a) in sel.absorbed_by.iter().enumerate() {
+            let Some(k) = a else {
+                continue;
+            };
+            let Ok(slot) = sel.kept.binary_search(k) else {
+                continue;
+            };
+            let d = &self.dets[j];
+            self.meas[slot].sources.push((d.drone, d.track_id));
+            if fuse {
+                let (w, wx) = information(d);
+                info[slot].0 += w;
+                info[slot].1 += wx;
+            }
+        }
+        if fuse {
+            for (m, (w, wx)) in self.meas.iter_mut().zip(&info) {
+                if m.sources.len() < 2 {
+                    continue;
+                }
+                if let Some(c) = w.try_inverse() {
+                    let x = c * wx;
+                    m.x = x[0];
+                    m.y = x[1];
+                    m.cov = [c[(0, 0)], c[(0, 1)], c[(1, 0)], c[(1, 1)]];
+                }
+            }
+        }
+    }
+
+    /// Writes the last step into a `global/tracks` message (trace left to the caller):
+    /// every live track (confirmed first when they do not all fit), the count, and the
+    /// drones that took part. Returns how many tracks did not fit.
+    pub fn write(&self, out: &mut GlobalTracks) -> usize {
+        out.step = self.step;
+        out.time_ns = self.time_ns;
+        out.count = self.sort.count() as u32;
+        out.drones_mask = self.drones_mask;
+        out.tracks.clear();
+        let mut dropped = 0;
+        for pass in [true, false] {
+            for t in self.sort.tracks().iter().filter(|t| t.confirmed == pass) {
+                let mut g = GlobalTrack {
+                    global_id: t.id,
+                    x: t.state[0],
+                    y: t.state[1],
+                    vx: t.state[2],
+                    vy: t.state[3],
+                    cov: [t.cov[(0, 0)], t.cov[(0, 1)], t.cov[(1, 0)], t.cov[(1, 1)]],
+                    state: if !t.confirmed {
+                        TrackState::Tentative
+                    } else if t.time_since_update == 0 {
+                        TrackState::Confirmed
+                    } else {
+                        TrackState::Lost
+                    } as u32,
+                    age: t.age,
+                    hits: t.hits,
+                    frames_since_update: t.time_since_update,
+                    ..Default::default()
+                };
+                for &(drone, track_id) in t.sources.iter().take(MAX_CONTRIBUTORS) {
+                    g.contributors.push(Contributor {
+                        drone,
+                        _reserved: 0,
+                        track_id,
+                    });
+                }
+                if !out.tracks.push(g) {
+                    dropped += 1;
+                }
+            }
+        }
+        dropped
+    }
+}
+
+/// Inverse covariance and information vector of a detection (regularised: a zero
+/// covariance, as exact truth has, is taken as a millimetre).
+fn information(d: &WorldDetection) -> (Matrix2<f64>, Vector2<f64>) {
+    let c = Matrix2::new(d.cov[0], d.cov[1], d.cov[2], d.cov[3]) + Matrix2::identity() * 1e-6;
+    let w = c.try_inverse().unwrap_or_else(|| Matrix2::identity() * 1e6);
+    (w, w * Vector2::new(d.x, d.y))
+}
+
+/// Whether any of the cameras sees the ground point `(x, y)` at least `margin` pixels
+/// inside its image.
+pub fn sees_any(views: &[(Pose, CameraInfo)], margin: f64, ground_z: f64, x: f64, y: f64) -> bool {
+    let p = Point3::new(x, y, ground_z);
+    views.iter().any(|(pose, cam)| match cam.project(pose, &p) {
+        Some((u, v, _)) => {
+            u >= margin
+                && v >= margin
+                && u <= cam.width as f64 - margin
+                && v <= cam.height as f64 - margin
+        }
+        None => false,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_types::config::GlobalConfig;
+
+    fn camera() -> CameraInfo {
+        CameraInfo::from_hfov(640, 360, 90f64.to_radians(), 57f64.to_radians())
+    }
+
+    /// Four drones at the corners of a 30 m square, 15 m up, facing the centre.
+    fn poses() -> Vec<(u32, Pose)> {
+        [(15.0, 15.0), (-15.0, 15.0), (-15.0, -15.0), (15.0, -15.0)]
+            .iter()
+            .enumerate()
+            .map(|(i, &(x, y)): (usize, &(f64, f64))| {
+                (
+                    i as u32,
+                    Pose {
+                        x,
+                        y,
+                        z: 15.0,
+                        yaw: (-y).atan2(-x),
+                        ..Default::default()
+                    },
+                )
+            })
+            .collect()
+    }
+
+    fn target(id: u64, x: f64, y: f64) -> Target {
+        Target {
+            track_id: id,
+            x,
+            y,
+            cov: [0.04, 0.0, 0.0, 0.04],
+            track_state: TrackState::Confirmed as u32,
+            ..Default::default()
+        }
+    }
+
+    fn settings(cfg: GlobalConfig) -> FusionSettings {
+        FusionSettings {
+            cluster_radius_m: cfg.cluster_radius_m,
+            fusion: cfg.fusion,
+            confirmed_only: cfg.confirmed_only,
+            view_margin_px: cfg.view_margin_px,
+            ground_z: 0.0,
+            sort: SortSettings::from(&cfg),
+        }
+    }
+
+    #[test]
+    fn four_views_of_three_people_make_three_tracks_with_all_contributors() {
+        let people = [(0.0, 0.0), (5.0, 1.0), (-4.0, -3.0)];
+        let mut f = Fusion::new(settings(GlobalConfig::default()));
+        let per_drone: Vec<Vec<Target>> = (0..4)
+            .map(|d| {
+                people
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &(x, y))| {
+                        target(10 * d as u64 + i as u64 + 1, x + 0.05 * d as f64, y)
+                    })
+                    .collect()
+            })
+            .collect();
+        let cam = camera();
+        let mut out = Box::<GlobalTracks>::default();
+        for k in 0..5u64 {
+            let inputs: Vec<DroneInput> = poses()
+                .iter()
+                .map(|&(d, pose)| DroneInput {
+                    drone: d,
+                    pose,
+                    camera: cam,
+                    targets: &per_drone[d as usize],
+                })
+                .collect();
+            let r = f.step(1_000_000_000 + k * 100_000_000, 0.1, &inputs);
+            assert_eq!((r.detections, r.kept), (12, 3));
+        }
+        assert_eq!(f.write(&mut out), 0);
+        assert_eq!(
+            (out.count, out.drones_mask, out.tracks.len()),
+            (3, 0b1111, 3)
+        );
+        for t in out.tracks.iter() {
+            assert_eq!(t.contributors.len(), 4);
+            let mut drones: Vec<u32> = t.contributors.iter().map(|c| c.drone).collect();
+            drones.sort();
+            assert_eq!(drones, vec![0, 1, 2, 3]);
+        }
+    }
+
+    #[test]
+    fn covariance_fusion_averages_the_views_by_their_information() {
+        let cfg = GlobalConfig {
+            fusion: GlobalFusion::Covariance,
+            ..GlobalConfig::default()
+        };
+        let mut f = Fusion::new(settings(cfg));
+        let a = Target {
+            cov: [0.01, 0.0, 0.0, 0.01],
+            ..target(1, 0.0, 0.0)
+        };
+        let b = Target {
+            cov: [0.03, 0.0, 0.0, 0.03],
+            ..target(2, 0.4, 0.0)
+        };
+        let (ta, tb) = ([a], [b]);
+        let p = poses();
+        let inputs = [
+            DroneInput {
+                drone: 0,
+                pose: p[0].1,
+                camera: camera(),
+                targets: &ta,
+            },
+            DroneInput {
+                drone: 1,
+                pose: p[1].1,
+                camera: camera(),
+                targets: &tb,
+            },
+        ];
+        f.step(1, 0.1, &inputs);
+        let t = &f.sort().tracks()[0];
+        // Weights 100 and 33.3: x = 0.4 * 33.3 / 133.3 = 0.1 (a new track starts at its
+        // first measurement).
+        assert!((t.state[0] - 0.1).abs() < 1e-3, "{}", t.state[0]);
+    }
+
+    #[test]
+    fn what_the_cameras_see() {
+        let p = poses();
+        let views: Vec<(Pose, CameraInfo)> = p.iter().map(|&(_, pose)| (pose, camera())).collect();
+        assert!(sees_any(&views, 10.0, 0.0, 0.0, 0.0));
+        // Far outside the square, behind or beside every camera.
+        assert!(!sees_any(&views, 10.0, 0.0, 200.0, 0.0));
+        assert!(!sees_any(&[], 10.0, 0.0, 0.0, 0.0));
+    }
+}

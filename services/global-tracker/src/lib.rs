@@ -1,0 +1,18 @@
+//! The global tracker, free of IPC so the service shell, the offline evaluation
+//! (`skyweave-eval global`) and the benchmarks share it:
+//! - [`algorithm1`]: the paper's Algorithm 1, one timestep's detections of all drones to
+//!   the unique ones (cluster radius configurable);
+//! - [`world_sort`]: SORT in world coordinates (constant-velocity Kalman filter in x, y,
+//!   Euclidean or Mahalanobis gating, optimal assignment, `max_age`, `min_hits`) with the
+//!   options beyond the paper;
+//! - [`fusion`]: one step from every drone's targets to the `global/tracks` message;
+//! - [`timestep`]: which drones' messages form a timestep, in the service.
+
+pub mod algorithm1;
+pub mod fusion;
+pub mod timestep;
+pub mod world_sort;
+
+pub use fusion::{DroneInput, Fusion, FusionSettings, StepReport};
+pub use timestep::{Assembler, Pending};
+pub use world_sort::{SortSettings, WorldSort};

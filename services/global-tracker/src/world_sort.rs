@@ -1,0 +1,585 @@
+//! SORT in world coordinates (the paper's second stage, after Algorithm 1): a Kalman
+//! filter with a constant-velocity model in (x, y) per object, gating on a world distance
+//! and optimal assignment (the per-drone tracker's SciPy-compatible
+//! [`linear_sum_assignment`]), `max_age` and `min_hits` as in SORT.
+//!
+//! - **Model.** State `(x, y, vx, vy)`; white-noise acceleration of `accel_sigma` m/s^2
+//!   over the real time between timesteps (drones' capture times), so an irregular step
+//!   is predicted as far as it really lasted.
+//! - **Distance.** Euclidean between the prediction and the detection, gated at `gate_m`,
+//!   with a fixed measurement noise `meas_sigma_m` (SORT's fixed `R`); or Mahalanobis
+//!   with the innovation covariance `P_pred + R`, `R` the target's own covariance
+//!   (floored at `meas_sigma_m`), gated at `gate_chi2`.
+//! - **Life.** As SORT: a track unmatched for more than `max_age` steps is deleted; its
+//!   hit streak restarts at every miss; it is *reported* when matched this step with a
+//!   streak of `min_hits` (or in the first `min_hits` steps of a run). It is *confirmed*
+//!   from its first streak of `min_hits` on.
+//! - **Beyond the paper** (each off by default): the per-drone tracks that fed a global
+//!   track are remembered, and a detection carrying one of them goes back to that track
+//!   first (within twice the gate), so an object keeps its global id when Algorithm 1
+//!   switches to another camera; a confirmed track that no reporting camera can see is
+//!   *held* (it does not age and its velocity is zeroed) instead of being deleted; the
+//!   count can be of every confirmed track rather than the reported ones.
+
+use std::collections::HashMap;
+
+use ipc_types::config::{GlobalConfig, GlobalCount, GlobalGating};
+use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector4};
+use tracker::assignment::linear_sum_assignment;
+
+/// The parameters of [`WorldSort`] (from the `[global]` config section).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SortSettings {
+    pub gating: GlobalGating,
+    pub gate_m: f64,
+    pub gate_chi2: f64,
+    pub max_age: u32,
+    pub min_hits: u32,
+    pub accel_sigma: f64,
+    pub meas_sigma_m: f64,
+    pub count: GlobalCount,
+    pub keep_ids_by_drone_tracks: bool,
+    pub hold_out_of_view: bool,
+}
+
+impl From<&GlobalConfig> for SortSettings {
+    fn from(c: &GlobalConfig) -> Self {
+        Self {
+            gating: c.gating,
+            gate_m: c.gate_m,
+            gate_chi2: c.gate_chi2,
+            max_age: c.max_age,
+            min_hits: c.min_hits,
+            accel_sigma: c.accel_sigma,
+            meas_sigma_m: c.meas_sigma_m,
+            count: c.count,
+            keep_ids_by_drone_tracks: c.keep_ids_by_drone_tracks,
+            hold_out_of_view: c.hold_out_of_view,
+        }
+    }
+}
+
+impl Default for SortSettings {
+    fn default() -> Self {
+        Self::from(&GlobalConfig::default())
+    }
+}
+
+/// A per-drone track: (drone, track id).
+pub type DroneTrack = (u32, u64);
+
+/// One de-duplicated detection of a timestep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Measurement {
+    pub x: f64,
+    pub y: f64,
+    /// Row-major 2x2 covariance, m^2.
+    pub cov: [f64; 4],
+    /// The per-drone tracks it stands for (the kept one first).
+    pub sources: Vec<DroneTrack>,
+}
+
+/// One world track.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorldTrack {
+    pub id: u64,
+    /// `(x, y, vx, vy)`.
+    pub state: Vector4<f64>,
+    pub cov: Matrix4<f64>,
+    /// Steps since birth.
+    pub age: u32,
+    pub hits: u32,
+    pub hit_streak: u32,
+    pub time_since_update: u32,
+    /// Misses while some camera could see it (what deletes it when holding).
+    pub misses_in_view: u32,
+    pub confirmed: bool,
+    /// Not seen by any reporting camera at this step (with `hold_out_of_view`).
+    pub held: bool,
+    /// Counted in this step's count.
+    pub counted: bool,
+    /// The per-drone tracks of its last match.
+    pub sources: Vec<DroneTrack>,
+}
+
+impl WorldTrack {
+    pub fn position(&self) -> [f64; 2] {
+        [self.state[0], self.state[1]]
+    }
+}
+
+/// What one update did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct UpdateReport {
+    pub matched: usize,
+    pub born: usize,
+    pub deleted: usize,
+    /// Matches made through a remembered per-drone track.
+    pub matched_by_link: usize,
+    pub held: usize,
+}
+
+/// SORT in world coordinates; see the module documentation.
+#[derive(Debug, Clone)]
+pub struct WorldSort {
+    s: SortSettings,
+    tracks: Vec<WorldTrack>,
+    next_id: u64,
+    steps: u64,
+    links: HashMap<DroneTrack, u64>,
+    cost: Vec<f64>,
+    count: usize,
+}
+
+/// Cost of a forbidden pair: finite, so that the assignment always exists.
+const FORBIDDEN: f64 = 1e12;
+
+impl WorldSort {
+    pub fn new(s: SortSettings) -> Self {
+        Self {
+            s,
+            tracks: Vec::new(),
+            next_id: 1,
+            steps: 0,
+            links: HashMap::new(),
+            cost: Vec::new(),
+            count: 0,
+        }
+    }
+
+    pub fn settings(&self) -> &SortSettings {
+        &self.s
+    }
+
+    /// Every live track, oldest first.
+    pub fn tracks(&self) -> &[WorldTrack] {
+        &self.tracks
+    }
+
+    /// The count of the last update (see [`GlobalCount`]).
+    pub fn count(&self) -> usize {
+        self.count
+    }
+
+    /// Steps so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    fn r_of(&self, cov: &[f64; 4]) -> Matrix2<f64> {
+        let floor = self.s.meas_sigma_m * self.s.meas_sigma_m;
+        match self.s.gating {
+            GlobalGating::Euclidean => Matrix2::identity() * floor,
+            GlobalGating::Mahalanobis => {
+                let c = Matrix2::new(cov[0], cov[1], cov[2], cov[3]);
+                let c = if c.iter().all(|v| v.is_finite()) {
+                    0.5 * (c + c.transpose())
+                } else {
+                    Matrix2::zeros()
+                };
+                Matrix2::new(
+                    c[(0, 0)].max(floor),
+                    c[(0, 1)],
+                    c[(1, 0)],
+                    c[(1, 1)].max(floor),
+                )
+            }
+        }
+    }
+
+    /// One timestep `dt_s` after the previous one: predict, associate, update, birth and
+    /// deletion. `sees(x, y)` says whether any camera that reported this step could see
+    /// the ground point (used with `hold_out_of_view`).
+    pub fn update(
+        &mut self,
+        dt_s: f64,
+        meas: &[Measurement],
+        sees: impl Fn(f64, f64) -> bool,
+    ) -> UpdateReport {
+        let mut rep = UpdateReport::default();
+        self.steps += 1;
+        let dt = if dt_s.is_finite() && dt_s > 0.0 {
+            dt_s
+        } else {
+            1e-3
+        };
+        let f = Matrix4::new(
+            1.0, 0.0, dt, 0.0, //
+            0.0, 1.0, 0.0, dt, //
+            0.0, 0.0, 1.0, 0.0, //
+            0.0, 0.0, 0.0, 1.0,
+        );
+        let q = self.s.accel_sigma * self.s.accel_sigma;
+        let (a, b, c) = (dt.powi(4) / 4.0 * q, dt.powi(3) / 2.0 * q, dt * dt * q);
+        let qm = Matrix4::new(
+            a, 0.0, b, 0.0, //
+            0.0, a, 0.0, b, //
+            b, 0.0, c, 0.0, //
+            0.0, b, 0.0, c,
+        );
+        for t in &mut self.tracks {
+            if t.held {
+                t.state[2] = 0.0;
+                t.state[3] = 0.0;
+            }
+            t.state = f * t.state;
+            t.cov = f * t.cov * f.transpose() + qm;
+            t.age += 1;
+            if t.time_since_update > 0 {
+                t.hit_streak = 0;
+            }
+            t.time_since_update += 1;
+        }
+
+        // Cost matrix, tracks x measurements.
+        let h = Matrix2x4::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+        let (nt, nm) = (self.tracks.len(), meas.len());
+        self.cost.clear();
+        self.cost.resize(nt * nm, FORBIDDEN);
+        let mut linked = vec![false; nt * nm];
+        for (i, t) in self.tracks.iter().enumerate() {
+            let p2 = h * t.cov * h.transpose();
+            for (j, m) in meas.iter().enumerate() {
+                let y = Vector2::new(m.x - t.state[0], m.y - t.state[1]);
+                let (c, gate) = match self.s.gating {
+                    GlobalGating::Euclidean => (y.norm(), self.s.gate_m),
+                    GlobalGating::Mahalanobis => {
+                        let sm = p2 + self.r_of(&m.cov);
+                        match sm.try_inverse() {
+                            Some(inv) => ((y.transpose() * inv * y)[0], self.s.gate_chi2),
+                            None => (f64::INFINITY, 0.0),
+                        }
+                    }
+                };
+                if !c.is_finite() {
+                    continue;
+                }
+                let by_link = self.s.keep_ids_by_drone_tracks
+                    && m.sources.iter().any(|s| self.links.get(s) == Some(&t.id));
+                // A remembered per-drone track wins within twice the gate (four times
+                // the squared gate).
+                let link_gate = match self.s.gating {
+                    GlobalGating::Euclidean => 2.0 * gate,
+                    GlobalGating::Mahalanobis => 4.0 * gate,
+                };
+                if by_link && c <= link_gate {
+                    self.cost[i * nm + j] = 0.0;
+                    linked[i * nm + j] = true;
+                } else if c <= gate {
+                    self.cost[i * nm + j] = c;
+                }
+            }
+        }
+        let pairs = if nt > 0 && nm > 0 {
+            linear_sum_assignment(&self.cost, nt, nm).unwrap_or_default()
+        } else {
+            Vec::new()
+        };
+        let mut meas_used = vec![false; nm];
+        for (i, j) in pairs {
+            if self.cost[i * nm + j] >= FORBIDDEN {
+                continue;
+            }
+            meas_used[j] = true;
+            rep.matched += 1;
+            if linked[i * nm + j] {
+                rep.matched_by_link += 1;
+            }
+            let m = &meas[j];
+            let r = self.r_of(&m.cov);
+            let t = &mut self.tracks[i];
+            let s = h * t.cov * h.transpose() + r;
+            if let Some(inv) = s.try_inverse() {
+                let k = t.cov * h.transpose() * inv;
+                let y = Vector2::new(m.x - t.state[0], m.y - t.state[1]);
+                t.state += k * y;
+                t.cov = (Matrix4::identity() - k * h) * t.cov;
+                t.cov = 0.5 * (t.cov + t.cov.transpose());
+            }
+            t.time_since_update = 0;
+            t.misses_in_view = 0;
+            t.held = false;
+            t.hits += 1;
+            t.hit_streak += 1;
+            t.sources.clone_from(&m.sources);
+        }
+
+        // Unmatched tracks: held when no camera sees them, else one more miss in view.
+        for t in &mut self.tracks {
+            if t.time_since_update == 0 {
+                continue;
+            }
+            if self.s.hold_out_of_view && t.confirmed && !sees(t.state[0], t.state[1]) {
+                t.held = true;
+                rep.held += 1;
+            } else {
+                t.held = false;
+                t.misses_in_view += 1;
+            }
+        }
+
+        // Births.
+        for (j, m) in meas.iter().enumerate() {
+            if meas_used[j] {
+                continue;
+            }
+            let r = self.r_of(&m.cov);
+            let mut cov = Matrix4::zeros();
+            cov.fixed_view_mut::<2, 2>(0, 0).copy_from(&r);
+            // Walking speed is unknown at birth: about 2 m/s, 1 sigma.
+            cov[(2, 2)] = 4.0;
+            cov[(3, 3)] = 4.0;
+            self.tracks.push(WorldTrack {
+                id: self.next_id,
+                state: Vector4::new(m.x, m.y, 0.0, 0.0),
+                cov,
+                age: 0,
+                hits: 1,
+                hit_streak: 1,
+                time_since_update: 0,
+                misses_in_view: 0,
+                confirmed: false,
+                held: false,
+                counted: false,
+                sources: m.sources.clone(),
+            });
+            self.next_id += 1;
+            rep.born += 1;
+        }
+
+        // Deletion (SORT: unmatched for more than max_age steps; held steps excepted).
+        let max_age = self.s.max_age;
+        let hold = self.s.hold_out_of_view;
+        let before = self.tracks.len();
+        self.tracks.retain(|t| {
+            let misses = if hold {
+                t.misses_in_view
+            } else {
+                t.time_since_update
+            };
+            misses <= max_age && t.state.iter().all(|v| v.is_finite())
+        });
+        rep.deleted = before - self.tracks.len();
+
+        // Confirmation, the count, the links.
+        let early = self.steps <= self.s.min_hits as u64;
+        let mut count = 0;
+        for t in &mut self.tracks {
+            if t.hit_streak >= self.s.min_hits {
+                t.confirmed = true;
+            }
+            let reported = t.time_since_update == 0 && (t.hit_streak >= self.s.min_hits || early);
+            t.counted = match self.s.count {
+                GlobalCount::Reported => reported,
+                GlobalCount::Confirmed => t.confirmed || reported,
+            };
+            count += t.counted as usize;
+        }
+        self.count = count;
+        if self.s.keep_ids_by_drone_tracks {
+            if rep.deleted > 0 {
+                let alive: std::collections::HashSet<u64> =
+                    self.tracks.iter().map(|t| t.id).collect();
+                self.links.retain(|_, id| alive.contains(id));
+            }
+            for t in self.tracks.iter().filter(|t| t.time_since_update == 0) {
+                for s in &t.sources {
+                    self.links.insert(*s, t.id);
+                }
+            }
+        }
+        rep
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn m(x: f64, y: f64) -> Measurement {
+        Measurement {
+            x,
+            y,
+            cov: [0.01, 0.0, 0.0, 0.01],
+            sources: vec![],
+        }
+    }
+
+    fn settings() -> SortSettings {
+        SortSettings {
+            min_hits: 3,
+            max_age: 5,
+            ..SortSettings::default()
+        }
+    }
+
+    #[test]
+    fn a_track_is_counted_after_min_hits_and_deleted_after_max_age() {
+        let mut s = WorldSort::new(settings());
+        // The first min_hits steps report at once (SORT's start-up rule); later births
+        // must earn their streak.
+        s.update(0.1, &[m(0.0, 0.0)], |_, _| true);
+        assert_eq!(s.count(), 1);
+        for _ in 0..5 {
+            s.update(0.1, &[m(0.0, 0.0)], |_, _| true);
+        }
+        s.update(0.1, &[m(0.0, 0.0), m(10.0, 0.0)], |_, _| true);
+        assert_eq!((s.tracks().len(), s.count()), (2, 1));
+        s.update(0.1, &[m(0.0, 0.0), m(10.0, 0.0)], |_, _| true);
+        assert_eq!(s.count(), 1);
+        s.update(0.1, &[m(0.0, 0.0), m(10.0, 0.0)], |_, _| true);
+        assert_eq!(s.count(), 2);
+        for k in 1..=5 {
+            s.update(0.1, &[m(0.0, 0.0)], |_, _| true);
+            assert_eq!(s.tracks().len(), 2, "miss {k}");
+            assert_eq!(s.count(), 1);
+        }
+        s.update(0.1, &[m(0.0, 0.0)], |_, _| true);
+        assert_eq!(s.tracks().len(), 1);
+    }
+
+    #[test]
+    fn confirmed_count_keeps_coasting_tracks_and_hold_keeps_unseen_ones() {
+        let mut st = settings();
+        st.count = GlobalCount::Confirmed;
+        st.hold_out_of_view = true;
+        let mut s = WorldSort::new(st);
+        for _ in 0..4 {
+            s.update(0.1, &[m(0.0, 0.0), m(5.0, 0.0)], |_, _| true);
+        }
+        assert_eq!(s.count(), 2);
+        // The second person walks out of every camera's view for 20 steps: held.
+        for _ in 0..20 {
+            s.update(0.1, &[m(0.0, 0.0)], |x, _| x < 3.0);
+            assert_eq!(s.count(), 2);
+        }
+        let id = s.tracks()[1].id;
+        s.update(0.1, &[m(0.0, 0.0), m(5.2, 0.0)], |_, _| true);
+        assert_eq!(s.tracks().len(), 2);
+        assert_eq!(s.tracks()[1].id, id);
+        assert_eq!(s.tracks()[1].time_since_update, 0);
+        // In view but not seen: it ages and goes after max_age.
+        for _ in 0..6 {
+            s.update(0.1, &[m(0.0, 0.0)], |_, _| true);
+        }
+        assert_eq!(s.tracks().len(), 1);
+    }
+
+    #[test]
+    fn crossing_paths_keep_their_ids_with_exact_positions() {
+        // Six people from a ring of 8 m straight through (near) the centre and on, at
+        // different speeds, sampled at 10 Hz: every pair crosses.
+        let mut s = WorldSort::new(settings());
+        let walkers: Vec<([f64; 2], [f64; 2])> = (0..6)
+            .map(|i| {
+                let a = std::f64::consts::TAU * i as f64 / 6.0 + 0.05 * i as f64;
+                let speed = 0.9 + 0.1 * i as f64;
+                (
+                    [8.0 * a.cos(), 8.0 * a.sin()],
+                    [-speed * a.cos(), -speed * a.sin()],
+                )
+            })
+            .collect();
+        let mut ids: Option<Vec<u64>> = None;
+        for k in 0..160 {
+            let t = k as f64 * 0.1;
+            let meas: Vec<Measurement> = walkers
+                .iter()
+                .map(|(p, v)| m(p[0] + v[0] * t, p[1] + v[1] * t))
+                .collect();
+            s.update(0.1, &meas, |_, _| true);
+            assert_eq!(s.tracks().len(), 6, "step {k}");
+            // Which track is nearest each walker now.
+            let now: Vec<u64> = meas
+                .iter()
+                .map(|mm| {
+                    s.tracks()
+                        .iter()
+                        .min_by(|a, b| {
+                            let da = (a.state[0] - mm.x).hypot(a.state[1] - mm.y);
+                            let db = (b.state[0] - mm.x).hypot(b.state[1] - mm.y);
+                            da.total_cmp(&db)
+                        })
+                        .map(|t| t.id)
+                        .unwrap_or(0)
+                })
+                .collect();
+            match &ids {
+                None => ids = Some(now),
+                Some(first) => {
+                    // Near the centre walkers nearly coincide; the ids must be the same
+                    // as soon as they are apart again.
+                    let apart = meas.iter().enumerate().all(|(i, a)| {
+                        meas.iter()
+                            .skip(i + 1)
+                            .all(|b| (a.x - b.x).hypot(a.y - b.y) > 0.3)
+                    });
+                    if apart {
+                        assert_eq!(&now, first, "step {k}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_remembered_drone_track_keeps_the_global_id() {
+        // Two people 1.5 m apart; then only the first is seen, its position 1.4 m off
+        // (a localization jump at camera hand-over). Without links the nearest track
+        // takes it; with them the track its per-drone track fed keeps it.
+        let mut st = settings();
+        st.gate_m = 3.0;
+        for keep in [false, true] {
+            st.keep_ids_by_drone_tracks = keep;
+            let mut s = WorldSort::new(st);
+            let src = |x: f64, y: f64, d: u32, t: u64| Measurement {
+                sources: vec![(d, t)],
+                ..m(x, y)
+            };
+            for _ in 0..5 {
+                s.update(0.1, &[src(0.0, 0.0, 0, 1), src(1.5, 0.0, 0, 2)], |_, _| {
+                    true
+                });
+            }
+            let ids: Vec<u64> = s.tracks().iter().map(|t| t.id).collect();
+            let r = s.update(0.1, &[src(1.4, 0.0, 0, 1)], |_, _| true);
+            let matched: Vec<u64> = s
+                .tracks()
+                .iter()
+                .filter(|t| t.time_since_update == 0)
+                .map(|t| t.id)
+                .collect();
+            if keep {
+                assert_eq!(matched, vec![ids[0]]);
+                assert_eq!(r.matched_by_link, 1);
+            } else {
+                assert_eq!(matched, vec![ids[1]]);
+                assert_eq!(r.matched_by_link, 0);
+            }
+        }
+    }
+
+    #[test]
+    fn mahalanobis_gating_uses_the_covariances() {
+        let mut st = settings();
+        st.gating = GlobalGating::Mahalanobis;
+        let mut s = WorldSort::new(st);
+        for _ in 0..5 {
+            s.update(0.1, &[m(0.0, 0.0)], |_, _| true);
+        }
+        // 1.5 m off with 0.1 m sigma: far outside the gate; a new track is born.
+        s.update(0.1, &[m(1.5, 0.0)], |_, _| true);
+        assert_eq!(s.tracks().len(), 2);
+        let mut s = WorldSort::new(st);
+        for _ in 0..5 {
+            s.update(0.1, &[m(0.0, 0.0)], |_, _| true);
+        }
+        // The same offset from a target whose covariance says 1 m along x: matched.
+        let loose = Measurement {
+            cov: [1.0, 0.0, 0.0, 0.01],
+            ..m(1.5, 0.0)
+        };
+        s.update(0.1, &[loose], |_, _| true);
+        assert_eq!(s.tracks().len(), 1);
+    }
+}
