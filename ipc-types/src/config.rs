@@ -28,6 +28,8 @@ pub struct DeploymentConfig {
     #[serde(default)]
     pub localizer: LocalizerConfig,
     #[serde(default)]
+    pub guidance: GuidanceConfig,
+    #[serde(default)]
     pub global: GlobalConfig,
     /// Processes `skyweave up` starts, in order.
     #[serde(default, rename = "service")]
@@ -491,6 +493,88 @@ impl Default for LocalizerConfig {
     }
 }
 
+/// How guidance smooths its commands over the previous ones (the paper: "smoothed
+/// considering their previous values", to spare Deep SORT abrupt camera motion).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GuidanceSmoothing {
+    /// Exponential, time constant `smoothing_tau_s` (independent of the frame rate).
+    #[default]
+    Exponential,
+    /// Mean of the last `smoothing_window` commands.
+    MovingAverage,
+    None,
+}
+
+/// Per-drone guidance: box centre -> velocity and yaw-rate commands (the paper's
+/// equations 13 and 14), hold and search.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct GuidanceConfig {
+    /// Forward speed per unit of vertical box offset (eq. 13's `vel`, offset / half
+    /// height), m/s. A box below the image centre is nearer than the aim point: back off.
+    pub gain_forward: f64,
+    /// Sideways speed per unit of horizontal box offset (offset / half width), m/s.
+    pub gain_lateral: f64,
+    /// Yaw rate per unit of horizontal box offset (eq. 14), rad/s.
+    pub gain_yaw: f64,
+    pub smoothing: GuidanceSmoothing,
+    pub smoothing_tau_s: f64,
+    pub smoothing_window: usize,
+    /// Horizontal speed limit of a command, m/s.
+    pub max_speed: f64,
+    /// Vertical speed limit, m/s.
+    pub max_climb: f64,
+    /// Yaw-rate limit, rad/s.
+    pub max_yaw_rate: f64,
+    /// Altitude to hold, ENU metres; not given: the altitude of the first pose guidance
+    /// sees (the paper keeps the altitude constant).
+    pub altitude_m: Option<f64>,
+    /// Climb rate per metre of altitude error, 1/s.
+    pub altitude_gain: f64,
+    /// After the followed target is lost for good, hold position this long before
+    /// searching again, s.
+    pub hold_s: f64,
+    /// Area of the search pattern's random waypoints: ENU `[x_min, y_min, x_max, y_max]`, m.
+    pub search_area: [f64; 4],
+    /// Search flight speed, m/s.
+    pub search_speed: f64,
+    /// A search waypoint this close counts as reached, m.
+    pub waypoint_radius_m: f64,
+    /// Seed of the search waypoints (combined with the drone id).
+    pub seed: u64,
+    /// Rate of the check for missing input, Hz.
+    pub rate_hz: f64,
+    /// With no `tracks` message for this long, guidance commands a hold (it will not fly
+    /// on without perception), ms.
+    pub input_timeout_ms: u64,
+}
+
+impl Default for GuidanceConfig {
+    fn default() -> Self {
+        Self {
+            gain_forward: 4.0,
+            gain_lateral: 2.0,
+            gain_yaw: 0.8,
+            smoothing: GuidanceSmoothing::Exponential,
+            smoothing_tau_s: 0.3,
+            smoothing_window: 5,
+            max_speed: 4.0,
+            max_climb: 1.0,
+            max_yaw_rate: 0.8,
+            altitude_m: None,
+            altitude_gain: 0.5,
+            hold_s: 5.0,
+            search_area: [-20.0, -20.0, 20.0, 20.0],
+            search_speed: 2.0,
+            waypoint_radius_m: 2.0,
+            seed: 1,
+            rate_hz: 10.0,
+            input_timeout_ms: 500,
+        }
+    }
+}
+
 /// How the global tracker measures the distance of a world track to a detection.
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
@@ -842,6 +926,8 @@ impl DeploymentConfig {
             89.9,
         )?;
 
+        validate_guidance(&self.guidance)?;
+
         let g = &self.global;
         in_range("global.cluster_radius_m", g.cluster_radius_m, 0.0, 1000.0)?;
         in_range("global.gate_m", g.gate_m, 0.01, 1000.0)?;
@@ -894,6 +980,41 @@ impl DeploymentConfig {
         }
         Ok(())
     }
+}
+
+fn validate_guidance(g: &GuidanceConfig) -> Result<(), (String, String)> {
+    in_range("guidance.gain_forward", g.gain_forward, 0.0, 100.0)?;
+    in_range("guidance.gain_lateral", g.gain_lateral, 0.0, 100.0)?;
+    in_range("guidance.gain_yaw", g.gain_yaw, 0.0, 20.0)?;
+    in_range("guidance.smoothing_tau_s", g.smoothing_tau_s, 0.0, 60.0)?;
+    in_range_usize("guidance.smoothing_window", g.smoothing_window, 1, 1000)?;
+    in_range("guidance.max_speed", g.max_speed, 0.0, 50.0)?;
+    in_range("guidance.max_climb", g.max_climb, 0.0, 20.0)?;
+    in_range("guidance.max_yaw_rate", g.max_yaw_rate, 0.0, 10.0)?;
+    if let Some(a) = g.altitude_m {
+        in_range("guidance.altitude_m", a, 1.0, 10_000.0)?;
+    }
+    in_range("guidance.altitude_gain", g.altitude_gain, 0.0, 10.0)?;
+    in_range("guidance.hold_s", g.hold_s, 0.0, 3600.0)?;
+    let [x0, y0, x1, y1] = g.search_area;
+    for (i, v) in g.search_area.iter().enumerate() {
+        finite(&format!("guidance.search_area[{i}]"), *v)?;
+    }
+    if !(x1 > x0 && y1 > y0) {
+        return Err((
+            "guidance.search_area".into(),
+            format!("[{x0}, {y0}, {x1}, {y1}] is not [x_min, y_min, x_max, y_max] with max > min"),
+        ));
+    }
+    in_range("guidance.search_speed", g.search_speed, 0.0, 50.0)?;
+    in_range("guidance.waypoint_radius_m", g.waypoint_radius_m, 0.1, 1000.0)?;
+    in_range("guidance.rate_hz", g.rate_hz, 0.1, 1000.0)?;
+    in_range(
+        "guidance.input_timeout_ms",
+        g.input_timeout_ms as f64,
+        1.0,
+        60_000.0,
+    )
 }
 
 fn validate_camera(key: &str, c: &CameraConfig) -> Result<(), (String, String)> {
@@ -1101,6 +1222,35 @@ mod tests {
         let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
         assert_eq!(e.key, "localizer.pixel_sigma_px");
         let text = format!("[localizer]\nground = 0.0\n{MINIMAL}");
+        assert!(DeploymentConfig::parse(&text, "t.toml").is_err());
+    }
+
+    #[test]
+    fn guidance_section_defaults_and_ranges() {
+        let c = DeploymentConfig::parse(MINIMAL, "t.toml").unwrap();
+        assert_eq!(c.guidance, GuidanceConfig::default());
+        assert_eq!(c.guidance.altitude_m, None);
+        let text = format!(
+            "[guidance]\nsmoothing = \"moving_average\"\nsmoothing_window = 3\naltitude_m = 12.0\n\
+             search_area = [-5.0, -6.0, 5.0, 6.0]\n{MINIMAL}"
+        );
+        let c = DeploymentConfig::parse(&text, "t.toml").unwrap();
+        assert_eq!(c.guidance.smoothing, GuidanceSmoothing::MovingAverage);
+        assert_eq!(c.guidance.smoothing_window, 3);
+        assert_eq!(c.guidance.altitude_m, Some(12.0));
+        assert_eq!(c.guidance.search_area, [-5.0, -6.0, 5.0, 6.0]);
+        for (line, key) in [
+            ("max_speed = -1.0", "guidance.max_speed"),
+            ("smoothing_window = 0", "guidance.smoothing_window"),
+            ("altitude_m = 0.2", "guidance.altitude_m"),
+            ("search_area = [5.0, 0.0, -5.0, 10.0]", "guidance.search_area"),
+            ("gain_yaw = nan", "guidance.gain_yaw"),
+        ] {
+            let text = format!("[guidance]\n{line}\n{MINIMAL}");
+            let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
+            assert_eq!(e.key, key, "{line}");
+        }
+        let text = format!("[guidance]\nsmoothing = \"kalman\"\n{MINIMAL}");
         assert!(DeploymentConfig::parse(&text, "t.toml").is_err());
     }
 

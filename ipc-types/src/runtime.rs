@@ -203,6 +203,12 @@ impl TraceMut for crate::messages::Targets {
     }
 }
 
+impl TraceMut for crate::messages::GuidanceCommand {
+    fn trace_mut(&mut self) -> &mut crate::messages::Trace {
+        &mut self.trace
+    }
+}
+
 /// Why a handler woke.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Wake {
