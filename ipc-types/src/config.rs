@@ -63,9 +63,9 @@ pub struct FabricConfig {
 }
 
 /// Units (health topics) the budget allows for: ingest, detector, global tracker, probe and
-/// supervisor, plus tracker, localizer and guidance per drone.
+/// supervisor, plus tracker, localizer, guidance and MAVLink bridge per drone.
 const FIXED_UNITS: usize = 5;
-const UNITS_PER_DRONE: usize = 3;
+const UNITS_PER_DRONE: usize = 4;
 
 impl FabricConfig {
     /// Samples one publisher of a topic preallocates (iceoryx2's rule: every subscriber's
@@ -90,7 +90,7 @@ impl FabricConfig {
             + per_msg(size_of::<crate::Targets>())
             + per_msg(size_of::<crate::GuidanceCommand>())
             + Self::samples(self.message_subscribers, 2, 1, 2)
-                * size_of::<crate::TargetSelection>() as u64;
+                * (size_of::<crate::TargetSelection>() + size_of::<crate::DronePose>()) as u64;
         let health =
             Self::samples(self.message_subscribers, 2, 1, 2) * size_of::<crate::Health>() as u64;
         let n = frame_bytes.len();
@@ -192,6 +192,40 @@ pub struct DroneConfig {
     pub path: PathConfig,
     /// Replaces the top-level `[camera]` for this drone.
     pub camera: Option<CameraConfig>,
+    /// The drone's autopilot link, for `skyweave-mavlink --drone D`.
+    pub mavlink: Option<MavlinkConfig>,
+}
+
+/// One drone's MAVLink link (`[drone.mavlink]`): where its autopilot listens, and whom the
+/// bridge speaks as. Command-line flags of `skyweave-mavlink` override each key.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MavlinkConfig {
+    /// Autopilot endpoint the bridge sends to, `HOST:PORT`.
+    pub udp: String,
+    /// Local address the bridge receives on (the autopilot answers to where the bridge
+    /// sends from).
+    #[serde(default = "MavlinkConfig::default_bind")]
+    pub bind: String,
+    /// MAVLink system and component id of the autopilot.
+    #[serde(default = "MavlinkConfig::one")]
+    pub target_system: u8,
+    #[serde(default = "MavlinkConfig::one")]
+    pub target_component: u8,
+    /// Where the autopilot's local NED origin (its EKF origin) lies in the world, ENU m.
+    #[serde(default)]
+    pub local_origin: [f64; 3],
+}
+
+impl MavlinkConfig {
+    /// The port PX4 and ArduPilot send to a ground station by default.
+    pub fn default_bind() -> String {
+        "0.0.0.0:14550".into()
+    }
+
+    fn one() -> u8 {
+        1
+    }
 }
 
 /// A scripted flight path.
@@ -271,6 +305,10 @@ pub struct IngestConfig {
     pub images_drone: u32,
     /// Replay from the first frame again at the end of the folder.
     pub images_loop: bool,
+    /// Images source: a `drone/{d}/pose` from the autopilot (MAVLink bridge) received at
+    /// most this long ago replaces the pose CSV's in a frame's origin; older or missing,
+    /// the frame keeps the CSV pose and is counted as `pose_stale`, ms.
+    pub pose_max_age_ms: u64,
 }
 
 impl Default for IngestConfig {
@@ -284,6 +322,7 @@ impl Default for IngestConfig {
             images_pose_csv: None,
             images_drone: 0,
             images_loop: false,
+            pose_max_age_ms: 500,
         }
     }
 }
@@ -480,6 +519,21 @@ pub struct LocalizerConfig {
     /// Rays meeting the ground further than this from its normal (90 = grazing) are
     /// refused as too oblique to trust, degrees.
     pub max_incidence_deg: f64,
+    /// Which pixel of a box stands for the target's feet.
+    pub foot_point: FootPoint,
+}
+
+/// Which pixel of a target's box is taken as its foot point.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum FootPoint {
+    /// The middle of the box's bottom edge (the paper's choice).
+    BottomCentre,
+    /// Where the image of the vertical through the box centre meets the box's bottom
+    /// edge: a standing figure off the image centre of a tilted camera leans along the
+    /// image of the vertical, so its feet are not below the box centre.
+    #[default]
+    VerticalAxis,
 }
 
 impl Default for LocalizerConfig {
@@ -489,6 +543,7 @@ impl Default for LocalizerConfig {
             pixel_sigma_px: 2.0,
             altitude_sigma_m: 0.3,
             max_incidence_deg: 85.0,
+            foot_point: FootPoint::default(),
         }
     }
 }
@@ -824,6 +879,14 @@ impl DeploymentConfig {
                 validate_camera(&format!("{key}.camera"), c)?;
             }
             validate_path(&format!("{key}.path"), &d.path)?;
+            if let Some(m) = &d.mavlink {
+                if m.udp.trim().is_empty() {
+                    return Err((format!("{key}.mavlink.udp"), "must be HOST:PORT".into()));
+                }
+                for (j, v) in m.local_origin.iter().enumerate() {
+                    finite(&format!("{key}.mavlink.local_origin[{j}]"), *v)?;
+                }
+            }
         }
 
         let frames: Vec<usize> = self
@@ -890,6 +953,12 @@ impl DeploymentConfig {
             self.ingest.consumer_timeout_ms as f64,
             1.0,
             3_600_000.0,
+        )?;
+        in_range(
+            "ingest.pose_max_age_ms",
+            self.ingest.pose_max_age_ms as f64,
+            1.0,
+            60_000.0,
         )?;
 
         let d = &self.detector;

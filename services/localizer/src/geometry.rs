@@ -26,9 +26,9 @@
 //! as independent of both. A unit test checks the Jacobians against central differences
 //! of [`CameraInfo::ground_point`].
 
-use ipc_types::config::LocalizerConfig;
-use ipc_types::{CameraInfo, Pose};
-use nalgebra::{Matrix2, Vector2};
+use ipc_types::config::{FootPoint, LocalizerConfig};
+use ipc_types::{BoxPx, CameraInfo, Pose};
+use nalgebra::{Matrix2, Vector2, Vector3};
 
 /// The localizer's parameters (the `[localizer]` section of the deployment config).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -41,6 +41,8 @@ pub struct Settings {
     pub altitude_sigma_m: f64,
     /// Largest accepted angle between the ray and the ground normal, radians.
     pub max_incidence_rad: f64,
+    /// Which pixel of a box is the foot point ([`foot_pixel`]).
+    pub foot_point: FootPoint,
 }
 
 impl From<&LocalizerConfig> for Settings {
@@ -50,6 +52,7 @@ impl From<&LocalizerConfig> for Settings {
             pixel_sigma_px: c.pixel_sigma_px,
             altitude_sigma_m: c.altitude_sigma_m,
             max_incidence_rad: c.max_incidence_deg.to_radians(),
+            foot_point: c.foot_point,
         }
     }
 }
@@ -101,6 +104,38 @@ pub struct GroundFix {
     pub incidence_rad: f64,
     /// Distance from the camera to the point, metres.
     pub range_m: f64,
+}
+
+/// The pixel of `b` taken as the target's feet.
+///
+/// [`FootPoint::BottomCentre`]: the middle of the bottom edge. [`FootPoint::VerticalAxis`]:
+/// a standing figure lies along the image of the world vertical through it, which off the
+/// image centre of a tilted camera is not the image column: the figure leans, its box is
+/// the box of the leaning figure, and the feet sit toward one bottom corner. The image of
+/// the vertical at pixel `c` has the direction `(fx (d_x - x_n d_z), fy (d_y - y_n d_z))`
+/// with `d` the world's down direction in camera axes and `(x_n, y_n)` the normalised
+/// coordinates of `c` (the derivative of the projection of `P + t d` at `t = 0`; no
+/// depth needed). The foot is where that line through the box centre meets the bottom
+/// edge, kept within the box; where the vertical is nearly horizontal in the image (a
+/// camera looking at the horizon) it falls back to the bottom-centre.
+pub fn foot_pixel(camera: &CameraInfo, pose: &Pose, b: &BoxPx, model: FootPoint) -> (f64, f64) {
+    let (bu, bv) = b.bottom_centre();
+    let (bu, bv) = (bu as f64, bv as f64);
+    if model == FootPoint::BottomCentre {
+        return (bu, bv);
+    }
+    let (cu, cv) = b.centre();
+    let (cu, cv) = (cu as f64, cv as f64);
+    let down = camera.world_from_camera(pose).transpose() * Vector3::new(0.0, 0.0, -1.0);
+    let (xn, yn) = ((cu - camera.cx) / camera.fx, (cv - camera.cy) / camera.fy);
+    let du = camera.fx * (down.x - xn * down.z);
+    let dv = camera.fy * (down.y - yn * down.z);
+    // Downward in the image within 60 degrees of the column, or no correction.
+    if !(dv > 0.5 * du.hypot(dv)) {
+        return (bu, bv);
+    }
+    let u = cu + du / dv * (bv - cv);
+    (u.clamp(b.x1 as f64, b.x2 as f64), bv)
 }
 
 /// The ground point seen at pixel `(u, v)` by `camera` on a drone at `pose`.
@@ -177,6 +212,66 @@ mod tests {
             max_incidence_rad: 89.9f64.to_radians(),
             ..Settings::default()
         }
+    }
+
+    /// A thin standing figure (a vertical segment from the feet up 1.75 m) anywhere in view
+    /// of a tilted camera: its box is the box of the two projected ends. The vertical-axis
+    /// foot pixel is the projected feet (to 1e-6 px), so its ground point is the feet;
+    /// the bottom-centre is off by the lean wherever the figure is off the image centre.
+    #[test]
+    fn the_vertical_axis_foot_pixel_of_a_standing_figure_is_its_feet() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut checked, mut leaned) = (0, 0);
+        for _ in 0..4000 {
+            let pose = Pose {
+                x: rng.random_range(-20.0..20.0),
+                y: rng.random_range(-20.0..20.0),
+                z: rng.random_range(8.0..30.0),
+                yaw: rng.random_range(-PI..PI),
+                ..Pose::default()
+            };
+            let c = cam(rng.random_range(0.0..60.0), CameraMount::Gimbal);
+            let reach = 2.0 * pose.z;
+            let feet = Point3::new(
+                pose.x + rng.random_range(-reach..reach),
+                pose.y + rng.random_range(-reach..reach),
+                0.0,
+            );
+            let head = Point3::new(feet.x, feet.y, 1.75);
+            let (Some((fu, fv, _)), Some((hu, hv, _))) =
+                (c.project(&pose, &feet), c.project(&pose, &head))
+            else {
+                continue;
+            };
+            let inside = |u: f64, v: f64| (0.0..640.0).contains(&u) && (0.0..360.0).contains(&v);
+            // Feet lowest in the image: a camera looking down at the figure.
+            if !(inside(fu, fv) && inside(hu, hv) && fv > hv + 1.0) {
+                continue;
+            }
+            let b = BoxPx::new(
+                fu.min(hu) as f32,
+                hv as f32,
+                fu.max(hu) as f32,
+                fv as f32,
+            );
+            let (u, v) = foot_pixel(&c, &pose, &b, FootPoint::VerticalAxis);
+            let (bu, bv) = foot_pixel(&c, &pose, &b, FootPoint::BottomCentre);
+            if fv - hv <= 0.5 * (fu - hu).hypot(fv - hv) {
+                // Lying more than 60 degrees off the column: no correction.
+                assert_eq!((u, v), (bu, bv));
+                continue;
+            }
+            // The box corners are f32: compare at that precision.
+            assert!(
+                (u - fu).abs() < 2e-3 && (v - fv).abs() < 2e-3,
+                "foot pixel ({u}, {v}) for feet at ({fu}, {fv}), head ({hu}, {hv})"
+            );
+            if (bu - fu).abs() > 0.5 {
+                leaned += 1;
+            }
+            checked += 1;
+        }
+        assert!(checked > 500 && leaned > checked / 4, "{checked} figures, {leaned} leaning");
     }
 
     /// Random poses and cameras, yaw in each quadrant, both mounts: a ground point projected

@@ -13,5 +13,5 @@ pub mod geometry;
 pub mod jsonl;
 pub mod service;
 
-pub use geometry::{GroundFix, Refusal, Settings, localize_pixel};
+pub use geometry::{GroundFix, Refusal, Settings, foot_pixel, localize_pixel};
 pub use service::{Localizer, Processed, Rejected};

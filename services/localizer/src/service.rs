@@ -3,8 +3,10 @@
 //! the trace, sends and counts.
 //!
 //! Choices made here:
-//! - **Foot point.** The bottom-centre of the track box ([`BoxPx::bottom_centre`]), as the
-//!   paper does: where a standing target touches the ground.
+//! - **Foot point.** `[localizer] foot_point`: by default where the image of the vertical
+//!   through the box centre meets the box bottom (a standing figure leans along it, see
+//!   [`foot_pixel`]); `bottom_centre` is the paper's bottom-centre of the box
+//!   ([`BoxPx::bottom_centre`]).
 //! - **Which tracks.** Every track of the message with its state (confirmed, tentative,
 //!   coasting): consumers choose; the state travels in `track_state`.
 //! - **Pose and camera.** Those of the message's `Origin` (the drone at capture time), never
@@ -21,7 +23,7 @@ use std::fmt;
 
 use ipc_types::messages::{Target, Targets, Tracks};
 
-use crate::geometry::{Refusal, Settings, localize_pixel};
+use crate::geometry::{Refusal, Settings, foot_pixel, localize_pixel};
 
 /// Why a message was not used. [`Rejected::kind`] is its health counter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -130,8 +132,8 @@ impl Localizer {
                 p.invalid_boxes += 1;
                 continue;
             }
-            let (u, v) = t.bbox.bottom_centre();
-            match localize_pixel(&o.camera, &o.pose, u as f64, v as f64, &self.settings) {
+            let (u, v) = foot_pixel(&o.camera, &o.pose, &t.bbox, self.settings.foot_point);
+            match localize_pixel(&o.camera, &o.pose, u, v, &self.settings) {
                 Ok(fix) => {
                     let pushed = out.targets.push(Target {
                         track_id: t.id,

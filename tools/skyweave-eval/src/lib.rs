@@ -5,5 +5,6 @@
 
 pub mod det_files;
 pub mod detect;
+pub mod detector_boxes;
 pub mod localize;
 pub mod mot;

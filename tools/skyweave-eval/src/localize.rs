@@ -11,11 +11,16 @@
 //! - **foot points**: each visible actor's true foot point projected with
 //!   [`CameraInfo::project`] and localized back; this is the geometry alone and must be
 //!   numerically zero;
-//! - **truth boxes**: the bottom-centre of the truth box, as a detector box would be used.
-//!   That is the lowest visible pixel row of the figure (its lower pixel edge), not the
-//!   foot point: the figure's legs have depth, so the lowest image point is the near side
-//!   of the feet, and the row is quantised to whole pixels (on the ground a pixel spans
-//!   about `range / (f cos(incidence))` along the view). Its error is small but not zero.
+//! - **truth boxes**: the foot pixel of the truth box as the localizer takes it from any
+//!   box (`[localizer] foot_point`: the paper's bottom-centre, or by default where the
+//!   image of the vertical through the box centre meets the bottom edge). That is on the
+//!   lowest visible pixel row of the figure (its lower pixel edge), not the foot point:
+//!   the figure's legs have depth, so the lowest image point is the near side of the feet,
+//!   and the row is quantised to whole pixels (on the ground a pixel spans about
+//!   `range / (f cos(incidence))` along the view); with the bottom-centre the figure's lean
+//!   adds to it. Its error is small but not zero.
+//! - **detector boxes** (with a [`FrameDetector`]): the same for the boxes a detector finds
+//!   in the rendered frames.
 //!
 //! [`CameraInfo::project`]: ipc_types::CameraInfo::project
 
@@ -27,7 +32,7 @@ use ipc_types::config::DeploymentConfig;
 use ipc_types::{
     BoxPx, CameraInfo, Origin, Pose, SimTruth, Stage, Targets, Track, TrackState, Tracks, TruthBox,
 };
-use localizer::{Localizer, Settings, localize_pixel};
+use localizer::{Localizer, Settings, foot_pixel, localize_pixel};
 use nalgebra::Point3;
 
 /// Upper edges of the paper's bins, metres; a fifth bin holds the rest.
@@ -318,14 +323,33 @@ impl Default for SimRunOptions {
     }
 }
 
+/// A detector over the simulator's rendered frames (see
+/// [`crate::detector_boxes::DetectorBoxes`]): renders every drone of the current step and
+/// returns each drone's detections, in drone index order.
+pub trait FrameDetector {
+    fn detect(&mut self, sim: &mut Simulator) -> Result<Vec<Vec<ipc_types::Detection>>, String>;
+}
+
 /// What a simulated run measured.
 #[derive(Debug, Clone, Default)]
 pub struct SimRun {
-    /// Errors of the truth boxes' bottom-centres, metres.
+    /// Errors of the detector boxes' foot pixels (a run with a [`FrameDetector`]), each
+    /// detection matched to the actor whose truth box it overlaps most (IoU >=
+    /// `min_iou`), metres.
+    pub detector_errors: Vec<f64>,
+    /// The part of [`detector_errors`](Self::detector_errors) whose actor's truth box is
+    /// usable (feet in the picture, not occluded): what the ray through the box bottom can
+    /// get right at all.
+    pub detector_errors_feet_visible: Vec<f64>,
+    /// Detections in all (with a detector).
+    pub detections: usize,
+    /// Detections that matched no actor (false positives at `min_iou`).
+    pub detector_unmatched: usize,
+    /// Errors of the truth boxes' foot pixels, metres.
     pub truth_box_errors: Vec<f64>,
     /// Errors of the exact projected foot points, metres.
     pub foot_point_errors: Vec<f64>,
-    /// Errors of the bottom-centres of the [`figure_box`] estimates, metres: the error a
+    /// Errors of the foot pixels of the [`figure_box`] estimates, metres: the error a
     /// tight box of the figure is expected to have.
     pub figure_box_errors: Vec<f64>,
     /// Per truth box, distance between its target and the [`figure_box`] estimate's
@@ -413,15 +437,40 @@ fn usable(b: &TruthBox, width: u32, height: u32, min_visible: f32) -> bool {
 
 /// Runs the simulator of `cfg` for `opts.steps` steps and localizes every usable truth
 /// box of every (chosen) drone with the `[localizer]` settings of `cfg`.
-pub fn run_sim(cfg: &DeploymentConfig, opts: &SimRunOptions) -> Result<SimRun, SimError> {
+pub fn run_sim(cfg: &DeploymentConfig, opts: &SimRunOptions) -> Result<SimRun, SimRunError> {
+    run_sim_with(cfg, opts, None)
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimRunError {
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    #[error("step {step}: {detail}")]
+    Detector { step: u64, detail: String },
+}
+
+/// [`run_sim`], and with `detector` also the detector's boxes of every rendered frame
+/// localized and matched ([`SimRun::detector_errors`]).
+pub fn run_sim_with(
+    cfg: &DeploymentConfig,
+    opts: &SimRunOptions,
+    mut detector: Option<&mut dyn FrameDetector>,
+) -> Result<SimRun, SimRunError> {
     let mut sim = Simulator::new(cfg)?;
     let settings = Settings::from(&cfg.localizer);
     let mut truth: Box<SimTruth> = Box::default();
     let mut tracks: Box<Tracks> = Box::default();
     let mut targets: Box<Targets> = Box::default();
     let mut out = SimRun::default();
-    for _ in 0..opts.steps {
+    for step in 0..opts.steps {
         sim.step(opts.dt_s);
+        let detections = match detector.as_deref_mut() {
+            Some(d) => Some(
+                d.detect(&mut sim)
+                    .map_err(|detail| SimRunError::Detector { step, detail })?,
+            ),
+            None => None,
+        };
         sim.fill_truth(&mut truth);
         for i in 0..sim.drone_count() {
             let drone = sim.drone_id(i);
@@ -465,7 +514,7 @@ pub fn run_sim(cfg: &DeploymentConfig, opts: &SimRunOptions) -> Result<SimRun, S
                     {
                         out.foot_point_errors.push((fix.x - a.x).hypot(fix.y - a.y));
                     }
-                    let (tu, tv) = b.bbox.bottom_centre();
+                    let (tu, tv) = foot_pixel(&camera, &pose, &b.bbox, settings.foot_point);
                     if let Some(fb) = figure_box(
                         &camera,
                         &pose,
@@ -475,11 +524,9 @@ pub fn run_sim(cfg: &DeploymentConfig, opts: &SimRunOptions) -> Result<SimRun, S
                         a.height,
                         a.width,
                         a.vy.atan2(a.vx),
-                    ) && let (fu, fv) = fb.bottom_centre()
-                        && let Ok(f) =
-                            localize_pixel(&camera, &pose, fu as f64, fv as f64, &settings)
-                        && let Ok(t) =
-                            localize_pixel(&camera, &pose, tu as f64, tv as f64, &settings)
+                    ) && let (fu, fv) = foot_pixel(&camera, &pose, &fb, settings.foot_point)
+                        && let Ok(f) = localize_pixel(&camera, &pose, fu, fv, &settings)
+                        && let Ok(t) = localize_pixel(&camera, &pose, tu, tv, &settings)
                     {
                         out.figure_box_errors.push((f.x - a.x).hypot(f.y - a.y));
                         out.residuals.push((f.x - t.x).hypot(f.y - t.y));
@@ -504,9 +551,64 @@ pub fn run_sim(cfg: &DeploymentConfig, opts: &SimRunOptions) -> Result<SimRun, S
                 }
                 Err(_) => out.rejected_messages += 1,
             }
+            if let Some(dets) = detections.as_ref().and_then(|d| d.get(i)) {
+                localize_detections(dets, &loc, &tracks.origin, &truth, opts, &mut out);
+            }
         }
     }
     Ok(out)
+}
+
+/// Localizes one drone's detections (as confirmed tracks) and matches them to the actors.
+fn localize_detections(
+    dets: &[ipc_types::Detection],
+    loc: &Localizer,
+    origin: &Origin,
+    truth: &SimTruth,
+    opts: &SimRunOptions,
+    out: &mut SimRun,
+) {
+    let mut tracks: Box<Tracks> = Box::default();
+    let mut targets: Box<Targets> = Box::default();
+    tracks.origin = *origin;
+    tracks.trace.stamp(Stage::TrackerSend, 1);
+    for (k, d) in dets.iter().enumerate() {
+        tracks.tracks.push(Track {
+            id: k as u64 + 1,
+            bbox: d.bbox,
+            score: d.score,
+            state: TrackState::Confirmed as u32,
+            ..Default::default()
+        });
+    }
+    out.detections += dets.len();
+    let Ok(p) = loc.process(&tracks, &mut targets) else {
+        out.rejected_messages += 1;
+        return;
+    };
+    out.refused += (p.horizon + p.grazing) as usize;
+    let Some(rec) = Record::from_messages(&targets, truth) else {
+        out.detector_unmatched += targets.targets.len();
+        return;
+    };
+    let m = rec.matches(opts.min_iou);
+    out.detector_unmatched += m.unmatched;
+    let (w, h) = (origin.camera.width, origin.camera.height);
+    let boxes = truth
+        .drones
+        .iter()
+        .find(|d| d.drone == origin.drone)
+        .map(|d| d.boxes.as_slice())
+        .unwrap_or(&[]);
+    for mt in &m.matched {
+        out.detector_errors.push(mt.error_m);
+        if boxes
+            .iter()
+            .any(|b| b.actor_id == mt.actor_id && usable(b, w, h, opts.min_visible))
+        {
+            out.detector_errors_feet_visible.push(mt.error_m);
+        }
+    }
 }
 
 /// Writes a histogram of `errors` as a PNG: `bins` bars from 0 to `max_m` (the last bar

@@ -99,6 +99,11 @@ enum Command {
         /// Smallest IoU of a target's box with a truth box to match.
         #[arg(long, default_value_t = 0.5)]
         iou: f32,
+        /// Also render every frame and run the config's `[detector]` (its model, mode,
+        /// thresholds) over them as the service does; its boxes are localized and
+        /// matched too, and `--png` then shows their errors.
+        #[arg(long, conflicts_with = "records")]
+        detector: bool,
     },
 }
 
@@ -133,6 +138,7 @@ fn main() -> ExitCode {
             records,
             write_records,
             iou,
+            detector,
         } => run_localize(LocalizeArgs {
             config,
             steps,
@@ -145,6 +151,7 @@ fn main() -> ExitCode {
             records,
             write_records,
             iou,
+            detector,
         }),
     };
     match r {
@@ -348,11 +355,13 @@ struct LocalizeArgs {
     records: Option<PathBuf>,
     write_records: Option<PathBuf>,
     iou: f32,
+    detector: bool,
 }
 
 fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
+    use skyweave_eval::detector_boxes::DetectorBoxes;
     use skyweave_eval::localize::{
-        ErrorStats, SimRunOptions, histogram_png, read_records, run_sim,
+        ErrorStats, FrameDetector, SimRunOptions, histogram_png, read_records, run_sim_with,
     };
     if !(0.0..=1.0).contains(&a.iou) {
         bail!("--iou {} is outside [0, 1]", a.iou);
@@ -405,7 +414,22 @@ fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
             min_iou: a.iou,
             keep_records: a.write_records.is_some(),
         };
-        let r = run_sim(&cfg, &opts)?;
+        let mut boxes = if a.detector {
+            Some(DetectorBoxes::new(&cfg).with_context(|| {
+                format!(
+                    "{}: [detector] model {} (run `cargo xtask setup` if ONNX Runtime is missing)",
+                    a.config.display(),
+                    cfg.detector.model.display()
+                )
+            })?)
+        } else {
+            None
+        };
+        let r = run_sim_with(
+            &cfg,
+            &opts,
+            boxes.as_mut().map(|b| b as &mut dyn FrameDetector),
+        )?;
         println!(
             "{}: {} steps of {:.4} s, {} drone(s); truth boxes used {}, left out {} (occluded, \
              at the frame edge or under {} visible), refused {}, unmatched {}",
@@ -427,9 +451,20 @@ fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
         show("truth boxes", &r.truth_box_errors);
         show("figure box", &r.figure_box_errors);
         show("residual", &r.residuals);
+        if a.detector {
+            println!(
+                "detector: {} detections, {} matched to an actor (IoU >= {}), {} unmatched",
+                r.detections,
+                r.detector_errors.len(),
+                a.iou,
+                r.detector_unmatched
+            );
+            show("detector", &r.detector_errors);
+            show("det (feet)", &r.detector_errors_feet_visible);
+        }
         println!(
             "foot points: exact projected feet localized back (the geometry alone); truth boxes: \
-             bottom-centre of each truth box; figure box: bottom-centre of the box the figure's \
+             foot pixel ([localizer] foot_point) of each truth box; figure box: foot pixel of the box the figure's \
              shape projects to (the lean of a tall figure); residual: truth-box target to \
              figure-box target"
         );
@@ -442,7 +477,11 @@ fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
             std::fs::write(p, text).with_context(|| format!("cannot write {}", p.display()))?;
             println!("records: {} ({} lines)", p.display(), r.records.len());
         }
-        r.truth_box_errors
+        if a.detector {
+            r.detector_errors
+        } else {
+            r.truth_box_errors
+        }
     };
     if let Some(p) = &a.png {
         let max = a

@@ -5,43 +5,55 @@
 //!
 //! - The geometry alone (each actor's exact foot point projected with the camera model and
 //!   localized back) must come back within 1e-6 m.
-//! - The truth boxes' bottom-centres are not foot points: a tall figure seen off-centre by a
-//!   tilted camera leans in the image, so the box's centre column is off the feet's, and
-//!   the bottom row is whole pixels. Measured (2026-12, this seed, 60 steps, 1228 boxes):
-//!   mean 0.209 m, geometric mean 0.175 m, median 0.171 m, max 0.524 m; a box computed
-//!   from the figure's own shape (`figure_box`, no rendering) predicts mean 0.207 m, and
-//!   the two differ by a median of 4.5 cm (pixel quantisation). The bounds below sit above
-//!   what was measured.
+//! - Boxes are not foot points: the bottom row of a box is the near side of the feet, in
+//!   whole pixels, and with the paper's bottom-centre a tall figure seen off-centre by a
+//!   tilted camera also leans in the image, so the box's centre column is off the feet's.
+//!   Measured (2026-12, this seed, 60 steps of 1/30 s): bottom-centre mean about 0.21 m,
+//!   max about 0.52 m, and a box computed from the figure's own shape (`figure_box`, no
+//!   rendering) predicts the same within a few cm; the vertical-axis foot pixel (the
+//!   default) about halves the mean. The bounds below sit above what was measured.
 
 use std::path::Path;
 
 use ipc_types::DeploymentConfig;
-use skyweave_eval::localize::{ErrorStats, SimRunOptions, histogram_png, run_sim};
+use ipc_types::config::FootPoint;
+use skyweave_eval::localize::{ErrorStats, SimRun, SimRunOptions, histogram_png, run_sim};
 
-fn config() -> DeploymentConfig {
+fn config(foot_point: FootPoint) -> DeploymentConfig {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
-    DeploymentConfig::load(&p).unwrap()
+    let mut c = DeploymentConfig::load(&p).unwrap();
+    c.localizer.foot_point = foot_point;
+    c
 }
 
-#[test]
-fn foot_points_come_back_exactly_and_truth_boxes_within_the_figure_lean() {
-    let cfg = config();
+fn run(foot_point: FootPoint) -> (SimRun, [ErrorStats; 4]) {
     let r = run_sim(
-        &cfg,
+        &config(foot_point),
         &SimRunOptions {
             steps: 60,
             ..SimRunOptions::default()
         },
     )
     .unwrap();
-    let foot = ErrorStats::of(&r.foot_point_errors).unwrap();
-    let boxes = ErrorStats::of(&r.truth_box_errors).unwrap();
-    let figure = ErrorStats::of(&r.figure_box_errors).unwrap();
-    let residual = ErrorStats::of(&r.residuals).unwrap();
-    eprintln!("foot points  {foot}");
-    eprintln!("truth boxes  {boxes}");
-    eprintln!("figure box   {figure}");
-    eprintln!("residual     {residual}");
+    let stats = [
+        &r.foot_point_errors,
+        &r.truth_box_errors,
+        &r.figure_box_errors,
+        &r.residuals,
+    ]
+    .map(|e| ErrorStats::of(e).unwrap());
+    for (name, s) in ["foot points", "truth boxes", "figure box", "residual"]
+        .iter()
+        .zip(&stats)
+    {
+        eprintln!("{foot_point:?} {name:<12} {s}");
+    }
+    (r, stats)
+}
+
+#[test]
+fn foot_points_come_back_exactly_and_truth_boxes_within_the_figure_lean() {
+    let (r, [foot, boxes, figure, residual]) = run(FootPoint::BottomCentre);
     eprintln!(
         "left out {} refused {} unmatched {} rejected {}",
         r.skipped_boxes, r.refused, r.unmatched, r.rejected_messages
@@ -62,6 +74,22 @@ fn foot_points_come_back_exactly_and_truth_boxes_within_the_figure_lean() {
     let png = dir.path().join("hist.png");
     histogram_png(&r.truth_box_errors, 40, boxes.max * 1.0001, &png).unwrap();
     assert!(std::fs::metadata(&png).unwrap().len() > 100);
+}
+
+#[test]
+fn the_vertical_axis_foot_pixel_removes_the_lean_of_the_bottom_centre() {
+    let (_, [_, paper, ..]) = run(FootPoint::BottomCentre);
+    let (r, [foot, axis, figure, _]) = run(FootPoint::VerticalAxis);
+    assert!(foot.max < 1e-6, "{foot}");
+    assert_eq!(axis.n, paper.n);
+    assert_eq!((r.unmatched, r.rejected_messages, r.refused), (0, 0, 0));
+    // Measured: about half the bottom-centre's mean; what is left is the feet's depth
+    // and the pixel rows, which the figure's own box predicts.
+    assert!(
+        axis.mean < 0.7 * paper.mean && axis.max < paper.max,
+        "{axis} vs {paper}"
+    );
+    assert!((figure.mean - axis.mean).abs() < 0.05, "{figure} vs {axis}");
 }
 
 #[test]

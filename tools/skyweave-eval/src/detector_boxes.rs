@@ -1,0 +1,87 @@
+//! The bundled (or any configured) detector as a box source for in-process evaluations:
+//! renders every simulated drone's frame, runs them through [`detector::Pipeline`] exactly
+//! as the service does (same plan, preprocessing, model, decoding, per-drone mapping), and
+//! hands back each drone's detections.
+
+use detector::{FrameView, Model, ModelOptions, Pipeline, PipelineOptions};
+use ingest::sim::Simulator;
+use ipc_types::Detection;
+use ipc_types::config::DeploymentConfig;
+
+use crate::localize::FrameDetector;
+
+#[derive(Debug, thiserror::Error)]
+pub enum DetectorBoxesError {
+    #[error("detector: {0}")]
+    Pipeline(#[from] detector::PipelineError),
+    #[error("detector: {0}")]
+    Model(#[from] detector::ModelError),
+    #[error("detector: the config has {config} drones, the simulator {sim}")]
+    Drones { config: usize, sim: usize },
+}
+
+/// The `[detector]` of a deployment over its simulated drones.
+pub struct DetectorBoxes {
+    pipeline: Pipeline,
+    frames: Vec<Vec<u8>>,
+    sizes: Vec<(u32, u32)>,
+    out: Vec<Vec<Detection>>,
+}
+
+impl DetectorBoxes {
+    /// Opens the model of `cfg.detector` (its path relative to the working directory) for
+    /// the cameras of `cfg`'s drones, in config order (the simulator's order too).
+    pub fn new(cfg: &DeploymentConfig) -> Result<Self, DetectorBoxesError> {
+        let sizes: Vec<(u32, u32)> = cfg
+            .drones
+            .iter()
+            .map(|d| {
+                let c = cfg.camera_of(d);
+                (c.width, c.height)
+            })
+            .collect();
+        let model = Model::open(&ModelOptions::from_config(&cfg.detector))?;
+        let pipeline = Pipeline::new(model, &sizes, PipelineOptions::from_config(&cfg.detector))?;
+        let frames = sizes
+            .iter()
+            .map(|&(w, h)| vec![0u8; w as usize * h as usize * 3])
+            .collect();
+        Ok(Self {
+            pipeline,
+            frames,
+            sizes,
+            out: Vec::new(),
+        })
+    }
+}
+
+impl FrameDetector for DetectorBoxes {
+    fn detect(&mut self, sim: &mut Simulator) -> Result<Vec<Vec<Detection>>, String> {
+        if sim.drone_count() != self.sizes.len() {
+            return Err(DetectorBoxesError::Drones {
+                config: self.sizes.len(),
+                sim: sim.drone_count(),
+            }
+            .to_string());
+        }
+        for (i, &(w, h)) in self.sizes.iter().enumerate() {
+            let stride = w as usize * 3;
+            sim.render_into(i, &mut self.frames[i], stride)
+                .map_err(|e| format!("drone index {i}: render: {e}"))?;
+            let view = FrameView {
+                width: w,
+                height: h,
+                stride,
+                pixels: &self.frames[i],
+            };
+            self.pipeline
+                .write(i, Some(&view))
+                .map_err(|e| format!("drone index {i}: preprocess: {e}"))?;
+        }
+        let present = vec![true; self.sizes.len()];
+        self.pipeline
+            .infer(&present, &mut self.out)
+            .map_err(|e| e.to_string())?;
+        Ok(self.out.clone())
+    }
+}
