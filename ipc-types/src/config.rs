@@ -588,7 +588,9 @@ pub struct GuidanceConfig {
     /// Climb rate per metre of altitude error, 1/s.
     pub altitude_gain: f64,
     /// After the followed target is lost for good, hold position this long before
-    /// searching again, s.
+    /// searching again, s. Long enough for a walker hidden behind a tree to come out
+    /// (several seconds at the default 53 degree view from 15 m, more than the tracker's
+    /// max-age of 2 s), so the hold, not the search, finds them again.
     pub hold_s: f64,
     /// Area of the search pattern's random waypoints: ENU `[x_min, y_min, x_max, y_max]`, m.
     pub search_area: [f64; 4],
@@ -619,7 +621,7 @@ impl Default for GuidanceConfig {
             max_yaw_rate: 0.8,
             altitude_m: None,
             altitude_gain: 0.5,
-            hold_s: 5.0,
+            hold_s: 10.0,
             search_area: [-20.0, -20.0, 20.0, 20.0],
             search_speed: 2.0,
             waypoint_radius_m: 2.0,

@@ -39,8 +39,11 @@
 //! - `Lost` (neither the track nor a candidate for `max_age` frames): hold position for
 //!   `hold_s`, then search.
 //! - `Idle` (nothing followed): search (the paper: "visiting randomly generated waypoints
-//!   until it detects a person"), except while a confirmed track is in view: then hold, so
-//!   an operator (tracker `--follow none`) can choose it before the drone flies on.
+//!   until it detects a person"), except while any track is seen: then hold. A tentative
+//!   track is a detection the tracker has not confirmed yet (`min_hits` frames): flying and
+//!   turning on would move its box more than SORT's IoU match tolerates for a small
+//!   far-away person and restart its count; and a confirmed one that nobody follows
+//!   is waiting for an operator (tracker `--follow none`) to choose it.
 //! - Search: fly at `search_speed` toward random waypoints inside `search_area` (seeded
 //!   by `seed` and the drone id), yawing toward the flight direction so the camera looks
 //!   where the drone goes; a new waypoint when one is reached.
@@ -462,11 +465,13 @@ impl Guidance {
                         false
                     }
                 };
-                let confirmed_in_view = list.iter().any(|t| {
-                    TrackState::from_wire(t.state) == Some(TrackState::Confirmed)
-                        && t.frames_since_update == 0
+                let track_in_view = list.iter().any(|t| {
+                    matches!(
+                        TrackState::from_wire(t.state),
+                        Some(TrackState::Confirmed | TrackState::Tentative)
+                    ) && t.frames_since_update == 0
                 });
-                if holding || confirmed_in_view {
+                if holding || track_in_view {
                     self.waypoint = None;
                     (
                         GuidanceMode::Hold,

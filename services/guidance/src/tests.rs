@@ -332,7 +332,7 @@ fn lost_holds_for_hold_s_then_searches_and_a_new_target_is_followed() {
 }
 
 #[test]
-fn idle_searches_but_holds_while_a_confirmed_track_is_in_view() {
+fn idle_searches_but_holds_while_a_track_is_seen() {
     let mut g = Guidance::new(0, &unsmoothed());
     let (_, s) = run(&mut g, &tracks_at(0.0, pose(0.0)));
     assert_eq!(s.mode, GuidanceMode::Search);
@@ -340,17 +340,26 @@ fn idle_searches_but_holds_while_a_confirmed_track_is_in_view() {
     m.tracks
         .push(track(5, box_at(100.0, 100.0), TrackState::Tentative, 0));
     let (_, s) = run(&mut g, &m);
-    assert_eq!(
-        s.mode,
-        GuidanceMode::Search,
-        "a tentative track is no detection yet"
-    );
+    assert_eq!(s.mode, GuidanceMode::Hold, "let the tracker confirm it");
+    for state in [TrackState::Confirmed, TrackState::Lost] {
+        m.origin.capture_ns += 1;
+        m.tracks.clear();
+        m.tracks.push(track(5, box_at(100.0, 100.0), state, 0));
+        let (_, s) = run(&mut g, &m);
+        let want = if state == TrackState::Confirmed {
+            GuidanceMode::Hold
+        } else {
+            GuidanceMode::Search
+        };
+        assert_eq!(s.mode, want, "{state:?}");
+    }
+    // A coasting track (not seen this frame) is nothing to wait for.
     m.origin.capture_ns += 1;
     m.tracks.clear();
     m.tracks
-        .push(track(5, box_at(100.0, 100.0), TrackState::Confirmed, 0));
+        .push(track(5, box_at(100.0, 100.0), TrackState::Confirmed, 2));
     let (_, s) = run(&mut g, &m);
-    assert_eq!(s.mode, GuidanceMode::Hold);
+    assert_eq!(s.mode, GuidanceMode::Search);
 }
 
 #[test]
