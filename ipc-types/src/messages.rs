@@ -466,6 +466,59 @@ pub struct TargetSelection {
     pub time_ns: u64,
 }
 
+/// Bits of [`DronePose::valid`]: which parts of the pose the autopilot has reported.
+pub mod pose_valid {
+    /// `pose.x/y/z` and `vx/vy/vz` (from LOCAL_POSITION_NED).
+    pub const POSITION: u32 = 1;
+    /// `pose.roll/pitch/yaw` (from ATTITUDE).
+    pub const ATTITUDE: u32 = 2;
+    /// `lat_deg`, `lon_deg`, `alt_m`, `rel_alt_m` (from GLOBAL_POSITION_INT).
+    pub const GLOBAL: u32 = 4;
+}
+
+/// `drone/{d}/pose`: the drone's pose as its autopilot reports it (the MAVLink bridge),
+/// converted to the world's conventions (ENU, yaw counter-clockwise from east). Each part
+/// carries the `CLOCK_MONOTONIC` time it was received, so a reader can judge its age.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct DronePose {
+    pub drone: u32,
+    /// [`pose_valid`] bits of the parts received so far.
+    pub valid: u32,
+    /// Receive time of the newest part, ns.
+    pub time_ns: u64,
+    pub position_ns: u64,
+    pub attitude_ns: u64,
+    pub global_ns: u64,
+    pub pose: Pose,
+    /// Velocity, ENU m/s.
+    pub vx: f64,
+    pub vy: f64,
+    pub vz: f64,
+    /// WGS84 degrees.
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    /// Altitude above mean sea level, m.
+    pub alt_m: f64,
+    /// Altitude above home, m.
+    pub rel_alt_m: f64,
+    /// Autopilot's `time_boot_ms` of the newest part.
+    pub boot_ms: u32,
+    /// MAVLink system id of the autopilot.
+    pub system_id: u32,
+}
+
+impl DronePose {
+    /// Whether position and attitude are both known and the older of the two was received
+    /// no more than `max_age_ns` before `now_ns`.
+    pub fn is_fresh(&self, now_ns: u64, max_age_ns: u64) -> bool {
+        let both = pose_valid::POSITION | pose_valid::ATTITUDE;
+        self.valid & both == both
+            && self.pose.is_finite()
+            && now_ns.saturating_sub(self.position_ns.min(self.attitude_ns)) <= max_age_ns
+    }
+}
+
 /// Truth of one simulated actor.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
 #[repr(C)]

@@ -14,6 +14,8 @@ pub enum Topic {
     Targets(u32),
     Command(u32),
     Select(u32),
+    /// The drone's pose from its autopilot (MAVLink bridge).
+    Pose(u32),
     GlobalTracks,
     SimTruth,
 }
@@ -37,6 +39,7 @@ impl Topic {
             "targets" => Topic::Targets(d),
             "command" => Topic::Command(d),
             "select" => Topic::Select(d),
+            "pose" => Topic::Pose(d),
             _ => return None,
         })
     }
@@ -48,7 +51,8 @@ impl Topic {
             | Topic::Tracks(d)
             | Topic::Targets(d)
             | Topic::Command(d)
-            | Topic::Select(d) => Some(d),
+            | Topic::Select(d)
+            | Topic::Pose(d) => Some(d),
             Topic::GlobalTracks | Topic::SimTruth => None,
         }
     }
@@ -63,6 +67,7 @@ impl fmt::Display for Topic {
             Topic::Targets(d) => write!(f, "{PREFIX}/drone/{d}/targets"),
             Topic::Command(d) => write!(f, "{PREFIX}/drone/{d}/command"),
             Topic::Select(d) => write!(f, "{PREFIX}/drone/{d}/select"),
+            Topic::Pose(d) => write!(f, "{PREFIX}/drone/{d}/pose"),
             Topic::GlobalTracks => write!(f, "{PREFIX}/global/tracks"),
             Topic::SimTruth => write!(f, "{PREFIX}/sim/truth"),
         }
@@ -92,12 +97,14 @@ mod tests {
             Topic::Targets(2),
             Topic::Command(15),
             Topic::Select(4),
+            Topic::Pose(5),
             Topic::GlobalTracks,
             Topic::SimTruth,
         ] {
             assert_eq!(Topic::parse(&t.to_string()), Some(t));
         }
         assert_eq!(Topic::parse("drone/7/frame"), Some(Topic::Frame(7)));
+        assert_eq!(Topic::parse("skyweave/drone/2/pose"), Some(Topic::Pose(2)));
         assert_eq!(Topic::parse("drone/x/frame"), None);
         assert_eq!(Topic::parse("drone/1/nope"), None);
     }

@@ -125,7 +125,8 @@ enum TopicKind {
 fn kind_of(topic: &Topic) -> TopicKind {
     match topic {
         Topic::Frame(_) => TopicKind::Frame,
-        Topic::Select(_) => TopicKind::Latest,
+        // A restarted reader wants the newest pose at once, not the next one.
+        Topic::Select(_) | Topic::Pose(_) => TopicKind::Latest,
         _ => TopicKind::Message,
     }
 }

@@ -4,6 +4,8 @@
 //!   Python environment is changed) into `target/onnxruntime/lib/`.
 //! - Debian packages in [`DEBIAN_PACKAGES`], with `apt-get install -y` when `dpkg -s`
 //!   says one is missing.
+//! - The MAVLink bridge test's Python environment, `target/venv-mavlink` with
+//!   `tests/mavlink/requirements.txt` (pymavlink), remade when the requirements change.
 
 use std::fs;
 use std::io::Read;
@@ -16,7 +18,7 @@ use crate::target_dir;
 
 /// Debian packages the build, the tests or the demo need beyond a Rust toolchain and
 /// python3 (with pip).
-pub const DEBIAN_PACKAGES: &[&str] = &[];
+pub const DEBIAN_PACKAGES: &[&str] = &["python3-venv"];
 
 /// ONNX Runtime version, matching ort's `api-31` feature in the workspace.
 pub const ORT_VERSION: &str = "1.31.1";
@@ -85,6 +87,66 @@ pub fn setup() -> Result<()> {
             _ => return Err(e),
         }
     }
+    mavlink_venv()
+}
+
+// ---------------------------------------------------------------------------------------
+// The MAVLink bridge test's Python environment
+
+/// The virtualenv with pymavlink that `tests/tests/mavlink_bridge.rs` runs its peer in.
+pub fn mavlink_venv_dir() -> PathBuf {
+    target_dir().join("venv-mavlink")
+}
+
+/// Creates the venv and installs the pinned requirements, unless the copy of the
+/// requirements it was made with (written last, so an interrupted setup is redone) is
+/// the same as the repository's.
+fn mavlink_venv() -> Result<()> {
+    let venv = mavlink_venv_dir();
+    let req = crate::root().join("tests/mavlink/requirements.txt");
+    let stamp = venv.join("requirements.installed.txt");
+    let python = venv.join("bin/python");
+    let want = fs::read(&req).with_context(|| format!("cannot read {}", req.display()))?;
+    if python.is_file() && fs::read(&stamp).is_ok_and(|have| have == want) {
+        return Ok(());
+    }
+    eprintln!(
+        "xtask setup: installing pymavlink (tests/mavlink/requirements.txt) into {}",
+        venv.display()
+    );
+    if venv.exists() {
+        fs::remove_dir_all(&venv).with_context(|| format!("cannot remove {}", venv.display()))?;
+    }
+    let run = |c: &mut Command, what: &str, fix: &str| -> Result<()> {
+        let out = c.output().with_context(|| format!("cannot run {what}"))?;
+        if !out.status.success() {
+            bail!(
+                "{what} failed: {}\n  fix: {fix}",
+                String::from_utf8_lossy(&out.stderr).trim()
+            );
+        }
+        Ok(())
+    };
+    run(
+        Command::new("python3").args(["-m", "venv"]).arg(&venv),
+        "`python3 -m venv`",
+        "install python3-venv (sudo apt-get install -y python3-venv)",
+    )?;
+    run(
+        Command::new(&python)
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "--disable-pip-version-check",
+            ])
+            .arg("-r")
+            .arg(&req),
+        "`pip install -r tests/mavlink/requirements.txt`",
+        "check network access to PyPI",
+    )?;
+    fs::write(&stamp, &want).with_context(|| format!("cannot write {}", stamp.display()))?;
     Ok(())
 }
 

@@ -420,6 +420,7 @@ mod tests {
             yaw_deg: 0.0,
             path,
             camera: None,
+            mavlink: None,
         };
         Drone::new(&cfg, &DynamicsConfig::default(), 1000)
     }

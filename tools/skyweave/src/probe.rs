@@ -34,7 +34,7 @@ impl Input {
             Topic::Targets(_) => Input::Targets(f.receiver(topic)?),
             Topic::Command(_) => Input::Command(f.receiver(topic)?),
             Topic::GlobalTracks => Input::Global(f.receiver(topic)?),
-            Topic::Select(_) | Topic::SimTruth => {
+            Topic::Select(_) | Topic::Pose(_) | Topic::SimTruth => {
                 anyhow::bail!("probe does not measure {topic} (it carries no trace)")
             }
         })
@@ -181,6 +181,7 @@ fn short_name(topic: &Topic) -> String {
         Topic::Targets(d) => format!("d{d}.tgt"),
         Topic::Command(d) => format!("d{d}.cmd"),
         Topic::Select(d) => format!("d{d}.sel"),
+        Topic::Pose(d) => format!("d{d}.pose"),
         Topic::GlobalTracks => "global".into(),
         Topic::SimTruth => "truth".into(),
     }

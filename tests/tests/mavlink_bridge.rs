@@ -1,0 +1,317 @@
+//! `skyweave-mavlink --drone 0` as a real process between the fabric and a stand-in
+//! autopilot written with pymavlink (`tests/mavlink/peer.py`, an implementation we did not
+//! write): `command-feed` publishes known ENU commands, the peer decodes the bridge's bytes
+//! and prints them as JSON lines, which are checked against the NED values the MAVLink
+//! spec asks for; the peer's LOCAL_POSITION_NED, ATTITUDE and GLOBAL_POSITION_INT come
+//! back as `drone/0/pose` in ENU. A garbage datagram is counted and the bridge goes on; a
+//! bridge killed with SIGKILL is restarted and the traffic resumes.
+//!
+//! pymavlink lives in `target/venv-mavlink`, made by `cargo xtask setup`.
+
+use std::collections::HashMap;
+use std::f64::consts::FRAC_PI_2;
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use skyweave_tests::proc::{Namespace, Proc, bin, repo};
+
+const T: Duration = Duration::from_secs(20);
+
+fn config() -> String {
+    repo()
+        .join("tests/configs/fabric.toml")
+        .display()
+        .to_string()
+}
+
+/// The venv's python, or a failure that says how to make it.
+fn venv_python() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test> -> target
+    let target = exe
+        .ancestors()
+        .nth(3)
+        .expect("target dir above the test binary");
+    let py = target.join("venv-mavlink/bin/python");
+    let fix = "run `cargo xtask setup` (it creates target/venv-mavlink with \
+               tests/mavlink/requirements.txt)";
+    assert!(
+        py.is_file(),
+        "the pymavlink test environment is missing ({} not found): {fix}",
+        py.display()
+    );
+    let ok = Command::new(&py)
+        .args(["-c", "import pymavlink.dialects.v20.common"])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(ok, "{} cannot import pymavlink: {fix}", py.display());
+    py
+}
+
+/// Starts the pymavlink peer; returns it with its UDP port.
+fn peer(ns: &Namespace, args: &[&str]) -> (Proc, u16) {
+    let mut c = ns.command(venv_python());
+    c.arg(repo().join("tests/mavlink/peer.py")).args(args);
+    let mut p = Proc::spawn("peer", c);
+    let l = p.expect_line("listening", T, |l| l.contains("\"listening\""));
+    let port = json(&l)["port"].as_u64().expect("port") as u16;
+    (p, port)
+}
+
+fn bridge(ns: &Namespace, name: &str, port: u16) -> Proc {
+    let mut c = ns.command(bin("skyweave-mavlink"));
+    c.args(["--drone", "0", "--config"])
+        .arg(config())
+        .args(["--udp", &format!("127.0.0.1:{port}")])
+        .args(["--bind", "127.0.0.1:0"]);
+    Proc::spawn(name, c)
+}
+
+fn feed(ns: &Namespace, args: &[&str]) -> Proc {
+    let mut c = ns.command(bin("command-feed"));
+    c.arg("--config")
+        .arg(config())
+        .args(["--health", "mavlink-0"])
+        .args(args);
+    Proc::spawn("command-feed", c)
+}
+
+fn json(line: &str) -> Value {
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("peer printed no JSON ({e}): {line}"))
+}
+
+fn fields(line: &str) -> HashMap<&str, &str> {
+    line.split_whitespace()
+        .filter_map(|kv| kv.split_once('='))
+        .collect()
+}
+
+fn num(line: &str, name: &str) -> Option<f64> {
+    fields(line).get(name)?.parse().ok()
+}
+
+fn f(v: &Value, k: &str) -> f64 {
+    v["fields"][k]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no number {k} in {v}"))
+}
+
+/// A decoded message of the peer; panics on a line that says pymavlink refused bytes.
+fn peer_msg(line: &str) -> Option<Value> {
+    let v = json(line);
+    match v["event"].as_str() {
+        Some("msg") => Some(v),
+        Some("bad") => panic!("pymavlink could not decode what the bridge sent: {v}"),
+        _ => None,
+    }
+}
+
+/// Checks what every message from the bridge must carry, and a set-point's frame and mask.
+fn check_common(v: &Value) {
+    assert_eq!(v["src_system"], 255, "our system id is the GCS's: {v}");
+    assert_eq!(v["src_component"], 190, "MAV_COMP_ID_MISSIONPLANNER: {v}");
+    if v["type"] == "SET_POSITION_TARGET_LOCAL_NED" {
+        assert_eq!(
+            v["fields"]["type_mask"], v["expected_mask"],
+            "mask vs pymavlink's constants: {v}"
+        );
+        assert_eq!(v["fields"]["type_mask"], 1479, "{v}");
+        assert_eq!(
+            v["fields"]["coordinate_frame"], v["frame_local_ned"],
+            "MAV_FRAME_LOCAL_NED: {v}"
+        );
+        assert_eq!(
+            (
+                &v["fields"]["target_system"],
+                &v["fields"]["target_component"]
+            ),
+            (&Value::from(1), &Value::from(1)),
+            "{v}"
+        );
+        for k in ["x", "y", "z", "yaw", "afx", "afy", "afz"] {
+            assert_eq!(f(v, k), 0.0, "{k} is ignored and sent as 0: {v}");
+        }
+    }
+}
+
+fn ned(v: &Value) -> [f64; 4] {
+    [f(v, "vx"), f(v, "vy"), f(v, "vz"), f(v, "yaw_rate")]
+}
+
+fn close(a: &[f64], b: &[f64]) -> bool {
+    // The wire carries f32.
+    a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6)
+}
+
+/// The pose the peer's defaults stand for, in ENU: LOCAL_POSITION_NED (10, -4, -25) m
+/// north/east/down and (1, 2, -0.5) m/s, ATTITUDE roll 0.1, pitch -0.2, heading 0.5 rad,
+/// GLOBAL_POSITION_INT 47.3977419, 8.5455938, 488 m MSL, 25 m above home.
+fn check_pose(l: &str) {
+    let want = [
+        ("valid", 7.0),
+        ("x", -4.0),
+        ("y", 10.0),
+        ("z", 25.0),
+        ("roll", 0.1),
+        ("pitch", -0.2),
+        ("yaw", FRAC_PI_2 - 0.5),
+        ("vx", 2.0),
+        ("vy", 1.0),
+        ("vz", 0.5),
+        ("lat", 47.3977419),
+        ("lon", 8.5455938),
+        ("alt", 488.0),
+        ("rel_alt", 25.0),
+        ("system", 1.0),
+    ];
+    for (k, w) in want {
+        let got = num(l, k).unwrap_or_else(|| panic!("no {k} in {l}"));
+        assert!((got - w).abs() < 1e-6, "{k} = {got}, want {w}: {l}");
+    }
+}
+
+#[test]
+fn setpoints_decode_in_pymavlink_as_ned_and_the_autopilot_pose_comes_back_in_enu() {
+    let ns = Namespace::new();
+    let (mut peer, port) = peer(&ns, &["--garbage", "--foreign-sysid", "7"]);
+    let _bridge = bridge(&ns, "bridge", port);
+    let mut feed = feed(
+        &ns,
+        &[
+            // `=`: a value may start with a minus sign.
+            "--command=1.5,-2,0.5,0.3,follow",
+            "--command=-1,0.25,-0.75,-0.6,search",
+            "--command=3,4,1,0.7,hold",
+            "--command=nan,0,0,0,follow",
+            "--command=0,0,0,0,9",
+        ],
+    );
+    feed.expect_line("ready", T, |l| l == "ready");
+
+    // ENU (vx, vy, vz, yaw rate CCW) -> NED (north, east, down, yaw rate CW); hold is zero.
+    let want: [(&str, [f64; 4]); 3] = [
+        ("follow", [-2.0, 1.5, -0.5, -0.3]),
+        ("search", [0.25, -1.0, 0.75, 0.6]),
+        ("hold", [0.0, 0.0, 0.0, 0.0]),
+    ];
+    let mut seen = [false; 3];
+    let mut heartbeat = false;
+    let mut setpoints = 0;
+    while !(seen.iter().all(|&s| s) && heartbeat) {
+        let l = peer.expect_line("set-points of all three modes and a heartbeat", T, |l| {
+            l.contains("\"msg\"") || l.contains("\"bad\"")
+        });
+        let Some(v) = peer_msg(&l) else { continue };
+        check_common(&v);
+        match v["type"].as_str() {
+            Some("HEARTBEAT") => {
+                assert_eq!(v["fields"]["type"], v["gcs"], "MAV_TYPE_GCS: {v}");
+                assert_eq!(
+                    v["fields"]["autopilot"], v["autopilot_invalid"],
+                    "MAV_AUTOPILOT_INVALID: {v}"
+                );
+                assert_eq!(v["fields"]["mavlink_version"], 3, "{v}");
+                heartbeat = true;
+            }
+            Some("SET_POSITION_TARGET_LOCAL_NED") => {
+                setpoints += 1;
+                let got = ned(&v);
+                let i = want
+                    .iter()
+                    .position(|(_, w)| close(&got, w))
+                    .unwrap_or_else(|| panic!("set-point {got:?} is none of {want:?}: {v}"));
+                seen[i] = true;
+            }
+            other => panic!("the bridge sent an unexpected {other:?}: {v}"),
+        }
+    }
+    eprintln!("decoded {setpoints} set-points");
+
+    // The pose, once every part arrived; the foreign system's x = 999 never shows.
+    let l = feed.expect_line("a complete pose", T, |l| {
+        l.starts_with("pose ") && num(l, "valid") == Some(7.0)
+    });
+    check_pose(&l);
+    for l in feed.seen.iter().filter(|l| l.starts_with("pose ")) {
+        assert!(
+            num(l, "x").is_some_and(|x| x.abs() < 100.0),
+            "another system's position was taken: {l}"
+        );
+    }
+
+    // Garbage, the foreign system and the two bad commands are counted; the bridge goes on.
+    let h = feed.expect_line("health with the refusals counted", T, |l| {
+        l.starts_with("health ")
+            && num(l, "malformed_datagrams") == Some(1.0)
+            && num(l, "foreign_system").is_some_and(|n| n >= 1.0)
+            && num(l, "commands_not_finite").is_some_and(|n| n >= 1.0)
+            && num(l, "commands_unknown_mode").is_some_and(|n| n >= 1.0)
+            && num(l, "heartbeats_sent").is_some_and(|n| n >= 1.0)
+            && num(l, "autopilot_heartbeats").is_some_and(|n| n >= 1.0)
+    });
+    let (pid, poses) = (num(&h, "pid"), num(&h, "poses_out").unwrap_or(0.0));
+    feed.expect_line("more poses from the same bridge", T, |l| {
+        l.starts_with("health ")
+            && num(l, "pid") == pid
+            && num(l, "poses_out").is_some_and(|n| n > poses)
+    });
+    let l = feed.expect_line("a later pose", T, |l| l.starts_with("pose "));
+    check_pose(&l);
+}
+
+#[test]
+fn a_bridge_killed_with_sigkill_is_restarted_and_the_traffic_resumes() {
+    let ns = Namespace::new();
+    let (mut peer, port) = peer(&ns, &["--garbage"]);
+    let mut first = bridge(&ns, "bridge-a", port);
+    let mut feed = feed(&ns, &["--command=0.5,1,0,0.2,follow"]);
+    feed.expect_line("ready", T, |l| l == "ready");
+    let want = [1.0, 0.5, 0.0, -0.2];
+    let setpoint_from = |peer: &mut Proc, what: &str, not_port: Option<u64>| -> u64 {
+        let l = peer.expect_line(what, T, |l| {
+            l.contains("SET_POSITION_TARGET_LOCAL_NED")
+                && serde_json::from_str::<Value>(l)
+                    .is_ok_and(|v| Some(v["from_port"].as_u64().unwrap_or(0)) != not_port)
+        });
+        let v = peer_msg(&l).expect("a message");
+        check_common(&v);
+        assert!(close(&ned(&v), &want), "{v}");
+        v["from_port"].as_u64().expect("port")
+    };
+    let old_port = setpoint_from(&mut peer, "a set-point from the first bridge", None);
+    feed.expect_line("a pose through the first bridge", T, |l| {
+        l.starts_with("pose ") && num(l, "valid") == Some(7.0)
+    });
+
+    first.signal(libc::SIGKILL);
+    first.wait(T);
+    let started = Instant::now();
+    let second = bridge(&ns, "bridge-b", port);
+    let new_pid = second.pid() as f64;
+    setpoint_from(
+        &mut peer,
+        "a set-point from the restarted bridge",
+        Some(old_port),
+    );
+    let h = feed.expect_line("health of the restarted bridge with poses out", T, |l| {
+        l.starts_with("health ")
+            && num(l, "pid") == Some(new_pid)
+            && num(l, "poses_out").is_some_and(|n| n >= 1.0)
+            && num(l, "setpoints_sent").is_some_and(|n| n >= 1.0)
+    });
+    eprintln!(
+        "the restarted bridge carried set-points and poses after {:?}",
+        started.elapsed()
+    );
+    assert_eq!(
+        num(&h, "malformed_datagrams"),
+        Some(1.0),
+        "the peer's garbage to the new address is counted too: {h}"
+    );
+    let l = feed.expect_line("a pose through the restarted bridge", T, |l| {
+        l.starts_with("pose ") && num(l, "valid") == Some(7.0)
+    });
+    check_pose(&l);
+}
