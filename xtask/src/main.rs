@@ -442,7 +442,12 @@ fn print_demo_summary(text: &str) -> Result<()> {
             k("frame", "missed").unwrap_or(0),
             k("frame", "invalid").unwrap_or(0),
         );
-        for (topic, what) in [("det", "detections"), ("trk", "tracks"), ("tgt", "targets")] {
+        for (topic, what) in [
+            ("det", "detections"),
+            ("trk", "tracks"),
+            ("tgt", "targets"),
+            ("cmd", "commands"),
+        ] {
             let Some(msgs) = k(topic, "msgs") else {
                 continue;
             };
