@@ -4,7 +4,8 @@
 //! and prints them as JSON lines, which are checked against the NED values the MAVLink
 //! spec asks for; the peer's LOCAL_POSITION_NED, ATTITUDE and GLOBAL_POSITION_INT come
 //! back as `drone/0/pose` in ENU. A garbage datagram is counted and the bridge goes on; a
-//! bridge killed with SIGKILL is restarted and the traffic resumes.
+//! bridge killed with SIGKILL is restarted and the traffic resumes. And ingest's images
+//! source puts the bridged pose into its frames while it is fresh, the CSV's after.
 //!
 //! pymavlink lives in `target/venv-mavlink`, made by `cargo xtask setup`.
 
@@ -70,11 +71,12 @@ fn bridge(ns: &Namespace, name: &str, port: u16) -> Proc {
 }
 
 fn feed(ns: &Namespace, args: &[&str]) -> Proc {
+    feed_with(ns, &config(), "mavlink-0", args)
+}
+
+fn feed_with(ns: &Namespace, config: &str, health: &str, args: &[&str]) -> Proc {
     let mut c = ns.command(bin("command-feed"));
-    c.arg("--config")
-        .arg(config())
-        .args(["--health", "mavlink-0"])
-        .args(args);
+    c.args(["--config", config, "--health", health]).args(args);
     Proc::spawn("command-feed", c)
 }
 
@@ -314,4 +316,90 @@ fn a_bridge_killed_with_sigkill_is_restarted_and_the_traffic_resumes() {
         l.starts_with("pose ") && num(l, "valid") == Some(7.0)
     });
     check_pose(&l);
+}
+
+#[test]
+fn ingest_puts_the_bridged_pose_into_image_frames_while_it_is_fresh() {
+    let ns = Namespace::new();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let img1 = dir.path().join("seq/img1");
+    std::fs::create_dir_all(&img1).expect("mkdir");
+    let mut csv = String::from("frame,x,y,z,roll,pitch,yaw\n");
+    for i in 1..=5u8 {
+        let img = image::RgbImage::from_fn(64, 48, |x, y| image::Rgb([i * 40, x as u8, y as u8]));
+        img.save(img1.join(format!("{i:06}.png"))).expect("png");
+        csv += &format!("{i},{i},0,30,0,0,0\n");
+    }
+    let poses = dir.path().join("poses.csv");
+    std::fs::write(&poses, csv).expect("csv");
+    let config = dir.path().join("images.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[fabric]\nhealth_interval_ms = 100\n\n[camera]\nwidth = 64\nheight = 48\n\n\
+             [ingest]\nsource = \"images\"\npacing = \"realtime\"\nimages_loop = true\n\
+             images_dir = \"{}\"\nimages_pose_csv = \"{}\"\nimages_drone = 0\n\
+             pose_max_age_ms = 300\n\n[[drone]]\nid = 0\nstart = [0.0, 0.0, 20.0]\n",
+            dir.path().join("seq").display(),
+            poses.display()
+        ),
+    )
+    .expect("config");
+    let config = config.display().to_string();
+    let mut listen = {
+        let mut c = ns.command(bin("fabric-peer"));
+        c.args(["--config", &config, "listen"]);
+        Proc::spawn("listen", c)
+    };
+    listen.expect_line("ready", T, |l| l == "ready");
+    let _ingest = {
+        let mut c = ns.command(bin("skyweave-ingest"));
+        c.args(["--config", &config]);
+        Proc::spawn("ingest", c)
+    };
+    // `frame SEQ stale N missed M x X`: X is the pose's east coordinate.
+    let x_of = |l: &str| -> Option<f64> { l.rsplit(' ').next()?.parse().ok() };
+    let seq_of = |l: &str| -> u64 {
+        l.split(' ')
+            .nth(1)
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(0)
+    };
+    let l = listen.expect_line("a frame with the CSV pose", T, |l| l.starts_with("frame "));
+    assert!(
+        x_of(&l).is_some_and(|x| (1.0..=5.0).contains(&x)),
+        "before any bridge, the CSV pose: {l}"
+    );
+
+    let (_peer, port) = peer(&ns, &[]);
+    let mut c = ns.command(bin("skyweave-mavlink"));
+    c.args(["--drone", "0", "--config", &config])
+        .args(["--udp", &format!("127.0.0.1:{port}")])
+        .args(["--bind", "127.0.0.1:0"]);
+    let mut bridge = Proc::spawn("bridge", c);
+    // The bridge needs a command before the peer knows where it is; a hold will do.
+    let mut feed = feed_with(&ns, &config, "ingest", &["--command=0,0,0,0,hold"]);
+    // The peer's LOCAL_POSITION_NED y = -4 m east is the world's x = -4.
+    let l = listen.expect_line("a frame with the bridged pose", T, |l| {
+        l.starts_with("frame ") && x_of(l) == Some(-4.0)
+    });
+    let live_seq = seq_of(&l);
+    feed.expect_line("ingest counting live poses", T, |l| {
+        l.starts_with("health ") && num(l, "pose_live").is_some_and(|n| n >= 1.0)
+    });
+
+    // The bridge dies: within pose_max_age_ms the frames fall back to the CSV pose.
+    bridge.signal(libc::SIGKILL);
+    bridge.wait(T);
+    let l = listen.expect_line("a frame with the CSV pose again", T, |l| {
+        l.starts_with("frame ")
+            && seq_of(l) > live_seq
+            && x_of(l).is_some_and(|x| (1.0..=5.0).contains(&x))
+    });
+    let back_seq = seq_of(&l);
+    let h = feed.expect_line("ingest counting stale poses after the kill", T, |l| {
+        l.starts_with("health ") && num(l, "pose_stale").is_some_and(|n| n >= 1.0)
+    });
+    assert!(num(&h, "pose_live").is_some_and(|n| n >= 1.0), "{h}");
+    eprintln!("frames {live_seq}.. carried the bridged pose, {back_seq}.. the CSV's again");
 }

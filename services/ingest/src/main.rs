@@ -14,8 +14,8 @@ use ipc_types::runtime::{
     Flow, ServiceRuntime, Wake, cannot_start, init_logging, load_config_or_exit,
 };
 use ipc_types::{
-    DeploymentConfig, GuidanceCommand, GuidanceMode, Origin, Pose, SimTruth, Stage, Topic,
-    monotonic_ns,
+    DeploymentConfig, DronePose, GuidanceCommand, GuidanceMode, Origin, Pose, SimTruth, Stage,
+    Topic, monotonic_ns,
 };
 
 #[derive(Parser)]
@@ -292,6 +292,12 @@ fn run_images(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
     let tx = rt
         .fabric()
         .frame_sender(drone_id, w as usize * h as usize * 3)?;
+    // The autopilot's pose (MAVLink bridge), newer than `pose_max_age_ms`, replaces the CSV's.
+    let pose_rx: Receiver<DronePose> = rt.fabric().receiver(Topic::Pose(drone_id))?;
+    let pose_max_age_ns = cfg.ingest.pose_max_age_ms.saturating_mul(1_000_000);
+    let pose_live = rt.counters.register("pose_live");
+    let pose_stale = rt.counters.register("pose_stale");
+    let mut live_pose: Option<DronePose> = None;
     let ids = register(&mut rt);
     let pacing = cfg.ingest.pacing;
     let tick = match pacing {
@@ -303,7 +309,19 @@ fn run_images(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
     let mut index = 0usize;
     let mut seq = 0u64;
     let senders = [tx];
-    rt.run(&[], Some(tick), |_, rt| {
+    rt.run(&[pose_rx.listener()], Some(tick), |wake, rt| {
+        while let Ok(Some(s)) = pose_rx.receive() {
+            match s.payload() {
+                p if p.drone == drone_id => live_pose = Some(*p),
+                p => rt.counters.problem(
+                    "pose_wrong_drone",
+                    format_args!("pose of drone {} on {}", p.drone, Topic::Pose(drone_id)),
+                ),
+            }
+        }
+        if wake != Wake::Tick {
+            return Flow::Continue;
+        }
         if index >= folder.len() {
             if !looping {
                 tracing::info!("end of {} after {seq} frames", dir.display());
@@ -321,6 +339,14 @@ fn run_images(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
             camera: cam,
             ..Origin::default()
         };
+        let live = live_pose
+            .filter(|p| p.is_fresh(monotonic_ns(), pose_max_age_ns))
+            .map(|p| p.pose);
+        rt.counters.inc(if live.is_some() {
+            pose_live
+        } else {
+            pose_stale
+        });
         // A bad file is reported and skipped; the replay goes on.
         send_frame(
             &senders[0],
@@ -329,7 +355,11 @@ fn run_images(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
             origin,
             (w, h),
             "images_unreadable",
-            |px| folder.load_into(index, px, w as usize * 3),
+            |px| {
+                folder
+                    .load_into(index, px, w as usize * 3)
+                    .map(|csv_pose| live.unwrap_or(csv_pose))
+            },
         );
         index += 1;
         rt.counters.inc(ids.steps);
