@@ -75,7 +75,10 @@ fi
 SERVICES=(ingest detector global-tracker)
 PER_DRONE=(tracker localizer guidance)
 # Installed when built, never required.
-TOOLS=(skyweave skyweave-eval)
+TOOLS=(skyweave skyweave-eval skyweave-mavlink)
+# Per-drone units installed but not enabled: an operator enables them for the drones that
+# need them (`systemctl enable skyweave-mavlink@3.service`), and re-installs keep the links.
+OPT_IN_PER_DRONE=(mavlink)
 
 CHANGED=0
 
@@ -231,6 +234,8 @@ if [[ -d $DEST$WANTS ]]; then
     for l in "$DEST$WANTS"/skyweave-*@*.service; do
         [[ -L $l ]] || continue
         n=$(basename "$l")
+        s=${n#skyweave-}
+        [[ " ${OPT_IN_PER_DRONE[*]} " = *" ${s%%@*} "* ]] && continue
         [[ " ${want[*]} " = *" $n "* ]] || unlink_path "$WANTS/$n"
     done
 fi

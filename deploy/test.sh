@@ -19,12 +19,14 @@ fail() { echo "deploy/test.sh: FAIL: $*" >&2; exit 1; }
 
 SERVICES=(ingest detector global-tracker)
 PER_DRONE=(tracker localizer guidance)
+# Per-drone units install.sh installs without enabling them.
+OPT_IN_PER_DRONE=(mavlink)
 DRONES=(1 2 7)
 
 # Stand-ins for a release build: executables, an ELF-looking ORT library, a config.
 fixtures() {
     mkdir -p "$TMP/bin" "$TMP/ort"
-    for s in "${SERVICES[@]}" "${PER_DRONE[@]}"; do
+    for s in "${SERVICES[@]}" "${PER_DRONE[@]}" "${OPT_IN_PER_DRONE[@]}"; do
         printf '#!/bin/sh\nexit 0\n' >"$TMP/bin/skyweave-$s"
         chmod 755 "$TMP/bin/skyweave-$s"
     done
@@ -67,7 +69,7 @@ check_units_policy() {
         grep -q "^Wants=.*skyweave-$s.service" "$REPO/deploy/systemd/skyweave.target" \
             || fail "skyweave.target does not want skyweave-$s.service"
     done
-    for s in "${PER_DRONE[@]}"; do
+    for s in "${PER_DRONE[@]}" "${OPT_IN_PER_DRONE[@]}"; do
         [[ -f $REPO/deploy/systemd/skyweave-$s@.service ]] || fail "no unit skyweave-$s@.service"
     done
 }
@@ -106,6 +108,11 @@ test_install() {
     out=$("$INSTALL" --dry-run $(install_args "$root")) || fail "dry run after install failed"
     grep -q " 0 change(s)" <<<"$out" || fail "dry run after install lists changes:"$'\n'"$out"
 
+    [[ -x $root/opt/skyweave/bin/skyweave-mavlink ]] || fail "skyweave-mavlink not installed"
+    [[ ! -e $wants/skyweave-mavlink@1.service ]] || fail "the MAVLink bridge was enabled unasked"
+    # An operator's `systemctl enable skyweave-mavlink@1.service` survives a re-install.
+    ln -s /etc/systemd/system/skyweave-mavlink@.service "$wants/skyweave-mavlink@1.service"
+
     # An operator's edited config is kept; a dropped drone loses its instances.
     echo '# edited' >>"$root/etc/skyweave/skyweave.toml"
     # shellcheck disable=SC2046
@@ -113,6 +120,7 @@ test_install() {
     grep -q '# edited' "$root/etc/skyweave/skyweave.toml" || fail "operator config overwritten"
     [[ -f $root/etc/skyweave/skyweave.toml.new ]] || fail "no skyweave.toml.new"
     [[ ! -e $wants/skyweave-tracker@7.service ]] || fail "instance of dropped drone 7 kept"
+    [[ -L $wants/skyweave-mavlink@1.service ]] || fail "re-install removed an enabled MAVLink bridge"
 
     # Missing binaries are refused unless --allow-missing.
     rm "$TMP/bin/skyweave-detector"
@@ -153,6 +161,11 @@ test_verify() {
         for u in "${PER_DRONE[@]}"; do
             units+=("$root/etc/systemd/system/skyweave.target.wants/skyweave-$u@$d.service")
         done
+    done
+    # Opt-in units are not enabled: verify one instance of each, as enabling would make it.
+    for u in "${OPT_IN_PER_DRONE[@]}"; do
+        ln -s "skyweave-$u@.service" "$root/etc/systemd/system/skyweave-$u@${DRONES[0]}.service"
+        units+=("$root/etc/systemd/system/skyweave-$u@${DRONES[0]}.service")
     done
     local version out rc=0
     version=$(systemd-analyze --version | awk 'NR == 1 { print $2 }')

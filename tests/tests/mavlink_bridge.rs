@@ -332,6 +332,8 @@ fn ingest_puts_the_bridged_pose_into_image_frames_while_it_is_fresh() {
     }
     let poses = dir.path().join("poses.csv");
     std::fs::write(&poses, csv).expect("csv");
+    // The autopilot (it waits for the bridge), and its link in the drone's config this time.
+    let (_peer, port) = peer(&ns, &[]);
     let config = dir.path().join("images.toml");
     std::fs::write(
         &config,
@@ -339,7 +341,8 @@ fn ingest_puts_the_bridged_pose_into_image_frames_while_it_is_fresh() {
             "[fabric]\nhealth_interval_ms = 100\n\n[camera]\nwidth = 64\nheight = 48\n\n\
              [ingest]\nsource = \"images\"\npacing = \"realtime\"\nimages_loop = true\n\
              images_dir = \"{}\"\nimages_pose_csv = \"{}\"\nimages_drone = 0\n\
-             pose_max_age_ms = 300\n\n[[drone]]\nid = 0\nstart = [0.0, 0.0, 20.0]\n",
+             pose_max_age_ms = 300\n\n[[drone]]\nid = 0\nstart = [0.0, 0.0, 20.0]\n\
+             mavlink = {{ udp = \"127.0.0.1:{port}\", bind = \"127.0.0.1:0\" }}\n",
             dir.path().join("seq").display(),
             poses.display()
         ),
@@ -371,11 +374,8 @@ fn ingest_puts_the_bridged_pose_into_image_frames_while_it_is_fresh() {
         "before any bridge, the CSV pose: {l}"
     );
 
-    let (_peer, port) = peer(&ns, &[]);
     let mut c = ns.command(bin("skyweave-mavlink"));
-    c.args(["--drone", "0", "--config", &config])
-        .args(["--udp", &format!("127.0.0.1:{port}")])
-        .args(["--bind", "127.0.0.1:0"]);
+    c.args(["--drone", "0", "--config", &config]);
     let mut bridge = Proc::spawn("bridge", c);
     // The bridge needs a command before the peer knows where it is; a hold will do.
     let mut feed = feed_with(&ns, &config, "ingest", &["--command=0,0,0,0,hold"]);
@@ -402,4 +402,35 @@ fn ingest_puts_the_bridged_pose_into_image_frames_while_it_is_fresh() {
     });
     assert!(num(&h, "pose_live").is_some_and(|n| n >= 1.0), "{h}");
     eprintln!("frames {live_seq}.. carried the bridged pose, {back_seq}.. the CSV's again");
+}
+
+#[test]
+fn a_bridge_without_an_autopilot_endpoint_exits_2_naming_the_setting() {
+    let ns = Namespace::new();
+    let out = ns
+        .command(bin("skyweave-mavlink"))
+        .args(["--drone", "0", "--config", &config()])
+        .output()
+        .expect("run skyweave-mavlink");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--udp HOST:PORT") && err.contains("mavlink = { udp"),
+        "the line names the flag and the config key: {err}"
+    );
+    let out = ns
+        .command(bin("skyweave-mavlink"))
+        .args([
+            "--drone",
+            "0",
+            "--config",
+            &config(),
+            "--udp",
+            "127.0.0.1:99999",
+        ])
+        .output()
+        .expect("run skyweave-mavlink");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("127.0.0.1:99999"), "{err}");
 }
