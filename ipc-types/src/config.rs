@@ -701,6 +701,8 @@ pub struct GlobalConfig {
     /// A track whose position no reporting camera sees is held (it does not age), not
     /// deleted.
     pub hold_out_of_view: bool,
+    /// How fast the gate of a held track widens while it is held (walking speed), m/s.
+    pub held_gate_mps: f64,
     /// Margin inside the image border within which a camera counts as seeing a point,
     /// pixels.
     pub view_margin_px: f64,
@@ -724,6 +726,7 @@ impl Default for GlobalConfig {
             fusion: GlobalFusion::Select,
             keep_ids_by_drone_tracks: false,
             hold_out_of_view: false,
+            held_gate_mps: 1.5,
             view_margin_px: 10.0,
         }
     }
@@ -1015,6 +1018,7 @@ impl DeploymentConfig {
             3_600_000.0,
         )?;
         in_range("global.view_margin_px", g.view_margin_px, 0.0, 1000.0)?;
+        in_range("global.held_gate_mps", g.held_gate_mps, 0.0, 100.0)?;
 
         for (i, s) in self.services.iter().enumerate() {
             let key = format!("service[{i}]");

@@ -18,8 +18,10 @@
 //!   track are remembered, and a detection carrying one of them goes back to that track
 //!   first (within twice the gate), so an object keeps its global id when Algorithm 1
 //!   switches to another camera; a confirmed track that no reporting camera can see is
-//!   *held* (it does not age and its velocity is zeroed) instead of being deleted; the
-//!   count can be of every confirmed track rather than the reported ones.
+//!   *held* (it does not age, its velocity is zeroed, it stays in the count) instead of
+//!   being deleted, and its gate widens at walking speed while it is held, so that the
+//!   object is taken up again where it comes back into view; the count can be of every
+//!   confirmed track rather than the reported ones.
 
 use std::collections::HashMap;
 
@@ -40,6 +42,8 @@ pub struct SortSettings {
     pub count: GlobalCount,
     pub keep_ids_by_drone_tracks: bool,
     pub hold_out_of_view: bool,
+    /// How fast a held track's Euclidean gate widens, m/s.
+    pub held_gate_mps: f64,
 }
 
 impl From<&GlobalConfig> for SortSettings {
@@ -55,6 +59,7 @@ impl From<&GlobalConfig> for SortSettings {
             count: c.count,
             keep_ids_by_drone_tracks: c.keep_ids_by_drone_tracks,
             hold_out_of_view: c.hold_out_of_view,
+            held_gate_mps: c.held_gate_mps,
         }
     }
 }
@@ -96,6 +101,8 @@ pub struct WorldTrack {
     pub confirmed: bool,
     /// Not seen by any reporting camera at this step (with `hold_out_of_view`).
     pub held: bool,
+    /// Seconds held since the last match.
+    pub held_s: f64,
     /// Counted in this step's count.
     pub counted: bool,
     /// The per-drone tracks of its last match.
@@ -221,6 +228,7 @@ impl WorldSort {
             if t.held {
                 t.state[2] = 0.0;
                 t.state[3] = 0.0;
+                t.held_s += dt;
             }
             t.state = f * t.state;
             t.cov = f * t.cov * f.transpose() + qm;
@@ -242,7 +250,9 @@ impl WorldSort {
             for (j, m) in meas.iter().enumerate() {
                 let y = Vector2::new(m.x - t.state[0], m.y - t.state[1]);
                 let (c, gate) = match self.s.gating {
-                    GlobalGating::Euclidean => (y.norm(), self.s.gate_m),
+                    GlobalGating::Euclidean => {
+                        (y.norm(), self.s.gate_m + self.s.held_gate_mps * t.held_s)
+                    }
                     GlobalGating::Mahalanobis => {
                         let sm = p2 + self.r_of(&m.cov);
                         match sm.try_inverse() {
@@ -299,6 +309,7 @@ impl WorldSort {
             t.time_since_update = 0;
             t.misses_in_view = 0;
             t.held = false;
+            t.held_s = 0.0;
             t.hits += 1;
             t.hit_streak += 1;
             t.sources.clone_from(&m.sources);
@@ -314,6 +325,7 @@ impl WorldSort {
                 rep.held += 1;
             } else {
                 t.held = false;
+                t.held_s = 0.0;
                 t.misses_in_view += 1;
             }
         }
@@ -340,6 +352,7 @@ impl WorldSort {
                 misses_in_view: 0,
                 confirmed: false,
                 held: false,
+                held_s: 0.0,
                 counted: false,
                 sources: m.sources.clone(),
             });
@@ -369,10 +382,11 @@ impl WorldSort {
                 t.confirmed = true;
             }
             let reported = t.time_since_update == 0 && (t.hit_streak >= self.s.min_hits || early);
-            t.counted = match self.s.count {
-                GlobalCount::Reported => reported,
-                GlobalCount::Confirmed => t.confirmed || reported,
-            };
+            t.counted = t.held
+                || match self.s.count {
+                    GlobalCount::Reported => reported,
+                    GlobalCount::Confirmed => t.confirmed || reported,
+                };
             count += t.counted as usize;
         }
         self.count = count;
@@ -442,19 +456,33 @@ mod tests {
     fn confirmed_count_keeps_coasting_tracks_and_hold_keeps_unseen_ones() {
         let mut st = settings();
         st.count = GlobalCount::Confirmed;
-        st.hold_out_of_view = true;
         let mut s = WorldSort::new(st);
         for _ in 0..4 {
             s.update(0.1, &[m(0.0, 0.0), m(5.0, 0.0)], |_, _| true);
         }
         assert_eq!(s.count(), 2);
-        // The second person walks out of every camera's view for 20 steps: held.
+        // Coasting confirmed tracks count until they are deleted.
+        for k in 0..6 {
+            s.update(0.1, &[m(0.0, 0.0)], |_, _| true);
+            assert_eq!(s.count(), if k < 5 { 2 } else { 1 }, "miss {k}");
+        }
+
+        // With hold (and SORT's reported count), the second person walks out of every
+        // camera's view for 20 steps: held and still counted.
+        st.count = GlobalCount::Reported;
+        st.hold_out_of_view = true;
+        let mut s = WorldSort::new(st);
+        for _ in 0..4 {
+            s.update(0.1, &[m(0.0, 0.0), m(5.0, 0.0)], |_, _| true);
+        }
         for _ in 0..20 {
             s.update(0.1, &[m(0.0, 0.0)], |x, _| x < 3.0);
             assert_eq!(s.count(), 2);
         }
+        // It comes back 2 m from where it left: beyond the 2 m gate of a track in view,
+        // within the one widened over 2 s of holding.
         let id = s.tracks()[1].id;
-        s.update(0.1, &[m(0.0, 0.0), m(5.2, 0.0)], |_, _| true);
+        s.update(0.1, &[m(0.0, 0.0), m(7.0, 0.0)], |_, _| true);
         assert_eq!(s.tracks().len(), 2);
         assert_eq!(s.tracks()[1].id, id);
         assert_eq!(s.tracks()[1].time_since_update, 0);

@@ -5,6 +5,8 @@
 //! process and prints the localization error of the exact foot points and of the truth
 //! boxes (mean, geometric mean, median, max, the paper's bins).
 
+mod global_cmd;
+
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -105,6 +107,11 @@ enum Command {
         #[arg(long, conflicts_with = "records")]
         detector: bool,
     },
+    /// The global tracker over a simulated scenario, in process: each step every drone's
+    /// targets (true positions, or truth boxes through the per-drone tracker and the
+    /// localizer), Algorithm 1 and SORT in world coordinates; the share of steps with the
+    /// right count, MOTA, IDF1 and ID switches in world coordinates, the paper's figure.
+    Global(global_cmd::GlobalArgs),
 }
 
 fn main() -> ExitCode {
@@ -119,6 +126,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match cli.command {
         Command::Mot { gt, hyp, iou } => run_mot(&gt, &hyp, iou),
+        Command::Global(a) => global_cmd::run(&a),
         Command::Detect {
             labels,
             predictions,

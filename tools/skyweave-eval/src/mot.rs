@@ -188,7 +188,6 @@ impl Accumulator {
 
     /// One frame.
     pub fn update(&mut self, gt: &FrameBoxes, hyp: &FrameBoxes) {
-        self.counts.frames += 1;
         let no = gt.ids.len();
         let nh = hyp.ids.len();
         let mut dist = vec![f64::NAN; no * nh];
@@ -200,17 +199,26 @@ impl Accumulator {
                 }
             }
         }
+        self.update_distances(&gt.ids, &hyp.ids, &dist);
+    }
+
+    /// One frame given its distances (row-major objects x hypotheses, NaN where a pair may
+    /// not pair), for distances other than IoU (e.g. metres on the ground).
+    pub fn update_distances(&mut self, gt_ids: &[i64], hyp_ids: &[i64], dist: &[f64]) {
+        let (no, nh) = (gt_ids.len(), hyp_ids.len());
+        debug_assert_eq!(dist.len(), no * nh);
+        self.counts.frames += 1;
         // identity-measure counts (py-motmetrics counts RAW events)
-        for &o in &gt.ids {
+        for &o in gt_ids {
             *self.ocs.entry(o).or_default() += 1;
         }
-        for &h in &hyp.ids {
+        for &h in hyp_ids {
             *self.hcs.entry(h).or_default() += 1;
         }
         for i in 0..no {
             for j in 0..nh {
                 if dist[i * nh + j].is_finite() {
-                    *self.tps.entry((gt.ids[i], hyp.ids[j])).or_default() += 1;
+                    *self.tps.entry((gt_ids[i], hyp_ids[j])).or_default() += 1;
                 }
             }
         }
@@ -221,11 +229,11 @@ impl Accumulator {
         if no > 0 && nh > 0 {
             // 1. carry forward established pairs
             for i in 0..no {
-                let o = gt.ids[i];
+                let o = gt_ids[i];
                 let Some(&hprev) = self.m.get(&o) else {
                     continue;
                 };
-                let Some(j) = (0..nh).find(|&j| !h_done[j] && hyp.ids[j] == hprev) else {
+                let Some(j) = (0..nh).find(|&j| !h_done[j] && hyp_ids[j] == hprev) else {
                     continue;
                 };
                 let d = dist[i * nh + j];
@@ -236,11 +244,11 @@ impl Accumulator {
                     self.counts.total_distance += d;
                     kinds[i] = Some(Kind::Match);
                     self.last_match.insert(o);
-                    self.hyp_history.insert(hyp.ids[j]);
+                    self.hyp_history.insert(hyp_ids[j]);
                 }
             }
             // 2. optimal assignment of the rest
-            let mut masked = dist.clone();
+            let mut masked = dist.to_vec();
             for i in 0..no {
                 for j in 0..nh {
                     if o_done[i] || h_done[j] {
@@ -250,8 +258,8 @@ impl Accumulator {
             }
             for (i, j) in assign_with_missing_edges(&masked, no, nh) {
                 let d = masked[i * nh + j];
-                let o = gt.ids[i];
-                let h = hyp.ids[j];
+                let o = gt_ids[i];
+                let h = hyp_ids[j];
                 let is_switch = self.m.get(&o).is_some_and(|&prev| prev != h);
                 if is_switch && !self.hyp_history.contains(&h) {
                     self.counts.ascends += 1;
@@ -279,7 +287,7 @@ impl Accumulator {
                 self.res_m.insert(h, o);
             }
         }
-        for (kind, &o) in kinds.iter().zip(&gt.ids) {
+        for (kind, &o) in kinds.iter().zip(gt_ids) {
             let k = kind.unwrap_or(Kind::Miss);
             if k == Kind::Miss {
                 self.counts.misses += 1;

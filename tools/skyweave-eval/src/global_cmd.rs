@@ -1,0 +1,150 @@
+//! `skyweave-eval global`: the global tracker over a simulated scenario (see
+//! [`skyweave_eval::global`]).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use global_tracker::FusionSettings;
+use ipc_types::config::{GlobalCount, GlobalFusion, GlobalGating};
+use skyweave_eval::global::{GlobalRun, GlobalRunOptions, InputMode, count_png, run_sim};
+
+#[derive(Debug, clap::Args)]
+pub struct GlobalArgs {
+    /// Scenario (deployment config: drones, cameras, scene, `[localizer]`, `[global]`).
+    #[arg(long, default_value = "configs/scenarios/global-random.toml")]
+    scenario: PathBuf,
+    /// Simulated steps (global-tracker timesteps).
+    #[arg(long, default_value_t = 600)]
+    steps: u64,
+    /// Seconds per step (default: 1 / fabric.rate_hz).
+    #[arg(long)]
+    dt: Option<f64>,
+    /// truth: the actors' true positions; boxes: truth boxes through the per-drone
+    /// tracker and the localizer (real localization error).
+    #[arg(long, value_enum, default_value = "boxes")]
+    input: InputMode,
+    /// Smallest visible fraction of an actor that a camera detects.
+    #[arg(long, default_value_t = 0.3)]
+    min_visible: f32,
+    /// Largest distance at which a track may pair with an actor, metres.
+    #[arg(long, default_value_t = 1.0)]
+    match_m: f64,
+    /// Also run the paper's plain method and each option beyond it on the same inputs.
+    #[arg(long)]
+    compare: bool,
+    /// The paper's figure (counts per step) of the scenario's own `[global]` settings.
+    #[arg(long)]
+    png: Option<PathBuf>,
+}
+
+/// The variants of `--compare`: the paper's method, each option alone, all together.
+fn variants(base: FusionSettings) -> Vec<(String, FusionSettings)> {
+    let mut paper = base;
+    paper.fusion = GlobalFusion::Select;
+    paper.sort.gating = GlobalGating::Euclidean;
+    paper.sort.count = GlobalCount::Reported;
+    paper.sort.keep_ids_by_drone_tracks = false;
+    paper.sort.hold_out_of_view = false;
+    let with = |name: &str, f: &dyn Fn(&mut FusionSettings)| {
+        let mut s = paper;
+        f(&mut s);
+        (name.to_string(), s)
+    };
+    vec![
+        ("paper".to_string(), paper),
+        with("+count-confirmed", &|s| {
+            s.sort.count = GlobalCount::Confirmed
+        }),
+        with("+keep-ids", &|s| s.sort.keep_ids_by_drone_tracks = true),
+        with("+covariance", &|s| s.fusion = GlobalFusion::Covariance),
+        with("+mahalanobis", &|s| {
+            s.sort.gating = GlobalGating::Mahalanobis
+        }),
+        with("+hold", &|s| s.sort.hold_out_of_view = true),
+        with("+keep-ids+cov+hold", &|s| {
+            s.sort.keep_ids_by_drone_tracks = true;
+            s.fusion = GlobalFusion::Covariance;
+            s.sort.hold_out_of_view = true;
+        }),
+        with("all", &|s| {
+            s.sort.count = GlobalCount::Confirmed;
+            s.sort.keep_ids_by_drone_tracks = true;
+            s.fusion = GlobalFusion::Covariance;
+            s.sort.gating = GlobalGating::Mahalanobis;
+            s.sort.hold_out_of_view = true;
+        }),
+    ]
+}
+
+fn row(r: &GlobalRun) {
+    let m = r.metrics();
+    println!(
+        "{:<18} {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>5} {:>6} {:>6}",
+        r.name,
+        100.0 * r.count_share(),
+        100.0 * r.count_share_seen(),
+        100.0 * m.mota,
+        100.0 * m.idf1,
+        r.mot.switches,
+        r.mot.false_positives,
+        r.mot.misses
+    );
+}
+
+pub fn run(a: &GlobalArgs) -> anyhow::Result<()> {
+    let cfg = ipc_types::DeploymentConfig::load(&a.scenario)?;
+    let dt_s = a.dt.unwrap_or(1.0 / cfg.fabric.rate_hz);
+    if !(dt_s > 0.0 && dt_s.is_finite()) {
+        bail!("--dt {dt_s} must be a positive number of seconds");
+    }
+    if !(a.match_m > 0.0 && a.match_m.is_finite()) {
+        bail!("--match-m {} must be a positive distance", a.match_m);
+    }
+    let base = FusionSettings::from(&cfg);
+    let mut list = vec![("config".to_string(), base)];
+    if a.compare {
+        list.extend(variants(base));
+    }
+    let opts = GlobalRunOptions {
+        steps: a.steps,
+        dt_s,
+        mode: a.input,
+        min_visible: a.min_visible,
+        match_m: a.match_m,
+    };
+    let runs = run_sim(&cfg, &opts, &list)?;
+    let f0 = runs.first().map(|r| r.frames.as_slice()).unwrap_or(&[]);
+    let mean = |v: fn(&skyweave_eval::global::FrameCounts) -> u32| {
+        f0.iter().map(|f| v(f) as f64).sum::<f64>() / f0.len().max(1) as f64
+    };
+    println!(
+        "{}: {} steps of {:.3} s, {} drones, {} actors, input {:?}; per step: mean {:.2} actors \
+         seen by some camera, {:.2} detections of {:.0} possible",
+        a.scenario.display(),
+        a.steps,
+        dt_s,
+        cfg.drones.len(),
+        cfg.sim.actors,
+        a.input,
+        mean(|f| f.seen),
+        mean(|f| f.detections),
+        mean(|f| f.all_cameras),
+    );
+    println!(
+        "{:<18} {:>7} {:>7} {:>7} {:>7} {:>5} {:>6} {:>6}",
+        "settings", "count%", "seen%", "MOTA%", "IDF1%", "IDSW", "FP", "FN"
+    );
+    for r in &runs {
+        row(r);
+    }
+    println!(
+        "count%: steps whose count equals the actors in the area; seen%: equals the actors \
+         seen by some camera; MOTA, IDF1, IDSW, FP, FN in world coordinates, pairs within {} m",
+        a.match_m
+    );
+    if let Some(p) = &a.png {
+        count_png(f0, p).with_context(|| format!("cannot write {}", p.display()))?;
+        println!("figure: {}", p.display());
+    }
+    Ok(())
+}
