@@ -603,7 +603,9 @@ pub struct GuidanceConfig {
     /// Rate of the check for missing input, Hz.
     pub rate_hz: f64,
     /// With no `tracks` message for this long, guidance commands a hold (it will not fly
-    /// on without perception), ms.
+    /// on without perception), ms. Shorter than `sim.command_timeout_ms` (after which the
+    /// simulated drone would fly back to its path), longer than a slow detector's frame
+    /// interval on a loaded ground PC.
     pub input_timeout_ms: u64,
 }
 
@@ -627,7 +629,7 @@ impl Default for GuidanceConfig {
             waypoint_radius_m: 2.0,
             seed: 1,
             rate_hz: 10.0,
-            input_timeout_ms: 500,
+            input_timeout_ms: 800,
         }
     }
 }
