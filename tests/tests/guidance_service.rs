@@ -122,7 +122,7 @@ fn guidance_follows_the_walker_through_the_fabric_and_comes_back_after_sigkill()
     guidance.signal(libc::SIGKILL);
     drop(guidance);
     let killed_pid = fields(&g)["pid"].to_string();
-    let _again = spawn(
+    let mut again = spawn(
         &ns,
         "guidance-again",
         "skyweave-guidance",
@@ -147,4 +147,10 @@ fn guidance_follows_the_walker_through_the_fabric_and_comes_back_after_sigkill()
     listen.expect_line("ingest applying the new commands", T, |l| {
         applied(l).is_some_and(|n| n >= a1 + 10)
     });
+    // SIGTERM ends it cleanly.
+    again.signal(libc::SIGTERM);
+    assert!(
+        again.wait(T).success(),
+        "guidance did not exit 0 on SIGTERM"
+    );
 }

@@ -363,3 +363,49 @@ fn selecting_the_other_track_switches_the_followed_walker() {
         left_behind.line("first")
     );
 }
+
+/// The paper's search: the drone starts looking away from the walker, flies to random
+/// waypoints until the tracker confirms a track, then follows it.
+#[test]
+fn search_finds_a_walker_out_of_view_and_follows_it() {
+    let mut cfg = scenario();
+    // Facing south, away from the walker 20 m to the north.
+    cfg.drones[0].yaw_deg = -90.0;
+    cfg.drones[0].path = ipc_types::config::PathConfig::Hover;
+    let mut lp = Loop::new(&cfg, Steer::Guidance);
+    let rate = cfg.fabric.rate_hz;
+    let mut found_at = None;
+    let mut modes = Vec::new();
+    for k in 0..(60.0 * rate) as usize {
+        let (seen, mode) = lp.step();
+        if k == 0 {
+            assert!(!seen[0].in_frame, "the walker must start out of view");
+        }
+        modes.push(mode);
+        if mode == Some(GuidanceMode::Follow) {
+            found_at = Some(k);
+            break;
+        }
+    }
+    let found_at = found_at.expect("the search finds the walker within 60 s");
+    assert!(
+        modes[..found_at]
+            .iter()
+            .any(|m| *m == Some(GuidanceMode::Search)),
+        "it searched before following"
+    );
+    let mut after = Stats::default();
+    for _ in 0..(20.0 * rate) as usize {
+        let (seen, mode) = lp.step();
+        if let Some(m) = mode {
+            after.modes[m as usize] += 1;
+        }
+        after.add(seen[0]);
+    }
+    eprintln!(
+        "found after {:.1} s of search; then {}",
+        found_at as f64 / rate,
+        after.line("following")
+    );
+    assert!(after.fraction() >= 0.95, "{}", after.line("following"));
+}
