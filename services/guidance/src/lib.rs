@@ -4,10 +4,14 @@
 //! **The paper's equations 13-14** (Daramouskas et al. 2023, sec. 3.5): with `(u_c, v_c)`
 //! the image centre and `(bu_c, bv_c)` the followed box's centre,
 //! `vel_x = (bu_c - u_c) / u_c`, `vel_y = (bv_c - v_c) / v_c` and
-//! `yaw = -vel / 10 + yaw`, smoothed over the previous values, at constant altitude. The
-//! paper leaves the axes to its ROS set-up; here they are tied to the shared camera model
-//! (`ipc_types::camera`: the camera looks forward along the drone's yaw, `off_nadir` below
-//! the horizon, image x to the drone's right, image y down and *backwards*):
+//! `yaw = -vel_y / 10 + yaw`, smoothed over the previous values, at constant altitude. The
+//! paper leaves the axes to its ROS set-up (its `vel_y`, which steers the yaw, is the
+//! vertical image offset; with a camera looking forward, only the horizontal offset can
+//! turn it toward a target on the left or right). Here the axes are tied to the shared
+//! camera model (`ipc_types::camera`: the camera looks forward along the drone's yaw,
+//! `off_nadir` below the horizon, image x to the drone's right, image y down and
+//! *backwards*), and the unit test `command_signs_in_each_image_quadrant_...` checks each
+//! sign by projecting the target again after the drone flew the command:
 //! - [`box_offset`] is eq. 13: `ex = (bu - u_c) / u_c` (right positive) and
 //!   `ey = (bv - v_c) / v_c` (down positive), each in `[-1, 1]` inside the frame;
 //! - a box right of the centre (`ex > 0`) turns the drone clockwise, `yaw_rate =

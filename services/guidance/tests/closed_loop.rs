@@ -30,8 +30,9 @@ struct Seen {
     in_frame: bool,
     /// Distance of that point from the image centre, pixels.
     off_centre_px: f64,
-    /// Visible enough to be a detection (the dataset's label rule).
-    visible: bool,
+    /// Visible enough to be a detection (the dataset's label rule): then the distance of
+    /// its visible box's centre from the image centre, pixels.
+    visible_box_off_centre_px: Option<f64>,
 }
 
 #[derive(Debug, Default)]
@@ -39,6 +40,7 @@ struct Stats {
     frames: usize,
     in_frame: usize,
     visible: usize,
+    box_off_centre_sum: f64,
     off_centre_sum: f64,
     modes: [usize; 3],
 }
@@ -46,7 +48,10 @@ struct Stats {
 impl Stats {
     fn add(&mut self, s: Seen) {
         self.frames += 1;
-        self.visible += s.visible as usize;
+        if let Some(d) = s.visible_box_off_centre_px {
+            self.visible += 1;
+            self.box_off_centre_sum += d;
+        }
         if s.in_frame {
             self.in_frame += 1;
             self.off_centre_sum += s.off_centre_px;
@@ -64,13 +69,14 @@ impl Stats {
     fn line(&self, what: &str) -> String {
         format!(
             "{what}: in frame {}/{} frames ({:.1} %; visible, not hidden by trees: {:.1} %), \
-             mean distance of the figure's centre from the image centre {:.1} px, commands \
-             hold/follow/search {:?}",
+             mean distance from the image centre of the figure's centre {:.1} px (in frame) \
+             and of its box centre {:.1} px (visible), commands hold/follow/search {:?}",
             self.in_frame,
             self.frames,
             100.0 * self.fraction(),
             100.0 * self.visible as f64 / self.frames.max(1) as f64,
             self.mean_off_centre(),
+            self.box_off_centre_sum / self.visible.max(1) as f64,
             self.modes
         )
     }
@@ -154,7 +160,7 @@ impl Loop {
                         Seen {
                             in_frame: true,
                             off_centre_px: (u - cx).hypot(v - cy),
-                            visible: false,
+                            visible_box_off_centre_px: None,
                         }
                     }
                     _ => Seen::default(),
@@ -175,7 +181,8 @@ impl Loop {
                 continue;
             }
             if let Some(s) = seen.get_mut(b.actor_id as usize) {
-                s.visible = true;
+                let (u, v) = b.bbox.centre();
+                s.visible_box_off_centre_px = Some((u as f64 - cx).hypot(v as f64 - cy));
             }
             self.det.detections.push(Detection {
                 bbox: b.bbox,
