@@ -396,9 +396,7 @@ fn search_finds_a_walker_out_of_view_and_follows_it() {
     }
     let found_at = found_at.expect("the search finds the walker within 60 s");
     assert!(
-        modes[..found_at]
-            .iter()
-            .any(|m| *m == Some(GuidanceMode::Search)),
+        modes[..found_at].contains(&Some(GuidanceMode::Search)),
         "it searched before following"
     );
     let mut after = Stats::default();
