@@ -290,7 +290,7 @@ fn a_bridge_killed_with_sigkill_is_restarted_and_the_traffic_resumes() {
     first.signal(libc::SIGKILL);
     first.wait(T);
     let started = Instant::now();
-    let second = bridge(&ns, "bridge-b", port);
+    let mut second = bridge(&ns, "bridge-b", port);
     let new_pid = second.pid() as f64;
     setpoint_from(
         &mut peer,
@@ -316,6 +316,8 @@ fn a_bridge_killed_with_sigkill_is_restarted_and_the_traffic_resumes() {
         l.starts_with("pose ") && num(l, "valid") == Some(7.0)
     });
     check_pose(&l);
+    second.signal(libc::SIGTERM);
+    assert_eq!(second.wait(T).code(), Some(0), "SIGTERM ends the bridge with 0");
 }
 
 #[test]
