@@ -700,6 +700,10 @@ pub struct GlobalConfig {
     pub fusion: GlobalFusion,
     /// Keep a global id through camera hand-over by the per-drone track ids that fed it.
     pub keep_ids_by_drone_tracks: bool,
+    /// A detection Algorithm 1 removed is kept as an object of its own when its per-drone
+    /// track fed another global track than the detection kept in its cluster (two people
+    /// within the radius, each camera seeing one).
+    pub restore_by_drone_tracks: bool,
     /// A track whose position no reporting camera sees is held (it does not age), not
     /// deleted.
     pub hold_out_of_view: bool,
@@ -727,6 +731,7 @@ impl Default for GlobalConfig {
             count: GlobalCount::Reported,
             fusion: GlobalFusion::Select,
             keep_ids_by_drone_tracks: false,
+            restore_by_drone_tracks: false,
             hold_out_of_view: false,
             held_gate_mps: 1.5,
             view_margin_px: 10.0,

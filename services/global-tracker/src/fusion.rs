@@ -16,6 +16,7 @@ use crate::world_sort::{Measurement, SortSettings, UpdateReport, WorldSort};
 pub struct FusionSettings {
     pub cluster_radius_m: f64,
     pub fusion: GlobalFusion,
+    pub restore_by_drone_tracks: bool,
     pub confirmed_only: bool,
     pub view_margin_px: f64,
     /// Ground plane height, for what a camera can see.
@@ -28,6 +29,7 @@ impl From<&DeploymentConfig> for FusionSettings {
         Self {
             cluster_radius_m: c.global.cluster_radius_m,
             fusion: c.global.fusion,
+            restore_by_drone_tracks: c.global.restore_by_drone_tracks,
             confirmed_only: c.global.confirmed_only,
             view_margin_px: c.global.view_margin_px,
             ground_z: c.localizer.ground_z,
@@ -54,6 +56,9 @@ pub struct StepReport {
     pub kept: usize,
     /// Targets skipped: non-finite, or not confirmed with `confirmed_only`.
     pub skipped: usize,
+    /// Removed by Algorithm 1 but restored as objects of their own (their per-drone
+    /// tracks feed other global tracks).
+    pub restored: usize,
     pub sort: UpdateReport,
     /// Confirmed objects (the count).
     pub count: usize,
@@ -79,13 +84,18 @@ pub struct Fusion {
     drones_mask: u32,
     step: u64,
     time_ns: u64,
+    /// Absorbed detections restored as objects of their own in the last step.
+    restored: usize,
 }
 
 impl Fusion {
     pub fn new(s: FusionSettings) -> Self {
         Self {
             s,
-            sort: WorldSort::new(s.sort),
+            sort: WorldSort::new(SortSettings {
+                keep_links: s.sort.keep_links || s.restore_by_drone_tracks,
+                ..s.sort
+            }),
             dets: Vec::new(),
             selection: Selection::default(),
             scratch: Scratch::default(),
@@ -95,6 +105,7 @@ impl Fusion {
             drones_mask: 0,
             step: 0,
             time_ns: 0,
+            restored: 0,
         }
     }
 
@@ -160,7 +171,9 @@ impl Fusion {
             &mut self.scratch,
         );
         rep.kept = self.selection.kept.len();
+        self.restored = 0;
         self.build_measurements();
+        rep.restored = self.restored;
         let (views, margin, gz) = (&self.views, self.s.view_margin_px, self.s.ground_z);
         let sees = |x: f64, y: f64| sees_any(views, margin, gz, x, y);
         rep.sort = self.sort.update(dt, &self.meas, sees);
@@ -189,20 +202,58 @@ impl Fusion {
             m.sources.push((d.drone, d.track_id));
         }
         // Absorbed detections: their per-drone tracks, and with covariance fusion their
-        // information.
+        // information. With `restore_by_drone_tracks`, one whose per-drone track feeds
+        // another global track than the kept detection's is that other object, not a
+        // duplicate: it becomes a measurement of its own (one per such global track).
         let fuse = self.s.fusion == GlobalFusion::Covariance;
         let mut info: Vec<(Matrix2<f64>, Vector2<f64>)> = Vec::new();
         if fuse {
             info.extend(sel.kept.iter().map(|&k| information(&self.dets[k])));
         }
+        let mut restored: Vec<(u64, usize)> = Vec::new();
         for (j, a) in sel.absorbed_by.iter().enumerate() {
             let Some(k) = a else {
                 continue;
             };
-            let Ok(slot) = sel.kept.binary_search(k) else {
+            let Ok(mut slot) = sel.kept.binary_search(k) else {
                 continue;
             };
             let d = &self.dets[j];
+            if self.s.restore_by_drone_tracks {
+                let kd = &self.dets[*k];
+                let mine = self.sort.linked(&(d.drone, d.track_id));
+                let theirs = self.sort.linked(&(kd.drone, kd.track_id));
+                // Only two confirmed tracks further apart than a localization error: a
+                // duplicate of one object must not sustain itself through its link.
+                let apart = |a: u64, b: u64| {
+                    let pa = self.sort.tracks().iter().find(|t| t.id == a && t.confirmed);
+                    let pb = self.sort.tracks().iter().find(|t| t.id == b && t.confirmed);
+                    matches!((pa, pb), (Some(pa), Some(pb))
+                        if (pa.state[0] - pb.state[0]).hypot(pa.state[1] - pb.state[1]) > 1.0)
+                };
+                if let (Some(g), Some(o)) = (mine, theirs)
+                    && g != o
+                    && apart(g, o)
+                {
+                    match restored.iter().find(|r| r.0 == g) {
+                        Some(r) => slot = r.1,
+                        None => {
+                            self.meas.push(Measurement {
+                                x: d.x,
+                                y: d.y,
+                                cov: d.cov,
+                                sources: vec![(d.drone, d.track_id)],
+                            });
+                            if fuse {
+                                info.push(information(d));
+                            }
+                            restored.push((g, self.meas.len() - 1));
+                            self.restored += 1;
+                            continue;
+                        }
+                    }
+                }
+            }
             self.meas[slot].sources.push((d.drone, d.track_id));
             if fuse {
                 let (w, wx) = information(d);
@@ -339,6 +390,7 @@ mod tests {
         FusionSettings {
             cluster_radius_m: cfg.cluster_radius_m,
             fusion: cfg.fusion,
+            restore_by_drone_tracks: cfg.restore_by_drone_tracks,
             confirmed_only: cfg.confirmed_only,
             view_margin_px: cfg.view_margin_px,
             ground_z: 0.0,
@@ -425,6 +477,47 @@ mod tests {
         // Weights 100 and 33.3: x = 0.4 * 33.3 / 133.3 = 0.1 (a new track starts at its
         // first measurement).
         assert!((t.state[0] - 0.1).abs() < 1e-3, "{}", t.state[0]);
+    }
+
+    #[test]
+    fn restore_keeps_two_people_each_seen_by_another_camera() {
+        let p = poses();
+        let step = |f: &mut Fusion, k: u64, t0: &[Target], t1: &[Target]| {
+            let inputs = [
+                DroneInput {
+                    drone: 0,
+                    pose: p[0].1,
+                    camera: camera(),
+                    targets: t0,
+                },
+                DroneInput {
+                    drone: 1,
+                    pose: p[1].1,
+                    camera: camera(),
+                    targets: t1,
+                },
+            ];
+            f.step(k * 100_000_000, 0.1, &inputs)
+        };
+        for restore in [false, true] {
+            let cfg = GlobalConfig {
+                restore_by_drone_tracks: restore,
+                ..GlobalConfig::default()
+            };
+            let mut f = Fusion::new(settings(cfg));
+            // Both cameras see both people (1.5 m apart) for a while.
+            let both0 = [target(1, 0.0, 0.0), target(2, 1.5, 0.0)];
+            let both1 = [target(11, 0.05, 0.0), target(12, 1.55, 0.0)];
+            for k in 0..6 {
+                assert_eq!(step(&mut f, k, &both0, &both1).count, 2);
+            }
+            // Then camera 0 sees only the first, camera 1 only the second: Algorithm 1
+            // keeps one of them (one detection each, the nearer camera wins).
+            let r = step(&mut f, 6, &both0[..1], &both1[1..]);
+            assert_eq!(r.kept, 1);
+            assert_eq!(r.restored, restore as usize);
+            assert_eq!(r.count, 1 + restore as usize);
+        }
     }
 
     #[test]

@@ -44,6 +44,9 @@ pub struct SortSettings {
     pub hold_out_of_view: bool,
     /// How fast a held track's Euclidean gate widens, m/s.
     pub held_gate_mps: f64,
+    /// Remember which per-drone tracks fed which global track (on with
+    /// `keep_ids_by_drone_tracks`; the fusion also asks for it).
+    pub keep_links: bool,
 }
 
 impl From<&GlobalConfig> for SortSettings {
@@ -60,6 +63,7 @@ impl From<&GlobalConfig> for SortSettings {
             keep_ids_by_drone_tracks: c.keep_ids_by_drone_tracks,
             hold_out_of_view: c.hold_out_of_view,
             held_gate_mps: c.held_gate_mps,
+            keep_links: c.keep_ids_by_drone_tracks || c.restore_by_drone_tracks,
         }
     }
 }
@@ -166,6 +170,11 @@ impl WorldSort {
     /// The count of the last update (see [`GlobalCount`]).
     pub fn count(&self) -> usize {
         self.count
+    }
+
+    /// The live global track that per-drone track `s` fed last, when links are kept.
+    pub fn linked(&self, s: &DroneTrack) -> Option<u64> {
+        self.links.get(s).copied()
     }
 
     /// Steps so far.
@@ -390,7 +399,7 @@ impl WorldSort {
             count += t.counted as usize;
         }
         self.count = count;
-        if self.s.keep_ids_by_drone_tracks {
+        if self.s.keep_links || self.s.keep_ids_by_drone_tracks {
             if rep.deleted > 0 {
                 let alive: std::collections::HashSet<u64> =
                     self.tracks.iter().map(|t| t.id).collect();

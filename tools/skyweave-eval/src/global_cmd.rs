@@ -45,6 +45,7 @@ fn variants(base: FusionSettings) -> Vec<(String, FusionSettings)> {
     paper.sort.count = GlobalCount::Reported;
     paper.sort.keep_ids_by_drone_tracks = false;
     paper.sort.hold_out_of_view = false;
+    paper.restore_by_drone_tracks = false;
     let with = |name: &str, f: &dyn Fn(&mut FusionSettings)| {
         let mut s = paper;
         f(&mut s);
@@ -56,6 +57,7 @@ fn variants(base: FusionSettings) -> Vec<(String, FusionSettings)> {
             s.sort.count = GlobalCount::Confirmed
         }),
         with("+keep-ids", &|s| s.sort.keep_ids_by_drone_tracks = true),
+        with("+restore", &|s| s.restore_by_drone_tracks = true),
         with("+covariance", &|s| s.fusion = GlobalFusion::Covariance),
         with("+mahalanobis", &|s| {
             s.sort.gating = GlobalGating::Mahalanobis
@@ -66,12 +68,19 @@ fn variants(base: FusionSettings) -> Vec<(String, FusionSettings)> {
             s.fusion = GlobalFusion::Covariance;
             s.sort.hold_out_of_view = true;
         }),
+        with("+ids+restore+cov+hold", &|s| {
+            s.sort.keep_ids_by_drone_tracks = true;
+            s.restore_by_drone_tracks = true;
+            s.fusion = GlobalFusion::Covariance;
+            s.sort.hold_out_of_view = true;
+        }),
         with("all", &|s| {
             s.sort.count = GlobalCount::Confirmed;
             s.sort.keep_ids_by_drone_tracks = true;
             s.fusion = GlobalFusion::Covariance;
             s.sort.gating = GlobalGating::Mahalanobis;
             s.sort.hold_out_of_view = true;
+            s.restore_by_drone_tracks = true;
         }),
     ]
 }
