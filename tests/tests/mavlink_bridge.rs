@@ -317,7 +317,11 @@ fn a_bridge_killed_with_sigkill_is_restarted_and_the_traffic_resumes() {
     });
     check_pose(&l);
     second.signal(libc::SIGTERM);
-    assert_eq!(second.wait(T).code(), Some(0), "SIGTERM ends the bridge with 0");
+    assert_eq!(
+        second.wait(T).code(),
+        Some(0),
+        "SIGTERM ends the bridge with 0"
+    );
 }
 
 #[test]
@@ -379,7 +383,7 @@ fn ingest_puts_the_bridged_pose_into_image_frames_while_it_is_fresh() {
     let mut c = ns.command(bin("skyweave-mavlink"));
     c.args(["--drone", "0", "--config", &config]);
     let mut bridge = Proc::spawn("bridge", c);
-    // The bridge needs a command before the peer knows where it is; a hold will do.
+    // command-feed reports ingest's health (its hold commands go to the peer as well).
     let mut feed = feed_with(&ns, &config, "ingest", &["--command=0,0,0,0,hold"]);
     // The peer's LOCAL_POSITION_NED y = -4 m east is the world's x = -4.
     let l = listen.expect_line("a frame with the bridged pose", T, |l| {
