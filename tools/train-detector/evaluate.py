@@ -12,6 +12,12 @@ area under the monotone precision envelope) over all predictions with score >= 0
 TP, FP, FN, precision, recall and F1 are at the operating threshold --conf (0.25, the
 service default). Inference time: median (and p90) of onnxruntime `run` on an 832 input
 after warm-up, over all evaluated images.
+
+--mode batch evaluates the service's batch mode instead: each mosaic is cut back into its
+four 640x360 drone frames, each letterboxed alone to 832 (832x468, twice the mosaic's scale)
+and run on its own (the model's batch axis is fixed at 1); the boxes go back into the mosaic's
+832-input coordinates, so both modes are scored against the same labels. Time is then per
+four-drone step (four runs).
 """
 import argparse
 import json
@@ -23,8 +29,38 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import (average_precision, full_input, load_letterboxed, match, mosaic_files,  # noqa: E402
-                    postprocess, read_yolo_labels)
+from common import (average_precision, full_input, letterbox_geometry, load_letterboxed,  # noqa: E402
+                    match, mosaic_files, postprocess, read_yolo_labels)
+
+
+def batch_predict(s, name, img, sc, x0, y0, nms_iou, times):
+    """The four drone frames of a mosaic, each letterboxed to 832 alone -> boxes in the
+    mosaic's 832-input pixels (scale sc, offset x0, y0) and scores, NMS'd per frame."""
+    from PIL import Image
+
+    im = Image.open(img).convert("RGB")
+    W, H = im.size
+    qw, qh = W // 2, H // 2
+    boxes, scores = [], []
+    t_step = 0.0
+    for q in range(4):
+        ox, oy = (q % 2) * qw, (q // 2) * qh
+        s2, bx0, by0, nw, nh = letterbox_geometry(qw, qh)
+        tile = im.crop((ox, oy, ox + qw, oy + qh)).resize((nw, nh), Image.BILINEAR)
+        x = full_input(np.asarray(tile, dtype=np.uint8)).transpose(2, 0, 1)[None].astype(np.float32) / 255.0
+        t = time.perf_counter()
+        out = s.run(None, {name: x})[0][0]
+        t_step += time.perf_counter() - t
+        b, sco = postprocess(out, conf=0.001, iou_thr=nms_iou)
+        # frame input pixels -> mosaic pixels -> mosaic input pixels
+        b = b.copy()
+        b[:, [0, 2]] = ((b[:, [0, 2]] - bx0) / s2 + ox) * sc + x0
+        b[:, [1, 3]] = ((b[:, [1, 3]] - by0) / s2 + oy) * sc + y0
+        boxes.append(b); scores.append(sco)
+    times.append(t_step)
+    b, sco = np.concatenate(boxes), np.concatenate(scores)
+    k = np.argsort(-sco, kind="stable")
+    return b[k], sco[k]
 
 
 def main():
@@ -36,6 +72,7 @@ def main():
     ap.add_argument("--nms-iou", type=float, default=0.45)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--mode", choices=["mosaic", "batch"], default="mosaic")
     ap.add_argument("--yolo-out", default=None,
                     help="also write DIR/labels and DIR/pred (YOLO, one file per mosaic, scene-prefixed "
                          "names, predictions with a score column) for `skyweave-eval detect`")
@@ -58,11 +95,14 @@ def main():
         from PIL import Image
         W, H = Image.open(img).size
         gts = read_yolo_labels(lab, W, H, sc, x0, y0)
-        x = full_input(content).transpose(2, 0, 1)[None].astype(np.float32) / 255.0
-        t = time.perf_counter()
-        out = s.run(None, {name: x})[0][0]
-        times.append(time.perf_counter() - t)
-        pred = postprocess(out, conf=0.001, iou_thr=a.nms_iou)
+        if a.mode == "batch":
+            pred = batch_predict(s, name, img, sc, x0, y0, a.nms_iou, times)
+        else:
+            x = full_input(content).transpose(2, 0, 1)[None].astype(np.float32) / 255.0
+            t = time.perf_counter()
+            out = s.run(None, {name: x})[0][0]
+            times.append(time.perf_counter() - t)
+            pred = postprocess(out, conf=0.001, iou_thr=a.nms_iou)
         if a.yolo_out:
             stem = img.split("/scene")[1].split("/")[0]
             stem = f"scene{stem}_{os.path.basename(img)[:-4]}"
@@ -89,11 +129,12 @@ def main():
     f1s = 2 * ctp / (k + ngt)
     b = int(np.argmax(f1s))
     res = dict(
-        model=a.model, split=a.split, images=len(files), positives=ngt,
+        model=a.model, split=a.split, mode=a.mode, images=len(files), positives=ngt,
         conf=a.conf, nms_iou=a.nms_iou, tp=tp, fp=fp, fn=fn,
         precision=p, recall=r, f1=f1, ap50=ap50, ap_interpolation="all-point (VOC2010+)",
         best_f1=float(f1s[b]), best_f1_conf=float(scores[order][b]),
         infer_ms_median=1000 * float(np.median(times)), infer_ms_p90=1000 * float(np.percentile(times, 90)),
+        infer_ms_is="per four-drone step (4 runs)" if a.mode == "batch" else "per 832 mosaic run",
         threads=a.threads, onnxruntime=ort.__version__, cpu=platform.processor() or platform.machine(),
         cpus=os.cpu_count(),
     )

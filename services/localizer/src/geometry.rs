@@ -130,8 +130,9 @@ pub fn foot_pixel(camera: &CameraInfo, pose: &Pose, b: &BoxPx, model: FootPoint)
     let (xn, yn) = ((cu - camera.cx) / camera.fx, (cv - camera.cy) / camera.fy);
     let du = camera.fx * (down.x - xn * down.z);
     let dv = camera.fy * (down.y - yn * down.z);
-    // Downward in the image within 60 degrees of the column, or no correction.
-    if !(dv > 0.5 * du.hypot(dv)) {
+    // Downward in the image within 60 degrees of the column, or no correction (NaN too).
+    let steep = dv > 0.5 * du.hypot(dv);
+    if !steep {
         return (bu, bv);
     }
     let u = cu + du / dv * (bv - cv);
