@@ -12,7 +12,10 @@
 //!   ([`tracker::Tracker`], the paper's preset, as the service runs it) and the localizer
 //!   library ([`localizer::Localizer`]): real per-drone track ids and real localization
 //!   error (a tall figure's box foot is not its feet; a partly hidden figure's box is
-//!   cut). It stands for the real pipeline without the detector's own misses.
+//!   cut). It stands for the real pipeline without the detector's own misses;
+//! - `detector`: the same with the configured detector's boxes on the rendered frames
+//!   ([`crate::detector_boxes::DetectorBoxes`]) instead of truth boxes: the whole
+//!   pipeline.
 //!
 //! **Scores**, per step: the estimated count (the tracker's count, see
 //! [`ipc_types::config::GlobalCount`]) against the true count (every actor in the area)
@@ -32,7 +35,19 @@ use ipc_types::{Detection, Origin, SimTruth, Stage, Target, Targets, TrackState,
 use localizer::{Localizer, Settings};
 use tracker::{Preset, Tracker};
 
+use crate::localize::FrameDetector;
 use crate::mot::{Accumulator, MotCounts, MotMetrics};
+
+/// Why a run stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum GlobalRunError {
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    #[error("input detector needs a detector")]
+    NoDetector,
+    #[error("detector: {0}")]
+    Detector(String),
+}
 
 /// Where the targets come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -41,6 +56,8 @@ pub enum InputMode {
     Truth,
     /// Truth boxes through the per-drone tracker and the localizer.
     Boxes,
+    /// The configured detector's boxes through the per-drone tracker and the localizer.
+    Detector,
 }
 
 /// Options of [`run_sim`].
@@ -108,12 +125,16 @@ struct DronePipe {
 }
 
 /// Runs the simulator of `cfg` for `opts.steps` steps and scores each of `variants`
-/// (name, settings) on the same inputs.
+/// (name, settings) on the same inputs; `detector` is used by [`InputMode::Detector`].
 pub fn run_sim(
     cfg: &DeploymentConfig,
     opts: &GlobalRunOptions,
     variants: &[(String, FusionSettings)],
-) -> Result<Vec<GlobalRun>, SimError> {
+    mut detector: Option<&mut dyn FrameDetector>,
+) -> Result<Vec<GlobalRun>, GlobalRunError> {
+    if opts.mode == InputMode::Detector && detector.is_none() {
+        return Err(GlobalRunError::NoDetector);
+    }
     let mut sim = Simulator::new(cfg)?;
     let loc_settings = Settings::from(&cfg.localizer);
     let mut pipes: Vec<DronePipe> = (0..sim.drone_count())
@@ -139,6 +160,12 @@ pub fn run_sim(
     for step in 0..opts.steps {
         sim.step(opts.dt_s);
         sim.fill_truth(&mut truth);
+        let detected = match (opts.mode, detector.as_deref_mut()) {
+            (InputMode::Detector, Some(d)) => {
+                Some(d.detect(&mut sim).map_err(GlobalRunError::Detector)?)
+            }
+            _ => None,
+        };
         let time_ns = ((step + 1) as f64 * opts.dt_s * 1e9) as u64;
         let mut seen = vec![false; truth.actors.len()];
         let mut detections = 0u32;
@@ -185,13 +212,16 @@ pub fn run_sim(
                         }
                     }
                 }
-                InputMode::Boxes => {
+                InputMode::Boxes | InputMode::Detector => {
                     dets.clear();
-                    dets.extend(visible.map(|b| Detection {
-                        bbox: b.bbox,
-                        score: 1.0,
-                        class_id: 0,
-                    }));
+                    match &detected {
+                        Some(per) => dets.extend(per.get(i).into_iter().flatten().copied()),
+                        None => dets.extend(visible.map(|b| Detection {
+                            bbox: b.bbox,
+                            score: 1.0,
+                            class_id: 0,
+                        })),
+                    }
                     let p = &mut pipes[i];
                     *tracks = Tracks {
                         origin,

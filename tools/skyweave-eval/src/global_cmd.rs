@@ -20,7 +20,8 @@ pub struct GlobalArgs {
     #[arg(long)]
     dt: Option<f64>,
     /// truth: the actors' true positions; boxes: truth boxes through the per-drone
-    /// tracker and the localizer (real localization error).
+    /// tracker and the localizer (real localization error); detector: the config's
+    /// `[detector]` on the rendered frames, then the same (the whole pipeline).
     #[arg(long, value_enum, default_value = "boxes")]
     input: InputMode,
     /// Smallest visible fraction of an actor that a camera detects.
@@ -121,7 +122,20 @@ pub fn run(a: &GlobalArgs) -> anyhow::Result<()> {
         min_visible: a.min_visible,
         match_m: a.match_m,
     };
-    let runs = run_sim(&cfg, &opts, &list)?;
+    let mut det = match a.input {
+        InputMode::Detector => Some(
+            skyweave_eval::detector_boxes::DetectorBoxes::new(&cfg)
+                .context("input detector: cannot open the [detector] model")?,
+        ),
+        _ => None,
+    };
+    let runs = run_sim(
+        &cfg,
+        &opts,
+        &list,
+        det.as_mut()
+            .map(|d| d as &mut dyn skyweave_eval::localize::FrameDetector),
+    )?;
     let f0 = runs.first().map(|r| r.frames.as_slice()).unwrap_or(&[]);
     let mean = |v: fn(&skyweave_eval::global::FrameCounts) -> u32| {
         f0.iter().map(|f| v(f) as f64).sum::<f64>() / f0.len().max(1) as f64

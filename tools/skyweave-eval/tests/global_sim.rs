@@ -35,6 +35,7 @@ fn exact_positions_give_the_right_count_in_every_step_and_no_identity_switch() {
         &cfg,
         &options(InputMode::Truth),
         &[("paper".into(), FusionSettings::from(&cfg))],
+        None,
     )
     .unwrap();
     let r = &runs[0];
@@ -56,6 +57,7 @@ fn localized_truth_boxes_are_tracked_within_a_metre() {
         &cfg,
         &options(InputMode::Boxes),
         &[("paper".into(), FusionSettings::from(&cfg))],
+        None,
     )
     .unwrap();
     let m = runs[0].metrics();
