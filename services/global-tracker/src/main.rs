@@ -175,6 +175,8 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
         rt.counters.add(ids.overflow, dropped as u64);
         // The earliest receive of the step's messages stands for its arrival.
         let recv = taken.iter().map(|&i| slots.recv_ns[i]).min().unwrap_or(now);
+        // The step stands for its newest capture: the age a probe shows is from there.
+        msg.trace.stamp(Stage::Capture, time_ns);
         msg.trace.stamp(Stage::GlobalRecv, recv);
         msg.trace.stamp(Stage::GlobalSend, monotonic_ns());
         match tx.send(out) {
