@@ -123,7 +123,7 @@ fn main() -> Result<()> {
                         m.trace.stamp(Stage::TrackerSend, monotonic_ns());
                         let _ = txs[k].publish(|slot| *slot = m);
                     }
-                    if seq % 10 == 0 {
+                    if seq.is_multiple_of(10) {
                         let _ = writeln!(out, "sent {seq}");
                     }
                 }
