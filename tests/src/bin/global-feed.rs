@@ -32,12 +32,13 @@ struct Cli {
 const PEOPLE: usize = 6;
 
 fn pose(drone: u32) -> Pose {
-    let (x, y) = [(15.0, 15.0), (-15.0, 15.0), (-15.0, -15.0), (15.0, -15.0)][drone as usize % 4];
+    let (x, y): (f64, f64) =
+        [(15.0, 15.0), (-15.0, 15.0), (-15.0, -15.0), (15.0, -15.0)][drone as usize % 4];
     Pose {
         x,
         y,
         z: 15.0,
-        yaw: (-y as f64).atan2(-x as f64),
+        yaw: (-y).atan2(-x),
         ..Default::default()
     }
 }
