@@ -173,7 +173,7 @@ fn main() -> Result<()> {
                 return Flow::Stop;
             }
             // Progress, so a stalled run shows how far it got.
-            if joined % 20 == 0 {
+            if joined.is_multiple_of(20) {
                 println!(
                     "joined {joined} (newest seq {newest}, {} waiting)",
                     pending.len()

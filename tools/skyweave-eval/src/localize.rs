@@ -34,6 +34,7 @@ use ipc_types::{
 };
 use localizer::{Localizer, Settings, foot_pixel, localize_pixel};
 use nalgebra::Point3;
+use tracker::{DroneTracker, FollowMode, ServiceSettings};
 
 /// Upper edges of the paper's bins, metres; a fifth bin holds the rest.
 pub const BIN_EDGES: [f64; 4] = [0.3, 0.6, 0.9, 1.2];
@@ -308,6 +309,10 @@ pub struct SimRunOptions {
     pub min_iou: f32,
     /// Keep every frame's [`Record`] in [`SimRun::records`].
     pub keep_records: bool,
+    /// With a detector: pass each drone's detections through the per-drone tracker with
+    /// this preset first (as the pipeline does) and localize the confirmed tracks matched
+    /// in the frame (their Kalman-filtered boxes) instead of the raw detections.
+    pub track_detections: Option<tracker::Preset>,
 }
 
 impl Default for SimRunOptions {
@@ -319,6 +324,7 @@ impl Default for SimRunOptions {
             drones: Vec::new(),
             min_iou: 0.5,
             keep_records: false,
+            track_detections: None,
         }
     }
 }
@@ -458,6 +464,7 @@ pub fn run_sim_with(
 ) -> Result<SimRun, SimRunError> {
     let mut sim = Simulator::new(cfg)?;
     let settings = Settings::from(&cfg.localizer);
+    let mut trackers: Vec<Option<DroneTracker>> = Vec::new();
     let mut truth: Box<SimTruth> = Box::default();
     let mut tracks: Box<Tracks> = Box::default();
     let mut targets: Box<Targets> = Box::default();
@@ -552,11 +559,58 @@ pub fn run_sim_with(
                 Err(_) => out.rejected_messages += 1,
             }
             if let Some(dets) = detections.as_ref().and_then(|d| d.get(i)) {
-                localize_detections(dets, &loc, &tracks.origin, &truth, opts, &mut out);
+                let mut origin = tracks.origin;
+                origin.capture_ns = (step as f64 * opts.dt_s * 1e9) as u64;
+                let boxes = match opts.track_detections {
+                    Some(preset) => {
+                        trackers.resize_with(sim.drone_count(), || None);
+                        let t = trackers[i].get_or_insert_with(|| {
+                            DroneTracker::new(ServiceSettings {
+                                drone,
+                                preset,
+                                follow: FollowMode::None,
+                                nominal_dt_s: opts.dt_s,
+                                frame_w: camera.width,
+                                frame_h: camera.height,
+                                started_ns: 0,
+                            })
+                        });
+                        tracked_boxes(t, dets, &origin)
+                    }
+                    None => dets.clone(),
+                };
+                localize_detections(&boxes, &loc, &origin, &truth, opts, &mut out);
             }
         }
     }
     Ok(out)
+}
+
+/// The boxes of the confirmed tracks that `tracker` matched in this frame, as detections.
+fn tracked_boxes(
+    tracker: &mut DroneTracker,
+    dets: &[ipc_types::Detection],
+    origin: &Origin,
+) -> Vec<ipc_types::Detection> {
+    let mut msg: Box<ipc_types::Detections> = Box::default();
+    let mut tracks: Box<Tracks> = Box::default();
+    msg.origin = *origin;
+    for d in dets {
+        msg.detections.push(*d);
+    }
+    if tracker.process(&msg, &mut tracks).is_err() {
+        return Vec::new();
+    }
+    tracks
+        .tracks
+        .iter()
+        .filter(|t| t.state == TrackState::Confirmed as u32 && t.frames_since_update == 0)
+        .map(|t| ipc_types::Detection {
+            bbox: t.bbox,
+            score: t.score,
+            class_id: t.class_id,
+        })
+        .collect()
 }
 
 /// Localizes one drone's detections (as confirmed tracks) and matches them to the actors.

@@ -106,6 +106,10 @@ enum Command {
         /// matched too, and `--png` then shows their errors.
         #[arg(long, conflicts_with = "records")]
         detector: bool,
+        /// With `--detector`: track each drone's detections first (the per-drone tracker
+        /// with this preset: sort, paper, byte) and localize the confirmed tracks' boxes.
+        #[arg(long, requires = "detector", value_name = "PRESET")]
+        track: Option<String>,
     },
     /// The global tracker over a simulated scenario, in process: each step every drone's
     /// targets (true positions, or truth boxes through the per-drone tracker and the
@@ -147,6 +151,7 @@ fn main() -> ExitCode {
             write_records,
             iou,
             detector,
+            track,
         } => run_localize(LocalizeArgs {
             config,
             steps,
@@ -160,6 +165,7 @@ fn main() -> ExitCode {
             write_records,
             iou,
             detector,
+            track,
         }),
     };
     match r {
@@ -364,6 +370,7 @@ struct LocalizeArgs {
     write_records: Option<PathBuf>,
     iou: f32,
     detector: bool,
+    track: Option<String>,
 }
 
 fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
@@ -421,6 +428,13 @@ fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
             drones: a.drones.clone(),
             min_iou: a.iou,
             keep_records: a.write_records.is_some(),
+            track_detections: match a.track.as_deref() {
+                None => None,
+                Some(name) => Some(
+                    name.parse::<tracker::Preset>()
+                        .map_err(|e| anyhow::anyhow!("--track: {e}"))?,
+                ),
+            },
         };
         let mut boxes = if a.detector {
             Some(DetectorBoxes::new(&cfg).with_context(|| {

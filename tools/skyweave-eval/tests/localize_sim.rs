@@ -149,3 +149,33 @@ fn the_localize_command_prints_the_tables_and_writes_the_histogram() {
         truth_line["truth boxes".len()..].trim()
     );
 }
+
+/// The bundled detector's boxes over rendered frames (the `[detector]` of the default
+/// config, run as the service runs it), raw and through the per-drone tracker. Measured
+/// (2026-12, 450 steps of 1/30 s, conf 0.55): mean 0.270 m raw, 0.256 m tracked (sort),
+/// median 0.19 / 0.18 m; 20 steps here, bounds above what was measured.
+#[test]
+fn detector_boxes_are_localized_within_a_few_decimetres() {
+    use skyweave_eval::detector_boxes::DetectorBoxes;
+    use skyweave_eval::localize::{FrameDetector, run_sim_with};
+    let mut cfg = config(FootPoint::VerticalAxis);
+    cfg.detector.model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/person-832.onnx");
+    let mut boxes = DetectorBoxes::new(&cfg).expect("bundled detector (cargo xtask setup)");
+    for track in [None, Some(tracker::Preset::Sort)] {
+        let opts = SimRunOptions {
+            steps: 20,
+            track_detections: track,
+            ..SimRunOptions::default()
+        };
+        let r = run_sim_with(&cfg, &opts, Some(&mut boxes as &mut dyn FrameDetector)).unwrap();
+        let s = ErrorStats::of(&r.detector_errors).unwrap();
+        eprintln!(
+            "{track:?}: {} detections, {} unmatched; {s}",
+            r.detections, r.detector_unmatched
+        );
+        // Six walkers, four drones, 20 frames: most are found and matched.
+        assert!(s.n >= 200, "{s}");
+        assert!(s.median < 0.35 && s.mean < 0.45, "{s}");
+        assert!(r.detections >= s.n);
+    }
+}
