@@ -54,7 +54,10 @@ fn step(c: &mut Criterion) {
     let present = [true; 4];
     let mut g = c.benchmark_group("detector_step_4x640x360");
     g.sample_size(20);
-    for (name, mode) in [("mosaic", DetectorMode::Mosaic), ("batch", DetectorMode::Batch)] {
+    for (name, mode) in [
+        ("mosaic", DetectorMode::Mosaic),
+        ("batch", DetectorMode::Batch),
+    ] {
         let mut p = pipeline(mode);
         let mut out = Vec::new();
         g.bench_function(name, |b| {
