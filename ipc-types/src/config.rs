@@ -664,7 +664,8 @@ pub enum GlobalCount {
     /// SORT's reported tracks: matched this step with a hit streak of `min_hits`.
     #[default]
     Reported,
-    /// Every confirmed track not yet deleted (coasting ones too).
+    /// Every confirmed track not yet deleted, coasting ones too, except a coasting one
+    /// within half the gate of a matched track (taken for its duplicate).
     Confirmed,
 }
 

@@ -21,7 +21,8 @@
 //!   *held* (it does not age, its velocity is zeroed, it stays in the count) instead of
 //!   being deleted, and its gate widens at walking speed while it is held, so that the
 //!   object is taken up again where it comes back into view; the count can be of every
-//!   confirmed track rather than the reported ones.
+//!   confirmed track rather than the reported ones (coasting ones too, except one within
+//!   half the gate of a matched track, taken for that object's duplicate).
 
 use std::collections::HashMap;
 
@@ -385,7 +386,6 @@ impl WorldSort {
 
         // Confirmation, the count, the links.
         let early = self.steps <= self.s.min_hits as u64;
-        let mut count = 0;
         for t in &mut self.tracks {
             if t.hit_streak >= self.s.min_hits {
                 t.confirmed = true;
@@ -396,8 +396,32 @@ impl WorldSort {
                     GlobalCount::Reported => reported,
                     GlobalCount::Confirmed => t.confirmed || reported,
                 };
-            count += t.counted as usize;
         }
+        // A coasting track right beside a matched one is taken for its duplicate (the
+        // same object, now tracked under another id): not counted.
+        if self.s.count == GlobalCount::Confirmed {
+            let near = self.s.gate_m / 2.0;
+            let matched: Vec<[f64; 2]> = self
+                .tracks
+                .iter()
+                .filter(|t| t.time_since_update == 0)
+                .map(|t| t.position())
+                .collect();
+            for t in self
+                .tracks
+                .iter_mut()
+                .filter(|t| t.counted && t.time_since_update > 0 && !t.held)
+            {
+                let p = t.position();
+                if matched
+                    .iter()
+                    .any(|q| (p[0] - q[0]).hypot(p[1] - q[1]) < near)
+                {
+                    t.counted = false;
+                }
+            }
+        }
+        let count = self.tracks.iter().filter(|t| t.counted).count();
         self.count = count;
         if self.s.keep_links || self.s.keep_ids_by_drone_tracks {
             if rep.deleted > 0 {
@@ -500,6 +524,26 @@ mod tests {
             s.update(0.1, &[m(0.0, 0.0)], |_, _| true);
         }
         assert_eq!(s.tracks().len(), 1);
+    }
+
+    #[test]
+    fn a_coasting_track_beside_a_matched_one_is_not_counted_as_another_object() {
+        let mut st = settings();
+        st.count = GlobalCount::Confirmed;
+        st.gate_m = 2.0;
+        let mut s = WorldSort::new(st);
+        for _ in 0..4 {
+            s.update(0.1, &[m(0.0, 0.0), m(0.6, 0.0), m(5.0, 0.0)], |_, _| true);
+        }
+        assert_eq!(s.count(), 3);
+        // The one at 0.6 m is no longer measured: it coasts next to the one at 0 (within
+        // half the gate) and is taken for its duplicate; the far one is still counted
+        // while it coasts.
+        s.update(0.1, &[m(0.0, 0.0)], |_, _| true);
+        assert_eq!(s.tracks().len(), 3);
+        assert_eq!(s.count(), 2);
+        let counted: Vec<bool> = s.tracks().iter().map(|t| t.counted).collect();
+        assert_eq!(counted, vec![true, false, true]);
     }
 
     #[test]
