@@ -710,6 +710,9 @@ pub struct GlobalConfig {
     pub hold_out_of_view: bool,
     /// How fast the gate of a held track widens while it is held (walking speed), m/s.
     pub held_gate_mps: f64,
+    /// A track held longer than this is deleted after all (it may have left the area
+    /// where no camera looks, or the drone that saw it fell silent), s.
+    pub hold_max_s: f64,
     /// Margin inside the image border within which a camera counts as seeing a point,
     /// pixels.
     pub view_margin_px: f64,
@@ -735,6 +738,7 @@ impl Default for GlobalConfig {
             restore_by_drone_tracks: false,
             hold_out_of_view: false,
             held_gate_mps: 1.5,
+            hold_max_s: 30.0,
             view_margin_px: 10.0,
         }
     }
@@ -1027,6 +1031,7 @@ impl DeploymentConfig {
         )?;
         in_range("global.view_margin_px", g.view_margin_px, 0.0, 1000.0)?;
         in_range("global.held_gate_mps", g.held_gate_mps, 0.0, 100.0)?;
+        in_range("global.hold_max_s", g.hold_max_s, 0.0, 86_400.0)?;
 
         for (i, s) in self.services.iter().enumerate() {
             let key = format!("service[{i}]");

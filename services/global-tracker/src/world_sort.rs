@@ -45,6 +45,8 @@ pub struct SortSettings {
     pub hold_out_of_view: bool,
     /// How fast a held track's Euclidean gate widens, m/s.
     pub held_gate_mps: f64,
+    /// A track held longer than this is deleted after all, s.
+    pub hold_max_s: f64,
     /// Remember which per-drone tracks fed which global track (on with
     /// `keep_ids_by_drone_tracks`; the fusion also asks for it).
     pub keep_links: bool,
@@ -64,6 +66,7 @@ impl From<&GlobalConfig> for SortSettings {
             keep_ids_by_drone_tracks: c.keep_ids_by_drone_tracks,
             hold_out_of_view: c.hold_out_of_view,
             held_gate_mps: c.held_gate_mps,
+            hold_max_s: c.hold_max_s,
             keep_links: c.keep_ids_by_drone_tracks || c.restore_by_drone_tracks,
         }
     }
@@ -373,6 +376,7 @@ impl WorldSort {
         // Deletion (SORT: unmatched for more than max_age steps; held steps excepted).
         let max_age = self.s.max_age;
         let hold = self.s.hold_out_of_view;
+        let hold_max_s = self.s.hold_max_s;
         let before = self.tracks.len();
         self.tracks.retain(|t| {
             let misses = if hold {
@@ -380,7 +384,9 @@ impl WorldSort {
             } else {
                 t.time_since_update
             };
-            misses <= max_age && t.state.iter().all(|v| v.is_finite())
+            misses <= max_age
+                && !(t.held && t.held_s > hold_max_s)
+                && t.state.iter().all(|v| v.is_finite())
         });
         rep.deleted = before - self.tracks.len();
 
@@ -524,6 +530,21 @@ mod tests {
             s.update(0.1, &[m(0.0, 0.0)], |_, _| true);
         }
         assert_eq!(s.tracks().len(), 1);
+
+        // Held for longer than hold_max_s, it goes too.
+        st.hold_max_s = 1.0;
+        let mut s = WorldSort::new(st);
+        for _ in 0..4 {
+            s.update(0.1, &[m(0.0, 0.0), m(5.0, 0.0)], |_, _| true);
+        }
+        for k in 0..13 {
+            s.update(0.1, &[m(0.0, 0.0)], |x, _| x < 3.0);
+            assert_eq!(
+                s.tracks().len(),
+                if k < 11 { 2 } else { 1 },
+                "held step {k}"
+            );
+        }
     }
 
     #[test]
