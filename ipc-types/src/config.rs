@@ -1022,7 +1022,12 @@ impl DeploymentConfig {
         in_range("global.min_hits", g.min_hits as f64, 1.0, 1000.0)?;
         in_range("global.accel_sigma", g.accel_sigma, 0.0, 100.0)?;
         in_range("global.meas_sigma_m", g.meas_sigma_m, 0.001, 100.0)?;
-        in_range("global.step_timeout_ms", g.step_timeout_ms as f64, 1.0, 60_000.0)?;
+        in_range(
+            "global.step_timeout_ms",
+            g.step_timeout_ms as f64,
+            1.0,
+            60_000.0,
+        )?;
         in_range(
             "global.drone_timeout_ms",
             g.drone_timeout_ms as f64,
@@ -1095,7 +1100,12 @@ fn validate_guidance(g: &GuidanceConfig) -> Result<(), (String, String)> {
         ));
     }
     in_range("guidance.search_speed", g.search_speed, 0.0, 50.0)?;
-    in_range("guidance.waypoint_radius_m", g.waypoint_radius_m, 0.1, 1000.0)?;
+    in_range(
+        "guidance.waypoint_radius_m",
+        g.waypoint_radius_m,
+        0.1,
+        1000.0,
+    )?;
     in_range("guidance.rate_hz", g.rate_hz, 0.1, 1000.0)?;
     in_range(
         "guidance.input_timeout_ms",
@@ -1331,7 +1341,10 @@ mod tests {
             ("max_speed = -1.0", "guidance.max_speed"),
             ("smoothing_window = 0", "guidance.smoothing_window"),
             ("altitude_m = 0.2", "guidance.altitude_m"),
-            ("search_area = [5.0, 0.0, -5.0, 10.0]", "guidance.search_area"),
+            (
+                "search_area = [5.0, 0.0, -5.0, 10.0]",
+                "guidance.search_area",
+            ),
             ("gain_yaw = nan", "guidance.gain_yaw"),
         ] {
             let text = format!("[guidance]\n{line}\n{MINIMAL}");

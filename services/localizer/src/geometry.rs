@@ -249,12 +249,7 @@ mod tests {
             if !(inside(fu, fv) && inside(hu, hv) && fv > hv + 1.0) {
                 continue;
             }
-            let b = BoxPx::new(
-                fu.min(hu) as f32,
-                hv as f32,
-                fu.max(hu) as f32,
-                fv as f32,
-            );
+            let b = BoxPx::new(fu.min(hu) as f32, hv as f32, fu.max(hu) as f32, fv as f32);
             let (u, v) = foot_pixel(&c, &pose, &b, FootPoint::VerticalAxis);
             let (bu, bv) = foot_pixel(&c, &pose, &b, FootPoint::BottomCentre);
             if fv - hv <= 0.5 * (fu - hu).hypot(fv - hv) {
@@ -272,7 +267,10 @@ mod tests {
             }
             checked += 1;
         }
-        assert!(checked > 500 && leaned > checked / 4, "{checked} figures, {leaned} leaning");
+        assert!(
+            checked > 500 && leaned > checked / 4,
+            "{checked} figures, {leaned} leaning"
+        );
     }
 
     /// Random poses and cameras, yaw in each quadrant, both mounts: a ground point projected

@@ -114,10 +114,19 @@ fn frame(drone: u32, seq: u64) -> Tracks {
     };
     m.trace.stamp(Stage::Capture, capture);
     let mut boxes = Vec::new();
+    // Each person's box as a standing figure makes it: around the images of its feet and of
+    // its head 1.75 m above them (off the image centre of a tilted camera the figure leans,
+    // so the feet are not below the box centre), 8 px either side.
     for w in people(seq) {
         let (u, v, _) = camera.project(&pose, &w).expect("person in view");
-        let (u, v) = (u as f32, v as f32);
-        boxes.push(BoxPx::new(u - 8.0, v - 40.0, u + 8.0, v));
+        let head = Point3::new(w.x, w.y, w.z + 1.75);
+        let (hu, hv, _) = camera.project(&pose, &head).expect("head in view");
+        boxes.push(BoxPx::new(
+            (u.min(hu) - 8.0) as f32,
+            hv as f32,
+            (u.max(hu) + 8.0) as f32,
+            v as f32,
+        ));
     }
     // Above the horizon (15 degrees above the optical axis is level), then grazing.
     let horizon_v = (camera.cy - camera.fy * 15f64.to_radians().tan()) as f32;

@@ -372,7 +372,8 @@ mod tests {
         };
         let run = GlobalRun {
             name: "t".into(),
-            frames: vec![f(6, 6), f(5, 5), f(6, 5), f(4, 6)],
+            // Right count: steps 1 and 3; count = actors seen: step 1 only.
+            frames: vec![f(6, 6), f(5, 6), f(6, 5), f(4, 6)],
             mot: MotCounts::default(),
         };
         assert_eq!(run.count_share(), 0.5);

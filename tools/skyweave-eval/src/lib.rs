@@ -5,7 +5,7 @@
 
 pub mod det_files;
 pub mod detect;
-pub mod global;
 pub mod detector_boxes;
+pub mod global;
 pub mod localize;
 pub mod mot;
