@@ -479,6 +479,10 @@ pub struct DetectorConfig {
     /// Square model input side for models with dynamic height and width (0 = from the model,
     /// 832 when the model does not say).
     pub input_size: u32,
+    /// Smallest score kept. The default (0.55) is the bundled model's operating point
+    /// (its best F1 on the held-out set is at 0.536; in the simulator it drops nine in ten
+    /// false positives of 0.25 for 3 % of the matches, models/README.md); Ultralytics
+    /// exports are usually run at 0.25.
     pub conf_threshold: f32,
     /// IoU above which class-aware NMS drops the lower-scored box.
     pub iou_threshold: f32,
@@ -498,7 +502,7 @@ impl Default for DetectorConfig {
             intra_threads: 2,
             batch_timeout_ms: 50,
             input_size: 0,
-            conf_threshold: 0.25,
+            conf_threshold: 0.55,
             iou_threshold: 0.45,
             classes: Vec::new(),
             max_detections: crate::messages::MAX_DETECTIONS,
