@@ -30,7 +30,7 @@ fn write_config(
 ) -> String {
     let mut s = format!(
         "[fabric]\nrate_hz = 10.0\nhealth_interval_ms = 200\n\n[camera]\nwidth = 128\nheight = 72\n\n\
-         [sim]\nactors = 2\ntrees = 0\n\n[detector]\nmodel = \"{FIXTURE}\"\nintra_threads = 1\n{detector}\n"
+         [sim]\nactors = 2\ntrees = 0\n\n[detector]\nmodel = \"{FIXTURE}\"\nintra_threads = 1\nconf_threshold = 0.25\n{detector}\n"
     );
     for (i, d) in DRONES.iter().take(drones).enumerate() {
         s.push_str(d);

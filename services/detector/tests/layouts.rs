@@ -26,8 +26,11 @@ fn open(name: &str) -> Result<Model, ModelError> {
 }
 
 fn options(mode: DetectorMode) -> PipelineOptions {
+    // The fixtures are standard YOLO exports: their usual threshold, not the bundled
+    // model's (a 0.5 box must pass).
     PipelineOptions::from_config(&DetectorConfig {
         mode,
+        conf_threshold: 0.25,
         ..DetectorConfig::default()
     })
 }
