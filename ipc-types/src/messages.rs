@@ -25,8 +25,9 @@ pub const MAX_CONTRIBUTORS: usize = 8;
 pub const MAX_ACTORS: usize = 128;
 /// Truth boxes per drone in one truth message.
 pub const MAX_TRUTH_BOXES: usize = 128;
-/// Counters one health message may carry.
-pub const MAX_COUNTERS: usize = 128;
+/// Counters one health message may carry (a probe of the default deployment's 21 topics
+/// publishes 8 each).
+pub const MAX_COUNTERS: usize = 256;
 /// Trace stamps per message, one per [`Stage`].
 pub const MAX_STAGES: usize = 16;
 

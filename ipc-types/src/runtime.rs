@@ -68,6 +68,12 @@ impl Counters {
         if let Some(i) = self.names.iter().position(|n| *n == name) {
             return CounterId(i);
         }
+        if self.names.len() == MAX_COUNTERS {
+            tracing::warn!(
+                "more than {MAX_COUNTERS} health counters: {name} and later ones are counted \
+                 but not published"
+            );
+        }
         self.names.push(name);
         self.values.push(0);
         CounterId(self.names.len() - 1)

@@ -451,12 +451,37 @@ fn print_demo_summary(text: &str) -> Result<()> {
             let Some(msgs) = k(topic, "msgs") else {
                 continue;
             };
+            // A command is one set-point: no list of items to count.
+            let items = match topic {
+                "cmd" => String::new(),
+                _ => format!(", {} {what}", k(topic, "items").unwrap_or(0)),
+            };
             println!(
-                "           {what:<10} {msgs} messages, {} {what}, age p50 {:.1} ms",
-                k(topic, "items").unwrap_or(0),
+                "           {what:<10} {msgs} messages{items}, age p50 {:.1} ms",
                 k(topic, "age_p50_us").unwrap_or(0) as f64 / 1000.0,
             );
         }
+        let g = counters(&format!("guidance-{d}"));
+        if !g.is_null() {
+            println!(
+                "           guidance   follow {}, hold {}, search {} commands",
+                g["mode_follow"], g["mode_hold"], g["mode_search"]
+            );
+        }
+    }
+    let global = counters("global-tracker");
+    if !global.is_null() {
+        let k = |f: &str| probe[format!("global.{f}")].as_u64();
+        println!(
+            "global tracker: {} steps from {} live drones, last count {} unique objects, last step {} us; \
+             global/tracks {} messages, age p50 {:.1} ms",
+            global["steps_out"],
+            global["live_drones"],
+            global["count"],
+            global["step_us"],
+            k("msgs").unwrap_or(0),
+            k("age_p50_us").unwrap_or(0) as f64 / 1000.0,
+        );
     }
     Ok(())
 }
