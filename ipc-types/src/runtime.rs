@@ -18,7 +18,8 @@ use crate::clock::monotonic_ns;
 use crate::config::DeploymentConfig;
 use crate::fixed::FixedStr;
 use crate::messages::{Counter, Health, MAX_COUNTERS};
-use crate::ports::{Fabric, PortError, Sender};
+use crate::names::Topic;
+use crate::ports::{Fabric, PortError, Receiver, Sender};
 
 /// Exit status of a service that cannot start (bad config, missing model or library).
 pub const EXIT_CANNOT_START: i32 = 2;
@@ -47,6 +48,29 @@ pub fn cannot_start(what: impl Display) -> ! {
 /// Loads the deployment config or exits 2 with the file, key and problem.
 pub fn load_config_or_exit(path: &Path) -> DeploymentConfig {
     DeploymentConfig::load(path).unwrap_or_else(|e| cannot_start(e))
+}
+
+/// What every per-drone service does first: loads `config`, checks that it has a
+/// `[[drone]]` with id `drone`, names the unit (`{kind}-{drone}` unless `name` is given) and
+/// joins the fabric. Any failure exits 2 with one line naming the file or the unit.
+pub fn start_drone_service(
+    kind: &str,
+    config: &Path,
+    drone: u32,
+    name: Option<&str>,
+) -> (DeploymentConfig, ServiceRuntime) {
+    let cfg = load_config_or_exit(config);
+    if cfg.drone(drone).is_none() {
+        cannot_start(format!(
+            "{}: no [[drone]] with id = {drone}; give --drone one of {:?}",
+            config.display(),
+            cfg.drones.iter().map(|d| d.id).collect::<Vec<_>>()
+        ));
+    }
+    let name = name.map_or_else(|| format!("{kind}-{drone}"), str::to_string);
+    let rt = ServiceRuntime::new(&name, &cfg)
+        .unwrap_or_else(|e| cannot_start(format!("{name}: cannot join the fabric: {e}")));
+    (cfg, rt)
 }
 
 /// Handle of a registered counter.
@@ -281,6 +305,23 @@ impl ServiceRuntime {
 
     pub fn fabric(&self) -> &Fabric {
         &self.fabric
+    }
+
+    /// [`Fabric::sender`], or exit 2 naming this unit and the port.
+    pub fn sender_or_exit<T: std::fmt::Debug + ZeroCopySend + bytemuck::Zeroable>(
+        &self,
+        topic: Topic,
+    ) -> Sender<T> {
+        self.fabric
+            .sender(topic)
+            .unwrap_or_else(|e| cannot_start(format!("{}: {e}", self.name)))
+    }
+
+    /// [`Fabric::receiver`], or exit 2 naming this unit and the port.
+    pub fn receiver_or_exit<T: std::fmt::Debug + ZeroCopySend>(&self, topic: Topic) -> Receiver<T> {
+        self.fabric
+            .receiver(topic)
+            .unwrap_or_else(|e| cannot_start(format!("{}: {e}", self.name)))
     }
 
     /// Publishes the counters now.

@@ -15,7 +15,7 @@ use clap::Parser;
 use guidance::{Guidance, Step};
 use ipc_types::ports::{Receiver, Sender};
 use ipc_types::runtime::{
-    CounterId, Flow, ServiceRuntime, Wake, cannot_start, init_logging, load_config_or_exit, relay,
+    CounterId, Flow, ServiceRuntime, Wake, init_logging, relay, start_drone_service,
 };
 use ipc_types::{GuidanceCommand, GuidanceMode, Stage, Topic, Tracks, monotonic_ns};
 
@@ -70,29 +70,9 @@ impl Ids {
 
 fn run(cli: &Cli) -> anyhow::Result<()> {
     let drone = cli.drone;
-    let cfg = load_config_or_exit(&cli.config);
-    if cfg.drone(drone).is_none() {
-        cannot_start(format!(
-            "{}: no [[drone]] with id = {drone}; give --drone one of {:?}",
-            cli.config.display(),
-            cfg.drones.iter().map(|d| d.id).collect::<Vec<_>>()
-        ));
-    }
-    let name = cli
-        .name
-        .clone()
-        .unwrap_or_else(|| format!("guidance-{drone}"));
-    let mut rt = ServiceRuntime::new(&name, &cfg)
-        .unwrap_or_else(|e| cannot_start(format!("{name}: cannot join the fabric: {e}")));
-    let open = |e: ipc_types::ports::PortError| -> ! { cannot_start(format!("{name}: {e}")) };
-    let tx: Sender<GuidanceCommand> = rt
-        .fabric()
-        .sender(Topic::Command(drone))
-        .unwrap_or_else(|e| open(e));
-    let rx: Receiver<Tracks> = rt
-        .fabric()
-        .receiver(Topic::Tracks(drone))
-        .unwrap_or_else(|e| open(e));
+    let (cfg, mut rt) = start_drone_service("guidance", &cli.config, drone, cli.name.as_deref());
+    let tx: Sender<GuidanceCommand> = rt.sender_or_exit(Topic::Command(drone));
+    let rx: Receiver<Tracks> = rt.receiver_or_exit(Topic::Tracks(drone));
     let ids = Ids {
         follow: rt.counters.register("mode_follow"),
         hold: rt.counters.register("mode_hold"),

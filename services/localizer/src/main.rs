@@ -15,7 +15,7 @@ use clap::Parser;
 use ipc_types::config::LocalizerConfig;
 use ipc_types::ports::{Receiver, Sender};
 use ipc_types::runtime::{
-    CounterId, Flow, ServiceRuntime, cannot_start, init_logging, load_config_or_exit, relay,
+    CounterId, Flow, ServiceRuntime, init_logging, load_config_or_exit, relay, start_drone_service,
 };
 use ipc_types::{Stage, Targets, Topic, Tracks};
 use localizer::{Localizer, Settings, jsonl};
@@ -94,29 +94,9 @@ fn run_service(cli: &Cli, drone: u32) -> anyhow::Result<()> {
         .config
         .clone()
         .unwrap_or_else(|| PathBuf::from(DEFAULT_CONFIG));
-    let cfg = load_config_or_exit(&path);
-    if cfg.drone(drone).is_none() {
-        cannot_start(format!(
-            "{}: no [[drone]] with id = {drone}; give --drone one of {:?}",
-            path.display(),
-            cfg.drones.iter().map(|d| d.id).collect::<Vec<_>>()
-        ));
-    }
-    let name = cli
-        .name
-        .clone()
-        .unwrap_or_else(|| format!("localizer-{drone}"));
-    let mut rt = ServiceRuntime::new(&name, &cfg)
-        .unwrap_or_else(|e| cannot_start(format!("{name}: cannot join the fabric: {e}")));
-    let open = |e: ipc_types::ports::PortError| -> ! { cannot_start(format!("{name}: {e}")) };
-    let tx: Sender<Targets> = rt
-        .fabric()
-        .sender(Topic::Targets(drone))
-        .unwrap_or_else(|e| open(e));
-    let rx: Receiver<Tracks> = rt
-        .fabric()
-        .receiver(Topic::Tracks(drone))
-        .unwrap_or_else(|e| open(e));
+    let (cfg, mut rt) = start_drone_service("localizer", &path, drone, cli.name.as_deref());
+    let tx: Sender<Targets> = rt.sender_or_exit(Topic::Targets(drone));
+    let rx: Receiver<Tracks> = rt.receiver_or_exit(Topic::Tracks(drone));
     let ids = Ids {
         targets_out: rt.counters.register("targets_out"),
         horizon: rt.counters.register("rejected_horizon"),

@@ -24,7 +24,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use crossbeam::channel::{Receiver as ChannelRx, Sender as ChannelTx, TrySendError, bounded};
-use ipc_types::ports::{PortError, Receiver, Sender};
+use ipc_types::ports::{Receiver, Sender};
 use ipc_types::runtime::{
     CounterId, Flow, ServiceRuntime, Wake, cannot_start, init_logging, load_config_or_exit,
 };
@@ -167,15 +167,8 @@ fn main() {
         .unwrap_or_else(|| format!("mavlink-{drone}"));
     let mut rt = ServiceRuntime::new(&name, &cfg)
         .unwrap_or_else(|e| cannot_start(format!("{name}: cannot join the fabric: {e}")));
-    let open = |e: PortError| -> ! { cannot_start(format!("{name}: {e}")) };
-    let commands: Receiver<GuidanceCommand> = rt
-        .fabric()
-        .receiver(Topic::Command(drone))
-        .unwrap_or_else(|e| open(e));
-    let poses: Sender<DronePose> = rt
-        .fabric()
-        .sender(Topic::Pose(drone))
-        .unwrap_or_else(|e| open(e));
+    let commands: Receiver<GuidanceCommand> = rt.receiver_or_exit(Topic::Command(drone));
+    let poses: Sender<DronePose> = rt.sender_or_exit(Topic::Pose(drone));
     let ids = Ids {
         commands_in: rt.counters.register("commands_in"),
         setpoints_sent: rt.counters.register("setpoints_sent"),

@@ -14,7 +14,7 @@ use anyhow::Context;
 use clap::Parser;
 use ipc_types::ports::{Receiver, Sender};
 use ipc_types::runtime::{
-    CounterId, Flow, ServiceRuntime, cannot_start, init_logging, load_config_or_exit, relay,
+    CounterId, Flow, ServiceRuntime, cannot_start, init_logging, relay, start_drone_service,
 };
 use ipc_types::{Detections, Stage, TargetSelection, Topic, Tracks, monotonic_ns};
 use tracker::mot::{MotFile, track_file};
@@ -110,35 +110,15 @@ struct Ids {
 }
 
 fn run_service(cli: &Cli, drone: u32) -> anyhow::Result<()> {
-    let cfg = load_config_or_exit(&cli.config);
+    let (cfg, mut rt) = start_drone_service("tracker", &cli.config, drone, cli.name.as_deref());
     let Some(drone_cfg) = cfg.drone(drone) else {
-        cannot_start(format!(
-            "{}: no [[drone]] with id = {drone}; give --drone one of {:?}",
-            cli.config.display(),
-            cfg.drones.iter().map(|d| d.id).collect::<Vec<_>>()
-        ));
+        cannot_start(format!("no [[drone]] with id = {drone}"));
     };
     let camera = cfg.camera_of(drone_cfg);
-    let name = cli
-        .name
-        .clone()
-        .unwrap_or_else(|| format!("tracker-{drone}"));
     let preset = cli.preset.unwrap_or(Preset::Paper);
-    let mut rt = ServiceRuntime::new(&name, &cfg)
-        .unwrap_or_else(|e| cannot_start(format!("{name}: cannot join the fabric: {e}")));
-    let open = |e: ipc_types::ports::PortError| -> ! { cannot_start(format!("{name}: {e}")) };
-    let tx: Sender<Tracks> = rt
-        .fabric()
-        .sender(Topic::Tracks(drone))
-        .unwrap_or_else(|e| open(e));
-    let det_rx: Receiver<Detections> = rt
-        .fabric()
-        .receiver(Topic::Detections(drone))
-        .unwrap_or_else(|e| open(e));
-    let sel_rx: Receiver<TargetSelection> = rt
-        .fabric()
-        .receiver(Topic::Select(drone))
-        .unwrap_or_else(|e| open(e));
+    let tx: Sender<Tracks> = rt.sender_or_exit(Topic::Tracks(drone));
+    let det_rx: Receiver<Detections> = rt.receiver_or_exit(Topic::Detections(drone));
+    let sel_rx: Receiver<TargetSelection> = rt.receiver_or_exit(Topic::Select(drone));
     let ids = Ids {
         overflow: rt.counters.register("overflow"),
         frames_gap: rt.counters.register("frames_gap"),
