@@ -66,19 +66,11 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
     let name = cli.name.as_str();
     let mut rt = ServiceRuntime::new(name, &cfg)
         .unwrap_or_else(|e| cannot_start(format!("{name}: cannot join the fabric: {e}")));
-    let open = |e: ipc_types::ports::PortError| -> ! { cannot_start(format!("{name}: {e}")) };
-    let tx: Sender<GlobalTracks> = rt
-        .fabric()
-        .sender(Topic::GlobalTracks)
-        .unwrap_or_else(|e| open(e));
+    let tx: Sender<GlobalTracks> = rt.sender_or_exit(Topic::GlobalTracks);
     let drones: Vec<u32> = cfg.drones.iter().map(|d| d.id).collect();
     let rxs: Vec<Receiver<Targets>> = drones
         .iter()
-        .map(|&d| {
-            rt.fabric()
-                .receiver(Topic::Targets(d))
-                .unwrap_or_else(|e| open(e))
-        })
+        .map(|&d| rt.receiver_or_exit(Topic::Targets(d)))
         .collect();
     let ids = Ids {
         messages_in: rt.counters.register("messages_in"),
