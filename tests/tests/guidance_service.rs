@@ -94,9 +94,12 @@ fn guidance_follows_the_walker_through_the_fabric_and_comes_back_after_sigkill()
     let applied = |l: &str| counter(l, "ingest", "commands_applied");
     let a0 = applied(&listen.expect_line("ingest health", T, |l| applied(l).is_some()))
         .expect("counter");
-    listen.expect_line("ingest applying commands", T, |l| {
+    let l = listen.expect_line("ingest applying commands", T, |l| {
         applied(l).is_some_and(|n| n >= a0 + 10)
     });
+    // ... and measures the whole loop: capture of the frame -> command applied.
+    let loop_us = counter(&l, "ingest", "command_latency_us").expect("loop latency counter");
+    assert!(loop_us > 0 && loop_us < 10_000_000, "{l}");
     // Still following a little later: a closed loop, not one lucky frame.
     let mut follows = 0;
     let until = Instant::now() + Duration::from_secs(3);

@@ -413,8 +413,13 @@ fn print_demo_summary(text: &str) -> Result<()> {
     }
     let ingest = counters("ingest");
     println!(
-        "ingest: {} steps, {} frames sent, last four-drone render {} us",
-        ingest["steps"], ingest["frames_sent"], ingest["render_us"]
+        "ingest: {} steps, {} frames sent, last four-drone render {} us; {} guidance commands \
+         applied, the last {:.1} ms after its frame's capture (the whole loop)",
+        ingest["steps"],
+        ingest["frames_sent"],
+        ingest["render_us"],
+        ingest["commands_applied"],
+        ingest["command_latency_us"].as_u64().unwrap_or(0) as f64 / 1000.0
     );
     let probe = counters("probe");
     let det = counters("detector");

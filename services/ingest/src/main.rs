@@ -103,6 +103,9 @@ struct Ids {
     render_us: ipc_types::runtime::CounterId,
     no_consumer: ipc_types::runtime::CounterId,
     commands: ipc_types::runtime::CounterId,
+    /// Capture of the frame a command reacts to -> the simulator applies it: the whole
+    /// loop's latency (the last command's, microseconds).
+    command_latency_us: ipc_types::runtime::CounterId,
 }
 
 fn register(rt: &mut ServiceRuntime) -> Ids {
@@ -112,6 +115,7 @@ fn register(rt: &mut ServiceRuntime) -> Ids {
         render_us: rt.counters.register("render_us"),
         no_consumer: rt.counters.register("consumer_timeouts"),
         commands: rt.counters.register("commands_applied"),
+        command_latency_us: rt.counters.register("command_latency_us"),
     }
 }
 
@@ -226,7 +230,14 @@ fn run_sim(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
                     }
                     let now = sim.sim_time();
                     match sim.apply_command(sim.drone_id(i), c.vx, c.vy, c.vz, c.yaw_rate, now) {
-                        Ok(()) => rt.counters.inc(ids.commands),
+                        Ok(()) => {
+                            rt.counters.inc(ids.commands);
+                            // Hold commands sent without a frame carry no capture time.
+                            if c.origin.capture_ns > 0 {
+                                let age = monotonic_ns().saturating_sub(c.origin.capture_ns);
+                                rt.counters.set(ids.command_latency_us, age / 1000);
+                            }
+                        }
                         Err(e) => rt.counters.problem("commands_invalid", e),
                     }
                 }
