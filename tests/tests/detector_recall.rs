@@ -19,14 +19,22 @@ const T: Duration = Duration::from_secs(120);
 /// The whole run: 50 steps of four 640x360 frames through one 832 inference each.
 const RUN: Duration = Duration::from_secs(600);
 
-/// configs/default.toml with ingest in consumer pacing for `STEPS` steps, and a batch
-/// timeout long enough that every step's four frames make one full batch.
+/// configs/default.toml with ingest in consumer pacing for `STEPS` steps, a batch timeout
+/// long enough that every step's four frames make one full batch, and message buffers deep
+/// enough that the recorder may fall behind by a whole run without losing a message:
+/// consumer pacing waits for the frames' consumer (the detector), not for the recorder,
+/// and on a loaded machine a buffer of 4 lost detections (seen in CI: 197 of 200 frames).
 fn write_config(dir: &std::path::Path) -> String {
     let text = std::fs::read_to_string(repo().join("configs/default.toml")).expect("default");
     let pacing = "pacing = \"realtime\"";
     let timeout = "batch_timeout_ms = 50 ";
+    let buffer = "message_buffer = 4\n";
+    let budget = "shm_budget_mib = 64 ";
     assert!(
-        text.contains(pacing) && text.contains(timeout),
+        text.contains(pacing)
+            && text.contains(timeout)
+            && text.contains(buffer)
+            && text.contains(budget),
         "default.toml changed"
     );
     let text = text
@@ -34,7 +42,11 @@ fn write_config(dir: &std::path::Path) -> String {
             pacing,
             &format!("pacing = \"consumers\"\nmax_steps = {STEPS}"),
         )
-        .replace(timeout, "batch_timeout_ms = 5000 ");
+        .replace(timeout, "batch_timeout_ms = 5000 ")
+        .replace(buffer, &format!("message_buffer = {}\n", STEPS + 4))
+        // The budget bounds every topic of the deployment at that depth (about 143 MiB);
+        // this run opens only the frames, detections and truth.
+        .replace(budget, "shm_budget_mib = 256 ");
     assert!(text.contains(&format!("model = \"{MODEL}\"")));
     let p = dir.join("detector-recall.toml");
     std::fs::write(&p, text).expect("write config");
@@ -62,7 +74,15 @@ fn bundled_detector_finds_the_simulated_actors_with_recall_at_least_0_9() {
         &ns,
         "det-recorder",
         &cfg,
-        &["--out", out.to_str().unwrap(), "--frames", &frames],
+        &[
+            "--out",
+            out.to_str().unwrap(),
+            "--frames",
+            &frames,
+            // A lost message fails the test within a minute instead of hanging it.
+            "--idle-exit-s",
+            "60",
+        ],
     );
     rec.expect_line("ready", T, |l| l.starts_with("recorder ready"));
     let mut det = spawn(&ns, "skyweave-detector", &cfg, &[]);

@@ -33,6 +33,11 @@ struct Args {
     /// Ignore frames after this sequence number (a stream may run on past what is recorded).
     #[arg(long)]
     max_seq: Option<u64>,
+    /// Give up this many seconds after the last message (once one came): print
+    /// `done N` with the frames joined so far and exit 1, so a lost message fails a test at
+    /// once instead of hanging it. 0 = wait for `--frames` forever.
+    #[arg(long, default_value_t = 0)]
+    idle_exit_s: u64,
     #[arg(long, default_value = "det-recorder")]
     name: String,
 }
@@ -123,10 +128,21 @@ fn main() -> Result<()> {
     let mut failed: Option<anyhow::Error> = None;
     println!("recorder ready: {} drones", det_rx.len());
     let _ = std::io::stdout().flush();
-    rt.run(&listeners, None, |wake, rt| {
+    let idle = (args.idle_exit_s > 0).then(|| std::time::Duration::from_secs(args.idle_exit_s));
+    let mut last_message: Option<std::time::Instant> = None;
+    let mut gave_up = false;
+    let tick = idle.map(|_| std::time::Duration::from_millis(500));
+    rt.run(&listeners, tick, |wake, rt| {
         let Wake::Input(i) = wake else {
+            if let (Some(limit), Some(t)) = (idle, last_message)
+                && t.elapsed() >= limit
+            {
+                gave_up = true;
+                return Flow::Stop;
+            }
             return Flow::Continue;
         };
+        last_message = Some(std::time::Instant::now());
         if i == 0 {
             while let Ok(Some(s)) = truth_rx.receive() {
                 let t = s.payload();
@@ -190,5 +206,17 @@ fn main() -> Result<()> {
         return Err(e);
     }
     println!("done {joined}");
+    if gave_up {
+        let _ = std::io::stdout().flush();
+        eprintln!(
+            "det-recorder: nothing for {}s after {joined} of {} frames: {} detections messages \
+             still without truth, {} truth steps kept",
+            args.idle_exit_s,
+            args.frames,
+            pending.len(),
+            truth.len()
+        );
+        std::process::exit(1);
+    }
     Ok(())
 }
