@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
 # MOTA / MOTP / IDF1 / ID switches of each tracker preset on simulated four-drone sequences,
 # scored against sim truth (issue 4). Detections are the truth boxes corrupted like a
-# detector's output (ingest --export-mot --noise ...) until the bundled detector exists.
+# detector's output (ingest --export-mot --noise ...), or with DETS=detector the boxes of
+# each config's [detector] (the bundled model) on the rendered frames (skyweave-eval
+# mot-export; slower: every frame is rendered and detected).
 #
 #   tools/sim-mot-table.sh                 # 900 steps (30 s at 30 Hz), default noise
 #   STEPS=300 NOISE=heavy tools/sim-mot-table.sh
+#   DETS=detector tools/sim-mot-table.sh   # the bundled detector's boxes
 #   SCENARIOS="configs/default.toml" PRESETS="sort byte" tools/sim-mot-table.sh
 #
 # Writes target/sim-mot/<noise>/<scenario>/{drone*/gt,det, tracks-<preset>/, eval-<preset>.txt}
@@ -15,10 +18,13 @@ cd "$(dirname "$0")/.."
 
 STEPS=${STEPS:-900}
 NOISE=${NOISE:-default}
+DETS=${DETS:-noise}
+case $DETS in noise | detector) ;; *) echo "DETS must be noise or detector, not '$DETS'" >&2; exit 2 ;; esac
 SEED=${SEED:-}
 SCENARIOS=${SCENARIOS:-"configs/default.toml configs/scenarios/tracking-cross.toml"}
 PRESETS=${PRESETS:-"sort paper byte"}
 OUT=target/sim-mot/$NOISE
+[ "$DETS" = detector ] && OUT=target/sim-mot/detector
 
 cargo build --release --quiet -p ingest --bin skyweave-ingest \
     -p tracker --bin skyweave-tracker -p skyweave-eval --bin skyweave-eval
@@ -30,8 +36,12 @@ for cfg in $SCENARIOS; do
     dir=$OUT/$name
     rm -rf "$dir"
     mkdir -p "$dir"
-    RUST_LOG=warn "$BIN/skyweave-ingest" --config "$cfg" --export-mot "$dir" \
-        --steps "$STEPS" --noise "$NOISE" ${SEED:+--seed "$SEED"}
+    if [ "$DETS" = detector ]; then
+        RUST_LOG=warn "$BIN/skyweave-eval" mot-export --config "$cfg" --out "$dir" --steps "$STEPS"
+    else
+        RUST_LOG=warn "$BIN/skyweave-ingest" --config "$cfg" --export-mot "$dir" \
+            --steps "$STEPS" --noise "$NOISE" ${SEED:+--seed "$SEED"}
+    fi
     for preset in $PRESETS; do
         trk=$dir/tracks-$preset
         mkdir -p "$trk"
@@ -50,7 +60,8 @@ for cfg in $SCENARIOS; do
 done
 
 echo
-echo "Sim truth, $STEPS steps, noise '$NOISE', four drones summed:"
+if [ "$DETS" = detector ]; then what="the [detector] boxes"; else what="noise '$NOISE'"; fi
+echo "Sim truth, $STEPS steps, $what, four drones summed:"
 echo
 echo "| preset | scenario | MOTA % | MOTP (IoU %) | IDF1 % | IDSW | FP | FN | Recall % |"
 echo "|---|---|---:|---:|---:|---:|---:|---:|---:|"

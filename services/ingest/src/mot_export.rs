@@ -1,6 +1,7 @@
 //! MOTChallenge export of simulated sequences: ground truth from the simulator and
-//! detections made from it the way a detector would get them wrong, to score the trackers
-//! against sim truth until the bundled detector exists.
+//! detections made from it the way a detector would get them wrong ([`export_mot`]), or
+//! a real detector's boxes of the rendered frames ([`export_mot_detected`]), to score the
+//! trackers against sim truth.
 //!
 //! Layout under `dir`, one sequence per drone (`D` = drone id, config order):
 //! * `drone{D}/gt/gt.txt`: `frame, id, left, top, width, height, 1, -1, -1, -1` with
@@ -146,6 +147,8 @@ pub enum MotExportError {
     Sim(#[from] SimError),
     #[error("detection noise: {0}")]
     Noise(String),
+    #[error("frame {frame}: detector: {detail}")]
+    Detector { frame: u64, detail: String },
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,
@@ -328,12 +331,68 @@ pub fn export_mot(
     noise: &DetectionNoise,
 ) -> Result<MotExportSummary, MotExportError> {
     noise.validate()?;
-    let dt = 1.0 / cfg.fabric.rate_hz;
-    let mut sim = Simulator::new(cfg)?;
-    let n = sim.drone_count();
-    let mut rngs: Vec<ChaCha8Rng> = (0..n)
+    let sim = Simulator::new(cfg)?;
+    let mut rngs: Vec<ChaCha8Rng> = (0..sim.drone_count())
         .map(|i| rng_for(cfg, noise, sim.drone_id(i)))
         .collect();
+    write_sequences(
+        cfg,
+        sim,
+        dir,
+        steps,
+        |_, i, frame, truth, size, det, summary| {
+            detect_frame(&mut rngs[i], noise, frame, truth, size, det, summary);
+            Ok(())
+        },
+    )
+}
+
+/// A real detector's boxes of one drone's frame, in its pixels, with their scores.
+pub type DetectedBoxes = Vec<(BoxPx, f32)>;
+
+/// [`export_mot`] with the detections of a real detector instead of corrupted truth:
+/// `detect` renders and detects every drone of the current step (drone index order) and
+/// its boxes become `det.txt`. The summary counts them all as `detections` (which of
+/// them are true is for the evaluation to say).
+pub fn export_mot_detected(
+    cfg: &DeploymentConfig,
+    dir: &Path,
+    steps: u64,
+    mut detect: impl FnMut(&mut Simulator) -> Result<Vec<DetectedBoxes>, String>,
+) -> Result<MotExportSummary, MotExportError> {
+    let sim = Simulator::new(cfg)?;
+    let mut per_drone: Vec<DetectedBoxes> = Vec::new();
+    write_sequences(cfg, sim, dir, steps, |sim, i, frame, _, _, det, summary| {
+        if i == 0 {
+            per_drone = detect(sim).map_err(|detail| MotExportError::Detector { frame, detail })?;
+        }
+        for (b, score) in per_drone.get(i).map(Vec::as_slice).unwrap_or_default() {
+            line(det, frame, -1, b, &format!("{score:.3}"));
+            summary.detections += 1;
+        }
+        Ok(())
+    })
+}
+
+/// Steps `sim`, writes the labelled truth boxes as `gt.txt` and whatever `detections`
+/// appends as `det.txt` (called per drone index and frame, drone 0 first, after the step).
+fn write_sequences(
+    cfg: &DeploymentConfig,
+    mut sim: Simulator,
+    dir: &Path,
+    steps: u64,
+    mut detections: impl FnMut(
+        &mut Simulator,
+        usize,
+        u64,
+        &[TruthBox],
+        (f32, f32),
+        &mut String,
+        &mut MotExportSummary,
+    ) -> Result<(), MotExportError>,
+) -> Result<MotExportSummary, MotExportError> {
+    let dt = 1.0 / cfg.fabric.rate_hz;
+    let n = sim.drone_count();
     let mut gt = vec![String::new(); n];
     let mut det = vec![String::new(); n];
     let mut summary = MotExportSummary {
@@ -353,18 +412,12 @@ pub fn export_mot(
             }
             summary.gt_boxes += truth.len();
             let size = (cam.width as f32, cam.height as f32);
-            detect_frame(
-                &mut rngs[i],
-                noise,
-                frame,
-                &truth,
-                size,
-                &mut det[i],
-                &mut summary,
-            );
+            detections(&mut sim, i, frame, &truth, size, &mut det[i], &mut summary)?;
         }
     }
-    summary.detections = summary.true_detections + summary.duplicates + summary.false_positives;
+    if summary.detections == 0 {
+        summary.detections = summary.true_detections + summary.duplicates + summary.false_positives;
+    }
     for i in 0..n {
         let id = sim.drone_id(i);
         let cam = sim.camera(i);

@@ -221,3 +221,63 @@ fn no_noise_gives_the_truth_back_and_heavy_noise_loses_more() {
     };
     assert!(export_mot(&cfg, dir.path(), 1, &bad).is_err());
 }
+
+/// A detector's boxes go to det.txt as they come (per drone and frame, with their scores),
+/// gt.txt is the same sim truth as the noise export's, and a failing detector is reported
+/// with the frame it failed on.
+#[test]
+fn detected_export_writes_the_detector_boxes_beside_the_same_truth() {
+    use ingest::mot_export::export_mot_detected;
+    let mut cfg = default_config();
+    cfg.drones.truncate(2);
+    let (noisy, detected) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    export_mot(&cfg, noisy.path(), 12, &DetectionNoise::default()).unwrap();
+    let mut calls = 0u64;
+    // A "detector" that reports each drone's labelled truth boxes, shrunk by a pixel, and
+    // scores them by drone index, so the det.txt lines can be told apart.
+    let s = export_mot_detected(&cfg, detected.path(), 12, |sim: &mut Simulator| {
+        calls += 1;
+        (0..sim.drone_count())
+            .map(|i| {
+                Ok(sim
+                    .truth_boxes(i)
+                    .map_err(|e| e.to_string())?
+                    .iter()
+                    .filter(|b| labelled(b))
+                    .map(|b| {
+                        let mut d = b.bbox;
+                        d.x1 += 1.0;
+                        (d, 0.5 + i as f32 / 10.0)
+                    })
+                    .collect())
+            })
+            .collect()
+    })
+    .unwrap();
+    assert_eq!(calls, 12, "one detector call per step");
+    assert_eq!(s.gt_boxes, s.detections, "{s}");
+    for (i, d) in cfg.drones.iter().enumerate() {
+        let seq = format!("drone{}", d.id);
+        let gt = read_rows(&detected.path().join(&seq).join("gt/gt.txt"));
+        assert_eq!(gt, read_rows(&noisy.path().join(&seq).join("gt/gt.txt")));
+        let det = read_rows(&detected.path().join(&seq).join("det/det.txt"));
+        assert_eq!(det.len(), gt.len());
+        for (g, r) in gt.iter().zip(&det) {
+            assert_eq!((r.frame, r.id), (g.frame, -1));
+            assert!((r.ltwh[0] - g.ltwh[0] - 1.0).abs() < 0.011, "{r:?} {g:?}");
+            assert!((r.conf - (0.5 + i as f64 / 10.0)).abs() < 1e-3, "{r:?}");
+        }
+    }
+    let failing = tempfile::tempdir().unwrap();
+    let mut n = 0;
+    let err = export_mot_detected(&cfg, failing.path(), 12, |_| {
+        n += 1;
+        if n == 5 {
+            Err("model gone".into())
+        } else {
+            Ok(vec![Vec::new(); 2])
+        }
+    })
+    .unwrap_err();
+    assert_eq!(err.to_string(), "frame 5: detector: model gone");
+}

@@ -12,9 +12,10 @@ use crate::localize::FrameDetector;
 
 #[derive(Debug, thiserror::Error)]
 pub enum DetectorBoxesError {
-    #[error("detector: {0}")]
+    // The inner error is the source (shown after this by `{:#}`), not repeated here.
+    #[error("detector")]
     Pipeline(#[from] detector::PipelineError),
-    #[error("detector: {0}")]
+    #[error("detector")]
     Model(#[from] detector::ModelError),
     #[error("detector: the config has {config} drones, the simulator {sim}")]
     Drones { config: usize, sim: usize },

@@ -116,6 +116,22 @@ enum Command {
     /// localizer), Algorithm 1 and SORT in world coordinates; the share of steps with the
     /// right count, MOTA, IDF1 and ID switches in world coordinates, the paper's figure.
     Global(global_cmd::GlobalArgs),
+    /// Simulates a deployment, renders every drone's frames and runs its `[detector]` over
+    /// them as the service does, and writes one MOTChallenge sequence per drone:
+    /// `OUT/drone{D}/gt/gt.txt` (sim truth, as `skyweave-ingest --export-mot` labels it)
+    /// and `OUT/drone{D}/det/det.txt` (the detector's boxes and scores), for the trackers
+    /// to be scored on a real detector's output (`tools/sim-mot-table.sh` with DETS=detector).
+    MotExport {
+        /// Deployment config: drones, cameras, scene and `[detector]`.
+        #[arg(long, default_value = "configs/default.toml")]
+        config: PathBuf,
+        /// Simulated steps of 1 / fabric.rate_hz (frames per sequence).
+        #[arg(long, default_value_t = 300)]
+        steps: u64,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -131,6 +147,7 @@ fn main() -> ExitCode {
     let r = match cli.command {
         Command::Mot { gt, hyp, iou } => run_mot(&gt, &hyp, iou),
         Command::Global(a) => global_cmd::run(&a),
+        Command::MotExport { config, steps, out } => run_mot_export(&config, steps, &out),
         Command::Detect {
             labels,
             predictions,
@@ -371,6 +388,30 @@ struct LocalizeArgs {
     iou: f32,
     detector: bool,
     track: Option<String>,
+}
+
+fn run_mot_export(config: &Path, steps: u64, out: &Path) -> anyhow::Result<()> {
+    use skyweave_eval::detector_boxes::DetectorBoxes;
+    use skyweave_eval::localize::FrameDetector;
+    let cfg = ipc_types::DeploymentConfig::load(config)?;
+    let mut det = DetectorBoxes::new(&cfg)?;
+    let summary = ingest::mot_export::export_mot_detected(&cfg, out, steps, |sim| {
+        Ok(det
+            .detect(sim)?
+            .into_iter()
+            .map(|d| d.into_iter().map(|d| (d.bbox, d.score)).collect())
+            .collect())
+    })?;
+    println!(
+        "{}: {} sequences of {} frames, {} truth boxes, {} detections ({})",
+        out.display(),
+        summary.sequences,
+        summary.frames,
+        summary.gt_boxes,
+        summary.detections,
+        cfg.detector.model.display()
+    );
+    Ok(())
 }
 
 fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {

@@ -74,3 +74,48 @@ fn presets_reach_a_mota_floor_against_sim_truth() {
         assert!(c.false_positives < 30, "{p:?} {c:?}");
     }
 }
+
+/// The presets on the bundled detector's boxes of rendered frames (`skyweave-eval
+/// mot-export`, the `[detector]` of the default config run as the service runs it) against
+/// sim truth, four drones summed. Floors well below what was measured (see the closing
+/// note of this test's commit and `DETS=detector tools/sim-mot-table.sh`), not targets.
+#[test]
+fn presets_track_the_bundled_detectors_boxes_against_sim_truth() {
+    use ingest::mot_export::export_mot_detected;
+    use skyweave_eval::detector_boxes::DetectorBoxes;
+    use skyweave_eval::localize::FrameDetector;
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
+    let mut cfg = DeploymentConfig::load(&p).unwrap();
+    cfg.detector.model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/person-832.onnx");
+    let mut boxes = DetectorBoxes::new(&cfg).expect("bundled detector (cargo xtask setup)");
+    let dir = tempfile::tempdir().unwrap();
+    let s = export_mot_detected(&cfg, dir.path(), 60, |sim| {
+        Ok(boxes
+            .detect(sim)?
+            .into_iter()
+            .map(|d| d.into_iter().map(|d| (d.bbox, d.score)).collect())
+            .collect())
+    })
+    .unwrap();
+    assert_eq!(s.sequences, cfg.drones.len());
+    assert!(s.gt_boxes > 800 && s.detections > 600, "{s}");
+    for preset in [Preset::Sort, Preset::Byte] {
+        let mut sum = MotCounts::default();
+        for d in &cfg.drones {
+            sum.add(&run(preset, &dir.path().join(format!("drone{}", d.id))));
+        }
+        let m = sum.metrics();
+        eprintln!(
+            "{:<5} MOTA {:.3} IDF1 {:.3} IDSW {} FP {} FN {} of {}",
+            preset.name(),
+            m.mota,
+            m.idf1,
+            sum.switches,
+            sum.false_positives,
+            sum.misses,
+            sum.objects
+        );
+        assert!(m.mota > 0.55 && m.idf1 > 0.55, "{preset:?} {m:?}");
+        assert!(m.motp_iou_percent > 65.0, "{preset:?} {m:?}");
+    }
+}
