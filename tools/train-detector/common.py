@@ -15,7 +15,6 @@ import torch.nn.functional as F
 
 IMGSZ = 832
 PAD = 114
-STRIDE = 8
 
 
 # ----------------------------------------------------------------------------- letterbox
@@ -119,33 +118,48 @@ class ELAN(nn.Module):
 
 
 class PersonNet(nn.Module):
-    """Small-object one-class detector: backbone to stride 16, top-down merge into one
-    stride-8 anchor-free head. Raw output [B, 5, H/8, W/8]: dx, dy, tw, th, class logit."""
+    """Small-object one-class detector: backbone to stride 16, top-down merge to stride 8 and,
+    with head_stride 4 (the default), on down to the stride-4 stem, so each 4 x 4 pixel cell
+    of the 832 input has its own prediction (most people are 4-12 px tall there, and IoU >= 0.5
+    on them asks for about one-pixel box accuracy). Raw output [B, 5, H/s, W/s]: dx, dy, tw,
+    th, class logit. head_stride 8 is the earlier model (one stride-8 head)."""
 
-    def __init__(self, w=(8, 16, 40, 80)):
+    def __init__(self, w=(8, 16, 40, 80), head_stride=4, c_p2=24):
         super().__init__()
+        assert head_stride in (4, 8), head_stride
+        self.stride = head_stride
         c1, c2, c3, c4 = w
         self.stem = nn.Sequential(conv(3, c1, 3, 2), conv(c1, c2, 3, 2))  # /4
         self.p3 = nn.Sequential(conv(c2, c3, 3, 2), ELAN(c3))  # /8
         self.p4 = nn.Sequential(conv(c3, c4, 3, 2), ELAN(c4))  # /16
         self.lat = conv(c4, c3, 1)
         self.fuse = conv(2 * c3, c3, 1)
-        self.head = nn.Sequential(conv(c3, c3, 3, 1, g=c3), conv(c3, c3, 1), conv(c3, c3, 3, 1, g=c3), conv(c3, c3, 1))
-        self.pred = nn.Conv2d(c3, 5, 1)
+        ch = c3
+        if head_stride == 4:
+            self.lat2 = conv(c3, c2, 1)
+            self.fuse2 = conv(2 * c2, c_p2, 1)
+            ch = c_p2
+        self.head = nn.Sequential(conv(ch, ch, 3, 1, g=ch), conv(ch, ch, 1), conv(ch, ch, 3, 1, g=ch), conv(ch, ch, 1))
+        self.pred = nn.Conv2d(ch, 5, 1)
         nn.init.zeros_(self.pred.weight)
         with torch.no_grad():
             self.pred.bias.copy_(torch.tensor([0.0, 0.0, 0.0, 0.0, -math.log(99.0)]))
 
     def forward(self, x):
-        p3 = self.p3(self.stem(x))
+        s4 = self.stem(x)
+        p3 = self.p3(s4)
         p4 = self.p4(p3)
         up = F.interpolate(self.lat(p4), scale_factor=2.0, mode="nearest")
         f = self.fuse(torch.cat([p3, up], 1))
+        if self.stride == 4:
+            up2 = F.interpolate(self.lat2(f), scale_factor=2.0, mode="nearest")
+            f = self.fuse2(torch.cat([s4, up2], 1))
         return self.pred(self.head(f))
 
 
-def decode_raw(raw, stride=STRIDE):
-    """Raw [B, 5, H, W] -> boxes cx, cy, w, h in input pixels [B, 4, A] and logits [B, A]."""
+def decode_raw(raw, stride):
+    """Raw [B, 5, H, W] -> boxes cx, cy, w, h in input pixels [B, 4, A] and logits [B, A].
+    Centre: within +-2 cells of the cell centre; size: (4 sigmoid)^2 cells (0 to 16 cells)."""
     B, _, H, W = raw.shape
     gy, gx = torch.meshgrid(
         torch.arange(H, device=raw.device, dtype=raw.dtype),
@@ -161,6 +175,63 @@ def decode_raw(raw, stride=STRIDE):
     return boxes, raw[:, 4].reshape(B, H * W)
 
 
+def load_onnx_weights(net, path, calib=None):
+    """Warm start from an exported model: its convolutions carry the BatchNorm folded in
+    (weight and `<name>_bias`), so each conv takes the folded weight and its BatchNorm
+    becomes the identity plus that bias, which reproduces the exported function in eval mode.
+    Training normalises by batch statistics, which would undo the folded scale, so with a
+    calibration batch `calib` each such BatchNorm is then given the mean m and std s of its
+    conv's output over that batch (weight s, bias m + b, running stats m, s^2): the same
+    function in eval mode and about the same in train mode. Layers the file lacks keep their
+    initialisation. Returns the names of the convolutions loaded."""
+    import onnx
+    from onnx import numpy_helper
+
+    init = {i.name: numpy_helper.to_array(i) for i in onnx.load(path).graph.initializer}
+    loaded = []
+    with torch.no_grad():
+        for name, mod in net.named_modules():
+            if not isinstance(mod, nn.Conv2d):
+                continue
+            key = f"net.{name}.weight"
+            if key not in init or tuple(init[key].shape) != tuple(mod.weight.shape):
+                continue
+            mod.weight.copy_(torch.from_numpy(init[key].copy()))
+            if mod.bias is not None and f"net.{name}.bias" in init:
+                mod.bias.copy_(torch.from_numpy(init[f"net.{name}.bias"].copy()))
+            if name.endswith(".0") and f"{key}_bias" in init:
+                bn = net.get_submodule(name[:-2] + ".1")
+                bn.weight.fill_(1.0)
+                bn.bias.copy_(torch.from_numpy(init[f"{key}_bias"].copy()))
+                bn.running_mean.zero_()
+                bn.running_var.fill_(1.0 - bn.eps)
+            loaded.append(name)
+    if calib is None:
+        return loaded
+    stats, hooks = {}, []
+    for name in loaded:
+        mod = net.get_submodule(name)
+        if name.endswith(".0") and isinstance(net.get_submodule(name[:-2] + ".1"), nn.BatchNorm2d):
+            def hook(m, i, o, name=name):
+                stats[name] = (o.mean((0, 2, 3)), o.var((0, 2, 3)))
+            hooks.append(mod.register_forward_hook(hook))
+    was_training = net.training
+    net.eval()
+    with torch.no_grad():
+        net(calib)
+        for name, (m, v) in stats.items():
+            bn = net.get_submodule(name[:-2] + ".1")
+            sd = (v + bn.eps).sqrt()
+            bn.bias.copy_(m + bn.bias)
+            bn.weight.copy_(sd)
+            bn.running_mean.copy_(m)
+            bn.running_var.copy_(v)
+    for h in hooks:
+        h.remove()
+    net.train(was_training)
+    return loaded
+
+
 class Exported(nn.Module):
     """YOLOv8 layout [1, 5, A]: cx, cy, w, h (input pixels), sigmoid class score."""
 
@@ -169,7 +240,7 @@ class Exported(nn.Module):
         self.net = net
 
     def forward(self, images):
-        boxes, logits = decode_raw(self.net(images))
+        boxes, logits = decode_raw(self.net(images), self.net.stride)
         return torch.cat([boxes, logits.sigmoid().unsqueeze(1)], 1)
 
 

@@ -5,7 +5,7 @@
         --out models/person-832.onnx
 
 Input `images` [1, 3, 832, 832] float RGB in [0, 1] (letterboxed mosaic, pad 114/255);
-output `output0` [1, 5, 10816]: cx, cy, w, h in input pixels, person score after sigmoid.
+output `output0` [1, 5, (832 / stride)^2] (43264 at the default head stride 4): cx, cy, w, h in input pixels, person score after sigmoid.
 Metadata (Ultralytics-style): names, imgsz, stride, task, description.
 """
 import argparse
@@ -17,7 +17,7 @@ import onnx
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import IMGSZ, STRIDE, Exported, PersonNet  # noqa: E402
+from common import IMGSZ, Exported, PersonNet  # noqa: E402
 
 
 def main():
@@ -27,7 +27,7 @@ def main():
     a = ap.parse_args()
     torch.set_num_threads(2)
     ck = torch.load(a.ckpt, map_location="cpu", weights_only=False)
-    net = PersonNet()
+    net = PersonNet(head_stride=ck.get("args", {}).get("head_stride", 8))
     net.load_state_dict(ck["ema"] if "ema" in ck else ck["model"])
     model = Exported(net).eval()
     x = torch.rand(1, 3, IMGSZ, IMGSZ)
@@ -37,7 +37,7 @@ def main():
     meta = {
         "names": "{0: 'person'}",
         "imgsz": f"[{IMGSZ}, {IMGSZ}]",
-        "stride": str(STRIDE),  # Ultralytics writes the max stride as a plain int
+        "stride": str(net.stride),  # Ultralytics writes the max stride as a plain int
         "task": "detect",
         "batch": "1",
         "description": "skyweave bundled person detector (tools/train-detector), trained on simulator mosaics",
@@ -67,7 +67,7 @@ def main():
         with torch.no_grad():
             ref = model(x).numpy()
         got = s.run(None, {"images": x.numpy()})[0]
-        assert got.shape == ref.shape == (1, 5, (IMGSZ // STRIDE) ** 2), (got.shape, ref.shape)
+        assert got.shape == ref.shape == (1, 5, (IMGSZ // net.stride) ** 2), (got.shape, ref.shape)
         worst = max(worst, float(np.abs(got - ref).max()))
     print(f"onnxruntime vs torch: max abs diff {worst:.2e} over 3 random inputs")
     assert worst < 1e-3

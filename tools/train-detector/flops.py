@@ -8,7 +8,8 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import IMGSZ, PersonNet  # noqa: E402
 
-net = PersonNet().eval()
+stride = int(sys.argv[1]) if len(sys.argv) > 1 else 4  # head stride: 4 (default) or 8
+net = PersonNet(head_stride=stride).eval()
 macs = [0]
 
 
@@ -22,4 +23,4 @@ for m in net.modules():
         m.register_forward_hook(hook)
 with torch.no_grad():
     net(torch.zeros(1, 3, IMGSZ, IMGSZ))
-print(f"parameters {sum(p.numel() for p in net.parameters())}, GFLOPs at {IMGSZ}x{IMGSZ}: {2 * macs[0] / 1e9:.3f}")
+print(f"head stride {stride}: parameters {sum(p.numel() for p in net.parameters())}, GFLOPs at {IMGSZ}x{IMGSZ}: {2 * macs[0] / 1e9:.3f}")

@@ -29,8 +29,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import (IMGSZ, PAD, STRIDE, PersonNet, build_cache, decode_raw, full_input,  # noqa: E402
-                    match, average_precision, postprocess)
+from common import (IMGSZ, PAD, PersonNet, build_cache, decode_raw, full_input,  # noqa: E402
+                    load_onnx_weights, match, average_precision, postprocess)
 
 
 def ciou(p, g, eps=1e-7):
@@ -52,7 +52,7 @@ def ciou(p, g, eps=1e-7):
     return iou, iou - (rho2 / c2 + v * alpha)
 
 
-def assign(gts, H, W, stride=STRIDE):
+def assign(gts, H, W, stride):
     """gts: list (per image) of [n, 4] tensors -> (batch idx, cell idx, gt boxes) of positives."""
     bi, ci, gb = [], [], []
     for b, g in enumerate(gts):
@@ -86,11 +86,11 @@ def assign(gts, H, W, stride=STRIDE):
     return torch.cat(bi), torch.cat(ci), torch.cat(gb)
 
 
-def loss_fn(raw, gts):
+def loss_fn(raw, gts, stride):
     B, _, H, W = raw.shape
-    boxes, logits = decode_raw(raw)  # [B, 4, A] cxcywh, [B, A]
+    boxes, logits = decode_raw(raw, stride)  # [B, 4, A] cxcywh, [B, A]
     target = torch.zeros_like(logits)
-    a = assign(gts, H, W)
+    a = assign(gts, H, W, stride)
     lbox = raw.new_zeros(())
     npos = 0
     if a is not None:
@@ -148,10 +148,22 @@ class Sampler:
             xs.append(x)
             gs.append(torch.from_numpy(np.ascontiguousarray(g, dtype=np.float32)).reshape(-1, 4))
         x = torch.from_numpy(np.stack(xs)).permute(0, 3, 1, 2).float().div_(255.0)
-        # photometric jitter: per-image gain and per-channel tint
-        gain = torch.from_numpy(self.rng.uniform(0.75, 1.25, (len(ids), 1, 1, 1)).astype(np.float32))
-        tint = torch.from_numpy(self.rng.uniform(0.92, 1.08, (len(ids), 3, 1, 1)).astype(np.float32))
-        x = (x * gain * tint).clamp_(0, 1)
+        # photometric jitter: per-image gain, contrast and per-channel tint; and, so that the
+        # detector does not learn the training grounds' colours (the held-out ground is
+        # unseen), a random channel order for half the crops and grey for one in eight
+        n = len(ids)
+        gain = torch.from_numpy(self.rng.uniform(0.75, 1.25, (n, 1, 1, 1)).astype(np.float32))
+        tint = torch.from_numpy(self.rng.uniform(0.92, 1.08, (n, 3, 1, 1)).astype(np.float32))
+        contrast = torch.from_numpy(self.rng.uniform(0.7, 1.3, (n, 1, 1, 1)).astype(np.float32))
+        mean = x.mean((1, 2, 3), keepdim=True)
+        x = ((x - mean) * contrast + mean) * gain * tint
+        for j in range(n):
+            r = self.rng.random()
+            if r < 0.5:
+                x[j] = x[j, torch.from_numpy(self.rng.permutation(3))]
+            elif r < 0.625:
+                x[j] = x[j].mean(0, keepdim=True).expand(3, -1, -1)
+        x = x.clamp_(0, 1)
         return x.contiguous(memory_format=torch.channels_last), gs
 
 
@@ -162,7 +174,7 @@ def evaluate_torch(net, imgs, boxes, index, ids, conf=0.001):
     for i in ids:
         x = torch.from_numpy(full_input(np.asarray(imgs[i]))).permute(2, 0, 1)[None].float().div_(255.0)
         x = x.contiguous(memory_format=torch.channels_last)
-        bx, lg = decode_raw(net(x))
+        bx, lg = decode_raw(net(x), net.stride)
         out = torch.cat([bx, lg.sigmoid()[:, None]], 1)[0].numpy()
         s, tp, n = match(postprocess(out, conf=conf), boxes[index[i]:index[i + 1]])
         scores.append(s); tps.append(tp); ngt += n
@@ -207,6 +219,9 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--head-stride", type=int, default=4, choices=[4, 8])
+    ap.add_argument("--init-onnx", default=None,
+                    help="warm start the layers it has from an exported model (e.g. models/person-832.onnx)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
@@ -226,10 +241,15 @@ def main():
     print(f"cache ready in {time.time() - t0:.0f}s: train {len(tr_ids)} mosaics / {ntr} boxes, "
           f"val {len(va_ids)} mosaics / {nva} boxes", flush=True)
 
-    net = PersonNet().to(memory_format=torch.channels_last)
+    net = PersonNet(head_stride=a.head_stride)
+    sampler = Sampler(imgs, boxes, index, tr_ids, a.crop, rng)
+    if a.init_onnx and not a.resume:
+        calib, _ = sampler.batch(rng.choice(tr_ids, 32))
+        loaded = load_onnx_weights(net, a.init_onnx, calib=calib.contiguous())
+        print(f"warm start from {a.init_onnx}: {len(loaded)} convolutions", flush=True)
+    net = net.to(memory_format=torch.channels_last)
     ema = EMA(net)
     opt = torch.optim.AdamW(net.parameters(), lr=a.lr, weight_decay=5e-4)
-    sampler = Sampler(imgs, boxes, index, tr_ids, a.crop, rng)
     start_epoch, best = 0, -1.0
     last = os.path.join(a.out, "last.pt")
     if a.resume and os.path.exists(last):
@@ -265,7 +285,7 @@ def main():
             for g in opt.param_groups:
                 g["lr"] = lr
             x, gs = sampler.batch(perm[k * a.batch:(k + 1) * a.batch])
-            loss, lc, lb, npos = loss_fn(net(x), gs)
+            loss, lc, lb, npos = loss_fn(net(x), gs, net.stride)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
