@@ -152,12 +152,53 @@ pub trait Refusal: Display {
     fn kind(&self) -> &'static str;
 }
 
-/// The loop of a one-in, one-out stage (tracker, localizer): for each queued input, loans a
-/// zeroed output in place and lets `process` fill it from the input; a refused input is
-/// counted under its kind and its loan goes back unsent. Otherwise the output is stamped
-/// with `recv` (when the input was taken) and `send` and sent, and `counted` records the
-/// stage's own figures (told whether the send succeeded). Inputs and outputs are counted
-/// as `messages_in` and `out_counter`.
+/// Messages that never arrived, from the sequence numbers of one upstream (one drone's
+/// stage). A number at or below the last one seen means the upstream restarted and counts
+/// nothing: the count starts again from it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SeqGaps {
+    last: Option<u64>,
+}
+
+impl SeqGaps {
+    /// Records `seq` and returns how many numbers were skipped since the last one.
+    pub fn observe(&mut self, seq: u64) -> u64 {
+        let missed = match self.last {
+            Some(last) if seq > last => seq - last - 1,
+            _ => 0,
+        };
+        self.last = Some(seq);
+        missed
+    }
+}
+
+/// Messages that carry the [`crate::messages::Origin`] of the frame they come from.
+pub trait HasOrigin {
+    fn origin(&self) -> &crate::messages::Origin;
+}
+
+macro_rules! has_origin {
+    ($($t:ty),*) => {$(
+        impl HasOrigin for $t {
+            fn origin(&self) -> &crate::messages::Origin {
+                &self.origin
+            }
+        }
+    )*};
+}
+has_origin!(
+    crate::messages::Detections,
+    crate::messages::Tracks,
+    crate::messages::Targets
+);
+
+/// The loop of a one-in, one-out stage (tracker, localizer, guidance): for each queued
+/// input, loans a zeroed output in place and lets `process` fill it from the input; a
+/// refused input is counted under its kind and its loan goes back unsent. Otherwise the
+/// output is stamped with `recv` (when the input was taken) and `send` and sent, and
+/// `counted` records the stage's own figures (told whether the send succeeded). Inputs and
+/// outputs are counted as `messages_in` and `out_counter`; inputs that never arrived (gaps
+/// in their origin's sequence numbers: upstream drops, a full buffer) as `messages_gap`.
 pub fn relay<I, O, P, E>(
     rt: &mut ServiceRuntime,
     rx: &crate::ports::Receiver<I>,
@@ -167,11 +208,12 @@ pub fn relay<I, O, P, E>(
     mut process: impl FnMut(&I, &mut O, &mut ServiceRuntime) -> Result<P, E>,
     mut counted: impl FnMut(&P, bool, &mut ServiceRuntime),
 ) where
-    I: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend,
+    I: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + HasOrigin,
     O: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + bytemuck::Zeroable + TraceMut,
     E: Refusal,
 {
     let messages_in = rt.counters.register("messages_in");
+    let messages_gap = rt.counters.register("messages_gap");
     let messages_out = rt.counters.register(out_counter);
     loop {
         let input = match rx.receive() {
@@ -184,6 +226,8 @@ pub fn relay<I, O, P, E>(
         };
         let recv_ns = monotonic_ns();
         rt.counters.inc(messages_in);
+        let missed = rt.relay_input_seq.observe(input.payload().origin().seq);
+        rt.counters.add(messages_gap, missed);
         let mut out = match tx.loan() {
             Ok(o) => o,
             Err(e) => {
@@ -281,6 +325,8 @@ pub struct ServiceRuntime {
     started_ns: u64,
     heartbeat: u64,
     health_interval: Duration,
+    /// The sequence numbers [`relay`] has seen (a service runs one relay).
+    relay_input_seq: SeqGaps,
 }
 
 impl ServiceRuntime {
@@ -296,6 +342,7 @@ impl ServiceRuntime {
             started_ns: monotonic_ns(),
             heartbeat: 0,
             health_interval: Duration::from_millis(cfg.fabric.health_interval_ms),
+            relay_input_seq: SeqGaps::default(),
         })
     }
 
@@ -448,5 +495,17 @@ mod tests {
         let mut h = Health::default();
         c.write_into(&mut h);
         assert_eq!(h.counter("bad_frame"), Some(2));
+    }
+
+    #[test]
+    fn seq_gaps_count_skipped_numbers_and_restart_on_a_lower_one() {
+        let mut g = SeqGaps::default();
+        assert_eq!(g.observe(7), 0, "the first message has nothing before it");
+        assert_eq!(g.observe(8), 0);
+        assert_eq!(g.observe(11), 2);
+        assert_eq!(g.observe(11), 0, "a repeat is not a gap");
+        assert_eq!(g.observe(0), 0, "upstream restarted");
+        assert_eq!(g.observe(1), 0);
+        assert_eq!(g.observe(4), 2);
     }
 }

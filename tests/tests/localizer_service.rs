@@ -124,6 +124,10 @@ fn tracks_become_targets_at_the_true_foot_points_with_origin_and_refusals_counte
             "9:drone",
             "--bad",
             "13:camera",
+            "--skip",
+            "20",
+            "--skip",
+            "21",
             "--health",
             "localizer-0",
         ],
@@ -133,8 +137,10 @@ fn tracks_become_targets_at_the_true_foot_points_with_origin_and_refusals_counte
     let seqs: Vec<u64> = lines.iter().map(|l| l.seq).collect();
     assert_eq!(
         seqs,
-        (1..=24).collect::<Vec<_>>(),
-        "one targets message per good frame, none for the bad ones"
+        (1..=24)
+            .filter(|s| ![20, 21].contains(s))
+            .collect::<Vec<_>>(),
+        "one targets message per good frame, none for the bad or never sent ones"
     );
     for l in &lines {
         check_frame(l);
@@ -142,11 +148,12 @@ fn tracks_become_targets_at_the_true_foot_points_with_origin_and_refusals_counte
     let health = expect_counters(
         &mut feed,
         &[
-            ("messages_in", 27),
-            ("messages_out", 24),
-            ("targets_out", 48),
-            ("rejected_horizon", 24),
-            ("rejected_grazing", 24),
+            ("messages_in", 25),
+            ("messages_gap", 2),
+            ("messages_out", 22),
+            ("targets_out", 44),
+            ("rejected_horizon", 22),
+            ("rejected_grazing", 22),
             ("corrupt_list", 1),
             ("wrong_drone", 1),
             ("invalid_camera", 1),

@@ -7,7 +7,7 @@
 Each mosaic PNG (1280x720) is letterboxed as the Rust service does (bilinear to 832x468,
 centred in 832x832, pad 114), run through onnxruntime (CPU, --threads intra-op threads),
 thresholded at --conf and NMS'd at --nms-iou. Predictions match labels greedily by score at
-IoU >= 0.5 (each label at most once). AP@0.5 is all-point interpolated (VOC2010+ style:
+IoU >= 0.5 (--iou; each label at most once). AP@0.5 is all-point interpolated (VOC2010+ style:
 area under the monotone precision envelope) over all predictions with score >= 0.001;
 TP, FP, FN, precision, recall and F1 are at the operating threshold --conf (0.25, the
 service default). Inference time: median (and p90) of onnxruntime `run` on an 832 input
@@ -70,6 +70,9 @@ def main():
     ap.add_argument("--split", default="test")
     ap.add_argument("--conf", type=float, default=0.25)
     ap.add_argument("--nms-iou", type=float, default=0.45)
+    ap.add_argument("--iou", type=float, default=0.5,
+                    help="IoU a prediction needs with a label to count as found (0.5: AP@0.5; "
+                         "lower values show how much of the loss is box accuracy)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", default=None)
     ap.add_argument("--mode", choices=["mosaic", "batch"], default="mosaic")
@@ -116,7 +119,7 @@ def main():
                     mx1, mx2 = (bx1 - x0) / sc / W, (bx2 - x0) / sc / W
                     my1, my2 = (by1 - y0) / sc / H, (by2 - y0) / sc / H
                     fo.write(f"0 {(mx1 + mx2) / 2:.6f} {(my1 + my2) / 2:.6f} {mx2 - mx1:.6f} {my2 - my1:.6f} {ps:.5f}\n")
-        sc_, tp, n = match(pred, gts)
+        sc_, tp, n = match(pred, gts, iou_thr=a.iou)
         scores.append(sc_); tps.append(tp); ngt += n
     scores, tps = np.concatenate(scores), np.concatenate(tps)
     ap50 = average_precision(scores, tps, ngt)
@@ -130,14 +133,16 @@ def main():
     b = int(np.argmax(f1s))
     res = dict(
         model=a.model, split=a.split, mode=a.mode, images=len(files), positives=ngt,
-        conf=a.conf, nms_iou=a.nms_iou, tp=tp, fp=fp, fn=fn,
-        precision=p, recall=r, f1=f1, ap50=ap50, ap_interpolation="all-point (VOC2010+)",
+        conf=a.conf, nms_iou=a.nms_iou, match_iou=a.iou, tp=tp, fp=fp, fn=fn,
+        precision=p, recall=r, f1=f1, ap=ap50, ap_interpolation="all-point (VOC2010+)",
         best_f1=float(f1s[b]), best_f1_conf=float(scores[order][b]),
         infer_ms_median=1000 * float(np.median(times)), infer_ms_p90=1000 * float(np.percentile(times, 90)),
         infer_ms_is="per four-drone step (4 runs)" if a.mode == "batch" else "per 832 mosaic run",
         threads=a.threads, onnxruntime=ort.__version__, cpu=platform.processor() or platform.machine(),
         cpus=os.cpu_count(),
     )
+    if a.iou == 0.5:
+        res["ap50"] = ap50
     print(json.dumps(res, indent=2))
     if a.json:
         with open(a.json, "w") as f:

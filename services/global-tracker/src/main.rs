@@ -13,7 +13,7 @@ use clap::Parser;
 use global_tracker::{Assembler, DroneInput, Fusion, FusionSettings, Pending};
 use ipc_types::ports::{Receiver, Sender};
 use ipc_types::runtime::{
-    CounterId, Flow, ServiceRuntime, Wake, cannot_start, init_logging, load_config_or_exit,
+    CounterId, Flow, SeqGaps, ServiceRuntime, Wake, cannot_start, init_logging, load_config_or_exit,
 };
 use ipc_types::{GlobalTracks, Stage, Targets, Topic, monotonic_ns};
 
@@ -40,6 +40,7 @@ struct Ids {
     overflow: CounterId,
     step_us: CounterId,
     messages_in: CounterId,
+    messages_gap: CounterId,
 }
 
 /// The newest message of each drone, waiting for its timestep.
@@ -74,6 +75,7 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
         .collect();
     let ids = Ids {
         messages_in: rt.counters.register("messages_in"),
+        messages_gap: rt.counters.register("messages_gap"),
         targets_in: rt.counters.register("targets_in"),
         steps_out: rt.counters.register("steps_out"),
         count: rt.counters.register("count"),
@@ -97,6 +99,8 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
         msgs: drones.iter().map(|_| Box::<Targets>::default()).collect(),
         recv_ns: vec![0; drones.len()],
     };
+    // Per drone: its targets messages that never arrived.
+    let mut gaps = vec![SeqGaps::default(); drones.len()];
     let first_dt_s = 1.0 / cfg.fabric.rate_hz;
     let mut last_time_ns = 0u64;
     tracing::info!(
@@ -189,6 +193,8 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
                 };
                 rt.counters.inc(ids.messages_in);
                 let m = sample.payload();
+                rt.counters
+                    .add(ids.messages_gap, gaps[i].observe(m.origin.seq));
                 if m.origin.drone != slots.drones[i] {
                     rt.counters.problem(
                         "wrong_drone",

@@ -43,6 +43,9 @@ struct Cli {
     /// FRAME (corrupt list length, another drone's id, a camera with fx = 0).
     #[arg(long, value_parser = bad)]
     bad: Vec<(u64, Bad)>,
+    /// Frames never sent (their sequence numbers are skipped: a gap downstream).
+    #[arg(long)]
+    skip: Vec<u64>,
     /// Print the heartbeats of this unit.
     #[arg(long)]
     health: Option<String>,
@@ -277,6 +280,10 @@ fn main() -> Result<()> {
         }
         let seq = next;
         next += 1;
+        if cli.skip.contains(&seq) {
+            say(&format!("skip {seq}"));
+            return Flow::Continue;
+        }
         let m = frame(d, seq);
         let r = (|| -> Result<()> {
             for &(_, kind) in cli.bad.iter().filter(|b| b.0 == seq) {
