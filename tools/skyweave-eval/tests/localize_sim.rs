@@ -152,8 +152,9 @@ fn the_localize_command_prints_the_tables_and_writes_the_histogram() {
 
 /// The bundled detector's boxes over rendered frames (the `[detector]` of the default
 /// config, run as the service runs it), raw and through the per-drone tracker. Measured
-/// (2026-12, 450 steps of 1/30 s, conf 0.55): mean 0.270 m raw, 0.256 m tracked (sort),
-/// median 0.19 / 0.18 m; 20 steps here, bounds above what was measured.
+/// (450 steps of 1/30 s, conf 0.55): stride-8 model mean 0.270 m raw, 0.256 m tracked
+/// (sort); stride-4 model (2026-12-15) 0.256 m raw, 0.238 m tracked (paper), median
+/// 0.17 / 0.16 m; 20 steps here, bounds above what was measured.
 #[test]
 fn detector_boxes_are_localized_within_a_few_decimetres() {
     use skyweave_eval::detector_boxes::DetectorBoxes;
