@@ -335,7 +335,7 @@ pub fn export_mot(
     let mut rngs: Vec<ChaCha8Rng> = (0..sim.drone_count())
         .map(|i| rng_for(cfg, noise, sim.drone_id(i)))
         .collect();
-    write_sequences(
+    let mut summary = write_sequences(
         cfg,
         sim,
         dir,
@@ -344,7 +344,9 @@ pub fn export_mot(
             detect_frame(&mut rngs[i], noise, frame, truth, size, det, summary);
             Ok(())
         },
-    )
+    )?;
+    summary.detections = summary.true_detections + summary.duplicates + summary.false_positives;
+    Ok(summary)
 }
 
 /// A real detector's boxes of one drone's frame, in its pixels, with their scores.
@@ -353,7 +355,8 @@ pub type DetectedBoxes = Vec<(BoxPx, f32)>;
 /// [`export_mot`] with the detections of a real detector instead of corrupted truth:
 /// `detect` renders and detects every drone of the current step (drone index order) and
 /// its boxes become `det.txt`. The summary counts them all as `detections` (which of
-/// them are true is for the evaluation to say).
+/// them are true is for the evaluation to say). A detector that answers for another
+/// number of drones than the simulator has is an error naming the frame.
 pub fn export_mot_detected(
     cfg: &DeploymentConfig,
     dir: &Path,
@@ -365,8 +368,18 @@ pub fn export_mot_detected(
     write_sequences(cfg, sim, dir, steps, |sim, i, frame, _, _, det, summary| {
         if i == 0 {
             per_drone = detect(sim).map_err(|detail| MotExportError::Detector { frame, detail })?;
+            if per_drone.len() != sim.drone_count() {
+                return Err(MotExportError::Detector {
+                    frame,
+                    detail: format!(
+                        "boxes for {} drones, the simulator has {}",
+                        per_drone.len(),
+                        sim.drone_count()
+                    ),
+                });
+            }
         }
-        for (b, score) in per_drone.get(i).map(Vec::as_slice).unwrap_or_default() {
+        for (b, score) in &per_drone[i] {
             line(det, frame, -1, b, &format!("{score:.3}"));
             summary.detections += 1;
         }
@@ -414,9 +427,6 @@ fn write_sequences(
             let size = (cam.width as f32, cam.height as f32);
             detections(&mut sim, i, frame, &truth, size, &mut det[i], &mut summary)?;
         }
-    }
-    if summary.detections == 0 {
-        summary.detections = summary.true_detections + summary.duplicates + summary.false_positives;
     }
     for i in 0..n {
         let id = sim.drone_id(i);

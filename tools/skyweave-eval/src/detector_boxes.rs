@@ -86,3 +86,18 @@ impl FrameDetector for DetectorBoxes {
         Ok(self.out.clone())
     }
 }
+
+impl DetectorBoxes {
+    /// [`FrameDetector::detect`] as boxes and scores, the form
+    /// [`ingest::mot_export::export_mot_detected`] writes.
+    pub fn detect_boxes(
+        &mut self,
+        sim: &mut Simulator,
+    ) -> Result<Vec<ingest::mot_export::DetectedBoxes>, String> {
+        Ok(self
+            .detect(sim)?
+            .into_iter()
+            .map(|d| d.into_iter().map(|d| (d.bbox, d.score)).collect())
+            .collect())
+    }
+}

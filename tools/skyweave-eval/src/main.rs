@@ -392,16 +392,10 @@ struct LocalizeArgs {
 
 fn run_mot_export(config: &Path, steps: u64, out: &Path) -> anyhow::Result<()> {
     use skyweave_eval::detector_boxes::DetectorBoxes;
-    use skyweave_eval::localize::FrameDetector;
     let cfg = ipc_types::DeploymentConfig::load(config)?;
     let mut det = DetectorBoxes::new(&cfg)?;
-    let summary = ingest::mot_export::export_mot_detected(&cfg, out, steps, |sim| {
-        Ok(det
-            .detect(sim)?
-            .into_iter()
-            .map(|d| d.into_iter().map(|d| (d.bbox, d.score)).collect())
-            .collect())
-    })?;
+    let summary =
+        ingest::mot_export::export_mot_detected(&cfg, out, steps, |sim| det.detect_boxes(sim))?;
     println!(
         "{}: {} sequences of {} frames, {} truth boxes, {} detections ({})",
         out.display(),

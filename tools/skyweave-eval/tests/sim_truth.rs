@@ -84,20 +84,12 @@ fn presets_reach_a_mota_floor_against_sim_truth() {
 fn presets_track_the_bundled_detectors_boxes_against_sim_truth() {
     use ingest::mot_export::export_mot_detected;
     use skyweave_eval::detector_boxes::DetectorBoxes;
-    use skyweave_eval::localize::FrameDetector;
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
     let mut cfg = DeploymentConfig::load(&p).unwrap();
     cfg.detector.model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/person-832.onnx");
     let mut boxes = DetectorBoxes::new(&cfg).expect("bundled detector (cargo xtask setup)");
     let dir = tempfile::tempdir().unwrap();
-    let s = export_mot_detected(&cfg, dir.path(), 60, |sim| {
-        Ok(boxes
-            .detect(sim)?
-            .into_iter()
-            .map(|d| d.into_iter().map(|d| (d.bbox, d.score)).collect())
-            .collect())
-    })
-    .unwrap();
+    let s = export_mot_detected(&cfg, dir.path(), 60, |sim| boxes.detect_boxes(sim)).unwrap();
     assert_eq!(s.sequences, cfg.drones.len());
     assert!(s.gt_boxes > 800 && s.detections > 600, "{s}");
     for preset in [Preset::Sort, Preset::Byte] {
