@@ -351,6 +351,11 @@ pub enum GroundStyle {
     Plaza,
     /// Dry field with dirt tracks.
     Field,
+    /// Domain-randomised ground for detector training: each seed draws its own palette,
+    /// noise scales, periodic pattern (none, stripes, grid or bricks, any period and
+    /// angle), patches and roads, so a detector trained on it learns people rather than
+    /// the look of a few grounds.
+    Randomized,
 }
 
 #[derive(Debug, Clone, Deserialize)]

@@ -3,8 +3,9 @@
 
 Writes one random four-drone deployment config per scene into a temp dir and calls
 `skyweave-ingest --config CFG --export-dataset OUT/<split>/<scene> --steps S --every K`.
-Training scenes use ground park or field, the held-out test scenes use ground plaza (never
-seen in training) and a disjoint seed range. Per scene: sim seed, actor count, walking
+Training scenes use ground park or field, then (--randomized-scenes) the domain-randomised
+ground; the held-out test scenes use ground plaza (never seen in training) and a disjoint
+seed range. Per scene: sim seed, actor count, walking
 pattern and speed (actor looks are drawn from the seed), trees, sun elevation / azimuth,
 brightness; per drone: altitude 8-30 m, off-nadir 0-60 degrees, hfov 75-100 degrees, a
 hover or orbit path aimed at the walking area.
@@ -81,6 +82,9 @@ def main() -> int:
     ap.add_argument("--out", default=os.path.join(ROOT, "target/train-data"))
     ap.add_argument("--ingest", default=os.path.join(ROOT, "target/release/skyweave-ingest"))
     ap.add_argument("--train-scenes", type=int, default=400)
+    ap.add_argument("--randomized-scenes", type=int, default=0,
+                    help="training scenes on the domain-randomised ground, after the park/field ones "
+                         "(scene numbers and sim seeds continue theirs)")
     ap.add_argument("--test-scenes", type=int, default=60)
     ap.add_argument("--steps", type=int, default=120, help="sim steps per scene (30 Hz)")
     ap.add_argument("--every", type=int, default=30, help="keep every n-th step")
@@ -92,6 +96,9 @@ def main() -> int:
     jobs = []
     for i in range(a.train_scenes):
         jobs.append(("train", i, 100_000 + i, rng.choice(["park", "field"])))
+    for k in range(a.randomized_scenes):
+        i = a.train_scenes + k
+        jobs.append(("train", i, 100_000 + i, "randomized"))
     for i in range(a.test_scenes):
         jobs.append(("test", i, 900_000 + i, "plaza"))
     tmp = tempfile.mkdtemp(prefix="skyweave-train-cfg-")

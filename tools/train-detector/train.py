@@ -215,11 +215,16 @@ def main():
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--crop", type=int, default=256)
     ap.add_argument("--lr", type=float, default=3e-3)
-    ap.add_argument("--val-scenes", type=int, default=6)
+    ap.add_argument("--val-scenes", type=int, default=6, help="validation: the last N training scenes")
+    ap.add_argument("--val-scene-ids", default=None,
+                    help="validation scenes instead, e.g. 994-999,1594-1599 (the last of each ground mix)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--head-stride", type=int, default=4, choices=[4, 8])
+    ap.add_argument("--init-ckpt", default=None,
+                    help="fine-tune: start from the EMA weights of a checkpoint of the same architecture "
+                         "(e.g. an earlier run's best.pt)")
     ap.add_argument("--init-onnx", default=None,
                     help="warm start the layers it has from an exported model (e.g. models/person-832.onnx)")
     a = ap.parse_args()
@@ -234,6 +239,11 @@ def main():
     files = mosaic_files(a.data, "train")
     scene = np.array([f[0].split("/scene")[1][:4] for f in files])
     val_scenes = sorted(set(scene))[-a.val_scenes:]
+    if a.val_scene_ids:
+        val_scenes = []
+        for part in a.val_scene_ids.split(","):
+            lo, _, hi = part.partition("-")
+            val_scenes += [f"{i:04d}" for i in range(int(lo), int(hi or lo) + 1)]
     is_val = np.isin(scene, val_scenes)
     tr_ids, va_ids = np.where(~is_val)[0], np.where(is_val)[0]
     ntr = int(index[tr_ids + 1].sum() - index[tr_ids].sum())
@@ -247,6 +257,9 @@ def main():
         calib, _ = sampler.batch(rng.choice(tr_ids, 32))
         loaded = load_onnx_weights(net, a.init_onnx, calib=calib.contiguous())
         print(f"warm start from {a.init_onnx}: {len(loaded)} convolutions", flush=True)
+    if a.init_ckpt and not a.resume:
+        net.load_state_dict(torch.load(a.init_ckpt, weights_only=False)["ema"])
+        print(f"fine-tuning from {a.init_ckpt}", flush=True)
     net = net.to(memory_format=torch.channels_last)
     ema = EMA(net)
     opt = torch.optim.AdamW(net.parameters(), lr=a.lr, weight_decay=5e-4)

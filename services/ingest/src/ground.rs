@@ -259,6 +259,167 @@ struct Layout {
     /// planters: centre, half sizes, rotation cos/sin
     planters: Vec<([f64; 2], [f64; 2])>,
     tile_angle: (f64, f64),
+    /// Only for [`GroundStyle::Randomized`].
+    look: Option<RandomLook>,
+}
+
+/// A periodic surface pattern of the randomised ground.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Pattern {
+    None,
+    Stripes,
+    Grid,
+    Bricks,
+}
+
+/// What one seed of [`GroundStyle::Randomized`] looks like. Every parameter is drawn
+/// wide on purpose (domain randomisation): the detector should find people on any ground,
+/// not only on the few it was trained on.
+#[derive(Debug, Clone)]
+struct RandomLook {
+    colours: [Rgb; 3],
+    /// Lattice spacing of the colour noise, m.
+    noise_m: f64,
+    /// Share of the area the third colour covers in patches, 0..1.
+    patch_share: f32,
+    patch_m: f64,
+    pattern: Pattern,
+    /// Pattern cell size along and across, m.
+    period: [f64; 2],
+    /// Pattern frame rotation (cos, sin).
+    angle: (f64, f64),
+    /// Width of the joints between cells, as a share of the cell.
+    joint: f64,
+    joint_colour: Rgb,
+    /// How much each cell's brightness varies, 0..1.
+    cell_jitter: f32,
+    /// Fine texel noise amplitude, 0..1.
+    grain: f32,
+    /// Flat rectangles of their own colour: centre, half sizes, colour.
+    patches: Vec<([f64; 2], [f64; 2], Rgb)>,
+}
+
+/// A colour from hue (0..1), saturation and value.
+fn hsv(h: f32, s: f32, v: f32) -> Rgb {
+    let h6 = (h.rem_euclid(1.0)) * 6.0;
+    let f = h6 - h6.floor();
+    let (p, q, t) = (v * (1.0 - s), v * (1.0 - s * f), v * (1.0 - s * (1.0 - f)));
+    match h6 as u32 {
+        0 => [v, t, p],
+        1 => [q, v, p],
+        2 => [p, v, t],
+        3 => [p, q, v],
+        4 => [t, p, v],
+        _ => [v, p, q],
+    }
+}
+
+impl RandomLook {
+    fn random(rng: &mut ChaCha8Rng, half_extent: [f64; 2]) -> Self {
+        let colour = |rng: &mut ChaCha8Rng| {
+            hsv(
+                rng.random_range(0.0..1.0),
+                rng.random_range(0.0f32..0.7).powf(1.3),
+                rng.random_range(0.15..0.85),
+            )
+        };
+        let base = colour(rng);
+        // the second colour stays near the first more often than not, as on real grounds
+        let near = rng.random_bool(0.6);
+        let second = if near {
+            scale(base, rng.random_range(0.7..1.3))
+        } else {
+            colour(rng)
+        };
+        let colours = [base, second, colour(rng)];
+        let pattern = match rng.random_range(0..4) {
+            0 => Pattern::None,
+            1 => Pattern::Stripes,
+            2 => Pattern::Grid,
+            _ => Pattern::Bricks,
+        };
+        let along: f64 = rng.random_range(0.15..2.5);
+        let across = if rng.random_bool(0.5) {
+            along
+        } else {
+            rng.random_range(0.15..2.5)
+        };
+        let a: f64 = rng.random_range(0.0..std::f64::consts::PI);
+        let joint_colour = if rng.random_bool(0.5) {
+            scale(base, rng.random_range(0.35..0.8))
+        } else {
+            colour(rng)
+        };
+        let patches = (0..rng.random_range(0..=6))
+            .map(|_| {
+                let c = [
+                    rng.random_range(-0.9..0.9) * half_extent[0],
+                    rng.random_range(-0.9..0.9) * half_extent[1],
+                ];
+                let h = [rng.random_range(0.5..4.0), rng.random_range(0.5..4.0)];
+                (c, h, colour(rng))
+            })
+            .collect();
+        Self {
+            colours,
+            noise_m: rng.random_range(0.5..12.0),
+            patch_share: rng.random_range(0.0..0.5),
+            patch_m: rng.random_range(0.8..6.0),
+            pattern,
+            period: [along, across],
+            angle: (a.cos(), a.sin()),
+            joint: rng.random_range(0.03..0.25),
+            joint_colour,
+            cell_jitter: rng.random_range(0.0..0.35),
+            grain: rng.random_range(0.0..0.35),
+            patches,
+        }
+    }
+
+    fn albedo(&self, x: f64, y: f64, seed: u64, fine: f32) -> Rgb {
+        let n = fbm(x, y, self.noise_m, seed);
+        let mut c = mix(self.colours[0], self.colours[1], n);
+        let patch = value_noise(x, y, self.patch_m, seed + 5);
+        if patch > 1.0 - self.patch_share {
+            let t = ((patch - (1.0 - self.patch_share)) * 8.0).min(1.0);
+            c = mix(c, self.colours[2], t);
+        }
+        if self.pattern != Pattern::None {
+            let (cs, sn) = self.angle;
+            let u = (x * cs + y * sn) / self.period[0];
+            let v = (-x * sn + y * cs) / self.period[1];
+            let row = v.floor();
+            // bricks: every other row shifted by half a cell
+            let u = if self.pattern == Pattern::Bricks && row.rem_euclid(2.0) >= 1.0 {
+                u + 0.5
+            } else {
+                u
+            };
+            let col = u.floor();
+            let (fu, fv) = (u - col, v - row);
+            let joint = match self.pattern {
+                Pattern::Stripes => fv < self.joint,
+                _ => fu < self.joint || fv < self.joint,
+            };
+            if joint {
+                c = self.joint_colour;
+            } else {
+                let cell_col = if self.pattern == Pattern::Stripes {
+                    0
+                } else {
+                    col as i64
+                };
+                let j = hash01(cell_col, row as i64, seed + 13) - 0.5;
+                c = scale(c, 1.0 + 2.0 * self.cell_jitter * j);
+            }
+        }
+        for (pc, ph, colour) in &self.patches {
+            if (x - pc[0]).abs() < ph[0] && (y - pc[1]).abs() < ph[1] {
+                c = *colour;
+            }
+        }
+        scale(c, 1.0 + 2.0 * self.grain * fine)
+    }
 }
 
 impl Layout {
@@ -272,6 +433,7 @@ impl Layout {
             paths: Vec::new(),
             planters: Vec::new(),
             tile_angle: (1.0, 0.0),
+            look: None,
         };
         match cfg.ground {
             GroundStyle::Park => {
@@ -298,6 +460,17 @@ impl Layout {
                 for _ in 0..rng.random_range(2..=3) {
                     l.paths.push(Band::random(&mut rng, ext, 1.1, true));
                 }
+            }
+            GroundStyle::Randomized => {
+                if rng.random_bool(0.5) {
+                    let w = rng.random_range(2.5..4.5);
+                    l.roads.push(Band::random(&mut rng, ext, w, false));
+                }
+                for _ in 0..rng.random_range(0..=3) {
+                    let w = rng.random_range(0.5..1.2);
+                    l.paths.push(Band::random(&mut rng, ext, w, true));
+                }
+                l.look = Some(RandomLook::random(&mut rng, cfg.half_extent));
             }
         }
         l
@@ -333,6 +506,10 @@ impl Layout {
                 let c = mix(c, [0.45, 0.38, 0.26], (patch - 0.6).max(0.0) * 2.0);
                 scale(c, 1.0 + 0.2 * fine)
             }
+            GroundStyle::Randomized => match &self.look {
+                Some(look) => look.albedo(x, y, s, fine),
+                None => [0.5, 0.5, 0.5],
+            },
         }
     }
 
@@ -466,6 +643,44 @@ mod tests {
         assert_ne!(a.area.levels[0].texels, b.area.levels[0].texels);
         assert_ne!(b.area.levels[0].texels, c.area.levels[0].texels);
         assert_eq!(a.area.levels.last().map(|l| l.size), Some(4));
+    }
+
+    #[test]
+    fn randomized_ground_differs_from_seed_to_seed() {
+        let mut cfg = SimConfig {
+            half_extent: [4.0, 4.0],
+            ground: GroundStyle::Randomized,
+            ..SimConfig::default()
+        };
+        let light = Light::from_config(&cfg);
+        let mean = |g: &Ground| {
+            let top = g.area.levels.last().expect("levels");
+            let t = top.texels.iter();
+            let n = top.texels.len() as f64;
+            std::array::from_fn::<f64, 3, _>(|c| {
+                t.clone()
+                    .map(|v| ((v >> (8 * c)) & 0xff) as f64)
+                    .sum::<f64>()
+                    / n
+            })
+        };
+        let looks: Vec<[f64; 3]> = (0..12)
+            .map(|k| {
+                cfg.seed = 1000 + k;
+                mean(&Ground::new(&cfg, &light))
+            })
+            .collect();
+        // each seed its own look, and the looks spread wide in every channel
+        for (i, a) in looks.iter().enumerate() {
+            for b in &looks[i + 1..] {
+                assert_ne!(a, b);
+            }
+        }
+        for c in 0..3 {
+            let lo = looks.iter().map(|m| m[c]).fold(f64::MAX, f64::min);
+            let hi = looks.iter().map(|m| m[c]).fold(f64::MIN, f64::max);
+            assert!(hi - lo > 30.0, "channel {c}: {lo}..{hi} over {looks:?}");
+        }
     }
 
     #[test]

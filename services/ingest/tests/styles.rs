@@ -54,7 +54,13 @@ fn every_ground_style_renders_its_own_textured_picture() {
     let park = render(GroundStyle::Park);
     let plaza = render(GroundStyle::Plaza);
     let field = render(GroundStyle::Field);
-    for (name, f) in [("park", &park), ("plaza", &plaza), ("field", &field)] {
+    let randomized = render(GroundStyle::Randomized);
+    for (name, f) in [
+        ("park", &park),
+        ("plaza", &plaza),
+        ("field", &field),
+        ("randomized", &randomized),
+    ] {
         assert!(luma_std(f) > 8.0, "{name} looks flat: {}", luma_std(f));
     }
     // grass is green, paving grey-ish, a dry field yellow-brown
