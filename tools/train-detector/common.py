@@ -316,3 +316,28 @@ def average_precision(scores, tps, n_gt):
     mpre = np.flip(np.maximum.accumulate(np.flip(mpre)))
     i = np.where(mrec[1:] != mrec[:-1])[0]
     return float(np.sum((mrec[i + 1] - mrec[i]) * mpre[i + 1]))
+
+
+def match_in_band(preds, gts, lo, hi, iou_thr=0.5):
+    """COCO-style area ranges, by label height: labels outside [lo, hi) px are ignored, and
+    so is a prediction that matches one of them or, unmatched, is itself outside the band.
+    Returns (scores, is_tp) of the predictions that count, and #labels in the band."""
+    pb, ps = preds
+    order = np.argsort(-ps, kind="stable")
+    pb, ps = pb[order], ps[order]
+    gh = gts[:, 3] - gts[:, 1]
+    band = (gh >= lo) & (gh < hi)
+    iou = box_iou_np(pb, gts)
+    used = np.zeros(len(gts), bool)
+    tp = np.zeros(len(pb), bool)
+    ignore = np.zeros(len(pb), bool)
+    for i in range(len(pb)):
+        cand = np.where(~used & (iou[i] >= iou_thr))[0] if len(gts) else []
+        if len(cand):
+            j = cand[np.argmax(iou[i, cand])]
+            used[j] = True
+            tp[i], ignore[i] = band[j], not band[j]
+        else:
+            h = pb[i, 3] - pb[i, 1]
+            ignore[i] = not (lo <= h < hi)
+    return ps[~ignore], tp[~ignore], int(band.sum())

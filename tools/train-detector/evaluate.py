@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import (average_precision, full_input, letterbox_geometry, load_letterboxed,  # noqa: E402
-                    match, mosaic_files, postprocess, read_yolo_labels)
+                    match, match_in_band, mosaic_files, postprocess, read_yolo_labels)
 
 
 def batch_predict(s, name, img, sc, x0, y0, nms_iou, times):
@@ -73,6 +73,9 @@ def main():
     ap.add_argument("--iou", type=float, default=0.5,
                     help="IoU a prediction needs with a label to count as found (0.5: AP@0.5; "
                          "lower values show how much of the loss is box accuracy)")
+    ap.add_argument("--height-bins", default="6,9,13",
+                    help="also AP by label height in 832-input px, bands split at these values "
+                         "(COCO-style: labels and unmatched predictions outside a band are ignored there)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", default=None)
     ap.add_argument("--mode", choices=["mosaic", "batch"], default="mosaic")
@@ -92,6 +95,9 @@ def main():
     warm = full_input(load_letterboxed(files[0][0])[0]).transpose(2, 0, 1)[None].astype(np.float32) / 255.0
     for _ in range(3):
         s.run(None, {name: warm})
+    edges = [0.0] + [float(v) for v in a.height_bins.split(",") if v] + [float("inf")]
+    bands = list(zip(edges[:-1], edges[1:]))
+    per_band = {b: ([], [], [0]) for b in bands}
     times, scores, tps, ngt = [], [], [], 0
     for img, lab in files:
         content, ((w, h), sc, x0, y0) = load_letterboxed(img)
@@ -121,6 +127,9 @@ def main():
                     fo.write(f"0 {(mx1 + mx2) / 2:.6f} {(my1 + my2) / 2:.6f} {mx2 - mx1:.6f} {my2 - my1:.6f} {ps:.5f}\n")
         sc_, tp, n = match(pred, gts, iou_thr=a.iou)
         scores.append(sc_); tps.append(tp); ngt += n
+        for b in bands:
+            bs, bt, bn = match_in_band(pred, gts, *b, iou_thr=a.iou)
+            per_band[b][0].append(bs); per_band[b][1].append(bt); per_band[b][2][0] += bn
     scores, tps = np.concatenate(scores), np.concatenate(tps)
     ap50 = average_precision(scores, tps, ngt)
     m = scores >= a.conf
@@ -141,6 +150,11 @@ def main():
         threads=a.threads, onnxruntime=ort.__version__, cpu=platform.processor() or platform.machine(),
         cpus=os.cpu_count(),
     )
+    res["ap_by_label_height"] = [
+        dict(height_px=[lo, None if hi == float("inf") else hi], positives=n[0],
+             ap=average_precision(np.concatenate(bs), np.concatenate(bt), n[0]))
+        for (lo, hi), (bs, bt, n) in per_band.items()
+    ]
     if a.iou == 0.5:
         res["ap50"] = ap50
     print(json.dumps(res, indent=2))
