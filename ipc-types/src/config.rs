@@ -495,6 +495,10 @@ pub struct DetectorConfig {
     pub classes: Vec<u32>,
     /// Most detections reported per frame.
     pub max_detections: usize,
+    /// Horizontal-flip test-time augmentation: each input also runs mirrored and the two
+    /// views' boxes are fused (score-weighted mean, mean score). Two inferences a batch;
+    /// more accurate boxes on small people (models/README.md).
+    pub flip_tta: bool,
 }
 
 impl Default for DetectorConfig {
@@ -511,6 +515,7 @@ impl Default for DetectorConfig {
             iou_threshold: 0.45,
             classes: Vec::new(),
             max_detections: crate::messages::MAX_DETECTIONS,
+            flip_tta: false,
         }
     }
 }

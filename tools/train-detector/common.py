@@ -283,6 +283,40 @@ def postprocess(out, conf=0.001, iou_thr=0.45, max_det=300):
     return b[k], s[k]
 
 
+def fuse_flip(plain, mirrored, iou_thr=0.45):
+    """Flip test-time augmentation as services/detector/src/flip.rs does it: `mirrored` are
+    the boxes of the mirrored input, already put back. Greedily from the best score, a box
+    takes every unused box overlapping it by more than iou_thr out of play and is averaged,
+    weighted by score, with the best of them from the other view; fused score = the mean of
+    the two (half its own when the other view has none)."""
+    (b1, s1), (b2, s2) = plain, mirrored
+    B, S = np.concatenate([b1, b2]), np.concatenate([s1, s2])
+    V = np.r_[np.zeros(len(s1), bool), np.ones(len(s2), bool)]
+    order = np.argsort(-S, kind="stable")
+    B, S, V = B[order], S[order], V[order]
+    used = np.zeros(len(S), bool)
+    ob, os_ = [], []
+    for i in range(len(S)):
+        if used[i]:
+            continue
+        used[i] = True
+        rest = np.arange(i + 1, len(S))
+        rest = rest[~used[rest]]
+        grp = rest[box_iou_np(B[i:i + 1], B[rest])[0] > iou_thr] if len(rest) else rest
+        used[grp] = True
+        other = grp[V[grp] != V[i]]
+        if len(other):
+            j = other[0]
+            w = S[[i, j]]
+            ob.append((B[[i, j]] * w[:, None]).sum(0) / w.sum())
+            os_.append(w.sum() / 2)
+        else:
+            ob.append(B[i]); os_.append(S[i] / 2)
+    ob, os_ = np.array(ob, np.float32).reshape(-1, 4), np.array(os_, np.float32)
+    k = np.argsort(-os_, kind="stable")
+    return ob[k], os_[k]
+
+
 def match(preds, gts, iou_thr=0.5):
     """Greedy by score (COCO/VOC style): returns per-prediction (score, is_tp) and #gt."""
     pb, ps = preds

@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import (average_precision, full_input, letterbox_geometry, load_letterboxed,  # noqa: E402
-                    match, match_in_band, mosaic_files, postprocess, read_yolo_labels)
+                    fuse_flip, match, match_in_band, mosaic_files, postprocess, read_yolo_labels)
 
 
 def batch_predict(s, name, img, sc, x0, y0, nms_iou, times):
@@ -79,10 +79,15 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", default=None)
     ap.add_argument("--mode", choices=["mosaic", "batch"], default="mosaic")
+    ap.add_argument("--flip-tta", action="store_true",
+                    help="mosaic mode with the service's flip_tta: each input also runs mirrored, the "
+                         "two views' boxes fused (time: both runs)")
     ap.add_argument("--yolo-out", default=None,
                     help="also write DIR/labels and DIR/pred (YOLO, one file per mosaic, scene-prefixed "
                          "names, predictions with a score column) for `skyweave-eval detect`")
     a = ap.parse_args()
+    if a.flip_tta and a.mode != "mosaic":
+        ap.error("--flip-tta is evaluated in mosaic mode")
 
     import onnxruntime as ort
     so = ort.SessionOptions()
@@ -110,8 +115,15 @@ def main():
             x = full_input(content).transpose(2, 0, 1)[None].astype(np.float32) / 255.0
             t = time.perf_counter()
             out = s.run(None, {name: x})[0][0]
+            if a.flip_tta:
+                out_m = s.run(None, {name: np.ascontiguousarray(x[..., ::-1])})[0][0]
             times.append(time.perf_counter() - t)
             pred = postprocess(out, conf=0.001, iou_thr=a.nms_iou)
+            if a.flip_tta:
+                bm, sm = postprocess(out_m, conf=0.001, iou_thr=a.nms_iou)
+                W_in = x.shape[3]
+                bm = np.stack([W_in - bm[:, 2], bm[:, 1], W_in - bm[:, 0], bm[:, 3]], 1).reshape(-1, 4)
+                pred = fuse_flip(pred, (bm, sm), a.nms_iou)
         if a.yolo_out:
             stem = img.split("/scene")[1].split("/")[0]
             stem = f"scene{stem}_{os.path.basename(img)[:-4]}"
@@ -141,12 +153,13 @@ def main():
     f1s = 2 * ctp / (k + ngt)
     b = int(np.argmax(f1s))
     res = dict(
-        model=a.model, split=a.split, mode=a.mode, images=len(files), positives=ngt,
+        model=a.model, split=a.split, mode=a.mode, flip_tta=a.flip_tta, images=len(files), positives=ngt,
         conf=a.conf, nms_iou=a.nms_iou, match_iou=a.iou, tp=tp, fp=fp, fn=fn,
         precision=p, recall=r, f1=f1, ap=ap50, ap_interpolation="all-point (VOC2010+)",
         best_f1=float(f1s[b]), best_f1_conf=float(scores[order][b]),
         infer_ms_median=1000 * float(np.median(times)), infer_ms_p90=1000 * float(np.percentile(times, 90)),
-        infer_ms_is="per four-drone step (4 runs)" if a.mode == "batch" else "per 832 mosaic run",
+        infer_ms_is="per four-drone step (4 runs)" if a.mode == "batch" else
+        ("per mosaic, plain and mirrored run" if a.flip_tta else "per 832 mosaic run"),
         threads=a.threads, onnxruntime=ort.__version__, cpu=platform.processor() or platform.machine(),
         cpus=os.cpu_count(),
     )

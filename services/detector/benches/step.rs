@@ -1,6 +1,7 @@
 //! One four-drone step through the bundled model (`models/person-832.onnx`), per detector
 //! mode, side by side: preprocess the four 640x360 frames, infer, decode and map back.
 //! - `mosaic`: one 832x832 inference of the 2x2 mosaic (the paper's way, the default);
+//! - `mosaic_flip_tta`: the mosaic with `flip_tta` (it also runs mirrored; boxes fused);
 //! - `batch`: one letterboxed 832x832 image per drone (the model's batch axis is fixed at
 //!   1, so four runs);
 //! - `inference_only_832`: the `run` of one 832x832 input alone.
@@ -34,10 +35,11 @@ fn frames() -> Vec<Vec<u8>> {
         .collect()
 }
 
-fn pipeline(mode: DetectorMode) -> Pipeline {
+fn pipeline(mode: DetectorMode, flip_tta: bool) -> Pipeline {
     let cfg = DetectorConfig {
         model: model_path(),
         mode,
+        flip_tta,
         intra_threads: 2,
         ..DetectorConfig::default()
     };
@@ -54,11 +56,12 @@ fn step(c: &mut Criterion) {
     let present = [true; 4];
     let mut g = c.benchmark_group("detector_step_4x640x360");
     g.sample_size(20);
-    for (name, mode) in [
-        ("mosaic", DetectorMode::Mosaic),
-        ("batch", DetectorMode::Batch),
+    for (name, mode, flip) in [
+        ("mosaic", DetectorMode::Mosaic, false),
+        ("mosaic_flip_tta", DetectorMode::Mosaic, true),
+        ("batch", DetectorMode::Batch, false),
     ] {
-        let mut p = pipeline(mode);
+        let mut p = pipeline(mode, flip);
         let mut out = Vec::new();
         g.bench_function(name, |b| {
             b.iter(|| {

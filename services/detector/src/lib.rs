@@ -1,10 +1,11 @@
 //! The batched detector, without IPC: how the drones' frames are laid into the model input
 //! ([`plan`]), written there from shared memory ([`preprocess`]), run through ONNX Runtime
-//! ([`model`]), decoded ([`decode`]) and mapped back per drone ([`pipeline`]), and when a batch
-//! goes out ([`batch`]). `main.rs` is the service shell around it.
+//! ([`model`]), decoded ([`decode`]), optionally fused with the mirrored view ([`flip`]) and
+//! mapped back per drone ([`pipeline`]), and when a batch goes out ([`batch`]). `main.rs` is the service shell around it.
 
 pub mod batch;
 pub mod decode;
+pub mod flip;
 pub mod model;
 pub mod pipeline;
 pub mod plan;

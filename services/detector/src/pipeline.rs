@@ -6,6 +6,7 @@ use ipc_types::Detection;
 use ipc_types::config::{DetectorConfig, DetectorMode, OutputLayout};
 
 use crate::decode::{Candidate, DecodeError, DecodeParams, Decoder, Layout, detect_layout};
+use crate::flip;
 use crate::model::{Model, ModelError};
 use crate::plan::{InputPlan, PlanError};
 use crate::preprocess::{FrameView, PreprocessError, Preprocessor};
@@ -33,6 +34,9 @@ pub struct PipelineOptions {
     pub layout: OutputLayout,
     pub params: DecodeParams,
     pub max_detections: usize,
+    /// Also run every image mirrored and fuse both views' boxes ([`flip`]): two runs a
+    /// batch.
+    pub flip_tta: bool,
 }
 
 impl PipelineOptions {
@@ -47,6 +51,7 @@ impl PipelineOptions {
                 ..DecodeParams::default()
             },
             max_detections: c.max_detections,
+            flip_tta: c.flip_tta,
         }
     }
 }
@@ -60,6 +65,10 @@ pub struct Pipeline {
     /// Images per run.
     chunk: usize,
     candidates: Vec<Vec<Candidate>>,
+    /// With flip TTA: the mirrored input of one run, that view's candidates, the fused ones.
+    mirrored: Vec<f32>,
+    mirrored_candidates: Vec<Vec<Candidate>>,
+    fused: Vec<Candidate>,
 }
 
 impl Pipeline {
@@ -93,6 +102,9 @@ impl Pipeline {
             opts,
             chunk,
             candidates: Vec::new(),
+            mirrored: Vec::new(),
+            mirrored_candidates: Vec::new(),
+            fused: Vec::new(),
         };
         // Warm-up on the empty input; its output shape tells the layout.
         let len = p.pre.image_len() * chunk;
@@ -172,11 +184,41 @@ impl Pipeline {
                 continue;
             }
             let data = &self.pre.tensor()[start * per..(start + n) * per];
-            let (layout, params) = (self.layout, &self.opts.params);
+            let layout = self.layout;
+            let mut params = self.opts.params.clone();
+            if self.opts.flip_tta {
+                params.conf_threshold = flip::view_threshold(self.opts.params.conf_threshold);
+            }
             let (decoder, cands) = (&mut self.decoder, &mut self.candidates);
             self.model.run(data, n, |shape, values| {
-                decoder.decode(layout, shape, values, n, params, cands)
+                decoder.decode(layout, shape, values, n, &params, cands)
             })??;
+            if self.opts.flip_tta {
+                let w = self.model.input_w;
+                self.mirrored.resize(data.len(), 0.0);
+                flip::mirror_rows(data, &mut self.mirrored, w as usize);
+                let (decoder, cands) = (&mut self.decoder, &mut self.mirrored_candidates);
+                self.model.run(&self.mirrored, n, |shape, values| {
+                    decoder.decode(layout, shape, values, n, &params, cands)
+                })??;
+                for (plain, mirrored) in self
+                    .candidates
+                    .iter_mut()
+                    .zip(&mut self.mirrored_candidates)
+                {
+                    for c in mirrored.iter_mut() {
+                        c.bbox = flip::unmirror(&c.bbox, w as f32);
+                    }
+                    flip::fuse(
+                        plain,
+                        mirrored,
+                        self.opts.params.iou_threshold,
+                        self.opts.params.conf_threshold,
+                        &mut self.fused,
+                    );
+                    std::mem::swap(plain, &mut self.fused);
+                }
+            }
             let plan = self.pre.plan();
             for (j, cs) in self.candidates.iter().enumerate() {
                 for c in cs {

@@ -1,0 +1,134 @@
+//! The detector's flip test-time augmentation (`[detector] flip_tta`) with the bundled model
+//! on a rendered frame: it makes the detector mirror-symmetric (a mirrored frame gives the
+//! mirrored boxes), and it finds the people the plain run finds.
+
+use std::path::Path;
+
+use detector::{FrameView, Model, ModelOptions, Pipeline, PipelineOptions};
+use ipc_types::Detection;
+use ipc_types::config::{DeploymentConfig, DetectorMode};
+
+fn config() -> DeploymentConfig {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut cfg = DeploymentConfig::load(&root.join("configs/default.toml")).unwrap();
+    cfg.detector.model = root.join("models/person-832.onnx");
+    cfg.detector.mode = DetectorMode::Single;
+    cfg
+}
+
+/// Drone 0's frame after a few steps of the default deployment.
+fn frame(cfg: &DeploymentConfig) -> (Vec<u8>, u32, u32) {
+    let mut sim = ingest::sim::Simulator::new(cfg).unwrap();
+    for _ in 0..30 {
+        sim.step(1.0 / 30.0);
+    }
+    let c = cfg.camera_of(&cfg.drones[0]);
+    let mut buf = vec![0u8; c.width as usize * c.height as usize * 3];
+    sim.render_into(0, &mut buf, c.width as usize * 3).unwrap();
+    (buf, c.width, c.height)
+}
+
+fn mirrored(buf: &[u8], w: u32) -> Vec<u8> {
+    buf.chunks_exact(w as usize * 3)
+        .flat_map(|row| row.chunks_exact(3).rev().flatten().copied())
+        .collect()
+}
+
+fn detect(cfg: &DeploymentConfig, flip_tta: bool, buf: &[u8], w: u32, h: u32) -> Vec<Detection> {
+    let mut d = cfg.detector.clone();
+    d.flip_tta = flip_tta;
+    let model =
+        Model::open(&ModelOptions::from_config(&d)).expect("bundled model (cargo xtask setup)");
+    let mut p = Pipeline::new(model, &[(w, h)], PipelineOptions::from_config(&d)).unwrap();
+    p.write(0, Some(&FrameView::packed(w, h, buf))).unwrap();
+    let mut out = Vec::new();
+    p.infer(&[true], &mut out).unwrap();
+    out.remove(0)
+}
+
+/// Each of `a` with a box of `b` within `tol` px on every side (one to one, greedy).
+fn unmatched(a: &[Detection], b: &[Detection], tol: f32) -> usize {
+    let mut used = vec![false; b.len()];
+    a.iter()
+        .filter(|x| {
+            let hit = b.iter().enumerate().find(|(j, y)| {
+                !used[*j]
+                    && (x.bbox.x1 - y.bbox.x1).abs() <= tol
+                    && (x.bbox.x2 - y.bbox.x2).abs() <= tol
+                    && (x.bbox.y1 - y.bbox.y1).abs() <= tol
+                    && (x.bbox.y2 - y.bbox.y2).abs() <= tol
+            });
+            match hit {
+                Some((j, _)) => {
+                    used[j] = true;
+                    false
+                }
+                None => true,
+            }
+        })
+        .count()
+}
+
+#[test]
+fn flip_tta_makes_the_detector_mirror_symmetric_and_keeps_its_people() {
+    let cfg = config();
+    let (buf, w, h) = frame(&cfg);
+    let plain = detect(&cfg, false, &buf, w, h);
+    let fused = detect(&cfg, true, &buf, w, h);
+    assert!(
+        plain.len() >= 3,
+        "too few people in view to compare: {plain:?}"
+    );
+
+    // The mirrored frame, detected with flip TTA and mirrored back, gives the same boxes:
+    // both views of it are the views of the frame, swapped. (Not exact: the letterbox
+    // resize of a mirrored frame differs from the mirrored resize in the last bits.)
+    let back: Vec<Detection> = detect(&cfg, true, &mirrored(&buf, w), w, h)
+        .into_iter()
+        .map(|mut d| {
+            d.bbox = ipc_types::BoxPx::new(
+                w as f32 - d.bbox.x2,
+                d.bbox.y1,
+                w as f32 - d.bbox.x1,
+                d.bbox.y2,
+            );
+            d
+        })
+        .collect();
+    assert_eq!(
+        back.len(),
+        fused.len(),
+        "fused {fused:?}\nmirrored back {back:?}"
+    );
+    assert_eq!(
+        unmatched(&fused, &back, 0.05),
+        0,
+        "fused {fused:?}\nmirrored back {back:?}"
+    );
+    let plain_back: Vec<Detection> = detect(&cfg, false, &mirrored(&buf, w), w, h);
+    // Without it the model alone is not symmetric: some box moves by more than that.
+    let plain_back: Vec<Detection> = plain_back
+        .into_iter()
+        .map(|mut d| {
+            d.bbox = ipc_types::BoxPx::new(
+                w as f32 - d.bbox.x2,
+                d.bbox.y1,
+                w as f32 - d.bbox.x1,
+                d.bbox.y2,
+            );
+            d
+        })
+        .collect();
+    assert!(
+        plain_back.len() != plain.len() || unmatched(&plain, &plain_back, 0.05) > 0,
+        "the plain model is already mirror-symmetric here, so this test shows nothing"
+    );
+
+    // It finds the people the plain run finds: every plain box near a fused one.
+    let missed = unmatched(&plain, &fused, 3.0);
+    assert!(
+        missed * 5 <= plain.len(),
+        "{missed} of {} plain boxes have no fused box within 3 px\nplain {plain:?}\nfused {fused:?}",
+        plain.len()
+    );
+}
