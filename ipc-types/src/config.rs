@@ -485,9 +485,8 @@ pub struct DetectorConfig {
     /// 832 when the model does not say).
     pub input_size: u32,
     /// Smallest score kept. The default (0.55) is the bundled model's operating point
-    /// (its best F1 on the held-out set is at 0.536; in the simulator it drops nine in ten
-    /// false positives of 0.25 for 3 % of the matches, models/README.md); Ultralytics
-    /// exports are usually run at 0.25.
+    /// (its best F1 on the held-out set is at 0.537 in one run, 0.493 with flip TTA,
+    /// models/README.md); Ultralytics exports are usually run at 0.25.
     pub conf_threshold: f32,
     /// IoU above which class-aware NMS drops the lower-scored box.
     pub iou_threshold: f32,
