@@ -46,6 +46,19 @@ fn detect(cfg: &DeploymentConfig, flip_tta: bool, buf: &[u8], w: u32, h: u32) ->
     out.remove(0)
 }
 
+/// Boxes found in a mirrored `w`-wide frame, put back into the frame (written out here, not
+/// the service's own function, which is what is under test).
+fn mirror_back(dets: Vec<Detection>, w: u32) -> Vec<Detection> {
+    let w = w as f32;
+    dets.into_iter()
+        .map(|mut d| {
+            let b = d.bbox;
+            d.bbox = ipc_types::BoxPx::new(w - b.x2, b.y1, w - b.x1, b.y2);
+            d
+        })
+        .collect()
+}
+
 /// Each of `a` with a box of `b` within `tol` px on every side (one to one, greedy).
 fn unmatched(a: &[Detection], b: &[Detection], tol: f32) -> usize {
     let mut used = vec![false; b.len()];
@@ -83,18 +96,7 @@ fn flip_tta_makes_the_detector_mirror_symmetric_and_keeps_its_people() {
     // The mirrored frame, detected with flip TTA and mirrored back, gives the same boxes:
     // both views of it are the views of the frame, swapped. (Not exact: the letterbox
     // resize of a mirrored frame differs from the mirrored resize in the last bits.)
-    let back: Vec<Detection> = detect(&cfg, true, &mirrored(&buf, w), w, h)
-        .into_iter()
-        .map(|mut d| {
-            d.bbox = ipc_types::BoxPx::new(
-                w as f32 - d.bbox.x2,
-                d.bbox.y1,
-                w as f32 - d.bbox.x1,
-                d.bbox.y2,
-            );
-            d
-        })
-        .collect();
+    let back = mirror_back(detect(&cfg, true, &mirrored(&buf, w), w, h), w);
     assert_eq!(
         back.len(),
         fused.len(),
@@ -105,20 +107,8 @@ fn flip_tta_makes_the_detector_mirror_symmetric_and_keeps_its_people() {
         0,
         "fused {fused:?}\nmirrored back {back:?}"
     );
-    let plain_back: Vec<Detection> = detect(&cfg, false, &mirrored(&buf, w), w, h);
     // Without it the model alone is not symmetric: some box moves by more than that.
-    let plain_back: Vec<Detection> = plain_back
-        .into_iter()
-        .map(|mut d| {
-            d.bbox = ipc_types::BoxPx::new(
-                w as f32 - d.bbox.x2,
-                d.bbox.y1,
-                w as f32 - d.bbox.x1,
-                d.bbox.y2,
-            );
-            d
-        })
-        .collect();
+    let plain_back = mirror_back(detect(&cfg, false, &mirrored(&buf, w), w, h), w);
     assert!(
         plain_back.len() != plain.len() || unmatched(&plain, &plain_back, 0.05) > 0,
         "the plain model is already mirror-symmetric here, so this test shows nothing"
