@@ -34,64 +34,82 @@ pub fn view_threshold(conf: f32) -> f32 {
     (2.0 * conf - 1.0).max(0.05).min(conf)
 }
 
-/// Fuses the candidates of the plain view `a` and the un-mirrored view `b` (each after its
-/// own NMS): greedily from the best-scored box, a box takes every unused box of its class
-/// that overlaps it by more than `iou` out of play, and is averaged, weighted by score, with
-/// the best of those from the other view; the fused score is the mean of the two (half
-/// the box's own when the other view has none). Keeps fused boxes scoring at least `conf`,
-/// best first, in `out`.
-pub fn fuse(a: &[Candidate], b: &[Candidate], iou: f32, conf: f32, out: &mut Vec<Candidate>) {
-    out.clear();
-    let mut all: Vec<(Candidate, bool)> = a
-        .iter()
-        .map(|c| (*c, false))
-        .chain(b.iter().map(|c| (*c, true)))
-        .collect();
-    all.sort_by(|x, y| y.0.score.total_cmp(&x.0.score));
-    let mut used = vec![false; all.len()];
-    for i in 0..all.len() {
-        if used[i] {
-            continue;
-        }
-        used[i] = true;
-        let (c, view) = all[i];
-        let mut partner: Option<Candidate> = None;
-        for j in i + 1..all.len() {
-            let (o, o_view) = all[j];
-            if used[j] || o.class_id != c.class_id || c.bbox.iou(&o.bbox) <= iou {
+/// Fuses the two views' candidates; its scratch buffers survive between calls, so a batch
+/// allocates nothing once they have grown.
+#[derive(Debug, Default)]
+pub struct Fuser {
+    all: Vec<(Candidate, bool)>,
+    used: Vec<bool>,
+}
+
+impl Fuser {
+    /// Fuses the candidates of the plain view `a` and the un-mirrored view `b` (each after
+    /// its own NMS): greedily from the best-scored box, a box takes every unused box of its
+    /// class that overlaps it by more than `iou` out of play and is averaged, weighted by
+    /// score, with the best of those from the other view; the fused score is the mean of
+    /// the two (half the box's own when the other view has none). Keeps fused boxes
+    /// scoring at least `conf`, best first, in `out`.
+    pub fn fuse(
+        &mut self,
+        a: &[Candidate],
+        b: &[Candidate],
+        iou: f32,
+        conf: f32,
+        out: &mut Vec<Candidate>,
+    ) {
+        out.clear();
+        let all = &mut self.all;
+        all.clear();
+        all.extend(a.iter().map(|c| (*c, false)));
+        all.extend(b.iter().map(|c| (*c, true)));
+        all.sort_by(|x, y| y.0.score.total_cmp(&x.0.score));
+        let used = &mut self.used;
+        used.clear();
+        used.resize(all.len(), false);
+        for i in 0..all.len() {
+            if used[i] {
                 continue;
             }
-            used[j] = true;
-            if o_view != view && partner.is_none() {
-                partner = Some(o);
-            }
-        }
-        let fused = match partner {
-            None => Candidate {
-                score: 0.5 * c.score,
-                ..c
-            },
-            Some(p) => {
-                let (wc, wp) = (c.score, p.score);
-                let t = wc + wp;
-                let avg = |u: f32, v: f32| (u * wc + v * wp) / t;
-                Candidate {
-                    bbox: BoxPx::new(
-                        avg(c.bbox.x1, p.bbox.x1),
-                        avg(c.bbox.y1, p.bbox.y1),
-                        avg(c.bbox.x2, p.bbox.x2),
-                        avg(c.bbox.y2, p.bbox.y2),
-                    ),
-                    score: 0.5 * t,
-                    class_id: c.class_id,
+            used[i] = true;
+            let (c, view) = all[i];
+            let mut partner: Option<Candidate> = None;
+            for j in i + 1..all.len() {
+                let (o, o_view) = all[j];
+                if used[j] || o.class_id != c.class_id || c.bbox.iou(&o.bbox) <= iou {
+                    continue;
+                }
+                used[j] = true;
+                if o_view != view && partner.is_none() {
+                    partner = Some(o);
                 }
             }
-        };
-        if fused.score >= conf {
-            out.push(fused);
+            let fused = match partner {
+                None => Candidate {
+                    score: 0.5 * c.score,
+                    ..c
+                },
+                Some(p) => {
+                    let (wc, wp) = (c.score, p.score);
+                    let t = wc + wp;
+                    let avg = |u: f32, v: f32| (u * wc + v * wp) / t;
+                    Candidate {
+                        bbox: BoxPx::new(
+                            avg(c.bbox.x1, p.bbox.x1),
+                            avg(c.bbox.y1, p.bbox.y1),
+                            avg(c.bbox.x2, p.bbox.x2),
+                            avg(c.bbox.y2, p.bbox.y2),
+                        ),
+                        score: 0.5 * t,
+                        class_id: c.class_id,
+                    }
+                }
+            };
+            if fused.score >= conf {
+                out.push(fused);
+            }
         }
+        out.sort_by(|x, y| y.score.total_cmp(&x.score));
     }
-    out.sort_by(|x, y| y.score.total_cmp(&x.score));
 }
 
 #[cfg(test)]
@@ -122,7 +140,7 @@ mod tests {
         let a = [cand(10.0, 10.0, 14.0, 20.0, 0.9, 0)];
         let b = [cand(11.0, 10.0, 15.0, 22.0, 0.3, 0)];
         let mut out = Vec::new();
-        fuse(&a, &b, 0.45, 0.0, &mut out);
+        Fuser::default().fuse(&a, &b, 0.45, 0.0, &mut out);
         assert_eq!(out.len(), 1);
         let f = out[0];
         assert!((f.score - 0.6).abs() < 1e-6, "{f:?}");
@@ -141,10 +159,10 @@ mod tests {
         ];
         let b = [cand(10.0, 10.0, 14.0, 20.0, 0.7, 0)];
         let mut out = Vec::new();
-        fuse(&a, &b, 0.45, 0.0, &mut out);
+        Fuser::default().fuse(&a, &b, 0.45, 0.0, &mut out);
         assert_eq!(out.len(), 2);
         assert!((out[0].score - 0.8).abs() < 1e-6 && (out[1].score - 0.4).abs() < 1e-6);
-        fuse(&a, &b, 0.45, 0.55, &mut out);
+        Fuser::default().fuse(&a, &b, 0.45, 0.55, &mut out);
         assert_eq!(out.len(), 1);
         assert!((out[0].bbox.x1 - 10.0).abs() < 1e-5);
     }
@@ -160,7 +178,7 @@ mod tests {
             cand(10.0, 10.0, 14.0, 20.0, 0.8, 1),
         ];
         let mut out = Vec::new();
-        fuse(&a, &b, 0.45, 0.0, &mut out);
+        Fuser::default().fuse(&a, &b, 0.45, 0.0, &mut out);
         assert_eq!(out.len(), 2, "{out:?}");
         let c0 = out.iter().find(|c| c.class_id == 0).expect("class 0");
         let c1 = out.iter().find(|c| c.class_id == 1).expect("class 1");

@@ -65,9 +65,13 @@ pub struct Pipeline {
     /// Images per run.
     chunk: usize,
     candidates: Vec<Vec<Candidate>>,
+    /// The decoding of each run: `opts.params`, or with flip TTA the same at the lower
+    /// single-view threshold ([`flip::view_threshold`]).
+    view_params: DecodeParams,
     /// With flip TTA: the mirrored input of one run, that view's candidates, the fused ones.
     mirrored: Vec<f32>,
     mirrored_candidates: Vec<Vec<Candidate>>,
+    fuser: flip::Fuser,
     fused: Vec<Candidate>,
 }
 
@@ -94,6 +98,10 @@ impl Pipeline {
                 plan.images.div_ceil(chunk)
             );
         }
+        let mut view_params = opts.params.clone();
+        if opts.flip_tta {
+            view_params.conf_threshold = flip::view_threshold(opts.params.conf_threshold);
+        }
         let mut p = Self {
             pre: Preprocessor::new(plan),
             model,
@@ -102,8 +110,10 @@ impl Pipeline {
             opts,
             chunk,
             candidates: Vec::new(),
+            view_params,
             mirrored: Vec::new(),
             mirrored_candidates: Vec::new(),
+            fuser: flip::Fuser::default(),
             fused: Vec::new(),
         };
         // Warm-up on the empty input; its output shape tells the layout.
@@ -184,14 +194,10 @@ impl Pipeline {
                 continue;
             }
             let data = &self.pre.tensor()[start * per..(start + n) * per];
-            let layout = self.layout;
-            let mut params = self.opts.params.clone();
-            if self.opts.flip_tta {
-                params.conf_threshold = flip::view_threshold(self.opts.params.conf_threshold);
-            }
+            let (layout, params) = (self.layout, &self.view_params);
             let (decoder, cands) = (&mut self.decoder, &mut self.candidates);
             self.model.run(data, n, |shape, values| {
-                decoder.decode(layout, shape, values, n, &params, cands)
+                decoder.decode(layout, shape, values, n, params, cands)
             })??;
             if self.opts.flip_tta {
                 let w = self.model.input_w;
@@ -199,7 +205,7 @@ impl Pipeline {
                 flip::mirror_rows(data, &mut self.mirrored, w as usize);
                 let (decoder, cands) = (&mut self.decoder, &mut self.mirrored_candidates);
                 self.model.run(&self.mirrored, n, |shape, values| {
-                    decoder.decode(layout, shape, values, n, &params, cands)
+                    decoder.decode(layout, shape, values, n, params, cands)
                 })??;
                 for (plain, mirrored) in self
                     .candidates
@@ -209,7 +215,7 @@ impl Pipeline {
                     for c in mirrored.iter_mut() {
                         c.bbox = flip::unmirror(&c.bbox, w as f32);
                     }
-                    flip::fuse(
+                    self.fuser.fuse(
                         plain,
                         mirrored,
                         self.opts.params.iou_threshold,
