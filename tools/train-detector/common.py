@@ -319,21 +319,7 @@ def fuse_flip(plain, mirrored, iou_thr=0.45):
 
 def match(preds, gts, iou_thr=0.5):
     """Greedy by score (COCO/VOC style): returns per-prediction (score, is_tp) and #gt."""
-    pb, ps = preds
-    order = np.argsort(-ps, kind="stable")
-    pb, ps = pb[order], ps[order]
-    iou = box_iou_np(pb, gts)
-    used = np.zeros(len(gts), bool)
-    tp = np.zeros(len(pb), bool)
-    for i in range(len(pb)):
-        if len(gts) == 0:
-            break
-        cand = np.where(~used & (iou[i] >= iou_thr))[0]
-        if len(cand):
-            j = cand[np.argmax(iou[i, cand])]
-            used[j] = True
-            tp[i] = True
-    return ps, tp, len(gts)
+    return match_in_band(preds, gts, 0.0, float("inf"), iou_thr)
 
 
 def average_precision(scores, tps, n_gt):
