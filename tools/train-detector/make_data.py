@@ -4,8 +4,8 @@
 Writes one random four-drone deployment config per scene into a temp dir and calls
 `skyweave-ingest --config CFG --export-dataset OUT/<split>/<scene> --steps S --every K`.
 Training scenes use ground park or field, then (--randomized-scenes) the domain-randomised
-ground; the held-out test scenes use ground plaza (never seen in training) and a disjoint
-seed range. Per scene: sim seed, actor count, walking
+ground, then (--wooded-scenes) scenes dense with trees seen obliquely; the held-out test
+scenes use ground plaza (never seen in training) and a disjoint seed range. Per scene: sim seed, actor count, walking
 pattern and speed (actor looks are drawn from the seed), trees, sun elevation / azimuth,
 brightness; per drone: altitude 8-30 m, off-nadir 0-60 degrees, hfov 75-100 degrees, a
 hover or orbit path aimed at the walking area.
@@ -25,7 +25,7 @@ from concurrent.futures import ThreadPoolExecutor
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
 
-def scene_toml(rng: random.Random, seed: int, ground: str) -> str:
+def scene_toml(rng: random.Random, seed: int, ground: str, wooded: bool = False) -> str:
     hx = rng.uniform(12.0, 30.0)
     hy = rng.uniform(12.0, 30.0)
     actors = rng.randint(4, 24)
@@ -42,7 +42,7 @@ def scene_toml(rng: random.Random, seed: int, ground: str) -> str:
         f"actors = {actors}",
         f'pattern = "{pattern}"',
         f"actor_speed = [{v0:.2f}, {v0 + rng.uniform(0.2, 1.0):.2f}]",
-        f"trees = {rng.randint(0, 25)}",
+        f"trees = {rng.randint(30, 80) if wooded else rng.randint(0, 25)}",
         f'ground = "{ground}"',
         f"sun_elevation_deg = {rng.uniform(20.0, 85.0):.1f}",
         f"sun_azimuth_deg = {rng.uniform(0.0, 360.0):.1f}",
@@ -51,7 +51,7 @@ def scene_toml(rng: random.Random, seed: int, ground: str) -> str:
     ]
     for d in range(4):
         z = rng.uniform(8.0, 30.0)
-        th = rng.uniform(0.0, 60.0)
+        th = rng.uniform(30.0 if wooded else 0.0, 60.0)
         hfov = rng.uniform(75.0, 100.0)
         # the point the optical axis meets the ground: somewhere in the walking area
         lx, ly = rng.uniform(-0.6, 0.6) * hx, rng.uniform(-0.6, 0.6) * hy
@@ -85,6 +85,10 @@ def main() -> int:
     ap.add_argument("--randomized-scenes", type=int, default=0,
                     help="training scenes on the domain-randomised ground, after the park/field ones "
                          "(scene numbers and sim seeds continue theirs)")
+    ap.add_argument("--wooded-scenes", type=int, default=0,
+                    help="training scenes with 30-80 trees seen at 30-60 degrees off nadir (oblique "
+                         "trunks look like people), after the randomised ones; ground park, field or "
+                         "randomised")
     ap.add_argument("--test-scenes", type=int, default=60)
     ap.add_argument("--steps", type=int, default=120, help="sim steps per scene (30 Hz)")
     ap.add_argument("--every", type=int, default=30, help="keep every n-th step")
@@ -95,22 +99,25 @@ def main() -> int:
     rng = random.Random(a.seed)
     jobs = []
     for i in range(a.train_scenes):
-        jobs.append(("train", i, 100_000 + i, rng.choice(["park", "field"])))
+        jobs.append(("train", i, 100_000 + i, rng.choice(["park", "field"]), False))
     for k in range(a.randomized_scenes):
         i = a.train_scenes + k
-        jobs.append(("train", i, 100_000 + i, "randomized"))
+        jobs.append(("train", i, 100_000 + i, "randomized", False))
+    for k in range(a.wooded_scenes):
+        i = a.train_scenes + a.randomized_scenes + k
+        jobs.append(("train", i, 100_000 + i, rng.choice(["park", "field", "randomized"]), True))
     for i in range(a.test_scenes):
-        jobs.append(("test", i, 900_000 + i, "plaza"))
+        jobs.append(("test", i, 900_000 + i, "plaza", False))
     tmp = tempfile.mkdtemp(prefix="skyweave-train-cfg-")
 
     def run(job):
-        split, i, seed, ground = job
+        split, i, seed, ground, wooded = job
         out = os.path.join(a.out, split, f"scene{i:04d}")
         if os.path.exists(os.path.join(out, "mosaic", "annotations.json")):
             return 0
         cfg = os.path.join(tmp, f"{split}{i:04d}.toml")
         with open(cfg, "w") as f:
-            f.write(scene_toml(random.Random(seed), seed, ground))
+            f.write(scene_toml(random.Random(seed), seed, ground, wooded))
         p = subprocess.run(
             [a.ingest, "--config", cfg, "--export-dataset", out,
              "--steps", str(a.steps), "--every", str(a.every)],

@@ -254,9 +254,43 @@ fn have_nextest() -> bool {
         .is_ok_and(|s| s.success())
 }
 
+/// What a clean `cargo xtask test` writes under the target directory, with margin (a clean
+/// clone measured 2.6 GB on 2026-12-15).
+const TEST_NEEDS_BYTES: u64 = 4_000_000_000;
+
+/// Bytes free to this user on the filesystem holding `dir`, from `df` (no statvfs binding
+/// needed for one number); `None` where `df` is missing or says something unexpected.
+fn free_bytes(dir: &Path) -> Option<u64> {
+    let out = Command::new("df").arg("-Pk").arg(dir).output().ok()?;
+    let text = String::from_utf8(out.stdout).ok()?;
+    parse_df_available_kib(&text).map(|kib| kib * 1024)
+}
+
+/// The "Available" column (KiB) of `df -Pk`'s one data line.
+fn parse_df_available_kib(df_output: &str) -> Option<u64> {
+    let line = df_output.lines().nth(1)?;
+    line.split_whitespace().nth(3)?.parse().ok()
+}
+
+/// A full disk fails the build with errors that do not say so at the top; say it first.
+fn warn_if_disk_is_short(dir: &Path) {
+    if let Some(free) = free_bytes(dir)
+        && free < TEST_NEEDS_BYTES
+    {
+        eprintln!(
+            "xtask: warning: only {:.1} GB free on the filesystem of {}; a clean build and test \
+             run writes about {:.0} GB there (free some space, or set CARGO_TARGET_DIR)",
+            free as f64 / 1e9,
+            dir.display(),
+            TEST_NEEDS_BYTES as f64 / 1e9
+        );
+    }
+}
+
 fn test(runner_args: &[String]) -> Result<()> {
     let t0 = Instant::now();
     setup::setup()?;
+    warn_if_disk_is_short(&target_dir());
     let mut steps = Vec::new();
 
     let mut c = cargo();
@@ -608,6 +642,15 @@ mod tests {
         use std::os::unix::process::ExitStatusExt;
         assert_eq!(exit_code(ExitStatus::from_raw(3 << 8)), 3);
         assert_eq!(exit_code(ExitStatus::from_raw(9)), 137);
+    }
+
+    #[test]
+    fn df_available_column_is_read() {
+        let df = "Filesystem     1024-blocks     Used Available Capacity Mounted on\n\
+                  /dev/vda         264091164 88713744   7088404      93% /\n";
+        assert_eq!(parse_df_available_kib(df), Some(7_088_404));
+        assert_eq!(parse_df_available_kib("Filesystem\n"), None);
+        assert_eq!(parse_df_available_kib(""), None);
     }
 
     #[test]
