@@ -232,15 +232,34 @@ def load_onnx_weights(net, path, calib=None):
     return loaded
 
 
-class Exported(nn.Module):
-    """YOLOv8 layout [1, 5, A]: cx, cy, w, h (input pixels), sigmoid class score."""
+def fit_size_calibration(pred_wh, true_wh):
+    """Least-squares log true = a log pred + b per axis over matched boxes ([n, 2] each, input
+    pixels) -> {"w": [a, b], "h": [a, b]} (see calibrate.py)."""
+    out = {}
+    for k, axis in (("w", 0), ("h", 1)):
+        a, b = np.polyfit(np.log(pred_wh[:, axis]), np.log(true_wh[:, axis]), 1)
+        out[k] = [float(a), float(b)]
+    return out
 
-    def __init__(self, net):
+
+class Exported(nn.Module):
+    """YOLOv8 layout [1, 5, A]: cx, cy, w, h (input pixels), sigmoid class score. With a size
+    calibration ({"w": [a, b], "h": [a, b]}, calibrate.py) each size s becomes exp(b) s^a."""
+
+    def __init__(self, net, size_calibration=None):
         super().__init__()
         self.net = net
+        c = size_calibration or {"w": [1.0, 0.0], "h": [1.0, 0.0]}
+        self.register_buffer("size_pow", torch.tensor([c["w"][0], c["h"][0]]).view(1, 2, 1))
+        self.register_buffer("size_gain", torch.tensor([c["w"][1], c["h"][1]]).exp().view(1, 2, 1))
+        self.calibrated = size_calibration is not None
 
     def forward(self, images):
         boxes, logits = decode_raw(self.net(images), self.net.stride)
+        if self.calibrated:
+            # the clamp keeps pow's base positive (a zero-size box stays ~0)
+            wh = self.size_gain * boxes[:, 2:4].clamp_min(1e-3) ** self.size_pow
+            boxes = torch.cat([boxes[:, :2], wh], 1)
         return torch.cat([boxes, logits.sigmoid().unsqueeze(1)], 1)
 
 

@@ -6,9 +6,12 @@
 
 Input `images` [1, 3, 832, 832] float RGB in [0, 1] (letterboxed mosaic, pad 114/255);
 output `output0` [1, 5, (832 / stride)^2] (43264 at the default head stride 4): cx, cy, w, h in input pixels, person score after sigmoid.
-Metadata (Ultralytics-style): names, imgsz, stride, task, description.
+Metadata (Ultralytics-style): names, imgsz, stride, task, description; with
+--size-calibration (calibrate.py) the box sizes are corrected in the graph and the fit is
+kept as `size_calibration`.
 """
 import argparse
+import json
 import os
 import sys
 
@@ -24,12 +27,18 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--ckpt", default="target/train-run/best.pt")
     ap.add_argument("--out", default="models/person-832.onnx")
+    ap.add_argument("--size-calibration", default=None,
+                    help="JSON from calibrate.py: box sizes corrected inside the model")
     a = ap.parse_args()
     torch.set_num_threads(2)
     ck = torch.load(a.ckpt, map_location="cpu", weights_only=False)
     net = PersonNet(head_stride=ck.get("args", {}).get("head_stride", 8))
     net.load_state_dict(ck["ema"] if "ema" in ck else ck["model"])
-    model = Exported(net).eval()
+    calib = None
+    if a.size_calibration:
+        with open(a.size_calibration) as f:
+            calib = json.load(f)
+    model = Exported(net, calib).eval()
     x = torch.rand(1, 3, IMGSZ, IMGSZ)
     prog = torch.onnx.export(model, (x,), input_names=["images"], output_names=["output0"], dynamo=True)
     prog.optimize()
@@ -43,6 +52,8 @@ def main():
         "description": "skyweave bundled person detector (tools/train-detector), trained on simulator mosaics",
         "epoch": str(ck.get("epoch", "")),
     }
+    if calib:
+        meta["size_calibration"] = json.dumps({k: calib[k] for k in ("w", "h")})
     del m.metadata_props[:]
     for k, v in meta.items():
         p = m.metadata_props.add()
