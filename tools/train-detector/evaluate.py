@@ -10,7 +10,8 @@ thresholded at --conf and NMS'd at --nms-iou. Predictions match labels greedily 
 IoU >= 0.5 (--iou; each label at most once). AP@0.5 is all-point interpolated (VOC2010+ style:
 area under the monotone precision envelope) over all predictions with score >= 0.001;
 TP, FP, FN, precision, recall and F1 are at the operating threshold --conf (0.25, the
-service default). Inference time: median (and p90) of onnxruntime `run` on an 832 input
+service default), as is fp_background: boxes that touch no person (IoU < 0.1 with every
+label), and how many of them lie in one place (within 4 px of one centre) over all images. Inference time: median (and p90) of onnxruntime `run` on an 832 input
 after warm-up, over all evaluated images.
 
 --mode batch evaluates the service's batch mode instead: each mosaic is cut back into its
@@ -29,8 +30,12 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import (average_precision, full_input, letterbox_geometry, load_letterboxed,  # noqa: E402
+from common import (average_precision, box_iou_np, full_input, letterbox_geometry, load_letterboxed,  # noqa: E402
                     fuse_flip, match, match_in_band, mosaic_files, postprocess, read_yolo_labels)
+
+
+# radius (832-input pixels) within which background boxes of different images count as one place
+BACKGROUND_PLACE_PX = 4.0
 
 
 def batch_predict(s, name, img, sc, x0, y0, nms_iou, times):
@@ -104,6 +109,7 @@ def main():
     bands = list(zip(edges[:-1], edges[1:]))
     per_band = {b: ([], [], [0]) for b in bands}
     times, scores, tps, ngt = [], [], [], 0
+    background = []  # centres of boxes >= --conf that touch no person (IoU < 0.1 with every label)
     for img, lab in files:
         content, ((w, h), sc, x0, y0) = load_letterboxed(img)
         from PIL import Image
@@ -137,6 +143,10 @@ def main():
                     mx1, mx2 = (bx1 - x0) / sc / W, (bx2 - x0) / sc / W
                     my1, my2 = (by1 - y0) / sc / H, (by2 - y0) / sc / H
                     fo.write(f"0 {(mx1 + mx2) / 2:.6f} {(my1 + my2) / 2:.6f} {mx2 - mx1:.6f} {my2 - my1:.6f} {ps:.5f}\n")
+        keep = pred[1] >= a.conf
+        bb = pred[0][keep]
+        touching = box_iou_np(bb, gts).max(1) >= 0.1 if len(gts) else np.zeros(len(bb), dtype=bool)
+        background += [((b[0] + b[2]) / 2, (b[1] + b[3]) / 2) for b in bb[~touching]]
         sc_, tp, n = match(pred, gts, iou_thr=a.iou)
         scores.append(sc_); tps.append(tp); ngt += n
         for b in bands:
@@ -168,6 +178,15 @@ def main():
              ap=average_precision(np.concatenate(bs), np.concatenate(bt), n[0]))
         for (lo, hi), (bs, bt, n) in per_band.items()
     ]
+    # A false box that comes back in the same place frame after frame (a static look-alike)
+    # becomes a track downstream: how many of the background boxes share one place.
+    res["fp_background"] = len(background)
+    if background:
+        c = np.array(background)
+        near = (np.linalg.norm(c[:, None] - c[None], axis=2) <= BACKGROUND_PLACE_PX).sum(1)
+        k = int(near.argmax())
+        res["fp_background_most_in_one_place"] = dict(
+            count=int(near[k]), within_px=BACKGROUND_PLACE_PX, at_input_px=[round(float(v), 1) for v in c[k]])
     if a.iou == 0.5:
         res["ap50"] = ap50
     print(json.dumps(res, indent=2))

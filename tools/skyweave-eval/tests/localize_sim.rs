@@ -154,8 +154,8 @@ fn the_localize_command_prints_the_tables_and_writes_the_histogram() {
 /// config, run as the service runs it), raw and through the per-drone tracker. Measured
 /// (450 steps of 1/30 s, conf 0.55): stride-8 model mean 0.270 m raw, 0.256 m tracked
 /// (sort); stride-4 model (2026-12-15) 0.256 m raw, 0.238 m tracked (paper), median
-/// 0.17 / 0.16 m; fine-tuned with flip TTA 0.235 / 0.224 m, median 0.16 / 0.15 m; 20 steps
-/// here, bounds above what was measured.
+/// 0.17 / 0.16 m; fine-tuned with flip TTA 0.235 / 0.224 m, median 0.16 / 0.15 m; stage 3
+/// 0.232 / 0.220 m, median 0.17 / 0.16 m; 20 steps here, bounds above what was measured.
 #[test]
 fn detector_boxes_are_localized_within_a_few_decimetres() {
     use skyweave_eval::detector_boxes::DetectorBoxes;
