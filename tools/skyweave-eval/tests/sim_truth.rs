@@ -79,8 +79,8 @@ fn presets_reach_a_mota_floor_against_sim_truth() {
 /// mot-export`, the `[detector]` of the default config run as the service runs it) against
 /// sim truth, four drones summed. Measured (60 steps): stride-8 model MOTA sort 0.867,
 /// byte 0.920; stride-4 model (2026-12-15) 0.816 / 0.862, IDF1 0.905 / 0.930; its fine-tuned
-/// successor with the default config's flip TTA 0.937 / 0.936, IDF1 0.956 / 0.967. Floors
-/// well below that, not targets; longer runs: `DETS=detector tools/sim-mot-table.sh`.
+/// successor with the default config's flip TTA 0.937 / 0.936, IDF1 0.956 / 0.967; stage 3
+/// 0.950 / 0.952, IDF1 0.964 / 0.976. Floors well below that, not targets; longer runs: `DETS=detector tools/sim-mot-table.sh`.
 #[test]
 fn presets_track_the_bundled_detectors_boxes_against_sim_truth() {
     use ingest::mot_export::export_mot_detected;
