@@ -23,55 +23,27 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import IMGSZ, box_iou_np, fit_size_calibration  # noqa: E402
+from common import IMGSZ, fit_size_calibration, greedy_match, read_yolo_labels  # noqa: E402
 
 # the 1280x720 mosaic letterboxed into the 832 input: both axes scale by 832 / 1280
 MOSAIC_W, MOSAIC_H = 1280, 720
 SCALE = IMGSZ / MOSAIC_W
 
 
-def read_rows(path, cols):
-    """YOLO txt rows (class + 4 normalised box values [+ score]) -> [n, cols] floats."""
-    rows = []
-    with open(path) as f:
-        for n, line in enumerate(f, 1):
-            p = line.split()
-            if not p:
-                continue
-            if len(p) != cols:
-                raise SystemExit(f"{path}:{n}: {len(p)} columns, expected {cols}")
-            rows.append([float(v) for v in p])
-    return np.array(rows, dtype=np.float64).reshape(-1, cols)
-
-
-def to_input_xyxy(rows):
-    """Normalised mosaic cx, cy, w, h -> x1 y1 x2 y2 in 832-input pixels (the offset of the
-    padding does not change sizes or IoU, so it is left out)."""
-    cx, cy = rows[:, 1] * MOSAIC_W * SCALE, rows[:, 2] * MOSAIC_H * SCALE
-    w, h = rows[:, 3] * MOSAIC_W * SCALE, rows[:, 4] * MOSAIC_H * SCALE
-    return np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], 1)
-
-
 def matched_sizes(yolo_dir, conf, match_iou):
     """[n, 4]: predicted w, h and true w, h (input pixels) of the matched pairs."""
     out = []
     pred_dir, label_dir = os.path.join(yolo_dir, "pred"), os.path.join(yolo_dir, "labels")
+    # the padding offset changes neither sizes nor IoU: left at 0
+    geom = (MOSAIC_W, MOSAIC_H, SCALE, 0.0, 0.0)
     for name in sorted(os.listdir(pred_dir)):
-        pred = read_rows(os.path.join(pred_dir, name), 6)
-        labels = read_rows(os.path.join(label_dir, name), 5)
-        pred = pred[pred[:, 5] >= conf]
-        if len(pred) == 0 or len(labels) == 0:
-            continue
-        pred = pred[np.argsort(-pred[:, 5], kind="stable")]
-        pb, lb = to_input_xyxy(pred), to_input_xyxy(labels)
-        iou = box_iou_np(pb, lb)
-        taken = np.zeros(len(lb), dtype=bool)
-        for i in range(len(pb)):
-            cand = np.where(~taken, iou[i], -1.0)
-            j = int(cand.argmax())
-            if cand[j] >= match_iou:
-                taken[j] = True
-                out.append([pb[i, 2] - pb[i, 0], pb[i, 3] - pb[i, 1], lb[j, 2] - lb[j, 0], lb[j, 3] - lb[j, 1]])
+        pb, ps = read_yolo_labels(os.path.join(pred_dir, name), *geom, scores=True)
+        lb = read_yolo_labels(os.path.join(label_dir, name), *geom)
+        keep = ps >= conf
+        pb, _, matched = greedy_match((pb[keep], ps[keep]), lb, match_iou)
+        for i in np.where(matched >= 0)[0]:
+            p, t = pb[i], lb[matched[i]]
+            out.append([p[2] - p[0], p[3] - p[1], t[2] - t[0], t[3] - t[1]])
     return np.array(out, dtype=np.float64).reshape(-1, 4)
 
 

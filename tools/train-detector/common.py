@@ -34,18 +34,22 @@ def load_letterboxed(path):
     return np.asarray(im, dtype=np.uint8), (im.size, s, x0, y0)
 
 
-def read_yolo_labels(path, w, h, s, x0, y0):
-    """YOLO txt (normalised to the w x h mosaic) -> boxes [n, 4] x1 y1 x2 y2 in input pixels."""
-    out = []
+def read_yolo_labels(path, w, h, s, x0, y0, scores=False):
+    """YOLO txt (normalised to the w x h mosaic) -> boxes [n, 4] x1 y1 x2 y2 in input pixels;
+    with scores=True (prediction files, a sixth column) also the scores [n]."""
+    out, sc = [], []
     if os.path.exists(path):
         for line in open(path):
             p = line.split()
-            if len(p) < 5:
+            if len(p) < (6 if scores else 5):
                 continue
             cx, cy, bw, bh = (float(v) for v in p[1:5])
             cx, cy, bw, bh = cx * w * s + x0, cy * h * s + y0, bw * w * s, bh * h * s
             out.append([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2])
-    return np.array(out, dtype=np.float32).reshape(-1, 4)
+            if scores:
+                sc.append(float(p[5]))
+    boxes = np.array(out, dtype=np.float32).reshape(-1, 4)
+    return (boxes, np.array(sc, dtype=np.float32)) if scores else boxes
 
 
 def mosaic_files(root, split):
@@ -357,26 +361,35 @@ def average_precision(scores, tps, n_gt):
     return float(np.sum((mrec[i + 1] - mrec[i]) * mpre[i + 1]))
 
 
-def match_in_band(preds, gts, lo, hi, iou_thr=0.5):
-    """COCO-style area ranges, by label height: labels outside [lo, hi) px are ignored, and
-    so is a prediction that matches one of them or, unmatched, is itself outside the band.
-    Returns (scores, is_tp) of the predictions that count, and #labels in the band."""
+def greedy_match(preds, gts, iou_thr=0.5):
+    """Greedy by score (COCO/VOC style): each prediction, best score first, takes the unused
+    label it overlaps most at IoU >= iou_thr. Returns the predictions sorted by score (boxes,
+    scores) and per prediction the index of its label, -1 for none."""
     pb, ps = preds
     order = np.argsort(-ps, kind="stable")
     pb, ps = pb[order], ps[order]
-    gh = gts[:, 3] - gts[:, 1]
-    band = (gh >= lo) & (gh < hi)
     iou = box_iou_np(pb, gts)
     used = np.zeros(len(gts), bool)
-    tp = np.zeros(len(pb), bool)
-    ignore = np.zeros(len(pb), bool)
+    matched = np.full(len(pb), -1)
     for i in range(len(pb)):
         cand = np.where(~used & (iou[i] >= iou_thr))[0] if len(gts) else []
         if len(cand):
             j = cand[np.argmax(iou[i, cand])]
             used[j] = True
-            tp[i], ignore[i] = band[j], not band[j]
-        else:
-            h = pb[i, 3] - pb[i, 1]
-            ignore[i] = not (lo <= h < hi)
+            matched[i] = j
+    return pb, ps, matched
+
+
+def match_in_band(preds, gts, lo, hi, iou_thr=0.5):
+    """COCO-style area ranges, by label height: labels outside [lo, hi) px are ignored, and
+    so is a prediction that matches one of them or, unmatched, is itself outside the band.
+    Returns (scores, is_tp) of the predictions that count, and #labels in the band."""
+    pb, ps, matched = greedy_match(preds, gts, iou_thr)
+    gh = gts[:, 3] - gts[:, 1]
+    band = (gh >= lo) & (gh < hi)
+    hit = matched >= 0
+    tp = np.zeros(len(pb), bool)
+    tp[hit] = band[matched[hit]]
+    ph = pb[:, 3] - pb[:, 1]
+    ignore = np.where(hit, ~tp, ~((ph >= lo) & (ph < hi)))
     return ps[~ignore], tp[~ignore], int(band.sum())

@@ -11,8 +11,9 @@ IoU >= 0.5 (--iou; each label at most once). AP@0.5 is all-point interpolated (V
 area under the monotone precision envelope) over all predictions with score >= 0.001;
 TP, FP, FN, precision, recall and F1 are at the operating threshold --conf (0.25, the
 service default), as is fp_background: boxes that touch no person (IoU < 0.1 with every
-label), and how many of them lie in one place (within 4 px of one centre) over all images. Inference time: median (and p90) of onnxruntime `run` on an 832 input
-after warm-up, over all evaluated images.
+label), and how many of them lie in one place (within 4 px of one centre) over all images.
+Inference time: median (and p90) of onnxruntime `run` on an 832 input after warm-up, over
+all evaluated images.
 
 --mode batch evaluates the service's batch mode instead: each mosaic is cut back into its
 four 640x360 drone frames, each letterboxed alone to 832 (832x468, twice the mosaic's scale)
@@ -183,7 +184,10 @@ def main():
     res["fp_background"] = len(background)
     if background:
         c = np.array(background)
-        near = (np.linalg.norm(c[:, None] - c[None], axis=2) <= BACKGROUND_PLACE_PX).sum(1)
+        # in blocks of rows: at --conf 0.25 there can be tens of thousands of them
+        near = np.concatenate([
+            (np.linalg.norm(c[i:i + 1024, None] - c[None], axis=2) <= BACKGROUND_PLACE_PX).sum(1)
+            for i in range(0, len(c), 1024)])
         k = int(near.argmax())
         res["fp_background_most_in_one_place"] = dict(
             count=int(near[k]), within_px=BACKGROUND_PLACE_PX, at_input_px=[round(float(v), 1) for v in c[k]])
