@@ -161,6 +161,102 @@ class PersonNet(nn.Module):
         return self.pred(self.head(f))
 
 
+def onnx_widths(path):
+    """The PersonNet width arguments (w, c_p2) of an exported stride-4 model, from its weights'
+    shapes; None for another model (e.g. the stride-8 one, which has no stride-4 head)."""
+    import onnx
+    from onnx import numpy_helper
+
+    shape = {i.name: numpy_helper.to_array(i).shape for i in onnx.load(path).graph.initializer}
+    if "net.fuse2.0.weight" not in shape:
+        return None
+    w = tuple(int(shape[f"net.{n}.0.weight"][0]) for n in ("stem.0", "stem.1", "p3.0", "p4.0"))
+    return w, int(shape["net.fuse2.0.weight"][0])
+
+
+def ckpt_net(ck):
+    """The PersonNet a train.py checkpoint's arguments describe (widths default to the
+    original model's)."""
+    args = ck.get("args", {})
+    w = tuple(int(v) for v in args["widths"].split(",")) if args.get("widths") else (8, 16, 40, 80)
+    return PersonNet(w=w, head_stride=args.get("head_stride", 8), c_p2=args.get("c_p2") or 24)
+
+
+def widen(old, new, noise=0.05, seed=0):
+    """Net2WiderNet (Chen et al. 2016) from `old` into the wider `new` PersonNet of the same
+    head stride: each new channel copies an old one (the first ones keep their place, the
+    extra ones copy a random old channel), and each consumer divides the weights it reads
+    from a copied channel by the number of its copies. BatchNorm is per channel and
+    LeakyReLU elementwise, so `new` computes the same function as `old` (in eval mode, and in
+    train mode too, as copies have the same batch statistics). A small relative noise on
+    the copies' weights breaks their symmetry so they can learn apart."""
+    g = torch.Generator().manual_seed(seed)
+    maps = {}  # producer name -> index of the old channel each new output channel copies
+
+    def out_map(name, n_old, n_new):
+        extra = torch.randint(0, n_old, (n_new - n_old,), generator=g) if n_new > n_old else torch.empty(0, dtype=torch.long)
+        maps[name] = torch.cat([torch.arange(n_old), extra])
+        return maps[name]
+
+    def in_map(sources):
+        """Old input index per new input channel over concatenated sources, and copy counts."""
+        idx, off = [], 0
+        for src in sources:
+            m = maps[src] if src != "image" else torch.arange(3)
+            idx.append(m + off)
+            off += int(m.max()) + 1  # every map starts with arange(old channels)
+        idx = torch.cat(idx)
+        cnt = torch.bincount(idx, minlength=off).to(torch.float32)
+        return idx, cnt
+
+    def copy_conv(name, sources, depthwise=False):
+        o, n = old.get_submodule(name), new.get_submodule(name)
+        oc, nc = o[0], n[0]
+        if depthwise:
+            m = maps[sources[0]]
+            maps[name] = m
+            nc.weight.copy_(oc.weight[m])
+        else:
+            mo = out_map(name, oc.out_channels, nc.out_channels)
+            mi, cnt = in_map(sources)
+            w = oc.weight[mo][:, mi] / cnt[mi].view(1, -1, 1, 1)
+            fresh = torch.ones(nc.out_channels, dtype=torch.bool)
+            fresh[: oc.out_channels] = False
+            w = w + noise * w.std() * torch.randn(w.shape, generator=g) * fresh.view(-1, 1, 1, 1)
+            nc.weight.copy_(w)
+        m = maps[name]
+        for attr in ("weight", "bias", "running_mean", "running_var"):
+            getattr(n[1], attr).copy_(getattr(o[1], attr)[m])
+
+    def elan(prefix, source):
+        copy_conv(f"{prefix}.a", [source])
+        copy_conv(f"{prefix}.b", [source])
+        copy_conv(f"{prefix}.b1", [f"{prefix}.b"])
+        copy_conv(f"{prefix}.b2", [f"{prefix}.b1"])
+        copy_conv(f"{prefix}.out", [f"{prefix}.a", f"{prefix}.b", f"{prefix}.b1", f"{prefix}.b2"])
+        maps[prefix] = maps[f"{prefix}.out"]
+
+    assert old.stride == new.stride == 4, "widen is written for the stride-4 head"
+    with torch.no_grad():
+        copy_conv("stem.0", ["image"])
+        copy_conv("stem.1", ["stem.0"])
+        copy_conv("p3.0", ["stem.1"])
+        elan("p3.1", "p3.0")
+        copy_conv("p4.0", ["p3.1"])
+        elan("p4.1", "p4.0")
+        copy_conv("lat", ["p4.1"])
+        copy_conv("fuse", ["p3.1", "lat"])
+        copy_conv("lat2", ["fuse"])
+        copy_conv("fuse2", ["stem.1", "lat2"])
+        copy_conv("head.0", ["fuse2"], depthwise=True)
+        copy_conv("head.1", ["head.0"])
+        copy_conv("head.2", ["head.1"], depthwise=True)
+        copy_conv("head.3", ["head.2"])
+        mi, cnt = in_map(["head.3"])
+        new.pred.weight.copy_(old.pred.weight[:, mi] / cnt[mi].view(1, -1, 1, 1))
+        new.pred.bias.copy_(old.pred.bias)
+
+
 def decode_raw(raw, stride):
     """Raw [B, 5, H, W] -> boxes cx, cy, w, h in input pixels [B, 4, A] and logits [B, A].
     Centre: within +-2 cells of the cell centre; size: (4 sigmoid)^2 cells (0 to 16 cells)."""

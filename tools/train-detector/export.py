@@ -20,7 +20,7 @@ import onnx
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import IMGSZ, Exported, PersonNet  # noqa: E402
+from common import IMGSZ, Exported, ckpt_net  # noqa: E402
 
 
 def main():
@@ -32,7 +32,7 @@ def main():
     a = ap.parse_args()
     torch.set_num_threads(2)
     ck = torch.load(a.ckpt, map_location="cpu", weights_only=False)
-    net = PersonNet(head_stride=ck.get("args", {}).get("head_stride", 8))
+    net = ckpt_net(ck)
     net.load_state_dict(ck["ema"] if "ema" in ck else ck["model"])
     calib = None
     if a.size_calibration:

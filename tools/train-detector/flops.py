@@ -1,5 +1,11 @@
 #!/usr/bin/env python3
-"""Parameters and GFLOPs (2 x multiply-accumulates of the convolutions) at 832x832."""
+"""Parameters and GFLOPs (2 x multiply-accumulates of the convolutions) at 832x832.
+
+    flops.py                                  # the original widths, head stride 4
+    flops.py 8                                # the earlier stride-8 model
+    flops.py --widths 8,16,64,128 --c-p2 32   # the widened (stage 4) model
+"""
+import argparse
 import os
 import sys
 
@@ -8,8 +14,12 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import IMGSZ, PersonNet  # noqa: E402
 
-stride = int(sys.argv[1]) if len(sys.argv) > 1 else 4  # head stride: 4 (default) or 8
-net = PersonNet(head_stride=stride).eval()
+ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap.add_argument("stride", nargs="?", type=int, default=4, choices=[4, 8], help="head stride")
+ap.add_argument("--widths", default="8,16,40,80", help="as train.py --widths")
+ap.add_argument("--c-p2", type=int, default=24, help="as train.py --c-p2")
+a = ap.parse_args()
+net = PersonNet(w=tuple(int(v) for v in a.widths.split(",")), head_stride=a.stride, c_p2=a.c_p2).eval()
 macs = [0]
 
 
@@ -23,4 +33,5 @@ for m in net.modules():
         m.register_forward_hook(hook)
 with torch.no_grad():
     net(torch.zeros(1, 3, IMGSZ, IMGSZ))
-print(f"head stride {stride}: parameters {sum(p.numel() for p in net.parameters())}, GFLOPs at {IMGSZ}x{IMGSZ}: {2 * macs[0] / 1e9:.3f}")
+print(f"head stride {a.stride}, widths {a.widths} + {a.c_p2}: parameters {sum(p.numel() for p in net.parameters())}, "
+      f"GFLOPs at {IMGSZ}x{IMGSZ}: {2 * macs[0] / 1e9:.3f}")

@@ -90,6 +90,9 @@ def main() -> int:
                          "trunks look like people), after the randomised ones; ground park, field or "
                          "randomised")
     ap.add_argument("--test-scenes", type=int, default=60)
+    ap.add_argument("--train-subset", default=None,
+                    help="render only these training scene numbers, e.g. 0-599,994-999 (each keeps the "
+                         "seed, ground and layout it has in the full set; test scenes are all rendered)")
     ap.add_argument("--steps", type=int, default=120, help="sim steps per scene (30 Hz)")
     ap.add_argument("--every", type=int, default=30, help="keep every n-th step")
     ap.add_argument("--jobs", type=int, default=2)
@@ -108,6 +111,12 @@ def main() -> int:
         jobs.append(("train", i, 100_000 + i, rng.choice(["park", "field", "randomized"]), True))
     for i in range(a.test_scenes):
         jobs.append(("test", i, 900_000 + i, "plaza", False))
+    if a.train_subset:
+        keep = set()
+        for part in a.train_subset.split(","):
+            lo, _, hi = part.partition("-")
+            keep.update(range(int(lo), int(hi or lo) + 1))
+        jobs = [j for j in jobs if j[0] != "train" or j[1] in keep]
     tmp = tempfile.mkdtemp(prefix="skyweave-train-cfg-")
 
     def run(job):

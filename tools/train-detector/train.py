@@ -11,7 +11,7 @@ selection (the plaza test set is never read here). Training samples are random c
 (--crop, default 256) of the padded 832 canvas at the 832 scale, so people have the size
 they have at inference; 3 in 4 crops are centred near a random person.
 
-Assignment: each person is assigned the (up to 4) stride-8 cells whose centres lie within
+Assignment: each person is assigned the (up to 4) head-stride cells whose centres lie within
 one stride of its box centre in x and y; a cell claimed by two people goes to the nearer.
 Loss: varifocal BCE on the class score (target = IoU of the predicted box for assigned
 cells, 0 elsewhere; normalised by the target sum) + 5 * (1 - CIoU) over assigned cells.
@@ -29,8 +29,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import (IMGSZ, PAD, PersonNet, build_cache, decode_raw, full_input,  # noqa: E402
-                    load_onnx_weights, match, average_precision, postprocess)
+from common import (IMGSZ, PAD, PersonNet, build_cache, ckpt_net, decode_raw, full_input,  # noqa: E402
+                    load_onnx_weights, match, average_precision, onnx_widths, postprocess, widen)
 
 
 def ciou(p, g, eps=1e-7):
@@ -186,6 +186,23 @@ def evaluate_torch(net, imgs, boxes, index, ids, conf=0.001):
     return ap, float(prec), float(rec)
 
 
+def widen_checked(src, net, calib, seed):
+    """Widens src into net, after checking on the calibration batch that the widening without
+    its symmetry-breaking noise computes src's function (a wrong channel map would not)."""
+    src.eval()
+    exact = PersonNet(w=tuple(c.out_channels for c in (net.stem[0][0], net.stem[1][0], net.p3[0][0], net.p4[0][0])),
+                      head_stride=net.stride, c_p2=net.fuse2[0].out_channels).eval()
+    widen(src, exact, noise=0.0, seed=seed)
+    with torch.no_grad():
+        ref, got = src(calib), exact(calib)
+    diff = float((ref - got).abs().max())
+    assert diff < 1e-3 * max(1.0, float(ref.abs().max())), f"widening changed the function: max diff {diff}"
+    widen(src, net, seed=seed)
+    with torch.no_grad():
+        noisy = float((net.eval()(calib) - ref).abs().max())
+    print(f"widening check: max |diff| {diff:.1e} exact, {noisy:.1e} with the symmetry-breaking noise", flush=True)
+
+
 class EMA:
     def __init__(self, net, decay=0.999):
         import copy
@@ -227,6 +244,10 @@ def main():
                          "(e.g. an earlier run's best.pt)")
     ap.add_argument("--init-onnx", default=None,
                     help="warm start the layers it has from an exported model (e.g. models/person-832.onnx)")
+    ap.add_argument("--widths", default=None,
+                    help="channels of stem 1, stem 2 (stride 4), P3, P4 (default 8,16,40,80); with a narrower "
+                         "--init-onnx or --init-ckpt the start is widened function-preservingly (Net2WiderNet)")
+    ap.add_argument("--c-p2", type=int, default=None, help="channels of the stride-4 head (default 24)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
@@ -251,14 +272,30 @@ def main():
     print(f"cache ready in {time.time() - t0:.0f}s: train {len(tr_ids)} mosaics / {ntr} boxes, "
           f"val {len(va_ids)} mosaics / {nva} boxes", flush=True)
 
-    net = PersonNet(head_stride=a.head_stride)
+    widths = tuple(int(v) for v in a.widths.split(",")) if a.widths else (8, 16, 40, 80)
+    net = PersonNet(w=widths, head_stride=a.head_stride, c_p2=a.c_p2 or 24)
     sampler = Sampler(imgs, boxes, index, tr_ids, a.crop, rng)
     if a.init_onnx and not a.resume:
         calib, _ = sampler.batch(rng.choice(tr_ids, 32))
-        loaded = load_onnx_weights(net, a.init_onnx, calib=calib.contiguous())
+        # a narrower stride-4 model is loaded whole and widened; any other loads the layers it shares
+        found = onnx_widths(a.init_onnx) if a.head_stride == 4 else None
+        ow, oc = found or (widths, a.c_p2 or 24)
+        src = net if (ow, oc) == (widths, a.c_p2 or 24) else PersonNet(w=ow, head_stride=4, c_p2=oc)
+        loaded = load_onnx_weights(src, a.init_onnx, calib=calib.contiguous())
         print(f"warm start from {a.init_onnx}: {len(loaded)} convolutions", flush=True)
+        if src is not net:
+            widen_checked(src, net, calib, a.seed)
+            print(f"widened {ow} + {oc} -> {widths} + {a.c_p2 or 24} (Net2WiderNet)", flush=True)
     if a.init_ckpt and not a.resume:
-        net.load_state_dict(torch.load(a.init_ckpt, weights_only=False)["ema"])
+        ck = torch.load(a.init_ckpt, weights_only=False)
+        src = ckpt_net(ck)
+        src.load_state_dict(ck["ema"])
+        if sum(p.numel() for p in src.parameters()) == sum(p.numel() for p in net.parameters()):
+            net.load_state_dict(ck["ema"])
+        else:
+            calib, _ = sampler.batch(rng.choice(tr_ids, 8))
+            widen_checked(src, net, calib, a.seed)
+            print("widened the checkpoint (Net2WiderNet)", flush=True)
         print(f"fine-tuning from {a.init_ckpt}", flush=True)
     net = net.to(memory_format=torch.channels_last)
     ema = EMA(net)
