@@ -121,6 +121,16 @@ class ELAN(nn.Module):
         return self.out(torch.cat([a, b, b1, b2], 1))
 
 
+# channels of the original (bundled) model: stem 1, stem 2 (stride 4), P3, P4; stride-4 head
+WIDTHS = (8, 16, 40, 80)
+C_P2 = 24
+
+
+def parse_widths(text):
+    """'8,16,64,128' -> (8, 16, 64, 128); None -> WIDTHS."""
+    return tuple(int(v) for v in text.split(",")) if text else WIDTHS
+
+
 class PersonNet(nn.Module):
     """Small-object one-class detector: backbone to stride 16, top-down merge to stride 8 and,
     with head_stride 4 (the default), on down to the stride-4 stem, so each 4 x 4 pixel cell
@@ -128,7 +138,7 @@ class PersonNet(nn.Module):
     on them asks for about one-pixel box accuracy). Raw output [B, 5, H/s, W/s]: dx, dy, tw,
     th, class logit. head_stride 8 is the earlier model (one stride-8 head)."""
 
-    def __init__(self, w=(8, 16, 40, 80), head_stride=4, c_p2=24):
+    def __init__(self, w=WIDTHS, head_stride=4, c_p2=C_P2):
         super().__init__()
         assert head_stride in (4, 8), head_stride
         self.stride = head_stride
@@ -178,8 +188,8 @@ def ckpt_net(ck):
     """The PersonNet a train.py checkpoint's arguments describe (widths default to the
     original model's)."""
     args = ck.get("args", {})
-    w = tuple(int(v) for v in args["widths"].split(",")) if args.get("widths") else (8, 16, 40, 80)
-    return PersonNet(w=w, head_stride=args.get("head_stride", 8), c_p2=args.get("c_p2") or 24)
+    return PersonNet(w=parse_widths(args.get("widths")), head_stride=args.get("head_stride", 8),
+                     c_p2=args.get("c_p2") or C_P2)
 
 
 def widen(old, new, noise=0.05, seed=0):

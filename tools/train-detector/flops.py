@@ -12,14 +12,15 @@ import sys
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import IMGSZ, PersonNet  # noqa: E402
+from common import C_P2, IMGSZ, PersonNet, parse_widths  # noqa: E402
 
 ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 ap.add_argument("stride", nargs="?", type=int, default=4, choices=[4, 8], help="head stride")
-ap.add_argument("--widths", default="8,16,40,80", help="as train.py --widths")
-ap.add_argument("--c-p2", type=int, default=24, help="as train.py --c-p2")
+ap.add_argument("--widths", default=None, help="as train.py --widths (default 8,16,40,80)")
+ap.add_argument("--c-p2", type=int, default=C_P2, help="as train.py --c-p2")
 a = ap.parse_args()
-net = PersonNet(w=tuple(int(v) for v in a.widths.split(",")), head_stride=a.stride, c_p2=a.c_p2).eval()
+widths = parse_widths(a.widths)
+net = PersonNet(w=widths, head_stride=a.stride, c_p2=a.c_p2).eval()
 macs = [0]
 
 
@@ -33,5 +34,5 @@ for m in net.modules():
         m.register_forward_hook(hook)
 with torch.no_grad():
     net(torch.zeros(1, 3, IMGSZ, IMGSZ))
-print(f"head stride {a.stride}, widths {a.widths} + {a.c_p2}: parameters {sum(p.numel() for p in net.parameters())}, "
+print(f"head stride {a.stride}, widths {widths} + {a.c_p2}: parameters {sum(p.numel() for p in net.parameters())}, "
       f"GFLOPs at {IMGSZ}x{IMGSZ}: {2 * macs[0] / 1e9:.3f}")

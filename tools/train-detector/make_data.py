@@ -77,6 +77,15 @@ def scene_toml(rng: random.Random, seed: int, ground: str, wooded: bool = False)
     return "\n".join(lines) + "\n"
 
 
+def parse_scene_ranges(text: str) -> list:
+    """'0-599,994-999,1200' -> the scene numbers it names (train.py's --val-scene-ids too)."""
+    out = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        out += range(int(lo), int(hi or lo) + 1)
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default=os.path.join(ROOT, "target/train-data"))
@@ -112,10 +121,7 @@ def main() -> int:
     for i in range(a.test_scenes):
         jobs.append(("test", i, 900_000 + i, "plaza", False))
     if a.train_subset:
-        keep = set()
-        for part in a.train_subset.split(","):
-            lo, _, hi = part.partition("-")
-            keep.update(range(int(lo), int(hi or lo) + 1))
+        keep = set(parse_scene_ranges(a.train_subset))
         jobs = [j for j in jobs if j[0] != "train" or j[1] in keep]
     tmp = tempfile.mkdtemp(prefix="skyweave-train-cfg-")
 

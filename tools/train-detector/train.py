@@ -29,8 +29,9 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import (IMGSZ, PAD, PersonNet, build_cache, ckpt_net, decode_raw, full_input,  # noqa: E402
-                    load_onnx_weights, match, average_precision, onnx_widths, postprocess, widen)
+from common import (C_P2, IMGSZ, PAD, PersonNet, build_cache, ckpt_net, decode_raw, full_input,  # noqa: E402
+                    load_onnx_weights, match, average_precision, onnx_widths, parse_widths, postprocess, widen)
+from make_data import parse_scene_ranges  # noqa: E402
 
 
 def ciou(p, g, eps=1e-7):
@@ -189,9 +190,10 @@ def evaluate_torch(net, imgs, boxes, index, ids, conf=0.001):
 def widen_checked(src, net, calib, seed):
     """Widens src into net, after checking on the calibration batch that the widening without
     its symmetry-breaking noise computes src's function (a wrong channel map would not)."""
+    import copy
+
     src.eval()
-    exact = PersonNet(w=tuple(c.out_channels for c in (net.stem[0][0], net.stem[1][0], net.p3[0][0], net.p4[0][0])),
-                      head_stride=net.stride, c_p2=net.fuse2[0].out_channels).eval()
+    exact = copy.deepcopy(net).eval()
     widen(src, exact, noise=0.0, seed=seed)
     with torch.no_grad():
         ref, got = src(calib), exact(calib)
@@ -261,10 +263,7 @@ def main():
     scene = np.array([f[0].split("/scene")[1][:4] for f in files])
     val_scenes = sorted(set(scene))[-a.val_scenes:]
     if a.val_scene_ids:
-        val_scenes = []
-        for part in a.val_scene_ids.split(","):
-            lo, _, hi = part.partition("-")
-            val_scenes += [f"{i:04d}" for i in range(int(lo), int(hi or lo) + 1)]
+        val_scenes = [f"{i:04d}" for i in parse_scene_ranges(a.val_scene_ids)]
     is_val = np.isin(scene, val_scenes)
     tr_ids, va_ids = np.where(~is_val)[0], np.where(is_val)[0]
     ntr = int(index[tr_ids + 1].sum() - index[tr_ids].sum())
@@ -272,25 +271,26 @@ def main():
     print(f"cache ready in {time.time() - t0:.0f}s: train {len(tr_ids)} mosaics / {ntr} boxes, "
           f"val {len(va_ids)} mosaics / {nva} boxes", flush=True)
 
-    widths = tuple(int(v) for v in a.widths.split(",")) if a.widths else (8, 16, 40, 80)
-    net = PersonNet(w=widths, head_stride=a.head_stride, c_p2=a.c_p2 or 24)
+    widths, c_p2 = parse_widths(a.widths), a.c_p2 or C_P2
+    net = PersonNet(w=widths, head_stride=a.head_stride, c_p2=c_p2)
     sampler = Sampler(imgs, boxes, index, tr_ids, a.crop, rng)
     if a.init_onnx and not a.resume:
         calib, _ = sampler.batch(rng.choice(tr_ids, 32))
         # a narrower stride-4 model is loaded whole and widened; any other loads the layers it shares
         found = onnx_widths(a.init_onnx) if a.head_stride == 4 else None
-        ow, oc = found or (widths, a.c_p2 or 24)
-        src = net if (ow, oc) == (widths, a.c_p2 or 24) else PersonNet(w=ow, head_stride=4, c_p2=oc)
+        ow, oc = found or (widths, c_p2)
+        src = net if (ow, oc) == (widths, c_p2) else PersonNet(w=ow, head_stride=4, c_p2=oc)
         loaded = load_onnx_weights(src, a.init_onnx, calib=calib.contiguous())
         print(f"warm start from {a.init_onnx}: {len(loaded)} convolutions", flush=True)
         if src is not net:
             widen_checked(src, net, calib, a.seed)
-            print(f"widened {ow} + {oc} -> {widths} + {a.c_p2 or 24} (Net2WiderNet)", flush=True)
+            print(f"widened {ow} + {oc} -> {widths} + {c_p2} (Net2WiderNet)", flush=True)
     if a.init_ckpt and not a.resume:
         ck = torch.load(a.init_ckpt, weights_only=False)
         src = ckpt_net(ck)
         src.load_state_dict(ck["ema"])
-        if sum(p.numel() for p in src.parameters()) == sum(p.numel() for p in net.parameters()):
+        shapes = {k: v.shape for k, v in net.state_dict().items()}
+        if all(shapes.get(k) == v.shape for k, v in ck["ema"].items()):
             net.load_state_dict(ck["ema"])
         else:
             calib, _ = sampler.batch(rng.choice(tr_ids, 8))
