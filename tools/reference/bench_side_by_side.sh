@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Tracker throughput, ours against the reference sort.py, in one run on the same files.
-#   tools/reference/bench_side_by_side.sh /path/to/sort.py [/work/shared/data/mot15]
+#   tools/reference/bench_side_by_side.sh /path/to/sort.py [MOT15_DIR]   (default
+#   ../shared/data/mot15 from the repository root, beside the checkout)
 # Needs the reference environment of tools/reference/README.md (.venv-ref).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/../.."

@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # MOTA/IDF1/IDSW of each tracker preset on MOT15 sequences with ground truth.
-#   tools/reference/preset_table.sh [MOT15_ROOT]   (default /work/shared/data/mot15;
+#   tools/reference/preset_table.sh [MOT15_ROOT]   (default ../shared/data/mot15 from the
+#   repository root, beside the checkout;
 #   layout <seq>/det/det.txt and <seq>/gt/gt.txt)
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/../.."
-root=${1:-/work/shared/data/mot15}
+root=${1:-../shared/data/mot15}
 seqs=${SEQS:-"TUD-Campus TUD-Stadtmitte"}
 cargo build --release -q -p tracker -p skyweave-eval
 work=$(mktemp -d)

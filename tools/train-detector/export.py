@@ -8,7 +8,9 @@ Input `images` [1, 3, 832, 832] float RGB in [0, 1] (letterboxed mosaic, pad 114
 output `output0` [1, 5, (832 / stride)^2] (43264 at the default head stride 4): cx, cy, w, h in input pixels, person score after sigmoid.
 Metadata (Ultralytics-style): names, imgsz, stride, task, description; with
 --size-calibration (calibrate.py) the box sizes are corrected in the graph and the fit is
-kept as `size_calibration`.
+kept as `size_calibration`. The exporter's own annotations (per-node stack traces with this
+machine's paths, FX nodes, the ExportedProgram signature, doc strings) are stripped
+(strip_metadata.py), and a model with any absolute path left in its text is not written.
 """
 import argparse
 import json
@@ -21,6 +23,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import IMGSZ, Exported, ckpt_net  # noqa: E402
+from strip_metadata import check_clean, strip_exporter_metadata  # noqa: E402
 
 
 def main():
@@ -43,6 +46,7 @@ def main():
     prog = torch.onnx.export(model, (x,), input_names=["images"], output_names=["output0"], dynamo=True)
     prog.optimize()
     m = prog.model_proto
+    stripped = strip_exporter_metadata(m)
     meta = {
         "names": "{0: 'person'}",
         "imgsz": f"[{IMGSZ}, {IMGSZ}]",
@@ -58,11 +62,13 @@ def main():
     for k, v in meta.items():
         p = m.metadata_props.add()
         p.key, p.value = k, v
+    check_clean(m, a.out)
     onnx.checker.check_model(m)
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     onnx.save(m, a.out)
     size = os.path.getsize(a.out)
-    print(f"wrote {a.out}: {size / 1e6:.2f} MB, opset {m.opset_import[0].version}")
+    print(f"wrote {a.out}: {size / 1e6:.2f} MB, opset {m.opset_import[0].version}, "
+          f"{stripped} exporter doc strings and metadata entries stripped")
     assert size <= 10 * 1024 * 1024, "model over 10 MB"
 
     import onnxruntime as ort

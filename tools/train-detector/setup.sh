@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Creates the training virtualenv /work/main/.venv-train (ignored by .gitignore's /.venv*)
+# Creates the training virtualenv .venv-train in the repository root (ignored by .gitignore's /.venv*)
 # and installs the pinned requirements. The default PyPI torch wheel brings its CUDA
 # libraries (~5.5 GB); training and inference here run on the CPU.
 set -euo pipefail
