@@ -598,6 +598,30 @@ impl Health {
     }
 }
 
+/// The payload of a message topic: a fixed-size `#[repr(C)]` value that lives in shared
+/// memory as it is (no serialisation), zero-initialised in place before it is written.
+pub trait Message: std::fmt::Debug + ZeroCopySend + Zeroable + 'static {}
+
+macro_rules! messages {
+    ($($t:ty),*) => {$( impl Message for $t {} )*};
+}
+messages!(
+    Detections,
+    Tracks,
+    Targets,
+    GlobalTracks,
+    GuidanceCommand,
+    TargetSelection,
+    DronePose,
+    SimTruth,
+    Health
+);
+
+/// The payload of a frame topic: pixels (`[u8]`) with a [`FrameHeader`]; a marker type, never
+/// a value.
+#[derive(Debug)]
+pub enum Frame {}
+
 /// Access to where a message came from and the stages it passed, whatever its type
 /// (the probe and the profiler read every topic through this).
 pub trait Traced {

@@ -6,7 +6,6 @@
 use std::fmt::Debug;
 use std::time::Duration;
 
-use bytemuck::Zeroable;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -17,8 +16,8 @@ use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
 use crate::config::FabricConfig;
-use crate::messages::{FrameError, FrameHeader};
-use crate::names::Topic;
+use crate::messages::{Frame, FrameError, FrameHeader, Health, Message};
+use crate::names::{Topic, TopicId};
 
 /// Maps an iceoryx2 port-creation error of service `name` into a [`PortError`].
 fn port_err<E: Debug>(name: &str) -> impl Fn(E) -> PortError + '_ {
@@ -122,11 +121,11 @@ enum TopicKind {
     FrameAck,
 }
 
-fn kind_of(topic: &Topic) -> TopicKind {
+fn kind_of(topic: TopicId) -> TopicKind {
     match topic {
-        Topic::Frame(_) => TopicKind::Frame,
+        TopicId::Frame(_) => TopicKind::Frame,
         // A restarted reader wants the newest pose at once, not the next one.
-        Topic::Select(_) | Topic::Pose(_) => TopicKind::Latest,
+        TopicId::Select(_) | TopicId::Pose(_) => TopicKind::Latest,
         _ => TopicKind::Message,
     }
 }
@@ -209,7 +208,7 @@ impl Fabric {
             })
     }
 
-    fn typed_service<T: Debug + ZeroCopySend>(
+    fn typed_service<T: Message>(
         &self,
         name: &str,
         s: Sizing,
@@ -230,39 +229,27 @@ impl Fabric {
             })
     }
 
-    /// A sender of `T` on `topic`.
-    pub fn sender<T: Debug + ZeroCopySend + Zeroable>(
-        &self,
-        topic: Topic,
-    ) -> Result<Sender<T>, PortError> {
-        self.sender_named(&topic.to_string(), kind_of(&topic))
+    /// A sender on `topic`, of the type the topic carries.
+    pub fn sender<T: Message>(&self, topic: Topic<T>) -> Result<Sender<T>, PortError> {
+        self.sender_named(&topic.to_string(), kind_of(topic.id()))
     }
 
-    /// A receiver of `T` on `topic`.
-    pub fn receiver<T: Debug + ZeroCopySend>(
-        &self,
-        topic: Topic,
-    ) -> Result<Receiver<T>, PortError> {
-        self.receiver_named(&topic.to_string(), kind_of(&topic))
+    /// A receiver on `topic`, of the type the topic carries.
+    pub fn receiver<T: Message>(&self, topic: Topic<T>) -> Result<Receiver<T>, PortError> {
+        self.receiver_named(&topic.to_string(), kind_of(topic.id()))
     }
 
-    /// A sender of health messages for the unit `service` (see [`crate::names::health`]).
-    pub fn health_sender<T: Debug + ZeroCopySend + Zeroable>(
-        &self,
-        service: &str,
-    ) -> Result<Sender<T>, PortError> {
+    /// The health sender of the unit `service` (see [`crate::names::health`]).
+    pub fn health_sender(&self, service: &str) -> Result<Sender<Health>, PortError> {
         self.sender_named(&crate::names::health(service), TopicKind::Latest)
     }
 
-    /// A receiver of health messages of the unit `service`.
-    pub fn health_receiver<T: Debug + ZeroCopySend>(
-        &self,
-        service: &str,
-    ) -> Result<Receiver<T>, PortError> {
+    /// A receiver of the health messages of the unit `service`.
+    pub fn health_receiver(&self, service: &str) -> Result<Receiver<Health>, PortError> {
         self.receiver_named(&crate::names::health(service), TopicKind::Latest)
     }
 
-    fn sender_named<T: Debug + ZeroCopySend + Zeroable>(
+    fn sender_named<T: Message>(
         &self,
         name: &str,
         kind: TopicKind,
@@ -284,7 +271,7 @@ impl Fabric {
         })
     }
 
-    fn receiver_named<T: Debug + ZeroCopySend>(
+    fn receiver_named<T: Message>(
         &self,
         name: &str,
         kind: TopicKind,
@@ -306,8 +293,11 @@ impl Fabric {
         })
     }
 
-    fn frame_service(&self, drone: u32) -> Result<(String, FramePubSub, Sizing), PortError> {
-        let name = Topic::Frame(drone).to_string();
+    fn frame_service(
+        &self,
+        topic: Topic<Frame>,
+    ) -> Result<(String, FramePubSub, Sizing), PortError> {
+        let name = topic.to_string();
         let s = sizing(TopicKind::Frame, &self.cfg);
         let service = self
             .node
@@ -328,13 +318,13 @@ impl Fabric {
         Ok((name, service, s))
     }
 
-    /// The frame sender of `drone`, with room for frames of up to `max_frame_bytes`.
+    /// The frame sender on `topic`, with room for frames of up to `max_frame_bytes`.
     pub fn frame_sender(
         &self,
-        drone: u32,
+        topic: Topic<Frame>,
         max_frame_bytes: usize,
     ) -> Result<FrameSender, PortError> {
-        let (name, service, s) = self.frame_service(drone)?;
+        let (name, service, s) = self.frame_service(topic)?;
         let events = self.event_service(&name, s)?;
         let acks =
             self.receiver_named::<FrameAck>(&format!("{name}/consumed"), TopicKind::FrameAck)?;
@@ -362,8 +352,9 @@ impl Fabric {
 
     /// The frame receiver of `drone`. Each frame it takes is acknowledged with a [`FrameAck`]
     /// on `{frame}/consumed`, for whoever paces by its consumers (ingest in consumer pacing).
-    pub fn frame_receiver(&self, drone: u32) -> Result<FrameReceiver, PortError> {
-        let (name, service, s) = self.frame_service(drone)?;
+    pub fn frame_receiver(&self, topic: Topic<Frame>) -> Result<FrameReceiver, PortError> {
+        let drone = topic.drone().unwrap_or(0);
+        let (name, service, s) = self.frame_service(topic)?;
         let events = self.event_service(&name, s)?;
         let acks =
             self.sender_named::<FrameAck>(&format!("{name}/consumed"), TopicKind::FrameAck)?;
@@ -422,17 +413,19 @@ pub struct FrameAck {
     pub seq: u64,
 }
 
+impl Message for FrameAck {}
+
 type FramePubSub = PubSubFactory<ipc::Service, [u8], FrameHeader>;
 
 /// Publishes `T` and wakes the receivers.
-pub struct Sender<T: Debug + ZeroCopySend + 'static> {
+pub struct Sender<T: Message> {
     name: String,
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
     _service: PubSubFactory<ipc::Service, T, ()>,
 }
 
-impl<T: Debug + ZeroCopySend + Zeroable> Sender<T> {
+impl<T: Message> Sender<T> {
     /// Loans a sample zero-initialised in place (no message is built on the stack), lets
     /// `fill` write it, sends it and notifies. Returns the number of receivers reached.
     pub fn publish(&self, fill: impl FnOnce(&mut T)) -> Result<usize, PortError> {
@@ -485,14 +478,14 @@ impl<T: Debug + ZeroCopySend + Zeroable> Sender<T> {
 }
 
 /// Receives `T`; its listener is what a WaitSet waits on.
-pub struct Receiver<T: Debug + ZeroCopySend + 'static> {
+pub struct Receiver<T: Message> {
     name: String,
     subscriber: Subscriber<ipc::Service, T, ()>,
     listener: Listener<ipc::Service>,
     _service: PubSubFactory<ipc::Service, T, ()>,
 }
 
-impl<T: Debug + ZeroCopySend> Receiver<T> {
+impl<T: Message> Receiver<T> {
     /// The next queued sample, if any.
     pub fn receive(&self) -> Result<Option<Sample<ipc::Service, T, ()>>, PortError> {
         self.subscriber.receive().map_err(|e| PortError::Receive {

@@ -1,10 +1,11 @@
 //! Throughput of the `sort` preset (frames per second of `Tracker::update`, parsing
-//! excluded) over the MOT15 detection files: `SKYWEAVE_MOT15` or
-//! `/work/shared/data/mot15` (`<seq>/det/det.txt`) when present, else the fixtures in
-//! `tests/data/mot15` (`<seq>/det.txt`). Run beside `tools/reference/bench_reference.py`:
+//! excluded) over the MOT15 detection files: `SKYWEAVE_MOT15` or `../shared/data/mot15`
+//! beside the repository (`<seq>/det/det.txt`) when present, else the fixtures in
+//! `tests/data/mot15` (`<seq>/det.txt`). Run beside `tools/reference/bench_reference.py`
+//! (from the repository root):
 //!
 //!     cargo bench -p tracker --bench throughput
-//!     python tools/reference/bench_reference.py --sort-py sort.py /work/shared/data/mot15
+//!     python tools/reference/bench_reference.py --sort-py sort.py ../shared/data/mot15
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -14,13 +15,12 @@ use tracker::mot::MotFile;
 use tracker::{Preset, Tracker};
 
 fn det_files() -> Vec<(String, PathBuf)> {
-    let shared =
-        std::env::var("SKYWEAVE_MOT15").unwrap_or_else(|_| "/work/shared/data/mot15".into());
-    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/mot15");
-    for (root, rel) in [
-        (PathBuf::from(shared), "det/det.txt"),
-        (fixtures, "det.txt"),
-    ] {
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let shared = std::env::var_os("SKYWEAVE_MOT15")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo.join("../shared/data/mot15"));
+    let fixtures = repo.join("tests/data/mot15");
+    for (root, rel) in [(shared, "det/det.txt"), (fixtures, "det.txt")] {
         let Ok(rd) = std::fs::read_dir(&root) else {
             continue;
         };

@@ -9,6 +9,7 @@
 //! - [`assignment`]: SciPy-compatible rectangular linear sum assignment.
 
 pub mod assignment;
+pub mod file_mode;
 pub mod follow;
 pub mod kalman;
 pub mod mot;

@@ -30,8 +30,9 @@
 //!   Selections stamped before this tracker started are ignored: they name track ids of a
 //!   former tracker process, which mean other objects (or nothing) in this one.
 
-use std::fmt;
-
+pub use ipc_types::Rejected;
+use ipc_types::checks;
+use ipc_types::health::Counters;
 use ipc_types::messages::{
     Detections, FollowStatus, MAX_TRACKS, TargetSelection, Track, TrackState, Tracks,
 };
@@ -74,68 +75,6 @@ pub struct ServiceSettings {
     pub started_ns: u64,
 }
 
-/// Why a message was not used. [`Rejected::kind`] is its health counter.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Rejected {
-    WrongDrone { got: u32, want: u32 },
-    CorruptList,
-    Duplicate { seq: u64 },
-    OutOfOrder { seq: u64, last: u64 },
-    SelectWrongDrone { got: u32, want: u32 },
-    SelectStale { track_id: u64 },
-}
-
-impl ipc_types::runtime::Refusal for Rejected {
-    fn kind(&self) -> &'static str {
-        Rejected::kind(self)
-    }
-}
-
-impl Rejected {
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Rejected::WrongDrone { .. } => "wrong_drone",
-            Rejected::CorruptList => "corrupt_list",
-            Rejected::Duplicate { .. } => "duplicate_seq",
-            Rejected::OutOfOrder { .. } => "out_of_order",
-            Rejected::SelectWrongDrone { .. } => "select_wrong_drone",
-            Rejected::SelectStale { .. } => "select_stale",
-        }
-    }
-}
-
-impl fmt::Display for Rejected {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Rejected::WrongDrone { got, want } => {
-                write!(
-                    f,
-                    "detections of drone {got} on drone {want}'s topic, skipped"
-                )
-            }
-            Rejected::CorruptList => write!(
-                f,
-                "detections message whose list length exceeds its capacity, skipped"
-            ),
-            Rejected::Duplicate { seq } => write!(f, "frame {seq} received twice, skipped"),
-            Rejected::OutOfOrder { seq, last } => {
-                write!(f, "frame {seq} arrived after frame {last}, skipped")
-            }
-            Rejected::SelectWrongDrone { got, want } => {
-                write!(
-                    f,
-                    "selection for drone {got} on drone {want}'s topic, ignored"
-                )
-            }
-            Rejected::SelectStale { track_id } => write!(
-                f,
-                "selection of track {track_id} made before this tracker started \
-                 (a former tracker's id), ignored"
-            ),
-        }
-    }
-}
-
 /// What one processed frame amounted to (for the health counters).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Processed {
@@ -149,6 +88,54 @@ pub struct Processed {
     pub stream_restarted: bool,
     /// The capture time did not advance although the sequence number did.
     pub capture_time_stuck: bool,
+}
+
+impl ServiceSettings {
+    /// The settings of drone `drone`'s tracker in deployment `cfg`, started now.
+    pub fn for_drone(
+        cfg: &ipc_types::DeploymentConfig,
+        drone: &ipc_types::config::DroneConfig,
+        preset: Preset,
+        follow: FollowMode,
+    ) -> Self {
+        let camera = cfg.camera_of(drone);
+        Self {
+            drone: drone.id,
+            preset,
+            follow,
+            nominal_dt_s: 1.0 / cfg.fabric.rate_hz,
+            frame_w: camera.width,
+            frame_h: camera.height,
+            started_ns: ipc_types::monotonic_ns(),
+        }
+    }
+}
+
+impl Processed {
+    /// Adds this frame's figures to the health counters.
+    pub fn count(&self, c: &mut Counters) {
+        c.add_to("frames_gap", self.gap);
+        c.add_to("overflow", self.overflow as u64);
+        if self.invalid_boxes > 0 {
+            c.problem(
+                "invalid_box",
+                format_args!(
+                    "{} non-finite or inverted boxes dropped",
+                    self.invalid_boxes
+                ),
+            );
+            c.add_to("invalid_box", self.invalid_boxes as u64 - 1);
+        }
+        if self.stream_restarted {
+            c.problem("stream_restarts", "frame numbers began again; new stream");
+        }
+        if self.capture_time_stuck {
+            c.problem(
+                "capture_time_stuck",
+                "capture time did not advance; nominal frame period used",
+            );
+        }
+    }
 }
 
 /// One drone's tracker, follower and input checks.
@@ -198,12 +185,7 @@ impl DroneTracker {
 
     /// Applies an operator selection (track id 0 = clear, back to automatic).
     pub fn select(&mut self, sel: &TargetSelection) -> Result<(), Rejected> {
-        if sel.drone != self.settings.drone {
-            return Err(Rejected::SelectWrongDrone {
-                got: sel.drone,
-                want: self.settings.drone,
-            });
-        }
+        checks::selection(sel, self.settings.drone)?;
         if sel.time_ns < self.settings.started_ns {
             return Err(Rejected::SelectStale {
                 track_id: sel.track_id,
@@ -224,15 +206,8 @@ impl DroneTracker {
     /// On `Err` nothing changed and `out` must not be sent.
     pub fn process(&mut self, det: &Detections, out: &mut Tracks) -> Result<Processed, Rejected> {
         let origin = &det.origin;
-        if origin.drone != self.settings.drone {
-            return Err(Rejected::WrongDrone {
-                got: origin.drone,
-                want: self.settings.drone,
-            });
-        }
-        if det.detections.is_corrupt() {
-            return Err(Rejected::CorruptList);
-        }
+        checks::drone("detections", origin, self.settings.drone)?;
+        checks::list("detections", det.detections.is_corrupt())?;
         let mut p = Processed::default();
         let (steps, dt_s) = match self.last {
             None => (1, self.settings.nominal_dt_s),
@@ -426,7 +401,11 @@ mod tests {
         other.origin.drone = 0;
         assert_eq!(
             t.process(&other, &mut out),
-            Err(Rejected::WrongDrone { got: 0, want: 1 })
+            Err(Rejected::WrongDrone {
+                what: "detections",
+                got: 0,
+                want: 1
+            })
         );
         assert_eq!(
             t.process(&frame(2), &mut out),
@@ -440,7 +419,10 @@ mod tests {
         // SAFETY: `FixedList` is `#[repr(C)]` with its `u32` length first.
         unsafe { *std::ptr::from_mut(&mut corrupt.detections).cast::<u32>() = 9999 };
         assert!(corrupt.detections.is_corrupt());
-        assert_eq!(t.process(&corrupt, &mut out), Err(Rejected::CorruptList));
+        assert_eq!(
+            t.process(&corrupt, &mut out),
+            Err(Rejected::CorruptList { what: "detections" })
+        );
         // The next good frame follows on without a gap.
         let mut nan = frame(3);
         nan.detections.push(Detection {

@@ -1,0 +1,140 @@
+//! Why a receiver refuses a message, with one name for each reason, and the checks of a
+//! message's origin that every stage makes the same way. A refused message is counted under
+//! [`Rejected::kind`] in the receiver's health and logged once (see the runtime's counters).
+
+use crate::camera::Pose;
+use crate::messages::{Origin, TargetSelection};
+
+/// Why a received message was refused. `what` names the message kind (`"detections"`,
+/// `"tracks"`, `"targets"`) in the text.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Rejected {
+    #[error("{what} of drone {got} on drone {want}'s topic, skipped")]
+    WrongDrone {
+        what: &'static str,
+        got: u32,
+        want: u32,
+    },
+    #[error("{what} message whose list length exceeds its capacity, skipped")]
+    CorruptList { what: &'static str },
+    #[error("frame {seq} received twice, skipped")]
+    Duplicate { seq: u64 },
+    #[error("frame {seq} arrived after frame {last}, skipped")]
+    OutOfOrder { seq: u64, last: u64 },
+    /// Capture time not after the last message's: a duplicate or a late message.
+    #[error(
+        "{what} message captured at {capture_ns} ns, not after the last one ({last_ns} ns), skipped"
+    )]
+    NotNewer {
+        what: &'static str,
+        capture_ns: u64,
+        last_ns: u64,
+    },
+    #[error("{what} message with a non-finite pose, skipped")]
+    InvalidPose { what: &'static str },
+    #[error(
+        "{what} message whose camera is not valid ({width}x{height}, intrinsics or mount), skipped"
+    )]
+    InvalidCamera {
+        what: &'static str,
+        width: u32,
+        height: u32,
+    },
+    #[error("{what} message with follow status {status} (not 0..=3), skipped")]
+    InvalidFollowStatus { what: &'static str, status: u32 },
+    #[error("selection for drone {got} on drone {want}'s topic, ignored")]
+    SelectWrongDrone { got: u32, want: u32 },
+    #[error(
+        "selection of track {track_id} made before this tracker started (a track id of an \
+         earlier run), ignored"
+    )]
+    SelectStale { track_id: u64 },
+}
+
+impl Rejected {
+    /// The health counter a refusal is counted under.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Rejected::WrongDrone { .. } => "wrong_drone",
+            Rejected::CorruptList { .. } => "corrupt_list",
+            Rejected::Duplicate { .. } => "duplicate_seq",
+            Rejected::OutOfOrder { .. } => "out_of_order",
+            Rejected::NotNewer { .. } => "not_newer",
+            Rejected::InvalidPose { .. } => "invalid_pose",
+            Rejected::InvalidCamera { .. } => "invalid_camera",
+            Rejected::InvalidFollowStatus { .. } => "invalid_follow_status",
+            Rejected::SelectWrongDrone { .. } => "select_wrong_drone",
+            Rejected::SelectStale { .. } => "select_stale",
+        }
+    }
+}
+
+/// The origin names drone `want`: a message on drone `want`'s topic from another drone is
+/// refused.
+pub fn drone(what: &'static str, origin: &Origin, want: u32) -> Result<(), Rejected> {
+    if origin.drone == want {
+        Ok(())
+    } else {
+        Err(Rejected::WrongDrone {
+            what,
+            got: origin.drone,
+            want,
+        })
+    }
+}
+
+/// A fixed list of a message is within its capacity (`corrupt` is the list's own check).
+pub fn list(what: &'static str, corrupt: bool) -> Result<(), Rejected> {
+    if corrupt {
+        Err(Rejected::CorruptList { what })
+    } else {
+        Ok(())
+    }
+}
+
+/// Every number of the pose is finite.
+pub fn pose(what: &'static str, pose: &Pose) -> Result<(), Rejected> {
+    if pose.is_finite() {
+        Ok(())
+    } else {
+        Err(Rejected::InvalidPose { what })
+    }
+}
+
+/// A selection on drone `want`'s topic names drone `want`.
+pub fn selection(sel: &TargetSelection, want: u32) -> Result<(), Rejected> {
+    if sel.drone == want {
+        Ok(())
+    } else {
+        Err(Rejected::SelectWrongDrone {
+            got: sel.drone,
+            want,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_refusal_has_its_counter_and_names_the_message() {
+        let o = Origin {
+            drone: 2,
+            ..Origin::default()
+        };
+        let e = drone("tracks", &o, 1).unwrap_err();
+        assert_eq!(e.kind(), "wrong_drone");
+        assert_eq!(
+            e.to_string(),
+            "tracks of drone 2 on drone 1's topic, skipped"
+        );
+        assert_eq!(drone("tracks", &o, 2), Ok(()));
+        assert_eq!(list("targets", true).unwrap_err().kind(), "corrupt_list");
+        assert_eq!(list("targets", false), Ok(()));
+        let mut p = Pose::default();
+        assert_eq!(pose("tracks", &p), Ok(()));
+        p.x = f64::NAN;
+        assert_eq!(pose("tracks", &p).unwrap_err().kind(), "invalid_pose");
+    }
+}
