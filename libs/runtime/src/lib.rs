@@ -32,7 +32,7 @@ mod service;
 pub use args::{DroneArgs, ServiceArgs};
 pub use exit::{EXIT_CANNOT_START, EXIT_FAILED, Error, main};
 pub use ipc_types::health::{CounterId, Counters, SeqGaps};
-pub use logging::init_logging;
+pub use logging::{init_logging, init_logging_at};
 pub use relay::{HasOrigin, TraceMut, drain, relay};
 pub use service::{
     Ended, Event, Flow, RuntimeError, ServiceRuntime, start, start_drone, start_drone_args,

@@ -6,10 +6,15 @@ use std::io::IsTerminal;
 
 use iceoryx2_log::{Log, LogLevel};
 
-/// Sets up logging once; later calls do nothing.
+/// Sets up logging once, at `info` unless `RUST_LOG` says otherwise; later calls do nothing.
 pub fn init_logging() {
+    init_logging_at("info");
+}
+
+/// [`init_logging`] with another default filter (a tool that should stay quiet: `warn`).
+pub fn init_logging_at(default_filter: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

@@ -2,85 +2,83 @@
 //! stamp to receipt), age (capture to receipt) and losses. Its figures are also published as
 //! health counters, so `skyweave status` and `skyweave up --summary` see them.
 
-use std::fmt::Debug;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::ipc;
 use ipc_types::ports::{FrameReceiver, Receiver};
-use ipc_types::runtime::{Flow, ServiceRuntime, Wake};
 use ipc_types::{
-    DeploymentConfig, Detections, GlobalTracks, GuidanceCommand, Stage, Targets, Topic, Traced,
-    Tracks, monotonic_ns,
+    DeploymentConfig, Frame, Message, Stage, Topic, TopicId, TopicVisitor, Traced, monotonic_ns,
 };
+use runtime::{Event, Flow, ServiceRuntime};
 use skyweave_cli::stats::StreamStats;
 
-enum Input {
-    Frame(Box<FrameReceiver>),
-    Detections(Receiver<Detections>),
-    Tracks(Receiver<Tracks>),
-    Targets(Receiver<Targets>),
-    Command(Receiver<GuidanceCommand>),
-    Global(Receiver<GlobalTracks>),
-}
-
-impl Input {
-    fn open(rt: &ServiceRuntime, topic: Topic) -> Result<Input> {
-        let f = rt.fabric();
-        Ok(match topic {
-            Topic::Frame(d) => Input::Frame(Box::new(f.frame_receiver(d)?)),
-            Topic::Detections(_) => Input::Detections(f.receiver(topic)?),
-            Topic::Tracks(_) => Input::Tracks(f.receiver(topic)?),
-            Topic::Targets(_) => Input::Targets(f.receiver(topic)?),
-            Topic::Command(_) => Input::Command(f.receiver(topic)?),
-            Topic::GlobalTracks => Input::Global(f.receiver(topic)?),
-            Topic::Select(_) | Topic::Pose(_) | Topic::SimTruth => {
-                anyhow::bail!("probe does not measure {topic} (it carries no trace)")
-            }
-        })
-    }
-
-    fn listener(&self) -> &iceoryx2::port::listener::Listener<iceoryx2::prelude::ipc::Service> {
-        match self {
-            Input::Frame(r) => r.listener(),
-            Input::Detections(r) => r.listener(),
-            Input::Tracks(r) => r.listener(),
-            Input::Targets(r) => r.listener(),
-            Input::Command(r) => r.listener(),
-            Input::Global(r) => r.listener(),
-        }
-    }
-
+/// One probed topic, whatever it carries.
+trait Input {
+    fn listener(&self) -> &Listener<ipc::Service>;
     /// Takes everything queued into `stats`; keeps a copy of the newest frame in `keep`
     /// when one is asked for (snapshots only, off the measured path).
-    fn drain(&self, stats: &mut TotalAndWindow, keep: Option<&mut Option<Snapshot>>) {
-        match self {
-            Input::Frame(r) => {
-                // Every frame is measured, not only the newest: the probe reports what the
-                // fabric delivers.
-                let mut keep = keep;
-                while let Ok(Some(s)) = r.receive() {
-                    let h = *s.user_header();
-                    if h.validate(s.payload().len()).is_err() {
-                        stats.total.invalid += 1;
-                        stats.window.invalid += 1;
-                        continue;
-                    }
-                    record(stats, &h, Stage::IngestSend);
-                    if let Some(slot) = keep.as_deref_mut() {
-                        *slot = Some(Snapshot {
-                            header: h,
-                            pixels: s.payload().to_vec(),
-                        });
-                    }
-                }
+    fn drain(&self, stats: &mut TotalAndWindow, keep: Option<&mut Option<Snapshot>>);
+}
+
+struct FrameInput(FrameReceiver);
+struct MessageInput<T: Message>(Receiver<T>);
+
+impl Input for FrameInput {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        self.0.listener()
+    }
+
+    fn drain(&self, stats: &mut TotalAndWindow, mut keep: Option<&mut Option<Snapshot>>) {
+        // Every frame is measured, not only the newest: the probe reports what the fabric
+        // delivers.
+        while let Ok(Some(s)) = self.0.receive() {
+            let h = *s.user_header();
+            if h.validate(s.payload().len()).is_err() {
+                stats.total.invalid += 1;
+                stats.window.invalid += 1;
+                continue;
             }
-            Input::Detections(r) => drain_typed(r, stats),
-            Input::Tracks(r) => drain_typed(r, stats),
-            Input::Targets(r) => drain_typed(r, stats),
-            Input::Command(r) => drain_typed(r, stats),
-            Input::Global(r) => drain_typed(r, stats),
+            record(stats, &h, Stage::IngestSend);
+            if let Some(slot) = keep.as_deref_mut() {
+                *slot = Some(Snapshot {
+                    header: h,
+                    pixels: s.payload().to_vec(),
+                });
+            }
         }
+    }
+}
+
+impl<T: Message + Traced> Input for MessageInput<T> {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        self.0.listener()
+    }
+
+    fn drain(&self, stats: &mut TotalAndWindow, _keep: Option<&mut Option<Snapshot>>) {
+        while let Ok(Some(s)) = self.0.receive() {
+            record(stats, s.payload(), Stage::Capture);
+        }
+    }
+}
+
+/// Opens a topic with the receiver its type needs (the type comes from the topic).
+struct Open<'a>(&'a ServiceRuntime);
+
+impl TopicVisitor for Open<'_> {
+    type Output = Result<Box<dyn Input>>;
+
+    fn frame(self, topic: Topic<Frame>) -> Self::Output {
+        Ok(Box::new(FrameInput(self.0.fabric().frame_receiver(topic)?)))
+    }
+
+    fn traced<T: Message + Traced>(self, topic: Topic<T>) -> Self::Output {
+        Ok(Box::new(MessageInput(self.0.fabric().receiver(topic)?)))
+    }
+
+    fn plain<T: Message>(self, topic: Topic<T>) -> Self::Output {
+        anyhow::bail!("probe does not measure {topic} (it carries no trace)")
     }
 }
 
@@ -167,23 +165,18 @@ fn record<T: Traced>(stats: &mut TotalAndWindow, m: &T, send_stage: Stage) {
     stats.window.items += m.items() as u64;
 }
 
-fn drain_typed<T: Traced + Debug + ZeroCopySend>(r: &Receiver<T>, stats: &mut TotalAndWindow) {
-    while let Ok(Some(s)) = r.receive() {
-        record(stats, s.payload(), Stage::Capture);
-    }
-}
-
-fn short_name(topic: &Topic) -> String {
+/// The prefix of a topic's health counters.
+fn short_name(topic: &TopicId) -> String {
     match topic {
-        Topic::Frame(d) => format!("d{d}.frame"),
-        Topic::Detections(d) => format!("d{d}.det"),
-        Topic::Tracks(d) => format!("d{d}.trk"),
-        Topic::Targets(d) => format!("d{d}.tgt"),
-        Topic::Command(d) => format!("d{d}.cmd"),
-        Topic::Select(d) => format!("d{d}.sel"),
-        Topic::Pose(d) => format!("d{d}.pose"),
-        Topic::GlobalTracks => "global".into(),
-        Topic::SimTruth => "truth".into(),
+        TopicId::Frame(d) => format!("d{d}.frame"),
+        TopicId::Detections(d) => format!("d{d}.det"),
+        TopicId::Tracks(d) => format!("d{d}.trk"),
+        TopicId::Targets(d) => format!("d{d}.tgt"),
+        TopicId::Command(d) => format!("d{d}.cmd"),
+        TopicId::Select(d) => format!("d{d}.sel"),
+        TopicId::Pose(d) => format!("d{d}.pose"),
+        TopicId::GlobalTracks => "global".into(),
+        TopicId::SimTruth => "truth".into(),
     }
 }
 
@@ -198,17 +191,17 @@ pub struct ProbeArgs {
 }
 
 pub fn run(args: ProbeArgs) -> Result<()> {
-    let topics: Vec<Topic> = if args.topics.is_empty() {
+    let topics: Vec<TopicId> = if args.topics.is_empty() {
         args.config
             .drones
             .iter()
-            .map(|d| Topic::Frame(d.id))
+            .map(|d| TopicId::Frame(d.id))
             .collect()
     } else {
         args.topics
             .iter()
             .map(|t| {
-                Topic::parse(t).with_context(|| {
+                TopicId::parse(t).with_context(|| {
                     format!("unknown topic {t:?} (e.g. drone/0/frame, global/tracks)")
                 })
             })
@@ -220,7 +213,7 @@ pub fn run(args: ProbeArgs) -> Result<()> {
     // Counter names must be 'static; a probe registers a handful once per process.
     let leak = |s: String| -> &'static str { Box::leak(s.into_boxed_str()) };
     for topic in &topics {
-        inputs.push(Input::open(&rt, *topic)?);
+        inputs.push(topic.visit(Open(&rt))?);
         let n = short_name(topic);
         ids.push([
             rt.counters.register(leak(format!("{n}.msgs"))),
@@ -233,12 +226,16 @@ pub fn run(args: ProbeArgs) -> Result<()> {
             rt.counters.register(leak(format!("{n}.age_p50_us"))),
         ]);
     }
-    let listeners: Vec<_> = inputs.iter().map(|i| i.listener()).collect();
+    let listeners: Vec<_> = inputs
+        .iter()
+        .enumerate()
+        .map(|(i, input)| (i, input.listener()))
+        .collect();
     let mut stats: Vec<TotalAndWindow> = topics.iter().map(|_| TotalAndWindow::default()).collect();
     let frame_topics: Vec<usize> = topics
         .iter()
         .enumerate()
-        .filter(|(_, t)| matches!(t, Topic::Frame(_)))
+        .filter(|(_, t)| matches!(t, TopicId::Frame(_)))
         .map(|(i, _)| i)
         .take(4)
         .collect();
@@ -254,9 +251,9 @@ pub fn run(args: ProbeArgs) -> Result<()> {
     let started = Instant::now();
     let mut last_report = Instant::now();
     let (every, duration) = (args.every, args.duration);
-    rt.run(&listeners, Some(Duration::from_millis(100)), |wake, rt| {
-        match wake {
-            Wake::Input(i) => {
+    rt.run(&listeners, Some(Duration::from_millis(100)), |event, rt| {
+        match event {
+            Event::Input(i) => {
                 let slot = match (&mut snap, frame_topics.iter().position(|&t| t == i)) {
                     (Some(s), Some(q)) => s.due().then(|| &mut s.slots[q]),
                     _ => None,
@@ -270,7 +267,7 @@ pub fn run(args: ProbeArgs) -> Result<()> {
                     }
                 }
             }
-            Wake::Tick => {
+            Event::Tick => {
                 for (s, ids) in stats.iter().zip(&ids) {
                     let t = &s.total;
                     rt.counters.set(ids[0], t.messages);
@@ -307,7 +304,7 @@ pub fn run(args: ProbeArgs) -> Result<()> {
     Ok(())
 }
 
-fn report_line(topic: &Topic, s: &StreamStats) -> String {
+fn report_line(topic: &TopicId, s: &StreamStats) -> String {
     let f = |v: Option<f64>| v.map(|x| format!("{x:.0}")).unwrap_or_else(|| "-".into());
     format!(
         "{topic}: {} msgs, {} items, {:.1} Hz, hop p50 {} us p99 {} us, age p50 {} us, missed {}, invalid {}",

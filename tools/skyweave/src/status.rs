@@ -75,7 +75,7 @@ pub fn read_health(
 ) -> Vec<(String, Option<Health>)> {
     let receivers: Vec<_> = units
         .iter()
-        .map(|u| (u.clone(), fabric.health_receiver::<Health>(u).ok()))
+        .map(|u| (u.clone(), fabric.health_receiver(u).ok()))
         .collect();
     let deadline = Instant::now() + timeout;
     let mut latest: Vec<Option<Health>> = vec![None; units.len()];

@@ -157,7 +157,7 @@ pub fn run(args: UpArgs) -> Result<i32> {
             },
             last_exit: None,
             starts: 0,
-            health: fabric.health_receiver::<Health>(&s.name).ok(),
+            health: fabric.health_receiver(&s.name).ok(),
             last_health: None,
             cfg: s.clone(),
         })
