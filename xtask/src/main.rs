@@ -10,7 +10,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode, ExitStatus};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
 
 /// Bench harnesses that are binaries rather than criterion benches: (binary, package dir).
 /// Each runs with `cargo run --release` after `cargo bench`.
@@ -19,25 +20,80 @@ const BENCH_BINARIES: &[(&str, &str)] = &[("skyweave-bench-hop", "tools/bench-ho
 /// How long `cargo xtask demo` runs the fabric unless `--for` says otherwise.
 const DEMO_DURATION: &str = "30s";
 
-const USAGE: &str = "\
-usage: cargo xtask <command> [options]
+const ENVIRONMENT: &str = "\
+Environment:
+  ORT_DYLIB_PATH  ONNX Runtime library to use; default: the bundled copy that setup installs
+                  in target/onnxruntime/lib/";
 
-commands:
-  setup                 install what is missing (ONNX Runtime, Debian packages); quiet when done
-  test [-- ARGS]        setup, fmt check, build, all tests, clippy, deploy checks
-                        (ARGS go to the test runner, e.g. a test-name filter)
-  bench [-- ARGS]       setup, criterion benches (ARGS go to criterion, e.g. a filter),
-                        then the bench binaries
-  demo [--for DUR]      setup, release build, `skyweave up configs/default.toml` for DUR
-                        (default 30s), then print target/demo/summary.json
+#[derive(Debug, Parser)]
+#[command(
+    name = "xtask",
+    bin_name = "cargo xtask",
+    about = "The project's build tasks: setup | test | bench | demo",
+    after_help = ENVIRONMENT
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Task,
+}
 
-environment:
-  ORT_DYLIB_PATH        ONNX Runtime library to use; default: the bundled copy that setup
-                        installs in target/onnxruntime/lib/";
+#[derive(Debug, Subcommand)]
+enum Task {
+    /// Install what is missing (ONNX Runtime, Debian packages); quiet when done.
+    Setup,
+    /// Setup, fmt check, build, all tests, clippy, deploy checks (ARGS go to the test
+    /// runner, e.g. a test-name filter).
+    Test {
+        /// Arguments for the test runner, e.g. a test-name filter (options after `--`).
+        #[arg(value_name = "ARGS")]
+        runner_args: Vec<String>,
+    },
+    /// Setup, criterion benches (ARGS go to criterion, e.g. a filter), then the bench
+    /// binaries.
+    Bench {
+        /// Arguments for criterion, e.g. a filter (options after `--`); a filter also selects
+        /// the bench binaries by name.
+        #[arg(value_name = "ARGS")]
+        criterion_args: Vec<String>,
+    },
+    /// Setup, release build, `skyweave up configs/default.toml` for DUR (default 30s), then
+    /// print target/demo/summary.json.
+    Demo {
+        /// How long the fabric runs: 30s, 2m, 1m30s, 500ms, or a number of seconds.
+        #[arg(long = "for", value_name = "DUR", default_value = DEMO_DURATION,
+              value_parser = parse_duration)]
+        duration: Duration,
+    },
+}
+
+/// A duration as humantime reads it (`30s`, `2m`, `1m 30s`), or a plain number of seconds
+/// as `skyweave up --for` also takes it.
+fn parse_duration(s: &str) -> Result<Duration, String> {
+    match humantime::parse_duration(s) {
+        Ok(d) => Ok(d),
+        Err(e) => s
+            .trim()
+            .parse::<f64>()
+            .ok()
+            .and_then(|secs| Duration::try_from_secs_f64(secs).ok())
+            .ok_or_else(|| format!("{e} (e.g. 30s, 2m, 1m30s, 500ms)")),
+    }
+}
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    match run(&args) {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            // Help goes to stdout with success; a usage error to stderr with status 1.
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::FAILURE
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+    };
+    match run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             if let Some(f) = e.downcast_ref::<Failed>() {
@@ -50,58 +106,12 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(args: &[String]) -> Result<()> {
-    let (cmd, rest) = match args.split_first() {
-        Some((c, r)) => (c.as_str(), r),
-        None => {
-            eprintln!("{USAGE}");
-            bail!("no command given");
-        }
-    };
-    match cmd {
-        "setup" => {
-            no_args(cmd, rest)?;
-            setup::setup()
-        }
-        "test" => test(passthrough(cmd, rest)?),
-        "bench" => bench(passthrough(cmd, rest)?),
-        "demo" => demo(demo_duration(rest)?),
-        "-h" | "--help" | "help" => {
-            println!("{USAGE}");
-            Ok(())
-        }
-        other => {
-            eprintln!("{USAGE}");
-            bail!("unknown command `{other}`")
-        }
-    }
-}
-
-fn no_args(cmd: &str, rest: &[String]) -> Result<()> {
-    if let Some(a) = rest.first() {
-        bail!("`{cmd}` takes no arguments (got `{a}`)");
-    }
-    Ok(())
-}
-
-/// Arguments after `--` (also accepted without the `--`).
-fn passthrough<'a>(cmd: &str, rest: &'a [String]) -> Result<&'a [String]> {
-    let rest = match rest.first().map(String::as_str) {
-        Some("--") => &rest[1..],
-        Some(a) if a.starts_with('-') => {
-            bail!("`{cmd}`: unknown option `{a}` (put runner arguments after `--`)")
-        }
-        _ => rest,
-    };
-    Ok(rest)
-}
-
-fn demo_duration(rest: &[String]) -> Result<String> {
-    match rest {
-        [] => Ok(DEMO_DURATION.to_string()),
-        [flag, d] if flag == "--for" => Ok(d.clone()),
-        [a] if a.starts_with("--for=") => Ok(a["--for=".len()..].to_string()),
-        _ => bail!("`demo` takes only `--for DURATION`"),
+fn run(task: Task) -> Result<()> {
+    match task {
+        Task::Setup => setup::setup(),
+        Task::Test { runner_args } => test(&runner_args),
+        Task::Bench { criterion_args } => bench(&criterion_args),
+        Task::Demo { duration } => demo(duration),
     }
 }
 
@@ -420,7 +430,6 @@ fn bench(args: &[String]) -> Result<()> {
 // ---------------------------------------------------------------------------------------
 // demo
 
-/// The demo, step by step: build, run the fabric for `duration`, show what it did.
 /// Prints what the fabric did, from the health counters `skyweave up` collected.
 fn print_demo_summary(text: &str) -> Result<()> {
     let v: serde_json::Value = serde_json::from_str(text).context("summary is not JSON")?;
@@ -525,7 +534,13 @@ fn print_demo_summary(text: &str) -> Result<()> {
     Ok(())
 }
 
-fn demo(duration: String) -> Result<()> {
+/// `d` as `skyweave up --for` reads it: whole or decimal seconds (`30s`, `1.5s`).
+fn seconds(d: Duration) -> String {
+    format!("{}s", d.as_secs_f64())
+}
+
+/// The demo, step by step: build, run the fabric for `duration`, show what it did.
+fn demo(duration: Duration) -> Result<()> {
     setup::setup()?;
 
     let mut c = cargo();
@@ -552,10 +567,7 @@ fn demo(duration: String) -> Result<()> {
 
     let skyweave = target_dir().join("release").join("skyweave");
     // A second probe saves a few 2x2 mosaics of what the drones see while the fabric runs.
-    let secs = duration
-        .trim_end_matches('s')
-        .parse::<f64>()
-        .ok()
+    let secs = Some(duration.as_secs_f64())
         .filter(|s| *s > 4.0)
         .unwrap_or(30.0);
     let mut snap = command(skyweave.clone());
@@ -578,7 +590,7 @@ fn demo(duration: String) -> Result<()> {
         "up",
         "configs/default.toml",
         "--for",
-        &duration,
+        &seconds(duration),
         "--summary",
     ])
     .arg(&summary);
@@ -614,27 +626,68 @@ fn demo(duration: String) -> Result<()> {
 mod tests {
     use super::*;
 
-    fn strings(a: &[&str]) -> Vec<String> {
-        a.iter().map(|s| s.to_string()).collect()
+    fn parse(args: &[&str]) -> Result<Task, clap::Error> {
+        Cli::try_parse_from(std::iter::once("xtask").chain(args.iter().copied())).map(|c| c.command)
+    }
+
+    #[test]
+    fn the_command_line_definition_is_consistent() {
+        use clap::CommandFactory;
+        Cli::command().debug_assert();
     }
 
     #[test]
     fn runner_arguments_pass_through_after_the_separator() {
-        assert_eq!(
-            passthrough("test", &strings(&["--", "-x", "y"])).unwrap(),
-            ["-x", "y"]
-        );
-        assert_eq!(passthrough("bench", &strings(&["hop"])).unwrap(), ["hop"]);
-        assert!(passthrough("test", &strings(&[])).unwrap().is_empty());
-        assert!(passthrough("test", &strings(&["--release"])).is_err());
+        let Ok(Task::Test { runner_args }) = parse(&["test", "--", "-x", "y"]) else {
+            panic!("test -- -x y");
+        };
+        assert_eq!(runner_args, ["-x", "y"]);
+        let Ok(Task::Bench { criterion_args }) = parse(&["bench", "hop"]) else {
+            panic!("bench hop");
+        };
+        assert_eq!(criterion_args, ["hop"]);
+        let Ok(Task::Test { runner_args }) = parse(&["test"]) else {
+            panic!("test");
+        };
+        assert!(runner_args.is_empty());
+        // An option before `--` is refused, not passed on.
+        assert!(parse(&["test", "--release"]).is_err());
+        assert!(parse(&["setup", "extra"]).is_err());
+        assert!(parse(&["frobnicate"]).is_err());
+        assert!(parse(&[]).is_err());
     }
 
     #[test]
     fn demo_duration_defaults_and_overrides() {
-        assert_eq!(demo_duration(&[]).unwrap(), DEMO_DURATION);
-        assert_eq!(demo_duration(&strings(&["--for", "5s"])).unwrap(), "5s");
-        assert_eq!(demo_duration(&strings(&["--for=1m"])).unwrap(), "1m");
-        assert!(demo_duration(&strings(&["--bogus"])).is_err());
+        let demo = |args: &[&str]| match parse(args) {
+            Ok(Task::Demo { duration }) => Ok(duration),
+            Ok(other) => panic!("{other:?}"),
+            Err(e) => Err(e),
+        };
+        assert_eq!(demo(&["demo"]).unwrap(), Duration::from_secs(30));
+        assert_eq!(
+            demo(&["demo", "--for", "5s"]).unwrap(),
+            Duration::from_secs(5)
+        );
+        assert_eq!(
+            demo(&["demo", "--for=1m"]).unwrap(),
+            Duration::from_secs(60)
+        );
+        assert_eq!(
+            demo(&["demo", "--for", "1m30s"]).unwrap(),
+            Duration::from_secs(90)
+        );
+        assert_eq!(
+            demo(&["demo", "--for", "2.5"]).unwrap(),
+            Duration::from_millis(2500)
+        );
+        assert!(demo(&["demo", "--for", "soon"]).is_err());
+        assert!(demo(&["demo", "--for", "5x"]).is_err());
+        assert!(demo(&["demo", "--bogus"]).is_err());
+        // What `skyweave up --for` is given.
+        assert_eq!(seconds(Duration::from_secs(30)), "30s");
+        assert_eq!(seconds(Duration::from_secs(90)), "90s");
+        assert_eq!(seconds(Duration::from_millis(1500)), "1.5s");
     }
 
     #[test]
