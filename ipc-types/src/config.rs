@@ -34,6 +34,16 @@ pub struct DeploymentConfig {
     /// Processes `skyweave up` starts, in order.
     #[serde(default, rename = "service")]
     pub services: Vec<ServiceConfig>,
+    /// The text it was parsed from, for [`DeploymentConfig::section`].
+    #[serde(skip)]
+    source: Source,
+}
+
+/// A config's file name and text.
+#[derive(Debug, Clone, Default)]
+struct Source {
+    file: String,
+    text: std::sync::Arc<str>,
 }
 
 /// Sizing of the shared-memory services and the pace of the fabric.
@@ -821,20 +831,37 @@ impl DeploymentConfig {
 
     /// Parses and validates TOML text; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let cfg: DeploymentConfig = toml::from_str(text).map_err(|e| {
-            let (line, col) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
-            ConfigError {
-                file: format!("{file}:{line}:{col}"),
-                key: key_at(text, e.span().map(|s| s.start)).unwrap_or_else(|| "-".into()),
-                problem: e.message().trim().to_string(),
-            }
-        })?;
+        let mut cfg: DeploymentConfig =
+            toml::from_str(text).map_err(|e| toml_error(text, file, &e))?;
         cfg.validate().map_err(|(key, problem)| ConfigError {
             file: file.to_string(),
             key,
             problem,
         })?;
+        cfg.source = Source {
+            file: file.to_string(),
+            text: text.into(),
+        };
         Ok(cfg)
+    }
+
+    /// The section `T` of this deployment (its defaults where the file has no such table),
+    /// parsed from the same text with the same errors: `file:line:col` for what does not
+    /// parse or an unknown key, `section.key` for what [`crate::Section::validate`] refuses.
+    pub fn section<T: crate::Section>(&self) -> Result<T, ConfigError> {
+        let text = &self.source.text;
+        let file = &self.source.file;
+        let only: crate::section::Only<T> =
+            toml::from_str(text).map_err(|e| toml_error(text, file, &e))?;
+        let section = only.0.unwrap_or_default();
+        section
+            .validate(self)
+            .map_err(|(key, problem)| ConfigError {
+                file: file.clone(),
+                key: format!("{}.{key}", T::NAME),
+                problem,
+            })?;
+        Ok(section)
     }
 
     /// The camera of drone `id` (its own, or the top-level default).
@@ -1215,6 +1242,16 @@ fn in_range_usize(key: &str, v: usize, lo: usize, hi: usize) -> Result<(), (Stri
         Ok(())
     } else {
         Err((key.into(), format!("{v} is out of range [{lo}, {hi}]")))
+    }
+}
+
+/// A TOML error as one line: `file:line:col`, the key on that line, the problem.
+fn toml_error(text: &str, file: &str, e: &toml::de::Error) -> ConfigError {
+    let (line, col) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
+    ConfigError {
+        file: format!("{file}:{line}:{col}"),
+        key: key_at(text, e.span().map(|s| s.start)).unwrap_or_else(|| "-".into()),
+        problem: e.message().trim().to_string(),
     }
 }
 

@@ -13,6 +13,7 @@ pub mod health;
 pub mod messages;
 pub mod names;
 pub mod ports;
+pub mod section;
 
 pub use camera::{CameraInfo, CameraMount, Pose};
 pub use checks::Rejected;
@@ -23,3 +24,4 @@ pub use geometry::BoxPx;
 pub use health::{CounterId, Counters, SeqGaps};
 pub use messages::*;
 pub use names::{Topic, TopicId, TopicVisitor, topic};
+pub use section::Section;
