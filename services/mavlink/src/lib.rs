@@ -1,7 +1,8 @@
 //! The MAVLink bridge's pure part: guidance commands (ENU) to `SET_POSITION_TARGET_LOCAL_NED`
 //! set-points, the ground station's `HEARTBEAT`, the autopilot's `LOCAL_POSITION_NED`,
 //! `ATTITUDE` and `GLOBAL_POSITION_INT` to a [`DronePose`] in the world's conventions, and
-//! the decoding of one UDP datagram. No sockets and no IPC here (see `main.rs`).
+//! the decoding of one UDP datagram. No sockets here; [`bridge`] holds the socket, the
+//! reader thread and the bridge's state (no IPC there either: see `main.rs`).
 //!
 //! Frames (ARCHITECTURE.md, MAVLink common spec):
 //! - world: ENU, x east, y north, z up; yaw counter-clockwise from +x (east);
@@ -15,6 +16,8 @@
 //! pitch. Turning FRD into FLU flips y and z, NED into ENU swaps x/y and flips z, and the
 //! two flips leave roll and pitch unchanged: `roll_enu = roll_ned`, `pitch_enu = pitch_ned`
 //! (checked against the rotation matrices in the tests).
+
+pub mod bridge;
 
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
