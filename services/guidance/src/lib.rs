@@ -53,10 +53,13 @@
 //!   where the drone goes; a new waypoint when one is reached.
 
 use std::collections::VecDeque;
-use std::fmt;
 
+pub use ipc_types::Rejected;
+use ipc_types::camera::{CameraInfo, Pose};
+use ipc_types::checks;
 use ipc_types::config::{GuidanceConfig, GuidanceSmoothing};
 use ipc_types::geometry::BoxPx;
+use ipc_types::health::Counters;
 use ipc_types::messages::{
     FollowStatus, GuidanceCommand, GuidanceMode, Origin, Track, TrackState, Tracks,
 };
@@ -216,79 +219,6 @@ impl Smoother {
     }
 }
 
-/// Why a `tracks` message was not used. [`Rejected::kind`] is its health counter.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Rejected {
-    WrongDrone {
-        got: u32,
-        want: u32,
-    },
-    CorruptList,
-    BadPose,
-    BadCamera {
-        width: u32,
-        height: u32,
-    },
-    UnknownFollowStatus(u32),
-    /// Capture time not after the last message's: a duplicate or a late message.
-    NotNewer {
-        capture_ns: u64,
-        last_ns: u64,
-    },
-}
-
-impl Rejected {
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Rejected::WrongDrone { .. } => "wrong_drone",
-            Rejected::CorruptList => "corrupt_list",
-            Rejected::BadPose => "invalid_pose",
-            Rejected::BadCamera { .. } => "invalid_camera",
-            Rejected::UnknownFollowStatus(_) => "invalid_follow_status",
-            Rejected::NotNewer { .. } => "not_newer",
-        }
-    }
-}
-
-impl ipc_types::runtime::Refusal for Rejected {
-    fn kind(&self) -> &'static str {
-        Rejected::kind(self)
-    }
-}
-
-impl fmt::Display for Rejected {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Rejected::WrongDrone { got, want } => {
-                write!(f, "tracks of drone {got} on drone {want}'s topic, skipped")
-            }
-            Rejected::CorruptList => {
-                write!(
-                    f,
-                    "tracks message whose list length exceeds its capacity, skipped"
-                )
-            }
-            Rejected::BadPose => write!(f, "tracks message with a non-finite pose, skipped"),
-            Rejected::BadCamera { width, height } => {
-                write!(f, "tracks message with a {width}x{height} camera, skipped")
-            }
-            Rejected::UnknownFollowStatus(v) => {
-                write!(
-                    f,
-                    "tracks message with follow status {v} (not 0..=3), skipped"
-                )
-            }
-            Rejected::NotNewer {
-                capture_ns,
-                last_ns,
-            } => write!(
-                f,
-                "tracks captured at {capture_ns} ns, not after the last one ({last_ns} ns), skipped"
-            ),
-        }
-    }
-}
-
 /// What guidance steered on for one command.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Aim {
@@ -319,6 +249,113 @@ pub struct Step {
     pub offset: Option<(f64, f64)>,
     /// The command before the limits exceeded one of them.
     pub limited: bool,
+}
+
+impl Step {
+    /// Registers the service's own counters, so that they are published (at 0) from the
+    /// start.
+    pub fn register(c: &mut Counters) {
+        for name in [
+            "mode_follow",
+            "mode_hold",
+            "mode_search",
+            "holds_no_input",
+            "limited",
+            "commands_out",
+        ] {
+            c.register(name);
+        }
+    }
+
+    /// Adds the command sent for this step to the health counters (its mode, whether a
+    /// limit cut it, and a hold for want of input).
+    pub fn count(&self, c: &mut Counters) {
+        c.add_to(
+            match self.mode {
+                GuidanceMode::Follow => "mode_follow",
+                GuidanceMode::Hold => "mode_hold",
+                GuidanceMode::Search => "mode_search",
+            },
+            1,
+        );
+        if self.limited {
+            c.add_to("limited", 1);
+        }
+        if self.aim == Aim::NoInput {
+            c.add_to("holds_no_input", 1);
+        }
+    }
+}
+
+/// The watch on the input, on the caller's (wall) clock: no `tracks` for
+/// `guidance.input_timeout_ms` and the service holds the drone
+/// ([`Guidance::hold_without_input`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct InputWatch {
+    timeout_ns: u64,
+    last_ns: u64,
+}
+
+impl InputWatch {
+    /// A watch started at `now_ns`: the pipeline gets one timeout from the start before
+    /// guidance holds the drone.
+    pub fn new(cfg: &GuidanceConfig, now_ns: u64) -> Self {
+        Self {
+            timeout_ns: cfg.input_timeout_ms * 1_000_000,
+            last_ns: now_ns,
+        }
+    }
+
+    /// Input arrived at `now_ns`.
+    pub fn seen(&mut self, now_ns: u64) {
+        self.last_ns = now_ns;
+    }
+
+    /// No input for longer than the timeout at `now_ns`.
+    pub fn timed_out(&self, now_ns: u64) -> bool {
+        now_ns.saturating_sub(self.last_ns) > self.timeout_ns
+    }
+}
+
+/// What to steer on and how, before smoothing and limits.
+struct Decision {
+    mode: GuidanceMode,
+    aim: Aim,
+    target_id: u64,
+    offset: Option<(f64, f64)>,
+    raw: BodyCommand,
+}
+
+/// The box to steer on from the tracker's follow state (see the crate doc), with what it is
+/// and its track id; `None` when there is none.
+fn aimed_box(status: FollowStatus, tracks: &Tracks) -> Option<(Aim, u64, BoxPx)> {
+    let list = tracks.tracks.as_slice();
+    let f = &tracks.follow;
+    let find = |id: u64| {
+        (id != 0)
+            .then(|| list.iter().find(|t| t.id == id))
+            .flatten()
+    };
+    let seen = |t: &&Track| t.frames_since_update == 0 && t.bbox.is_valid();
+    match status {
+        FollowStatus::Following if f.last_box.is_valid() => {
+            Some((Aim::Followed, f.followed_id, f.last_box))
+        }
+        // Following without a usable box: the tracker saves it the frame the track is
+        // seen, so this is a track selected but not yet matched: treat as reacquiring.
+        FollowStatus::Following | FollowStatus::Reacquiring => {
+            if let Some(c) = find(f.candidate_id).filter(seen) {
+                Some((Aim::Candidate, c.id, c.bbox))
+            } else if let Some(t) = find(f.followed_id).filter(|t| t.bbox.is_valid()) {
+                Some((Aim::Coasting, t.id, t.bbox))
+            } else if f.last_box.is_valid() {
+                Some((Aim::LastBox, f.followed_id, f.last_box))
+            } else {
+                None
+            }
+        }
+        FollowStatus::Lost | FollowStatus::Idle => None,
+    }
 }
 
 /// One drone's guidance.
@@ -379,137 +416,127 @@ impl Guidance {
         tracks: &Tracks,
         out: &mut GuidanceCommand,
     ) -> Result<Step, Rejected> {
+        let status = self.check(tracks)?;
         let o = &tracks.origin;
-        if o.drone != self.drone {
-            return Err(Rejected::WrongDrone {
-                got: o.drone,
-                want: self.drone,
-            });
-        }
-        if tracks.tracks.is_corrupt() {
-            return Err(Rejected::CorruptList);
-        }
-        if !o.pose.is_finite() {
-            return Err(Rejected::BadPose);
-        }
-        if o.camera.width == 0 || o.camera.height == 0 {
-            return Err(Rejected::BadCamera {
-                width: o.camera.width,
-                height: o.camera.height,
-            });
-        }
-        let status = FollowStatus::from_wire(tracks.follow.status)
-            .ok_or(Rejected::UnknownFollowStatus(tracks.follow.status))?;
-        if let Some(last) = self.last_capture_ns
-            && o.capture_ns <= last
-        {
-            return Err(Rejected::NotNewer {
-                capture_ns: o.capture_ns,
-                last_ns: last,
-            });
-        }
         self.last_capture_ns = Some(o.capture_ns);
         self.last_origin = *o;
         let now_s = o.capture_ns as f64 * 1e-9;
         let pose = o.pose;
         let altitude = *self.altitude.get_or_insert(pose.z);
-
-        let list = tracks.tracks.as_slice();
-        let f = &tracks.follow;
-        let find = |id: u64| {
-            (id != 0)
-                .then(|| list.iter().find(|t| t.id == id))
-                .flatten()
+        let d = match aimed_box(status, tracks) {
+            Some(aimed) => self.follow(aimed, &o.camera),
+            None => self.hold_or_search(status, tracks.tracks.as_slice(), now_s, &pose),
         };
-        let seen = |t: &&Track| t.frames_since_update == 0 && t.bbox.is_valid();
-        let aimed: Option<(Aim, u64, BoxPx)> = match status {
-            FollowStatus::Following if f.last_box.is_valid() => {
-                Some((Aim::Followed, f.followed_id, f.last_box))
-            }
-            // Following without a usable box: the tracker saves it the frame the track is
-            // seen, so this is a track selected but not yet matched: treat as reacquiring.
-            FollowStatus::Following | FollowStatus::Reacquiring => {
-                if let Some(c) = find(f.candidate_id).filter(seen) {
-                    Some((Aim::Candidate, c.id, c.bbox))
-                } else if let Some(t) = find(f.followed_id).filter(|t| t.bbox.is_valid()) {
-                    Some((Aim::Coasting, t.id, t.bbox))
-                } else if f.last_box.is_valid() {
-                    Some((Aim::LastBox, f.followed_id, f.last_box))
-                } else {
-                    None
-                }
-            }
-            FollowStatus::Lost | FollowStatus::Idle => None,
-        };
-
-        let (mode, aim, target_id, offset, raw) = match aimed {
-            Some((aim, id, b)) => {
-                self.lost_since = None;
-                self.waypoint = None;
-                let off = box_offset(&b, o.camera.width, o.camera.height);
-                let off = (off.0.clamp(-1.0, 1.0), off.1.clamp(-1.0, 1.0));
-                (
-                    GuidanceMode::Follow,
-                    aim,
-                    id,
-                    Some(off),
-                    follow_command(off, &self.cfg),
-                )
-            }
-            None => {
-                let holding = match status {
-                    FollowStatus::Lost => {
-                        let since = *self.lost_since.get_or_insert(now_s);
-                        now_s - since < self.cfg.hold_s
-                    }
-                    // Following something whose box is unusable: wait where we are.
-                    FollowStatus::Following | FollowStatus::Reacquiring => true,
-                    FollowStatus::Idle => {
-                        self.lost_since = None;
-                        false
-                    }
-                };
-                let track_in_view = list.iter().any(|t| {
-                    matches!(
-                        TrackState::from_wire(t.state),
-                        Some(TrackState::Confirmed | TrackState::Tentative)
-                    ) && t.frames_since_update == 0
-                });
-                if holding || track_in_view {
-                    self.waypoint = None;
-                    (
-                        GuidanceMode::Hold,
-                        Aim::Hold,
-                        0,
-                        None,
-                        BodyCommand::default(),
-                    )
-                } else {
-                    let (wp, cmd) = self.search([pose.x, pose.y], pose.yaw);
-                    (GuidanceMode::Search, Aim::Waypoint(wp), 0, None, cmd)
-                }
-            }
-        };
-
-        let smooth = BodyCommand::from_array(self.smoother.apply(raw.as_array(), now_s));
+        let smooth = BodyCommand::from_array(self.smoother.apply(d.raw.as_array(), now_s));
         let vz = self.cfg.altitude_gain * (altitude - pose.z);
         let (v, yaw_rate, limited) = self.limit(smooth, vz, pose.yaw);
-        out.origin = *o;
-        out.trace = tracks.trace;
-        out.vx = v[0];
-        out.vy = v[1];
-        out.vz = v[2];
-        out.yaw_rate = yaw_rate;
-        out.mode = mode as u32;
-        out._reserved = 0;
-        out.target_id = target_id;
+        *out = GuidanceCommand {
+            origin: *o,
+            trace: tracks.trace,
+            vx: v[0],
+            vy: v[1],
+            vz: v[2],
+            yaw_rate,
+            mode: d.mode as u32,
+            _reserved: 0,
+            target_id: d.target_id,
+        };
         Ok(Step {
-            mode,
-            aim,
-            target_id,
-            offset,
+            mode: d.mode,
+            aim: d.aim,
+            target_id: d.target_id,
+            offset: d.offset,
             limited,
         })
+    }
+
+    /// The checks of a `tracks` message: its origin, list, pose, camera size, follow status,
+    /// and a capture time after the last one's. Returns the follow status.
+    fn check(&self, tracks: &Tracks) -> Result<FollowStatus, Rejected> {
+        let o = &tracks.origin;
+        checks::drone("tracks", o, self.drone)?;
+        checks::list("tracks", tracks.tracks.is_corrupt())?;
+        checks::pose("tracks", &o.pose)?;
+        if o.camera.width == 0 || o.camera.height == 0 {
+            return Err(Rejected::InvalidCamera {
+                what: "tracks",
+                width: o.camera.width,
+                height: o.camera.height,
+            });
+        }
+        let status =
+            FollowStatus::from_wire(tracks.follow.status).ok_or(Rejected::InvalidFollowStatus {
+                what: "tracks",
+                status: tracks.follow.status,
+            })?;
+        if let Some(last) = self.last_capture_ns
+            && o.capture_ns <= last
+        {
+            return Err(Rejected::NotNewer {
+                what: "tracks",
+                capture_ns: o.capture_ns,
+                last_ns: last,
+            });
+        }
+        Ok(status)
+    }
+
+    /// Eqs. 13-14 on the box aimed at (the offset clamped to the frame).
+    fn follow(&mut self, (aim, id, b): (Aim, u64, BoxPx), camera: &CameraInfo) -> Decision {
+        self.lost_since = None;
+        self.waypoint = None;
+        let off = box_offset(&b, camera.width, camera.height);
+        let off = (off.0.clamp(-1.0, 1.0), off.1.clamp(-1.0, 1.0));
+        Decision {
+            mode: GuidanceMode::Follow,
+            aim,
+            target_id: id,
+            offset: Some(off),
+            raw: follow_command(off, &self.cfg),
+        }
+    }
+
+    /// No box to steer on: hold (the target lost for less than `hold_s`, a followed box
+    /// unusable, or a track in view), else search.
+    fn hold_or_search(
+        &mut self,
+        status: FollowStatus,
+        list: &[Track],
+        now_s: f64,
+        pose: &Pose,
+    ) -> Decision {
+        let holding = match status {
+            FollowStatus::Lost => {
+                let since = *self.lost_since.get_or_insert(now_s);
+                now_s - since < self.cfg.hold_s
+            }
+            // Following something whose box is unusable: wait where we are.
+            FollowStatus::Following | FollowStatus::Reacquiring => true,
+            FollowStatus::Idle => {
+                self.lost_since = None;
+                false
+            }
+        };
+        let track_in_view = list.iter().any(|t| {
+            matches!(
+                TrackState::from_wire(t.state),
+                Some(TrackState::Confirmed | TrackState::Tentative)
+            ) && t.frames_since_update == 0
+        });
+        let (mode, aim, raw) = if holding || track_in_view {
+            self.waypoint = None;
+            (GuidanceMode::Hold, Aim::Hold, BodyCommand::default())
+        } else {
+            let (wp, cmd) = self.search([pose.x, pose.y], pose.yaw);
+            (GuidanceMode::Search, Aim::Waypoint(wp), cmd)
+        };
+        Decision {
+            mode,
+            aim,
+            target_id: 0,
+            offset: None,
+            raw,
+        }
     }
 
     /// No `tracks` came for too long (the caller's clock): writes a hold that does not

@@ -420,7 +420,11 @@ fn bad_messages_are_rejected_without_changing_state() {
     other.origin.drone = 3;
     assert_eq!(
         g.process(&other, &mut out),
-        Err(Rejected::WrongDrone { got: 3, want: 0 })
+        Err(Rejected::WrongDrone {
+            what: "tracks",
+            got: 3,
+            want: 0
+        })
     );
     assert!(matches!(
         g.process(&good, &mut out),
@@ -428,23 +432,32 @@ fn bad_messages_are_rejected_without_changing_state() {
     ));
     let mut nan = following(2.0, pose(0.0), 400.0, 180.0);
     nan.origin.pose.yaw = f64::NAN;
-    assert_eq!(g.process(&nan, &mut out), Err(Rejected::BadPose));
+    assert_eq!(
+        g.process(&nan, &mut out),
+        Err(Rejected::InvalidPose { what: "tracks" })
+    );
     let mut status = following(2.0, pose(0.0), 400.0, 180.0);
     status.follow.status = 9;
     assert_eq!(
         g.process(&status, &mut out),
-        Err(Rejected::UnknownFollowStatus(9))
+        Err(Rejected::InvalidFollowStatus {
+            what: "tracks",
+            status: 9
+        })
     );
     let mut cam = following(2.0, pose(0.0), 400.0, 180.0);
     cam.origin.camera.width = 0;
     assert!(matches!(
         g.process(&cam, &mut out),
-        Err(Rejected::BadCamera { .. })
+        Err(Rejected::InvalidCamera { .. })
     ));
     let mut corrupt = following(2.0, pose(0.0), 400.0, 180.0);
     // SAFETY: `FixedList` is `#[repr(C)]` with its `u32` length first.
     unsafe { *std::ptr::from_mut(&mut corrupt.tracks).cast::<u32>() = 9999 };
-    assert_eq!(g.process(&corrupt, &mut out), Err(Rejected::CorruptList));
+    assert_eq!(
+        g.process(&corrupt, &mut out),
+        Err(Rejected::CorruptList { what: "tracks" })
+    );
     // A non-finite box is not steered on.
     let mut m = following(2.0, pose(0.0), 400.0, 180.0);
     m.follow.last_box = BoxPx::new(f32::NAN, 0.0, 1.0, 1.0);
@@ -464,4 +477,55 @@ fn without_input_the_hold_reacts_to_no_frame() {
     assert_eq!((out.vx, out.vy, out.vz, out.yaw_rate), (0.0, 0.0, 0.0, 0.0));
     assert_eq!((out.origin.drone, out.origin.seq), (0, 0));
     assert_eq!(out.origin.pose.z, 15.0);
+}
+
+#[test]
+fn the_input_watch_times_out_only_after_the_timeout_without_input() {
+    let cfg = GuidanceConfig {
+        input_timeout_ms: 500,
+        ..GuidanceConfig::default()
+    };
+    let mut w = InputWatch::new(&cfg, 1_000_000_000);
+    assert!(!w.timed_out(1_500_000_000), "one timeout from the start");
+    assert!(w.timed_out(1_500_000_001));
+    w.seen(2_000_000_000);
+    assert!(!w.timed_out(2_400_000_000));
+    assert!(w.timed_out(2_600_000_000));
+    assert!(
+        !w.timed_out(0),
+        "a clock before the last input is no timeout"
+    );
+}
+
+#[test]
+fn steps_count_their_mode_limits_and_holds_without_input() {
+    let mut c = Counters::default();
+    Step::register(&mut c);
+    for name in [
+        "mode_follow",
+        "mode_hold",
+        "mode_search",
+        "holds_no_input",
+        "limited",
+        "commands_out",
+    ] {
+        assert_eq!(c.value(name), Some(0), "{name} published from the start");
+    }
+    // A yaw-rate limit the box far right of the centre exceeds.
+    let cfg = GuidanceConfig {
+        max_yaw_rate: 0.01,
+        ..unsmoothed()
+    };
+    let mut g = Guidance::new(0, &cfg);
+    let mut out = GuidanceCommand::default();
+    let s = g.process(&following(1.0, pose(0.0), 630.0, 180.0), &mut out);
+    let s = s.unwrap();
+    assert!(s.limited, "{s:?}");
+    s.count(&mut c);
+    g.hold_without_input(&mut out).count(&mut c);
+    assert_eq!(c.value("limited"), Some(1), "the hold is not limited");
+    assert_eq!(c.value("mode_follow"), Some(1));
+    assert_eq!(c.value("mode_hold"), Some(1));
+    assert_eq!(c.value("holds_no_input"), Some(1));
+    assert_eq!(c.value("mode_search"), Some(0));
 }

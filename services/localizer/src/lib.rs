@@ -4,11 +4,13 @@
 //!   first-order covariance, or a counted reason why not (horizon, grazing);
 //! - [`service`]: one `tracks` message to one `targets` message, written in place, with the
 //!   input checks the service counts;
-//! - [`jsonl`]: the file mode's line format (`skyweave-localizer --jsonl`).
+//! - [`jsonl`]: the file mode's line format (`skyweave-localizer --jsonl`);
+//! - [`file_mode`]: the file mode itself (its arguments, settings and run).
 //!
 //! The camera model is [`ipc_types::CameraInfo`], the one the simulator renders with: this
 //! crate never projects or unprojects on its own.
 
+pub mod file_mode;
 pub mod geometry;
 pub mod jsonl;
 pub mod service;

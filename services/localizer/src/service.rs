@@ -1,6 +1,6 @@
 //! One drone's localizer as the service runs it, free of IPC: checks a `tracks` message and
-//! writes the `targets` message in place. The shell in `main.rs` receives, loans, stamps
-//! the trace, sends and counts.
+//! writes the `targets` message in place, and says what to count ([`Processed::count`]). The
+//! shell in `main.rs` receives, loans, stamps the trace and sends.
 //!
 //! Choices made here:
 //! - **Foot point.** `[localizer] foot_point`: by default where the image of the vertical
@@ -11,7 +11,8 @@
 //!   coasting): consumers choose; the state travels in `track_state`.
 //! - **Pose and camera.** Those of the message's `Origin` (the drone at capture time), never
 //!   the config's: a camera that is not valid or a non-finite pose makes the whole message
-//!   unusable ([`Rejected`]); so does a corrupt list length or another drone's id.
+//!   unusable ([`Rejected`], checked as every stage checks an origin: [`ipc_types::checks`]);
+//!   so does a corrupt list length or another drone's id.
 //! - **Refused tracks.** A box whose ray meets no ground (horizon) or meets it too obliquely
 //!   (grazing) yields no target and is counted in the message's `rejected_horizon` /
 //!   `rejected_grazing`. A non-finite or inverted box is dropped and counted
@@ -19,58 +20,12 @@
 //!
 //! [`BoxPx::bottom_centre`]: ipc_types::BoxPx::bottom_centre
 
-use std::fmt;
-
+pub use ipc_types::Rejected;
+use ipc_types::checks;
+use ipc_types::health::Counters;
 use ipc_types::messages::{Target, Targets, Tracks};
 
 use crate::geometry::{Refusal, Settings, foot_pixel, localize_pixel};
-
-/// Why a message was not used. [`Rejected::kind`] is its health counter.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Rejected {
-    WrongDrone { got: u32, want: u32 },
-    CorruptList,
-    InvalidCamera,
-    InvalidPose,
-}
-
-impl ipc_types::runtime::Refusal for Rejected {
-    fn kind(&self) -> &'static str {
-        Rejected::kind(self)
-    }
-}
-
-impl Rejected {
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Rejected::WrongDrone { .. } => "wrong_drone",
-            Rejected::CorruptList => "corrupt_list",
-            Rejected::InvalidCamera => "invalid_camera",
-            Rejected::InvalidPose => "invalid_pose",
-        }
-    }
-}
-
-impl fmt::Display for Rejected {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Rejected::WrongDrone { got, want } => {
-                write!(f, "tracks of drone {got} on drone {want}'s topic, skipped")
-            }
-            Rejected::CorruptList => write!(
-                f,
-                "tracks message whose list length exceeds its capacity, skipped"
-            ),
-            Rejected::InvalidCamera => write!(
-                f,
-                "tracks message whose camera is not valid (intrinsics, size or mount), skipped"
-            ),
-            Rejected::InvalidPose => {
-                write!(f, "tracks message with a non-finite pose, skipped")
-            }
-        }
-    }
-}
 
 /// What one processed message amounted to (for the health counters).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -84,6 +39,43 @@ pub struct Processed {
     pub not_above_ground: usize,
     /// Targets that did not fit into the message.
     pub overflow: usize,
+}
+
+impl Processed {
+    /// Registers the service's own counters, so that they are published (at 0) from the
+    /// start.
+    pub fn register(c: &mut Counters) {
+        for name in [
+            "targets_out",
+            "rejected_horizon",
+            "rejected_grazing",
+            "overflow",
+        ] {
+            c.register(name);
+        }
+    }
+
+    /// Adds this message's figures to the health counters.
+    pub fn count(&self, c: &mut Counters) {
+        c.add_to("rejected_horizon", self.horizon as u64);
+        c.add_to("rejected_grazing", self.grazing as u64);
+        c.add_to("overflow", self.overflow as u64);
+        for _ in 0..self.invalid_boxes {
+            c.problem("invalid_box", "non-finite or inverted track box dropped");
+        }
+        for _ in 0..self.not_above_ground {
+            c.problem(
+                "camera_not_above_ground",
+                "camera at or below localizer.ground_z: no ground point (check the pose and \
+                 [localizer] ground_z)",
+            );
+        }
+    }
+
+    /// Adds what the `targets` message sent from this one carried.
+    pub fn count_sent(&self, c: &mut Counters) {
+        c.add_to("targets_out", self.targets as u64);
+    }
 }
 
 /// One drone's localizer.
@@ -106,21 +98,16 @@ impl Localizer {
     /// counts and targets; the caller stamps the localizer's stages).
     pub fn process(&self, tracks: &Tracks, out: &mut Targets) -> Result<Processed, Rejected> {
         let o = &tracks.origin;
-        if o.drone != self.drone {
-            return Err(Rejected::WrongDrone {
-                got: o.drone,
-                want: self.drone,
+        checks::drone("tracks", o, self.drone)?;
+        checks::list("tracks", tracks.tracks.is_corrupt())?;
+        if !o.camera.is_valid() {
+            return Err(Rejected::InvalidCamera {
+                what: "tracks",
+                width: o.camera.width,
+                height: o.camera.height,
             });
         }
-        if tracks.tracks.is_corrupt() {
-            return Err(Rejected::CorruptList);
-        }
-        if !o.camera.is_valid() {
-            return Err(Rejected::InvalidCamera);
-        }
-        if !o.pose.is_finite() {
-            return Err(Rejected::InvalidPose);
-        }
+        checks::pose("tracks", &o.pose)?;
         out.origin = *o;
         out.trace = tracks.trace;
         out.rejected_horizon = 0;
@@ -260,21 +247,37 @@ mod tests {
         m.origin.drone = 2;
         assert_eq!(
             loc.process(&m, &mut out),
-            Err(Rejected::WrongDrone { got: 2, want: 1 })
+            Err(Rejected::WrongDrone {
+                what: "tracks",
+                got: 2,
+                want: 1
+            })
         );
         let mut m = tracks();
         m.origin.camera.fx = f64::NAN;
-        assert_eq!(loc.process(&m, &mut out), Err(Rejected::InvalidCamera));
+        assert!(matches!(
+            loc.process(&m, &mut out),
+            Err(Rejected::InvalidCamera { .. })
+        ));
         let mut m = tracks();
         m.origin.camera.mount = 7;
-        assert_eq!(loc.process(&m, &mut out), Err(Rejected::InvalidCamera));
+        assert!(matches!(
+            loc.process(&m, &mut out),
+            Err(Rejected::InvalidCamera { .. })
+        ));
         let mut m = tracks();
         m.origin.pose.yaw = f64::INFINITY;
-        assert_eq!(loc.process(&m, &mut out), Err(Rejected::InvalidPose));
+        assert_eq!(
+            loc.process(&m, &mut out),
+            Err(Rejected::InvalidPose { what: "tracks" })
+        );
         let mut m = tracks();
         // SAFETY: `FixedList` is `#[repr(C)]` with its `u32` length first.
         unsafe { *std::ptr::from_mut(&mut m.tracks).cast::<u32>() = 9999 };
-        assert_eq!(loc.process(&m, &mut out), Err(Rejected::CorruptList));
+        assert_eq!(
+            loc.process(&m, &mut out),
+            Err(Rejected::CorruptList { what: "tracks" })
+        );
         let mut m = tracks();
         m.origin.pose.z = -1.0;
         let p = loc.process(&m, &mut out).unwrap();
