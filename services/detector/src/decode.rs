@@ -228,6 +228,23 @@ pub struct Decoder {
     best_class: Vec<u32>,
 }
 
+impl DecodeParams {
+    /// Whether a box of `score` and `class` passes the threshold and the class filter.
+    fn keeps(&self, score: f32, class: u32) -> bool {
+        score.is_finite()
+            && score >= self.conf_threshold
+            && (self.classes.is_empty() || self.classes.contains(&class))
+    }
+}
+
+/// An output whose shape does not fit the layout it is decoded as.
+fn shape_error(shape: &[usize]) -> DecodeError {
+    DecodeError::NotThatLayout {
+        shape: shape.to_vec(),
+        layout: OutputLayout::Auto,
+    }
+}
+
 impl Decoder {
     /// Decodes an output (`shape`, row-major `data`) of a run over `images` images into
     /// `out[i]`, the boxes of image `i` after threshold, class filter and NMS (best first).
@@ -249,134 +266,177 @@ impl Decoder {
         }
         out.resize_with(images, Vec::new);
         out.iter_mut().for_each(|v| v.clear());
-        let keep = |score: f32, class: u32| {
-            score.is_finite()
-                && score >= p.conf_threshold
-                && (p.classes.is_empty() || p.classes.contains(&class))
-        };
-        let shape_err = || DecodeError::NotThatLayout {
-            shape: shape.to_vec(),
-            layout: OutputLayout::Auto,
-        };
         match layout {
-            Layout::Yolov8 { classes } => {
-                let &[b, c, a] = shape else {
-                    return Err(shape_err());
-                };
-                if c != 4 + classes {
-                    return Err(shape_err());
-                }
-                for (img, o) in out.iter_mut().enumerate().take(b.min(images)) {
-                    let t = &data[img * c * a..(img + 1) * c * a];
-                    // Class-major: the best class of every anchor in one sweep per class row.
-                    self.best.clear();
-                    self.best.extend_from_slice(&t[4 * a..5 * a]);
-                    self.best_class.clear();
-                    self.best_class.resize(a, 0);
-                    for k in 1..classes {
-                        let row = &t[(4 + k) * a..(5 + k) * a];
-                        for ((best, bc), &s) in self
-                            .best
-                            .iter_mut()
-                            .zip(self.best_class.iter_mut())
-                            .zip(row)
-                        {
-                            if s > *best {
-                                *best = s;
-                                *bc = k as u32;
-                            }
-                        }
-                    }
-                    for j in 0..a {
-                        let (s, k) = (self.best[j], self.best_class[j]);
-                        if keep(s, k) {
-                            o.push(Candidate {
-                                bbox: from_cxcywh(t[j], t[a + j], t[2 * a + j], t[3 * a + j]),
-                                score: s,
-                                class_id: k,
-                            });
-                        }
-                    }
-                }
-            }
-            Layout::Yolov5 { classes } => {
-                let &[b, a, c] = shape else {
-                    return Err(shape_err());
-                };
-                if c != 5 + classes {
-                    return Err(shape_err());
-                }
-                for (img, o) in out.iter_mut().enumerate().take(b.min(images)) {
-                    let t = &data[img * a * c..(img + 1) * a * c];
-                    for row in t.chunks_exact(c) {
-                        let obj = row[4];
-                        // NaN objectness is skipped too.
-                        if obj.is_nan() || obj < p.conf_threshold {
-                            continue;
-                        }
-                        let (k, cls) = row[5..]
-                            .iter()
-                            .enumerate()
-                            .fold((0, f32::MIN), |m, (k, &s)| if s > m.1 { (k, s) } else { m });
-                        let s = obj * cls;
-                        if keep(s, k as u32) {
-                            o.push(Candidate {
-                                bbox: from_cxcywh(row[0], row[1], row[2], row[3]),
-                                score: s,
-                                class_id: k as u32,
-                            });
-                        }
-                    }
-                }
-            }
-            Layout::End2end => {
-                let &[b, _, 6] = shape else {
-                    return Err(shape_err());
-                };
-                let per = n / b.max(1);
-                for (img, o) in out.iter_mut().enumerate().take(b.min(images)) {
-                    for row in data[img * per..(img + 1) * per].chunks_exact(6) {
-                        let k = class_of(row[5]);
-                        if let Some(k) = k
-                            && keep(row[4], k)
-                        {
-                            o.push(Candidate {
-                                bbox: BoxPx::new(row[0], row[1], row[2], row[3]),
-                                score: row[4],
-                                class_id: k,
-                            });
-                        }
-                    }
-                }
-            }
-            Layout::Yolov7End2end => {
-                let &[_, 7] = shape else {
-                    return Err(shape_err());
-                };
-                for row in data.chunks_exact(7) {
-                    let (Some(img), Some(k)) = (class_of(row[0]), class_of(row[5])) else {
-                        continue;
-                    };
-                    if (img as usize) < images && keep(row[6], k) {
-                        out[img as usize].push(Candidate {
-                            bbox: BoxPx::new(row[1], row[2], row[3], row[4]),
-                            score: row[6],
-                            class_id: k,
-                        });
-                    }
-                }
-            }
+            Layout::Yolov8 { classes } => self.yolov8(classes, shape, data, p, out)?,
+            Layout::Yolov5 { classes } => yolov5(classes, shape, data, p, out)?,
+            Layout::End2end => end2end(shape, data, p, out)?,
+            Layout::Yolov7End2end => yolov7_end2end(shape, data, p, out)?,
         }
         for o in out.iter_mut() {
-            o.retain(|c| c.bbox.is_valid());
-            sort_by_score(o);
-            o.truncate(p.max_candidates);
-            // End-to-end exports ran NMS already; running it again changes nothing they kept
-            // apart at their own threshold, and keeps a looser export honest.
-            nms(o, p.iou_threshold);
+            suppress(o, p);
         }
         Ok(())
     }
+
+    /// `[B, 4+nc, A]`, class-major: the best class of every anchor in one sweep per class
+    /// row, then the anchors that pass.
+    fn yolov8(
+        &mut self,
+        classes: usize,
+        shape: &[usize],
+        data: &[f32],
+        p: &DecodeParams,
+        out: &mut [Vec<Candidate>],
+    ) -> Result<(), DecodeError> {
+        let &[b, c, a] = shape else {
+            return Err(shape_error(shape));
+        };
+        if c != 4 + classes {
+            return Err(shape_error(shape));
+        }
+        let images = out.len();
+        for (img, o) in out.iter_mut().enumerate().take(b.min(images)) {
+            let t = &data[img * c * a..(img + 1) * c * a];
+            self.best_classes(t, a, classes);
+            for j in 0..a {
+                let (s, k) = (self.best[j], self.best_class[j]);
+                if p.keeps(s, k) {
+                    o.push(Candidate {
+                        bbox: from_cxcywh(t[j], t[a + j], t[2 * a + j], t[3 * a + j]),
+                        score: s,
+                        class_id: k,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The best class score and class of each of the `a` anchors of one image's YOLOv8
+    /// output `t` into `self.best` / `self.best_class`.
+    fn best_classes(&mut self, t: &[f32], a: usize, classes: usize) {
+        self.best.clear();
+        self.best.extend_from_slice(&t[4 * a..5 * a]);
+        self.best_class.clear();
+        self.best_class.resize(a, 0);
+        for k in 1..classes {
+            let row = &t[(4 + k) * a..(5 + k) * a];
+            for ((best, bc), &s) in self
+                .best
+                .iter_mut()
+                .zip(self.best_class.iter_mut())
+                .zip(row)
+            {
+                if s > *best {
+                    *best = s;
+                    *bc = k as u32;
+                }
+            }
+        }
+    }
+}
+
+/// `[B, A, 5+nc]`: objectness times the best class score.
+fn yolov5(
+    classes: usize,
+    shape: &[usize],
+    data: &[f32],
+    p: &DecodeParams,
+    out: &mut [Vec<Candidate>],
+) -> Result<(), DecodeError> {
+    let &[b, a, c] = shape else {
+        return Err(shape_error(shape));
+    };
+    if c != 5 + classes {
+        return Err(shape_error(shape));
+    }
+    let images = out.len();
+    for (img, o) in out.iter_mut().enumerate().take(b.min(images)) {
+        let t = &data[img * a * c..(img + 1) * a * c];
+        for row in t.chunks_exact(c) {
+            let obj = row[4];
+            // NaN objectness is skipped too.
+            if obj.is_nan() || obj < p.conf_threshold {
+                continue;
+            }
+            let (k, cls) = row[5..]
+                .iter()
+                .enumerate()
+                .fold((0, f32::MIN), |m, (k, &s)| if s > m.1 { (k, s) } else { m });
+            let s = obj * cls;
+            if p.keeps(s, k as u32) {
+                o.push(Candidate {
+                    bbox: from_cxcywh(row[0], row[1], row[2], row[3]),
+                    score: s,
+                    class_id: k as u32,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `[B, N, 6]`: x1, y1, x2, y2, score, class rows per image.
+fn end2end(
+    shape: &[usize],
+    data: &[f32],
+    p: &DecodeParams,
+    out: &mut [Vec<Candidate>],
+) -> Result<(), DecodeError> {
+    let &[b, _, 6] = shape else {
+        return Err(shape_error(shape));
+    };
+    let per = data.len() / b.max(1);
+    let images = out.len();
+    for (img, o) in out.iter_mut().enumerate().take(b.min(images)) {
+        for row in data[img * per..(img + 1) * per].chunks_exact(6) {
+            if let Some(k) = class_of(row[5])
+                && p.keeps(row[4], k)
+            {
+                o.push(Candidate {
+                    bbox: BoxPx::new(row[0], row[1], row[2], row[3]),
+                    score: row[4],
+                    class_id: k,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `[N, 7]`: batch id, x1, y1, x2, y2, class, score rows of the whole run.
+fn yolov7_end2end(
+    shape: &[usize],
+    data: &[f32],
+    p: &DecodeParams,
+    out: &mut [Vec<Candidate>],
+) -> Result<(), DecodeError> {
+    let &[_, 7] = shape else {
+        return Err(shape_error(shape));
+    };
+    for row in data.chunks_exact(7) {
+        let (Some(img), Some(k)) = (class_of(row[0]), class_of(row[5])) else {
+            continue;
+        };
+        if (img as usize) < out.len() && p.keeps(row[6], k) {
+            out[img as usize].push(Candidate {
+                bbox: BoxPx::new(row[1], row[2], row[3], row[4]),
+                score: row[6],
+                class_id: k,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// One image's boxes: valid ones only, best first, at most `max_candidates`, then NMS.
+fn suppress(o: &mut Vec<Candidate>, p: &DecodeParams) {
+    o.retain(|c| c.bbox.is_valid());
+    sort_by_score(o);
+    o.truncate(p.max_candidates);
+    // End-to-end exports ran NMS already; running it again changes nothing they kept
+    // apart at their own threshold, and keeps a looser export honest.
+    nms(o, p.iou_threshold);
 }
 
 /// A class id or batch index written as a float.

@@ -1,7 +1,9 @@
 //! The batched detector, without IPC: how the drones' frames are laid into the model input
 //! ([`plan`]), written there from shared memory ([`preprocess`]), run through ONNX Runtime
 //! ([`model`]), decoded ([`decode`]), optionally fused with the mirrored view ([`flip`]) and
-//! mapped back per drone ([`pipeline`]), and when a batch goes out ([`batch`]). `main.rs` is the service shell around it.
+//! mapped back per drone ([`pipeline`]), when a batch goes out ([`batch`]), and all of it as
+//! the service runs it, frame checks and counters included ([`service`]). `main.rs` is the
+//! service shell around it: its ports and its handler.
 
 pub mod batch;
 pub mod decode;
@@ -10,12 +12,14 @@ pub mod model;
 pub mod pipeline;
 pub mod plan;
 pub mod preprocess;
+pub mod service;
 
 pub use decode::{Layout, ModelMeta};
 pub use model::{Model, ModelError, ModelOptions, ort_dylib_path};
 pub use pipeline::{Pipeline, PipelineError, PipelineOptions};
 pub use plan::InputPlan;
 pub use preprocess::FrameView;
+pub use service::{Detector, Slot};
 
 impl ModelOptions {
     /// The model settings of the `[detector]` config section.
