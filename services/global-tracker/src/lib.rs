@@ -6,13 +6,16 @@
 //!   Euclidean or Mahalanobis gating, optimal assignment, `max_age`, `min_hits`) with the
 //!   options beyond the paper;
 //! - [`fusion`]: one step from every drone's targets to the `global/tracks` message;
-//! - [`timestep`]: which drones' messages form a timestep, in the service.
+//! - [`timestep`]: which drones' messages form a timestep, in the service;
+//! - [`service`]: the service's logic (input checks, timesteps, fusion, health counters).
 
 pub mod algorithm1;
 pub mod fusion;
+pub mod service;
 pub mod timestep;
 pub mod world_sort;
 
 pub use fusion::{DroneInput, Fusion, FusionSettings, StepReport};
+pub use service::{GlobalService, ServiceSettings, Step};
 pub use timestep::{Assembler, Pending};
 pub use world_sort::{SortSettings, WorldSort};

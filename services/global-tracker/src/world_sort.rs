@@ -149,6 +149,17 @@ pub struct WorldSort {
 /// Cost of a forbidden pair: finite, so that the assignment always exists.
 const FORBIDDEN: f64 = 1e12;
 
+/// The measurement matrix: the position of a state.
+const H: Matrix2x4<f64> = Matrix2x4::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+
+/// A pair within the gate.
+enum Cost {
+    /// By distance (Euclidean, or squared Mahalanobis).
+    Gated(f64),
+    /// Through a remembered per-drone track, within twice the gate: cost 0.
+    Linked,
+}
+
 impl WorldSort {
     pub fn new(s: SortSettings) -> Self {
         Self {
@@ -218,6 +229,21 @@ impl WorldSort {
     ) -> UpdateReport {
         let mut rep = UpdateReport::default();
         self.steps += 1;
+        self.predict(dt_s);
+        let linked = self.gate(meas);
+        let pairs = self.assign(meas.len());
+        let meas_used = self.update_matched(&pairs, &linked, meas, &mut rep);
+        rep.held = self.miss_unmatched(&sees);
+        rep.born = self.birth(meas, &meas_used);
+        rep.deleted = self.prune();
+        self.confirm_and_count();
+        self.update_links(rep.deleted);
+        rep
+    }
+
+    /// Predicts every track `dt_s` ahead (a non-positive or non-finite `dt_s` as 1 ms);
+    /// a held track stands still.
+    fn predict(&mut self, dt_s: f64) {
         let dt = if dt_s.is_finite() && dt_s > 0.0 {
             dt_s
         } else {
@@ -251,55 +277,87 @@ impl WorldSort {
             }
             t.time_since_update += 1;
         }
+    }
 
-        // Cost matrix, tracks x measurements.
-        let h = Matrix2x4::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+    /// Fills the cost matrix, tracks x measurements ([`FORBIDDEN`] outside the gate);
+    /// returns which pairs won through a remembered per-drone track.
+    fn gate(&mut self, meas: &[Measurement]) -> Vec<bool> {
         let (nt, nm) = (self.tracks.len(), meas.len());
         self.cost.clear();
         self.cost.resize(nt * nm, FORBIDDEN);
         let mut linked = vec![false; nt * nm];
         for (i, t) in self.tracks.iter().enumerate() {
-            let p2 = h * t.cov * h.transpose();
+            let p2 = H * t.cov * H.transpose();
             for (j, m) in meas.iter().enumerate() {
-                let y = Vector2::new(m.x - t.state[0], m.y - t.state[1]);
-                let (c, gate) = match self.s.gating {
-                    GlobalGating::Euclidean => {
-                        (y.norm(), self.s.gate_m + self.s.held_gate_mps * t.held_s)
+                match self.pair_cost(t, &p2, m) {
+                    Some(Cost::Linked) => {
+                        self.cost[i * nm + j] = 0.0;
+                        linked[i * nm + j] = true;
                     }
-                    GlobalGating::Mahalanobis => {
-                        let sm = p2 + self.r_of(&m.cov);
-                        match sm.try_inverse() {
-                            Some(inv) => ((y.transpose() * inv * y)[0], self.s.gate_chi2),
-                            None => (f64::INFINITY, 0.0),
-                        }
-                    }
-                };
-                if !c.is_finite() {
-                    continue;
-                }
-                let by_link = self.s.keep_ids_by_drone_tracks
-                    && m.sources.iter().any(|s| self.links.get(s) == Some(&t.id));
-                // A remembered per-drone track wins within twice the gate (four times
-                // the squared gate).
-                let link_gate = match self.s.gating {
-                    GlobalGating::Euclidean => 2.0 * gate,
-                    GlobalGating::Mahalanobis => 4.0 * gate,
-                };
-                if by_link && c <= link_gate {
-                    self.cost[i * nm + j] = 0.0;
-                    linked[i * nm + j] = true;
-                } else if c <= gate {
-                    self.cost[i * nm + j] = c;
+                    Some(Cost::Gated(c)) => self.cost[i * nm + j] = c,
+                    None => {}
                 }
             }
         }
-        let pairs = if nt > 0 && nm > 0 {
+        linked
+    }
+
+    /// The cost of pairing track `t` (position covariance `p2`) with `m`, `None` outside
+    /// the gate.
+    fn pair_cost(&self, t: &WorldTrack, p2: &Matrix2<f64>, m: &Measurement) -> Option<Cost> {
+        let y = Vector2::new(m.x - t.state[0], m.y - t.state[1]);
+        let (c, gate) = match self.s.gating {
+            GlobalGating::Euclidean => (y.norm(), self.s.gate_m + self.s.held_gate_mps * t.held_s),
+            GlobalGating::Mahalanobis => {
+                let sm = p2 + self.r_of(&m.cov);
+                match sm.try_inverse() {
+                    Some(inv) => ((y.transpose() * inv * y)[0], self.s.gate_chi2),
+                    None => (f64::INFINITY, 0.0),
+                }
+            }
+        };
+        if !c.is_finite() {
+            return None;
+        }
+        let by_link = self.s.keep_ids_by_drone_tracks
+            && m.sources.iter().any(|s| self.links.get(s) == Some(&t.id));
+        // A remembered per-drone track wins within twice the gate (four times the squared
+        // gate).
+        let link_gate = match self.s.gating {
+            GlobalGating::Euclidean => 2.0 * gate,
+            GlobalGating::Mahalanobis => 4.0 * gate,
+        };
+        if by_link && c <= link_gate {
+            Some(Cost::Linked)
+        } else if c <= gate {
+            Some(Cost::Gated(c))
+        } else {
+            None
+        }
+    }
+
+    /// The optimal assignment of the cost matrix (forbidden pairs included).
+    fn assign(&self, nm: usize) -> Vec<(usize, usize)> {
+        let nt = self.tracks.len();
+        if nt > 0 && nm > 0 {
             linear_sum_assignment(&self.cost, nt, nm).unwrap_or_default()
         } else {
             Vec::new()
-        };
+        }
+    }
+
+    /// The Kalman update of each track assigned a measurement within its gate; returns
+    /// which measurements were used.
+    fn update_matched(
+        &mut self,
+        pairs: &[(usize, usize)],
+        linked: &[bool],
+        meas: &[Measurement],
+        rep: &mut UpdateReport,
+    ) -> Vec<bool> {
+        let nm = meas.len();
         let mut meas_used = vec![false; nm];
-        for (i, j) in pairs {
+        for &(i, j) in pairs {
             if self.cost[i * nm + j] >= FORBIDDEN {
                 continue;
             }
@@ -311,12 +369,12 @@ impl WorldSort {
             let m = &meas[j];
             let r = self.r_of(&m.cov);
             let t = &mut self.tracks[i];
-            let s = h * t.cov * h.transpose() + r;
+            let s = H * t.cov * H.transpose() + r;
             if let Some(inv) = s.try_inverse() {
-                let k = t.cov * h.transpose() * inv;
+                let k = t.cov * H.transpose() * inv;
                 let y = Vector2::new(m.x - t.state[0], m.y - t.state[1]);
                 t.state += k * y;
-                t.cov = (Matrix4::identity() - k * h) * t.cov;
+                t.cov = (Matrix4::identity() - k * H) * t.cov;
                 t.cov = 0.5 * (t.cov + t.cov.transpose());
             }
             t.time_since_update = 0;
@@ -327,27 +385,33 @@ impl WorldSort {
             t.hit_streak += 1;
             t.sources.clone_from(&m.sources);
         }
+        meas_used
+    }
 
-        // Unmatched tracks: held when no camera sees them, else one more miss in view.
+    /// Unmatched tracks: held when no camera sees them, else one more miss in view.
+    /// Returns how many are held.
+    fn miss_unmatched(&mut self, sees: &impl Fn(f64, f64) -> bool) -> usize {
+        let mut held = 0;
         for t in &mut self.tracks {
             if t.time_since_update == 0 {
                 continue;
             }
             if self.s.hold_out_of_view && t.confirmed && !sees(t.state[0], t.state[1]) {
                 t.held = true;
-                rep.held += 1;
+                held += 1;
             } else {
                 t.held = false;
                 t.held_s = 0.0;
                 t.misses_in_view += 1;
             }
         }
+        held
+    }
 
-        // Births.
-        for (j, m) in meas.iter().enumerate() {
-            if meas_used[j] {
-                continue;
-            }
+    /// A new track for every measurement left over; returns how many.
+    fn birth(&mut self, meas: &[Measurement], meas_used: &[bool]) -> usize {
+        let mut born = 0;
+        for (m, _) in meas.iter().zip(meas_used).filter(|(_, used)| !**used) {
             let r = self.r_of(&m.cov);
             let mut cov = Matrix4::zeros();
             cov.fixed_view_mut::<2, 2>(0, 0).copy_from(&r);
@@ -370,10 +434,14 @@ impl WorldSort {
                 sources: m.sources.clone(),
             });
             self.next_id += 1;
-            rep.born += 1;
+            born += 1;
         }
+        born
+    }
 
-        // Deletion (SORT: unmatched for more than max_age steps; held steps excepted).
+    /// Deletion (SORT: unmatched for more than `max_age` steps; held steps excepted, and
+    /// held for longer than `hold_max_s`, or diverged); returns how many went.
+    fn prune(&mut self) -> usize {
         let max_age = self.s.max_age;
         let hold = self.s.hold_out_of_view;
         let hold_max_s = self.s.hold_max_s;
@@ -388,9 +456,11 @@ impl WorldSort {
                 && !(t.held && t.held_s > hold_max_s)
                 && t.state.iter().all(|v| v.is_finite())
         });
-        rep.deleted = before - self.tracks.len();
+        before - self.tracks.len()
+    }
 
-        // Confirmation, the count, the links.
+    /// Confirmation and the count (see [`GlobalCount`]).
+    fn confirm_and_count(&mut self) {
         let early = self.steps <= self.s.min_hits as u64;
         for t in &mut self.tracks {
             if t.hit_streak >= self.s.min_hits {
@@ -403,45 +473,52 @@ impl WorldSort {
                     GlobalCount::Confirmed => t.confirmed || reported,
                 };
         }
-        // A coasting track right beside a matched one is taken for its duplicate (the
-        // same object, now tracked under another id): not counted.
         if self.s.count == GlobalCount::Confirmed {
-            let near = self.s.gate_m / 2.0;
-            let matched: Vec<[f64; 2]> = self
-                .tracks
+            self.uncount_duplicates();
+        }
+        self.count = self.tracks.iter().filter(|t| t.counted).count();
+    }
+
+    /// A coasting track right beside a matched one is taken for its duplicate (the same
+    /// object, now tracked under another id): not counted.
+    fn uncount_duplicates(&mut self) {
+        let near = self.s.gate_m / 2.0;
+        let matched: Vec<[f64; 2]> = self
+            .tracks
+            .iter()
+            .filter(|t| t.time_since_update == 0)
+            .map(|t| t.position())
+            .collect();
+        for t in self
+            .tracks
+            .iter_mut()
+            .filter(|t| t.counted && t.time_since_update > 0 && !t.held)
+        {
+            let p = t.position();
+            if matched
                 .iter()
-                .filter(|t| t.time_since_update == 0)
-                .map(|t| t.position())
-                .collect();
-            for t in self
-                .tracks
-                .iter_mut()
-                .filter(|t| t.counted && t.time_since_update > 0 && !t.held)
+                .any(|q| (p[0] - q[0]).hypot(p[1] - q[1]) < near)
             {
-                let p = t.position();
-                if matched
-                    .iter()
-                    .any(|q| (p[0] - q[0]).hypot(p[1] - q[1]) < near)
-                {
-                    t.counted = false;
-                }
+                t.counted = false;
             }
         }
-        let count = self.tracks.iter().filter(|t| t.counted).count();
-        self.count = count;
-        if self.s.keep_links || self.s.keep_ids_by_drone_tracks {
-            if rep.deleted > 0 {
-                let alive: std::collections::HashSet<u64> =
-                    self.tracks.iter().map(|t| t.id).collect();
-                self.links.retain(|_, id| alive.contains(id));
-            }
-            for t in self.tracks.iter().filter(|t| t.time_since_update == 0) {
-                for s in &t.sources {
-                    self.links.insert(*s, t.id);
-                }
+    }
+
+    /// Remembers which per-drone tracks fed the matched tracks (forgetting deleted ones),
+    /// when links are kept.
+    fn update_links(&mut self, deleted: usize) {
+        if !(self.s.keep_links || self.s.keep_ids_by_drone_tracks) {
+            return;
+        }
+        if deleted > 0 {
+            let alive: std::collections::HashSet<u64> = self.tracks.iter().map(|t| t.id).collect();
+            self.links.retain(|_, id| alive.contains(id));
+        }
+        for t in self.tracks.iter().filter(|t| t.time_since_update == 0) {
+            for s in &t.sources {
+                self.links.insert(*s, t.id);
             }
         }
-        rep
     }
 }
 
