@@ -23,8 +23,9 @@ pub struct DeploymentConfig {
     pub ingest: IngestConfig,
     #[serde(default)]
     pub sim: SimConfig,
-    #[serde(default)]
-    pub detector: DetectorConfig,
+    /// `[detector]`: the detector crate's section (`detector::DetectorConfig`).
+    #[serde(default, rename = "detector")]
+    _detector: serde::de::IgnoredAny,
     #[serde(default)]
     pub localizer: LocalizerConfig,
     #[serde(default)]
@@ -432,99 +433,6 @@ impl Default for DynamicsConfig {
             max_speed: 6.0,
             max_climb: 2.0,
             max_yaw_rate: 1.2,
-        }
-    }
-}
-
-/// How the detector arranges the drones' frames into model inputs.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum DetectorMode {
-    /// Four drones' frames in one 2x2 mosaic, letterboxed into one input (the paper's way).
-    #[default]
-    Mosaic,
-    /// One letterboxed image per drone in an N x 3 x H x W input (a dynamic batch axis).
-    Batch,
-    /// One drone's image per inference.
-    Single,
-}
-
-/// Output layout of the detector model.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum OutputLayout {
-    /// From the output shape and the ONNX metadata.
-    #[default]
-    Auto,
-    /// `[B, 4+nc, A]`: cx, cy, w, h, class scores (YOLOv8 / v11).
-    Yolov8,
-    /// `[B, A, 5+nc]`: cx, cy, w, h, objectness, class scores (YOLOv5 / v7).
-    Yolov5,
-    /// `[B, N, 6]`: x1, y1, x2, y2, score, class (NMS inside the model).
-    End2end,
-    /// `[N, 7]`: batch id, x1, y1, x2, y2, class, score (YOLOv7 `--end2end`).
-    Yolov7End2end,
-}
-
-/// Where the detector runs its model.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum ExecutionProviderKind {
-    #[default]
-    Cpu,
-    /// Needs the `cuda` cargo feature and an ONNX Runtime built with CUDA.
-    Cuda,
-    /// Needs the `tensorrt` cargo feature and an ONNX Runtime built with TensorRT.
-    Tensorrt,
-}
-
-/// The batched detector (one process for every drone).
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct DetectorConfig {
-    /// ONNX model; a relative path is taken from the working directory.
-    pub model: PathBuf,
-    pub mode: DetectorMode,
-    pub layout: OutputLayout,
-    pub execution_provider: ExecutionProviderKind,
-    /// ONNX Runtime intra-op threads (0 = its default).
-    pub intra_threads: usize,
-    /// A batch goes out this long after its first frame arrived, even if a drone is missing.
-    pub batch_timeout_ms: u64,
-    /// Square model input side for models with dynamic height and width (0 = from the model,
-    /// 832 when the model does not say).
-    pub input_size: u32,
-    /// Smallest score kept. The default (0.55) is the bundled model's operating point
-    /// (its best F1 on the held-out set is at 0.537 in one run, 0.493 with flip TTA,
-    /// models/README.md); Ultralytics exports are usually run at 0.25.
-    pub conf_threshold: f32,
-    /// IoU above which class-aware NMS drops the lower-scored box.
-    pub iou_threshold: f32,
-    /// Class ids to keep (empty = all).
-    pub classes: Vec<u32>,
-    /// Most detections reported per frame.
-    pub max_detections: usize,
-    /// Horizontal-flip test-time augmentation: each input also runs mirrored and the two
-    /// views' boxes are fused (score-weighted mean, mean score). Two inferences a batch;
-    /// more accurate boxes on small people (models/README.md).
-    pub flip_tta: bool,
-}
-
-impl Default for DetectorConfig {
-    fn default() -> Self {
-        Self {
-            model: PathBuf::from("models/person-832.onnx"),
-            mode: DetectorMode::Mosaic,
-            layout: OutputLayout::Auto,
-            execution_provider: ExecutionProviderKind::Cpu,
-            intra_threads: 2,
-            batch_timeout_ms: 50,
-            input_size: 0,
-            conf_threshold: 0.55,
-            iou_threshold: 0.45,
-            classes: Vec::new(),
-            max_detections: crate::messages::MAX_DETECTIONS,
-            flip_tta: false,
         }
     }
 }
@@ -1018,29 +926,6 @@ impl DeploymentConfig {
             60_000.0,
         )?;
 
-        let d = &self.detector;
-        if d.model.as_os_str().is_empty() {
-            return Err(("detector.model".into(), "must not be empty".into()));
-        }
-        in_range_usize("detector.intra_threads", d.intra_threads, 0, 256)?;
-        in_range(
-            "detector.batch_timeout_ms",
-            d.batch_timeout_ms as f64,
-            1.0,
-            10_000.0,
-        )?;
-        if d.input_size != 0 {
-            in_range_usize("detector.input_size", d.input_size as usize, 32, 8192)?;
-        }
-        in_range("detector.conf_threshold", d.conf_threshold as f64, 0.0, 1.0)?;
-        in_range("detector.iou_threshold", d.iou_threshold as f64, 0.0, 1.0)?;
-        in_range_usize(
-            "detector.max_detections",
-            d.max_detections,
-            1,
-            crate::messages::MAX_DETECTIONS,
-        )?;
-
         let l = &self.localizer;
         in_range("localizer.ground_z", l.ground_z, -1000.0, 10_000.0)?;
         in_range("localizer.pixel_sigma_px", l.pixel_sigma_px, 0.0, 100.0)?;
@@ -1330,27 +1215,6 @@ mod tests {
         }
         let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
         assert_eq!(e.key, "fabric.shm_budget_mib", "{e}");
-    }
-
-    #[test]
-    fn detector_section_defaults_and_ranges() {
-        let c = DeploymentConfig::parse(MINIMAL, "t.toml").unwrap();
-        assert_eq!(c.detector.mode, DetectorMode::Mosaic);
-        assert_eq!(c.detector.batch_timeout_ms, 50);
-        let text = format!(
-            "[detector]\nlayout = \"yolov7_end2end\"\nexecution_provider = \"tensorrt\"\n{MINIMAL}"
-        );
-        let c = DeploymentConfig::parse(&text, "t.toml").unwrap();
-        assert_eq!(c.detector.layout, OutputLayout::Yolov7End2end);
-        assert_eq!(
-            c.detector.execution_provider,
-            ExecutionProviderKind::Tensorrt
-        );
-        let text = format!("[detector]\niou_threshold = 1.5\n{MINIMAL}");
-        let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
-        assert_eq!(e.key, "detector.iou_threshold");
-        let text = format!("[detector]\nmodle = \"x.onnx\"\n{MINIMAL}");
-        assert!(DeploymentConfig::parse(&text, "t.toml").is_err());
     }
 
     #[test]

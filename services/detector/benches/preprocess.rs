@@ -7,11 +7,11 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use detector::DetectorMode;
 use detector::decode::{DecodeParams, Decoder, Layout};
 use detector::plan::PAD_VALUE;
 use detector::preprocess::{Preprocessor, StitchThenResize};
 use detector::{FrameView, InputPlan};
-use ipc_types::config::DetectorMode;
 
 fn frames() -> Vec<Vec<u8>> {
     (0..4u32)

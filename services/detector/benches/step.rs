@@ -13,8 +13,7 @@ use std::hint::black_box;
 use std::path::PathBuf;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use detector::{FrameView, Model, ModelOptions, Pipeline, PipelineOptions};
-use ipc_types::config::{DetectorConfig, DetectorMode};
+use detector::{DetectorConfig, DetectorMode, FrameView, Model, Pipeline};
 
 fn model_path() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/person-832.onnx")
@@ -43,11 +42,10 @@ fn pipeline(mode: DetectorMode, flip_tta: bool) -> Pipeline {
         intra_threads: 2,
         ..DetectorConfig::default()
     };
-    let model = Model::open(&ModelOptions::from_config(&cfg)).unwrap_or_else(|e| {
+    let model = Model::open(&cfg).unwrap_or_else(|e| {
         panic!("{e} (run `cargo xtask setup`, or `cargo xtask bench`, which sets ORT_DYLIB_PATH)")
     });
-    Pipeline::new(model, &[(640, 360); 4], PipelineOptions::from_config(&cfg))
-        .unwrap_or_else(|e| panic!("{e}"))
+    Pipeline::new(model, &[(640, 360); 4], &cfg).unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn step(c: &mut Criterion) {
@@ -82,7 +80,7 @@ fn step(c: &mut Criterion) {
         intra_threads: 2,
         ..DetectorConfig::default()
     };
-    let mut m = Model::open(&ModelOptions::from_config(&cfg)).unwrap_or_else(|e| panic!("{e}"));
+    let mut m = Model::open(&cfg).unwrap_or_else(|e| panic!("{e}"));
     let input = vec![0.45f32; 3 * 832 * 832];
     g.bench_function("inference_only_832", |b| {
         b.iter(|| black_box(m.run(&input, 1, |s, _| s.len()).unwrap()))

@@ -2,8 +2,8 @@
 //! model's metadata, or as configured), boxes over the confidence threshold, class filter and
 //! class-aware NMS. Boxes stay in model-input pixels here; [`crate::plan`] maps them back.
 
+use crate::settings::OutputLayout;
 use ipc_types::BoxPx;
-use ipc_types::config::OutputLayout;
 
 /// A decodable output layout.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

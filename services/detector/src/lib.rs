@@ -2,8 +2,9 @@
 //! ([`plan`]), written there from shared memory ([`preprocess`]), run through ONNX Runtime
 //! ([`model`]), decoded ([`decode`]), optionally fused with the mirrored view ([`flip`]) and
 //! mapped back per drone ([`pipeline`]), when a batch goes out ([`batch`]), and all of it as
-//! the service runs it, frame checks and counters included ([`service`]). `main.rs` is the
-//! service shell around it: its ports and its handler.
+//! the service runs it, frame checks and counters included ([`service`]); all of it set by
+//! the `[detector]` section of the config ([`settings`]). `main.rs` is the service shell
+//! around it: its ports and its handler.
 
 pub mod batch;
 pub mod decode;
@@ -13,22 +14,12 @@ pub mod pipeline;
 pub mod plan;
 pub mod preprocess;
 pub mod service;
+pub mod settings;
 
 pub use decode::{Layout, ModelMeta};
-pub use model::{Model, ModelError, ModelOptions, ort_dylib_path};
-pub use pipeline::{Pipeline, PipelineError, PipelineOptions};
+pub use model::{Model, ModelError, ort_dylib_path};
+pub use pipeline::{Pipeline, PipelineError};
 pub use plan::InputPlan;
 pub use preprocess::FrameView;
 pub use service::{Detector, Slot};
-
-impl ModelOptions {
-    /// The model settings of the `[detector]` config section.
-    pub fn from_config(c: &ipc_types::config::DetectorConfig) -> Self {
-        Self {
-            path: c.model.clone(),
-            execution_provider: c.execution_provider,
-            intra_threads: c.intra_threads,
-            input_size: c.input_size,
-        }
-    }
-}
+pub use settings::{DetectorConfig, DetectorMode, ExecutionProviderKind, OutputLayout};

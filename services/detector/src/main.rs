@@ -6,7 +6,7 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use detector::Detector;
+use detector::{Detector, DetectorConfig};
 use ipc_types::ports::{FrameReceiver, FrameSample};
 use ipc_types::{monotonic_ns, topic};
 use runtime::{Counters, Error, Event, Flow, ServiceArgs};
@@ -28,7 +28,10 @@ fn main() -> ExitCode {
 
 fn serve(args: &ServiceArgs) -> Result<(), Error> {
     let (cfg, mut rt) = runtime::start("detector", args)?;
-    let mut det = Detector::open(&cfg, &mut rt.counters)
+    let settings = cfg
+        .section::<DetectorConfig>()
+        .map_err(Error::cannot_start)?;
+    let mut det = Detector::open(&cfg, &settings, &mut rt.counters)
         .map_err(|e| Error::cannot_start(format!("{}: detector: {e}", args.config.display())))?;
     let frames = det.drones().map(|d| rt.frame_receiver(topic::frame(d)));
     let frames: Vec<_> = frames.collect::<Result<_, _>>()?;

@@ -4,12 +4,12 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use ipc_types::config::ExecutionProviderKind;
 use ort::environment::Environment;
 use ort::session::Session;
 use ort::value::TensorRef;
 
 use crate::decode::ModelMeta;
+use crate::settings::{DetectorConfig, ExecutionProviderKind};
 
 /// The fix for a missing or wrong ONNX Runtime.
 const SETUP_HINT: &str = "run `cargo xtask setup` (it installs ONNX Runtime 1.31.1 in target/onnxruntime/lib), or set ORT_DYLIB_PATH to a libonnxruntime.so of 1.31 or later";
@@ -82,17 +82,6 @@ pub fn environment() -> Result<&'static Environment, ModelError> {
     })
 }
 
-/// How to open a model.
-#[derive(Debug, Clone)]
-pub struct ModelOptions {
-    pub path: PathBuf,
-    pub execution_provider: ExecutionProviderKind,
-    /// 0 = ONNX Runtime's default.
-    pub intra_threads: usize,
-    /// Input side for models with a dynamic height and width (0 = 832).
-    pub input_size: u32,
-}
-
 /// An opened detector model.
 pub struct Model {
     session: Session,
@@ -108,15 +97,17 @@ pub struct Model {
 }
 
 impl Model {
-    pub fn open(o: &ModelOptions) -> Result<Self, ModelError> {
-        if !o.path.is_file() {
+    /// Opens the `model` of the `[detector]` settings `o` on its execution provider, with
+    /// its `intra_threads` and `input_size` (0 = 832 for a dynamic height and width).
+    pub fn open(o: &DetectorConfig) -> Result<Self, ModelError> {
+        if !o.model.is_file() {
             return Err(ModelError::Missing {
-                path: o.path.clone(),
+                path: o.model.clone(),
             });
         }
         let env = environment()?;
         let load = |e: String| ModelError::Load {
-            path: o.path.clone(),
+            path: o.model.clone(),
             detail: e,
         };
         let mut b = Session::builder(env).map_err(|e| load(e.to_string()))?;
@@ -127,10 +118,10 @@ impl Model {
         }
         b = with_provider(b, o.execution_provider)?;
         let session = b
-            .commit_from_file(&o.path)
+            .commit_from_file(&o.model)
             .map_err(|e| load(e.to_string()))?;
         let unsupported = |d: String| ModelError::Unsupported {
-            path: o.path.clone(),
+            path: o.model.clone(),
             detail: d,
         };
         let input = session
@@ -181,7 +172,7 @@ impl Model {
             input_w,
             input_h,
             meta,
-            path: o.path.clone(),
+            path: o.model.clone(),
             session,
             padded: Vec::new(),
         })

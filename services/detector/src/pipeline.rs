@@ -3,13 +3,13 @@
 //! frames borrowed from shared memory, tests and benchmarks feed it buffers).
 
 use ipc_types::Detection;
-use ipc_types::config::{DetectorConfig, DetectorMode, OutputLayout};
 
 use crate::decode::{Candidate, DecodeError, DecodeParams, Decoder, Layout, detect_layout};
 use crate::flip;
 use crate::model::{Model, ModelError};
 use crate::plan::{InputPlan, PlanError};
 use crate::preprocess::{FrameView, PreprocessError, Preprocessor};
+use crate::settings::{DetectorConfig, DetectorMode};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PipelineError {
@@ -27,46 +27,19 @@ pub enum PipelineError {
     Decode(#[from] DecodeError),
 }
 
-/// The decoding and batching settings of a pipeline.
-#[derive(Debug, Clone)]
-pub struct PipelineOptions {
-    pub mode: DetectorMode,
-    pub layout: OutputLayout,
-    pub params: DecodeParams,
-    pub max_detections: usize,
-    /// Also run every image mirrored and fuse both views' boxes ([`flip`]): two runs a
-    /// batch.
-    pub flip_tta: bool,
-}
-
-impl PipelineOptions {
-    pub fn from_config(c: &DetectorConfig) -> Self {
-        Self {
-            mode: c.mode,
-            layout: c.layout,
-            params: DecodeParams {
-                conf_threshold: c.conf_threshold,
-                iou_threshold: c.iou_threshold,
-                classes: c.classes.clone(),
-                ..DecodeParams::default()
-            },
-            max_detections: c.max_detections,
-            flip_tta: c.flip_tta,
-        }
-    }
-}
-
 pub struct Pipeline {
     pre: Preprocessor,
     model: Model,
     layout: Layout,
     decoder: Decoder,
-    opts: PipelineOptions,
+    /// The `[detector]` settings it runs with (mode, layout, thresholds, classes, most
+    /// detections, flip TTA).
+    settings: DetectorConfig,
     /// Images per run.
     chunk: usize,
     candidates: Vec<Vec<Candidate>>,
-    /// The decoding of each run: `opts.params`, or with flip TTA the same at the lower
-    /// single-view threshold ([`flip::view_threshold`]).
+    /// The decoding of each run: [`DetectorConfig::decode_params`], or with flip TTA the
+    /// same at the lower single-view threshold ([`flip::view_threshold`]).
     view_params: DecodeParams,
     /// With flip TTA: the mirrored input of one run, that view's candidates, the fused ones.
     mirrored: Vec<f32>,
@@ -77,20 +50,21 @@ pub struct Pipeline {
 
 impl Pipeline {
     /// Plans `frames` (width, height of each drone slot, config order) into `model`'s input,
-    /// runs the warm-up inference and finds the output layout from what it returned.
+    /// runs the warm-up inference and finds the output layout from what it returned; `settings`
+    /// are the `[detector]` section (its model part is [`Model::open`]'s).
     pub fn new(
         model: Model,
         frames: &[(u32, u32)],
-        opts: PipelineOptions,
+        settings: &DetectorConfig,
     ) -> Result<Self, PipelineError> {
-        let plan = InputPlan::new(opts.mode, frames, model.input_w, model.input_h)?;
-        let chunk = match opts.mode {
+        let plan = InputPlan::new(settings.mode, frames, model.input_w, model.input_h)?;
+        let chunk = match settings.mode {
             DetectorMode::Single => 1,
             DetectorMode::Mosaic | DetectorMode::Batch => {
                 model.batch.unwrap_or(plan.images).min(plan.images)
             }
         };
-        if opts.mode == DetectorMode::Batch && chunk < plan.images {
+        if settings.mode == DetectorMode::Batch && chunk < plan.images {
             tracing::warn!(
                 "model {} has a fixed batch of {chunk}: {} images take {} runs",
                 model.path().display(),
@@ -98,16 +72,16 @@ impl Pipeline {
                 plan.images.div_ceil(chunk)
             );
         }
-        let mut view_params = opts.params.clone();
-        if opts.flip_tta {
-            view_params.conf_threshold = flip::view_threshold(opts.params.conf_threshold);
+        let mut view_params = settings.decode_params();
+        if settings.flip_tta {
+            view_params.conf_threshold = flip::view_threshold(settings.conf_threshold);
         }
         let mut p = Self {
             pre: Preprocessor::new(plan),
             model,
             layout: Layout::End2end,
             decoder: Decoder::default(),
-            opts,
+            settings: settings.clone(),
             chunk,
             candidates: Vec::new(),
             view_params,
@@ -123,7 +97,7 @@ impl Pipeline {
             .run(&p.pre.tensor()[..len], chunk, |s, _| s.to_vec())?;
         let (w, h) = (p.model.input_w, p.model.input_h);
         p.layout =
-            detect_layout(&shape, &p.model.meta, (w, h), p.opts.layout).map_err(|source| {
+            detect_layout(&shape, &p.model.meta, (w, h), p.settings.layout).map_err(|source| {
                 PipelineError::Layout {
                     path: p.model.path().display().to_string(),
                     source,
@@ -199,7 +173,7 @@ impl Pipeline {
             self.model.run(data, n, |shape, values| {
                 decoder.decode(layout, shape, values, n, params, cands)
             })??;
-            if self.opts.flip_tta {
+            if self.settings.flip_tta {
                 let w = self.model.input_w;
                 self.mirrored.resize(data.len(), 0.0);
                 flip::mirror_rows(data, &mut self.mirrored, w as usize);
@@ -218,8 +192,8 @@ impl Pipeline {
                     self.fuser.fuse(
                         plain,
                         mirrored,
-                        self.opts.params.iou_threshold,
-                        self.opts.params.conf_threshold,
+                        self.settings.iou_threshold,
+                        self.settings.conf_threshold,
                         &mut self.fused,
                     );
                     std::mem::swap(plain, &mut self.fused);
@@ -243,7 +217,7 @@ impl Pipeline {
         }
         for v in out.iter_mut() {
             v.sort_by(|a, b| b.score.total_cmp(&a.score));
-            v.truncate(self.opts.max_detections);
+            v.truncate(self.settings.max_detections);
         }
         Ok(())
     }

@@ -7,8 +7,8 @@
 //! quadrant's top-left. The 2x2 mosaic is letterboxed into the model input like YOLO (one
 //! scale, centred, padded). Batch and single mode letterbox each frame into an image of its own.
 
+use crate::settings::DetectorMode;
 use ipc_types::BoxPx;
-use ipc_types::config::DetectorMode;
 
 /// Letterbox padding, as YOLO's training pipeline pads (114 of 255).
 pub const PAD_VALUE: f32 = 114.0 / 255.0;

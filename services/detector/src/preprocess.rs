@@ -285,7 +285,7 @@ impl StitchThenResize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ipc_types::config::DetectorMode;
+    use crate::settings::DetectorMode;
 
     const COLOURS: [[u8; 3]; 4] = [[255, 0, 0], [0, 255, 0], [0, 0, 255], [255, 255, 0]];
 

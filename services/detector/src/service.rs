@@ -13,9 +13,10 @@ use ipc_types::messages::FrameError;
 use ipc_types::{DeploymentConfig, Detection, Detections, FrameHeader, Stage, monotonic_ns};
 
 use crate::batch::{Batcher, Pending, Ready};
-use crate::model::{Model, ModelOptions};
-use crate::pipeline::{Pipeline, PipelineError, PipelineOptions};
+use crate::model::Model;
+use crate::pipeline::{Pipeline, PipelineError};
 use crate::preprocess::FrameView;
+use crate::settings::DetectorConfig;
 
 /// The detector's health counters, registered at start so that every heartbeat shows them
 /// (at 0 until they count).
@@ -164,14 +165,18 @@ impl<F> fmt::Display for Detector<F> {
 }
 
 impl<F> Detector<F> {
-    /// The detector of deployment `cfg`: every drone's slot, the `[detector]` model opened
-    /// and its pipeline planned (with its warm-up run); registers [`COUNTERS`] in `c`.
-    pub fn open(cfg: &DeploymentConfig, c: &mut Counters) -> Result<Self, PipelineError> {
-        let d = &cfg.detector;
-        let model = Model::open(&ModelOptions::from_config(d))?;
+    /// The detector of deployment `cfg` with its `[detector]` section `d`: every drone's
+    /// slot, the model opened and its pipeline planned (with its warm-up run); registers
+    /// [`COUNTERS`] in `c`.
+    pub fn open(
+        cfg: &DeploymentConfig,
+        d: &DetectorConfig,
+        c: &mut Counters,
+    ) -> Result<Self, PipelineError> {
+        let model = Model::open(d)?;
         let slots = slots(cfg);
         let sizes: Vec<(u32, u32)> = slots.iter().map(|s| s.size).collect();
-        let pipeline = Pipeline::new(model, &sizes, PipelineOptions::from_config(d))?;
+        let pipeline = Pipeline::new(model, &sizes, d)?;
         Ok(Self::new(pipeline, slots, d.batch_timeout_ms, c))
     }
 

@@ -6,8 +6,7 @@ use std::path::PathBuf;
 
 use detector::decode::Layout;
 use detector::pipeline::PipelineError;
-use detector::{Model, ModelError, ModelOptions, Pipeline, PipelineOptions};
-use ipc_types::config::{DetectorConfig, DetectorMode, ExecutionProviderKind, OutputLayout};
+use detector::{DetectorConfig, DetectorMode, Model, ModelError, OutputLayout, Pipeline};
 use ipc_types::{BoxPx, Detection};
 
 fn fixture(name: &str) -> PathBuf {
@@ -17,27 +16,26 @@ fn fixture(name: &str) -> PathBuf {
 }
 
 fn open(name: &str) -> Result<Model, ModelError> {
-    Model::open(&ModelOptions {
-        path: fixture(name),
-        execution_provider: ExecutionProviderKind::Cpu,
+    Model::open(&DetectorConfig {
+        model: fixture(name),
         intra_threads: 1,
-        input_size: 0,
-    })
-}
-
-fn options(mode: DetectorMode) -> PipelineOptions {
-    // The fixtures are standard YOLO exports: their usual threshold, not the bundled
-    // model's (a 0.5 box must pass).
-    PipelineOptions::from_config(&DetectorConfig {
-        mode,
-        conf_threshold: 0.25,
         ..DetectorConfig::default()
     })
 }
 
+fn settings(mode: DetectorMode) -> DetectorConfig {
+    // The fixtures are standard YOLO exports: their usual threshold, not the bundled
+    // model's (a 0.5 box must pass).
+    DetectorConfig {
+        mode,
+        conf_threshold: 0.25,
+        ..DetectorConfig::default()
+    }
+}
+
 fn pipeline(name: &str, mode: DetectorMode, drones: usize) -> Pipeline {
     let model = open(name).unwrap_or_else(|e| panic!("{name}: {e}"));
-    Pipeline::new(model, &vec![(640, 360); drones], options(mode))
+    Pipeline::new(model, &vec![(640, 360); drones], &settings(mode))
         .unwrap_or_else(|e| panic!("{name}: {e}"))
 }
 
@@ -120,20 +118,20 @@ fn yolov5_layout_multiplies_objectness_and_class_score() {
 #[test]
 fn configured_layout_overrides_and_is_checked() {
     let model = open("end2end.onnx").unwrap();
-    let opts = PipelineOptions {
+    let d = DetectorConfig {
         layout: OutputLayout::Yolov5,
-        ..options(DetectorMode::Mosaic)
+        ..settings(DetectorMode::Mosaic)
     };
     // [1, 10, 6] read as a one-class YOLOv5 output: allowed when asked for.
-    let p = Pipeline::new(model, &[(640, 360); 4], opts).unwrap();
+    let p = Pipeline::new(model, &[(640, 360); 4], &d).unwrap();
     assert_eq!(p.layout(), Layout::Yolov5 { classes: 1 });
     let model = open("end2end.onnx").unwrap();
-    let opts = PipelineOptions {
+    let d = DetectorConfig {
         layout: OutputLayout::Yolov7End2end,
-        ..options(DetectorMode::Mosaic)
+        ..settings(DetectorMode::Mosaic)
     };
     assert!(matches!(
-        Pipeline::new(model, &[(640, 360); 4], opts),
+        Pipeline::new(model, &[(640, 360); 4], &d),
         Err(PipelineError::Layout { .. })
     ));
 }
@@ -150,9 +148,9 @@ fn a_late_drone_gets_nothing_and_the_others_their_boxes() {
 #[test]
 fn class_filter_keeps_only_the_listed_classes() {
     let model = open("yolov8.onnx").unwrap();
-    let mut opts = options(DetectorMode::Mosaic);
-    opts.params.classes = vec![1];
-    let mut p = Pipeline::new(model, &[(640, 360); 4], opts).unwrap();
+    let mut d = settings(DetectorMode::Mosaic);
+    d.classes = vec![1];
+    let mut p = Pipeline::new(model, &[(640, 360); 4], &d).unwrap();
     let out = run(&mut p, &[true; 4]);
     check(&out[0], &[], "drone 0");
     check(&out[1], &[B], "drone 1");
@@ -188,7 +186,7 @@ fn single_mode_runs_each_drone_alone() {
 #[test]
 fn a_model_whose_output_fits_no_layout_is_refused_naming_the_file() {
     let model = open("bad-layout.onnx").unwrap();
-    let e = Pipeline::new(model, &[(640, 360); 4], options(DetectorMode::Mosaic))
+    let e = Pipeline::new(model, &[(640, 360); 4], &settings(DetectorMode::Mosaic))
         .err()
         .expect("must fail");
     let msg = e.to_string();

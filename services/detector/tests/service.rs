@@ -7,8 +7,7 @@ use std::path::PathBuf;
 use std::rc::Rc;
 
 use detector::service::{COUNTERS, Slot};
-use detector::{Detector, Model, ModelOptions, Pipeline, PipelineOptions};
-use ipc_types::config::{DetectorConfig, DetectorMode, ExecutionProviderKind};
+use detector::{Detector, DetectorConfig, DetectorMode, Model, Pipeline};
 use ipc_types::messages::FrameError;
 use ipc_types::{Counters, Detections, FrameHeader, Stage};
 
@@ -20,20 +19,15 @@ const DRONES: [u32; 4] = [10, 11, 12, 13];
 type Frame = Rc<Vec<u8>>;
 
 fn detector(c: &mut Counters) -> Detector<Frame> {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/yolov8.onnx");
-    let model = Model::open(&ModelOptions {
-        path,
-        execution_provider: ExecutionProviderKind::Cpu,
+    let settings = DetectorConfig {
+        model: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/yolov8.onnx"),
         intra_threads: 1,
-        input_size: 0,
-    })
-    .expect("fixture model");
-    let opts = PipelineOptions::from_config(&DetectorConfig {
         mode: DetectorMode::Mosaic,
         conf_threshold: 0.25,
         ..DetectorConfig::default()
-    });
-    let pipeline = Pipeline::new(model, &[(W, H); 4], opts).expect("pipeline");
+    };
+    let model = Model::open(&settings).expect("fixture model");
+    let pipeline = Pipeline::new(model, &[(W, H); 4], &settings).expect("pipeline");
     let slots = DRONES.map(|drone| Slot {
         drone,
         size: (W, H),

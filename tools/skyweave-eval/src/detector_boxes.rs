@@ -3,7 +3,7 @@
 //! as the service does (same plan, preprocessing, model, decoding, per-drone mapping), and
 //! hands back each drone's detections.
 
-use detector::{FrameView, Model, ModelOptions, Pipeline, PipelineOptions};
+use detector::{DetectorConfig, FrameView, Model, Pipeline};
 use ingest::sim::Simulator;
 use ipc_types::Detection;
 use ipc_types::config::DeploymentConfig;
@@ -30,9 +30,10 @@ pub struct DetectorBoxes {
 }
 
 impl DetectorBoxes {
-    /// Opens the model of `cfg.detector` (its path relative to the working directory) for
-    /// the cameras of `cfg`'s drones, in config order (the simulator's order too).
-    pub fn new(cfg: &DeploymentConfig) -> Result<Self, DetectorBoxesError> {
+    /// Opens the model of `d`, the `[detector]` section of `cfg` (its path relative to the
+    /// working directory) for the cameras of `cfg`'s drones, in config order (the
+    /// simulator's order too).
+    pub fn new(cfg: &DeploymentConfig, d: &DetectorConfig) -> Result<Self, DetectorBoxesError> {
         let sizes: Vec<(u32, u32)> = cfg
             .drones
             .iter()
@@ -41,8 +42,8 @@ impl DetectorBoxes {
                 (c.width, c.height)
             })
             .collect();
-        let model = Model::open(&ModelOptions::from_config(&cfg.detector))?;
-        let pipeline = Pipeline::new(model, &sizes, PipelineOptions::from_config(&cfg.detector))?;
+        let model = Model::open(d)?;
+        let pipeline = Pipeline::new(model, &sizes, d)?;
         let frames = sizes
             .iter()
             .map(|&(w, h)| vec![0u8; w as usize * h as usize * 3])

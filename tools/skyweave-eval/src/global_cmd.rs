@@ -124,7 +124,7 @@ pub fn run(a: &GlobalArgs) -> anyhow::Result<()> {
     };
     let mut det = match a.input {
         InputMode::Detector => Some(
-            skyweave_eval::detector_boxes::DetectorBoxes::new(&cfg)
+            skyweave_eval::detector_boxes::DetectorBoxes::new(&cfg, &cfg.section()?)
                 .context("input detector: cannot open the [detector] model")?,
         ),
         _ => None,

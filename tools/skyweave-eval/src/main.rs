@@ -393,7 +393,8 @@ struct LocalizeArgs {
 fn run_mot_export(config: &Path, steps: u64, out: &Path) -> anyhow::Result<()> {
     use skyweave_eval::detector_boxes::DetectorBoxes;
     let cfg = ipc_types::DeploymentConfig::load(config)?;
-    let mut det = DetectorBoxes::new(&cfg)?;
+    let d = cfg.section::<detector::DetectorConfig>()?;
+    let mut det = DetectorBoxes::new(&cfg, &d)?;
     let summary =
         ingest::mot_export::export_mot_detected(&cfg, out, steps, |sim| det.detect_boxes(sim))?;
     println!(
@@ -403,7 +404,7 @@ fn run_mot_export(config: &Path, steps: u64, out: &Path) -> anyhow::Result<()> {
         summary.frames,
         summary.gt_boxes,
         summary.detections,
-        cfg.detector.model.display()
+        d.model.display()
     );
     Ok(())
 }
@@ -472,11 +473,12 @@ fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
             },
         };
         let mut boxes = if a.detector {
-            Some(DetectorBoxes::new(&cfg).with_context(|| {
+            let d = cfg.section::<detector::DetectorConfig>()?;
+            Some(DetectorBoxes::new(&cfg, &d).with_context(|| {
                 format!(
                     "{}: [detector] model {} (run `cargo xtask setup` if ONNX Runtime is missing)",
                     a.config.display(),
-                    cfg.detector.model.display()
+                    d.model.display()
                 )
             })?)
         } else {

@@ -4,16 +4,18 @@
 
 use std::path::Path;
 
-use detector::{FrameView, Model, ModelOptions, Pipeline, PipelineOptions};
+use detector::{DetectorConfig, DetectorMode, FrameView, Model, Pipeline};
 use ipc_types::Detection;
-use ipc_types::config::{DeploymentConfig, DetectorMode};
+use ipc_types::config::DeploymentConfig;
 
-fn config() -> DeploymentConfig {
+/// The default deployment and its `[detector]`, in single mode on the bundled model.
+fn config() -> (DeploymentConfig, DetectorConfig) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let mut cfg = DeploymentConfig::load(&root.join("configs/default.toml")).unwrap();
-    cfg.detector.model = root.join("models/person-832.onnx");
-    cfg.detector.mode = DetectorMode::Single;
-    cfg
+    let cfg = DeploymentConfig::load(&root.join("configs/default.toml")).unwrap();
+    let mut d = cfg.section::<DetectorConfig>().unwrap();
+    d.model = root.join("models/person-832.onnx");
+    d.mode = DetectorMode::Single;
+    (cfg, d)
 }
 
 /// Drone 0's frame after a few steps of the default deployment.
@@ -34,12 +36,11 @@ fn mirrored(buf: &[u8], w: u32) -> Vec<u8> {
         .collect()
 }
 
-fn detect(cfg: &DeploymentConfig, flip_tta: bool, buf: &[u8], w: u32, h: u32) -> Vec<Detection> {
-    let mut d = cfg.detector.clone();
+fn detect(d: &DetectorConfig, flip_tta: bool, buf: &[u8], w: u32, h: u32) -> Vec<Detection> {
+    let mut d = d.clone();
     d.flip_tta = flip_tta;
-    let model =
-        Model::open(&ModelOptions::from_config(&d)).expect("bundled model (cargo xtask setup)");
-    let mut p = Pipeline::new(model, &[(w, h)], PipelineOptions::from_config(&d)).unwrap();
+    let model = Model::open(&d).expect("bundled model (cargo xtask setup)");
+    let mut p = Pipeline::new(model, &[(w, h)], &d).unwrap();
     p.write(0, Some(&FrameView::packed(w, h, buf))).unwrap();
     let mut out = Vec::new();
     p.infer(&[true], &mut out).unwrap();
@@ -84,10 +85,10 @@ fn unmatched(a: &[Detection], b: &[Detection], tol: f32) -> usize {
 
 #[test]
 fn flip_tta_makes_the_detector_mirror_symmetric_and_keeps_its_people() {
-    let cfg = config();
+    let (cfg, d) = config();
     let (buf, w, h) = frame(&cfg);
-    let plain = detect(&cfg, false, &buf, w, h);
-    let fused = detect(&cfg, true, &buf, w, h);
+    let plain = detect(&d, false, &buf, w, h);
+    let fused = detect(&d, true, &buf, w, h);
     assert!(
         plain.len() >= 3,
         "too few people in view to compare: {plain:?}"
@@ -96,7 +97,7 @@ fn flip_tta_makes_the_detector_mirror_symmetric_and_keeps_its_people() {
     // The mirrored frame, detected with flip TTA and mirrored back, gives the same boxes:
     // both views of it are the views of the frame, swapped. (Not exact: the letterbox
     // resize of a mirrored frame differs from the mirrored resize in the last bits.)
-    let back = mirror_back(detect(&cfg, true, &mirrored(&buf, w), w, h), w);
+    let back = mirror_back(detect(&d, true, &mirrored(&buf, w), w, h), w);
     assert_eq!(
         back.len(),
         fused.len(),
@@ -108,7 +109,7 @@ fn flip_tta_makes_the_detector_mirror_symmetric_and_keeps_its_people() {
         "fused {fused:?}\nmirrored back {back:?}"
     );
     // Without it the model alone is not symmetric: some box moves by more than that.
-    let plain_back = mirror_back(detect(&cfg, false, &mirrored(&buf, w), w, h), w);
+    let plain_back = mirror_back(detect(&d, false, &mirrored(&buf, w), w, h), w);
     assert!(
         plain_back.len() != plain.len() || unmatched(&plain, &plain_back, 0.05) > 0,
         "the plain model is already mirror-symmetric here, so this test shows nothing"

@@ -160,9 +160,10 @@ fn the_localize_command_prints_the_tables_and_writes_the_histogram() {
 fn detector_boxes_are_localized_within_a_few_decimetres() {
     use skyweave_eval::detector_boxes::DetectorBoxes;
     use skyweave_eval::localize::{FrameDetector, run_sim_with};
-    let mut cfg = config(FootPoint::VerticalAxis);
-    cfg.detector.model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/person-832.onnx");
-    let mut boxes = DetectorBoxes::new(&cfg).expect("bundled detector (cargo xtask setup)");
+    let cfg = config(FootPoint::VerticalAxis);
+    let mut d = cfg.section::<detector::DetectorConfig>().unwrap();
+    d.model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/person-832.onnx");
+    let mut boxes = DetectorBoxes::new(&cfg, &d).expect("bundled detector (cargo xtask setup)");
     for track in [None, Some(tracker::Preset::Sort)] {
         let opts = SimRunOptions {
             steps: 20,

@@ -86,9 +86,10 @@ fn presets_track_the_bundled_detectors_boxes_against_sim_truth() {
     use ingest::mot_export::export_mot_detected;
     use skyweave_eval::detector_boxes::DetectorBoxes;
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
-    let mut cfg = DeploymentConfig::load(&p).unwrap();
-    cfg.detector.model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/person-832.onnx");
-    let mut boxes = DetectorBoxes::new(&cfg).expect("bundled detector (cargo xtask setup)");
+    let cfg = DeploymentConfig::load(&p).unwrap();
+    let mut d = cfg.section::<detector::DetectorConfig>().unwrap();
+    d.model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/person-832.onnx");
+    let mut boxes = DetectorBoxes::new(&cfg, &d).expect("bundled detector (cargo xtask setup)");
     let dir = tempfile::tempdir().unwrap();
     let s = export_mot_detected(&cfg, dir.path(), 60, |sim| boxes.detect_boxes(sim)).unwrap();
     assert_eq!(s.sequences, cfg.drones.len());

@@ -1,0 +1,229 @@
+//! The `[detector]` section of the deployment config, owned here: what the model is opened
+//! with ([`crate::Model::open`]) and how the pipeline runs it ([`crate::Pipeline::new`]),
+//! deserialised straight into those settings (no copy of its own), and its range checks.
+
+use std::path::PathBuf;
+
+use ipc_types::messages::MAX_DETECTIONS;
+use ipc_types::section::check::{in_range, in_range_usize};
+use ipc_types::{DeploymentConfig, Section};
+use serde::Deserialize;
+
+use crate::decode::DecodeParams;
+
+/// How the detector arranges the drones' frames into model inputs.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum DetectorMode {
+    /// Four drones' frames in one 2x2 mosaic, letterboxed into one input (the paper's way).
+    #[default]
+    Mosaic,
+    /// One letterboxed image per drone in an N x 3 x H x W input (a dynamic batch axis).
+    Batch,
+    /// One drone's image per inference.
+    Single,
+}
+
+/// Output layout of the detector model.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum OutputLayout {
+    /// From the output shape and the ONNX metadata.
+    #[default]
+    Auto,
+    /// `[B, 4+nc, A]`: cx, cy, w, h, class scores (YOLOv8 / v11).
+    Yolov8,
+    /// `[B, A, 5+nc]`: cx, cy, w, h, objectness, class scores (YOLOv5 / v7).
+    Yolov5,
+    /// `[B, N, 6]`: x1, y1, x2, y2, score, class (NMS inside the model).
+    End2end,
+    /// `[N, 7]`: batch id, x1, y1, x2, y2, class, score (YOLOv7 `--end2end`).
+    Yolov7End2end,
+}
+
+/// Where the detector runs its model.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ExecutionProviderKind {
+    #[default]
+    Cpu,
+    /// Needs the `cuda` cargo feature and an ONNX Runtime built with CUDA.
+    Cuda,
+    /// Needs the `tensorrt` cargo feature and an ONNX Runtime built with TensorRT.
+    Tensorrt,
+}
+
+/// The batched detector (one process for every drone): `[detector]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DetectorConfig {
+    /// ONNX model; a relative path is taken from the working directory.
+    pub model: PathBuf,
+    pub mode: DetectorMode,
+    pub layout: OutputLayout,
+    pub execution_provider: ExecutionProviderKind,
+    /// ONNX Runtime intra-op threads (0 = its default).
+    pub intra_threads: usize,
+    /// A batch goes out this long after its first frame arrived, even if a drone is missing.
+    pub batch_timeout_ms: u64,
+    /// Square model input side for models with dynamic height and width (0 = from the model,
+    /// 832 when the model does not say).
+    pub input_size: u32,
+    /// Smallest score kept. The default (0.55) is the bundled model's operating point
+    /// (its best F1 on the held-out set is at 0.537 in one run, 0.493 with flip TTA,
+    /// models/README.md); Ultralytics exports are usually run at 0.25.
+    pub conf_threshold: f32,
+    /// IoU above which class-aware NMS drops the lower-scored box.
+    pub iou_threshold: f32,
+    /// Class ids to keep (empty = all).
+    pub classes: Vec<u32>,
+    /// Most detections reported per frame.
+    pub max_detections: usize,
+    /// Horizontal-flip test-time augmentation: each input also runs mirrored and the two
+    /// views' boxes are fused (score-weighted mean, mean score). Two inferences a batch;
+    /// more accurate boxes on small people (models/README.md).
+    pub flip_tta: bool,
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        Self {
+            model: PathBuf::from("models/person-832.onnx"),
+            mode: DetectorMode::Mosaic,
+            layout: OutputLayout::Auto,
+            execution_provider: ExecutionProviderKind::Cpu,
+            intra_threads: 2,
+            batch_timeout_ms: 50,
+            input_size: 0,
+            conf_threshold: 0.55,
+            iou_threshold: 0.45,
+            classes: Vec::new(),
+            max_detections: MAX_DETECTIONS,
+            flip_tta: false,
+        }
+    }
+}
+
+impl DetectorConfig {
+    /// The decoding of one view: the thresholds and class filter, with the decoder's own
+    /// limit of boxes into NMS.
+    pub fn decode_params(&self) -> DecodeParams {
+        DecodeParams {
+            conf_threshold: self.conf_threshold,
+            iou_threshold: self.iou_threshold,
+            classes: self.classes.clone(),
+            ..DecodeParams::default()
+        }
+    }
+}
+
+impl Section for DetectorConfig {
+    const NAME: &'static str = "detector";
+
+    fn validate(&self, _: &DeploymentConfig) -> Result<(), (String, String)> {
+        if self.model.as_os_str().is_empty() {
+            return Err(("model".into(), "must not be empty".into()));
+        }
+        in_range_usize("intra_threads", self.intra_threads, 0, 256)?;
+        in_range(
+            "batch_timeout_ms",
+            self.batch_timeout_ms as f64,
+            1.0,
+            10_000.0,
+        )?;
+        if self.input_size != 0 {
+            in_range_usize("input_size", self.input_size as usize, 32, 8192)?;
+        }
+        in_range("conf_threshold", self.conf_threshold as f64, 0.0, 1.0)?;
+        in_range("iou_threshold", self.iou_threshold as f64, 0.0, 1.0)?;
+        in_range_usize("max_detections", self.max_detections, 1, MAX_DETECTIONS)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = "[[drone]]\nid = 0\nstart = [0.0, 0.0, 20.0]\n";
+
+    fn section(text: &str) -> Result<DetectorConfig, ipc_types::config::ConfigError> {
+        DeploymentConfig::parse(text, "t.toml")?.section::<DetectorConfig>()
+    }
+
+    #[test]
+    fn detector_section_defaults_and_ranges() {
+        let d = section(MINIMAL).unwrap();
+        assert_eq!(d.mode, DetectorMode::Mosaic);
+        assert_eq!(d.batch_timeout_ms, 50);
+        let text = format!(
+            "[detector]\nlayout = \"yolov7_end2end\"\nexecution_provider = \"tensorrt\"\n{MINIMAL}"
+        );
+        let d = section(&text).unwrap();
+        assert_eq!(d.layout, OutputLayout::Yolov7End2end);
+        assert_eq!(d.execution_provider, ExecutionProviderKind::Tensorrt);
+        let text = format!("[detector]\niou_threshold = 1.5\n{MINIMAL}");
+        let e = section(&text).unwrap_err();
+        assert_eq!(e.key, "detector.iou_threshold");
+        let text = format!("[detector]\nmodle = \"x.onnx\"\n{MINIMAL}");
+        let e = section(&text).unwrap_err();
+        assert!(e.to_string().starts_with("t.toml:2:"), "{e}");
+        assert!(e.to_string().contains("modle"), "{e}");
+    }
+
+    #[test]
+    fn every_range_check_names_its_key() {
+        for (line, key) in [
+            ("model = \"\"", "detector.model"),
+            ("intra_threads = 257", "detector.intra_threads"),
+            ("batch_timeout_ms = 0", "detector.batch_timeout_ms"),
+            ("input_size = 16", "detector.input_size"),
+            ("conf_threshold = -0.1", "detector.conf_threshold"),
+            ("max_detections = 0", "detector.max_detections"),
+        ] {
+            let text = format!("[detector]\n{line}\n{MINIMAL}");
+            let e = section(&text).unwrap_err();
+            assert_eq!(e.key, key, "{line}");
+        }
+        let text = format!("[detector]\ninput_size = 0\n{MINIMAL}");
+        assert_eq!(section(&text).map(|d| d.input_size).ok(), Some(0));
+    }
+
+    #[test]
+    fn decode_params_are_the_sections_thresholds_and_classes() {
+        let d = DetectorConfig {
+            conf_threshold: 0.3,
+            iou_threshold: 0.6,
+            classes: vec![0, 2],
+            ..DetectorConfig::default()
+        };
+        let p = d.decode_params();
+        assert_eq!(
+            (p.conf_threshold, p.iou_threshold, p.classes),
+            (0.3, 0.6, vec![0, 2])
+        );
+        assert_eq!(p.max_candidates, DecodeParams::default().max_candidates);
+    }
+
+    /// Every demo and scenario config under `configs/` loads, and its `[detector]` with it.
+    #[test]
+    fn every_config_under_configs_reads_its_detector_section() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let mut files = Vec::new();
+        for dir in [root.clone(), root.join("scenarios")] {
+            for entry in std::fs::read_dir(&dir).unwrap() {
+                let path = entry.unwrap().path();
+                if path.extension().is_some_and(|e| e == "toml") {
+                    files.push(path);
+                }
+            }
+        }
+        assert!(files.len() > 1, "{files:?}");
+        for f in &files {
+            let cfg = DeploymentConfig::load(f).unwrap_or_else(|e| panic!("{e}"));
+            let d = cfg
+                .section::<DetectorConfig>()
+                .unwrap_or_else(|e| panic!("{e}"));
+            assert!(!d.model.as_os_str().is_empty(), "{}", f.display());
+        }
+    }
+}
