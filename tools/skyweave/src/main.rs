@@ -7,8 +7,8 @@ mod up;
 use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
-use ipc_types::runtime::{init_logging, load_config_or_exit};
-use skyweave_cli::parse_duration;
+use ipc_types::DeploymentConfig;
+use runtime::init_logging;
 
 #[derive(Parser)]
 #[command(name = "skyweave", about = "skyweave ground-station fabric")]
@@ -20,77 +20,36 @@ struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// Start every [[service]] of CONFIG and supervise them.
-    Up {
-        config: PathBuf,
-        /// Stop after this long (e.g. 30s); default: until Ctrl-C.
-        #[arg(long = "for", value_parser = parse_duration)]
-        duration: Option<std::time::Duration>,
-        /// Write a JSON summary (restarts, exit states, last health counters) here.
-        #[arg(long)]
-        summary: Option<PathBuf>,
-    },
+    Up(up::UpArgs),
     /// List the fabric's nodes and each service's health counters.
     Status {
         #[arg(long, default_value = "configs/default.toml")]
         config: PathBuf,
     },
     /// Subscribe to topics and report rates, latency and losses.
-    Probe {
-        /// Topics such as drone/0/frame, drone/1/detections, global/tracks (default: all frames).
-        topics: Vec<String>,
-        #[arg(long, default_value = "configs/default.toml")]
-        config: PathBuf,
-        /// Stop after this long.
-        #[arg(long = "for", value_parser = parse_duration)]
-        duration: Option<std::time::Duration>,
-        /// Print a report this often.
-        #[arg(long, default_value = "5s", value_parser = parse_duration)]
-        every: std::time::Duration,
-        /// Unit name (node name and health topic).
-        #[arg(long, default_value = "probe")]
-        name: String,
-        /// Save a 2x2 mosaic of the first four frame topics into DIR every report.
-        #[arg(long, value_name = "DIR")]
-        snapshot: Option<PathBuf>,
-    },
+    Probe(probe::ProbeArgs),
+}
+
+/// The config, or exit 2 with the file, key and problem (cannot start).
+fn load_config_or_exit(path: &std::path::Path) -> DeploymentConfig {
+    DeploymentConfig::load(path).unwrap_or_else(|e| {
+        eprintln!("error: {e}");
+        std::process::exit(i32::from(runtime::EXIT_CANNOT_START))
+    })
 }
 
 fn main() {
     init_logging();
     let cli = Cli::parse();
     let code = match cli.cmd {
-        Cmd::Up {
-            config,
-            duration,
-            summary,
-        } => {
-            let cfg = load_config_or_exit(&config);
-            up::run(up::UpArgs {
-                config_path: config,
-                config: cfg,
-                duration,
-                summary,
-            })
+        Cmd::Up(a) => {
+            let cfg = load_config_or_exit(&a.config_path);
+            up::run(a, &cfg)
         }
         Cmd::Status { config } => status::run(&load_config_or_exit(&config)).map(|_| 0),
-        Cmd::Probe {
-            topics,
-            config,
-            duration,
-            every,
-            name,
-            snapshot,
-        } => {
-            let cfg = load_config_or_exit(&config);
-            probe::run(probe::ProbeArgs {
-                config: cfg,
-                topics,
-                duration,
-                every,
-                name,
-                snapshot,
-            })
-            .map(|_| 0)
+        Cmd::Probe(a) => {
+            let cfg = load_config_or_exit(&a.config_path);
+            probe::run(a, &cfg).map(|_| 0)
         }
     };
     match code {

@@ -180,23 +180,35 @@ fn short_name(topic: &TopicId) -> String {
     }
 }
 
+/// `skyweave probe`'s arguments.
+#[derive(Debug, clap::Args)]
 pub struct ProbeArgs {
-    pub config: DeploymentConfig,
+    /// Topics such as drone/0/frame, drone/1/detections, global/tracks (default: all frames).
     pub topics: Vec<String>,
+    #[arg(
+        long = "config",
+        value_name = "CONFIG",
+        default_value = "configs/default.toml"
+    )]
+    pub config_path: std::path::PathBuf,
+    /// Stop after this long.
+    #[arg(long = "for", value_parser = skyweave_cli::parse_duration)]
     pub duration: Option<Duration>,
+    /// Print a report this often.
+    #[arg(long, default_value = "5s", value_parser = skyweave_cli::parse_duration)]
     pub every: Duration,
+    /// Unit name (node name and health topic).
+    #[arg(long, default_value = "probe")]
     pub name: String,
-    /// Save a mosaic of the frame topics into this folder every `every`.
+    /// Save a 2x2 mosaic of the first four frame topics into DIR every report.
+    #[arg(long, value_name = "DIR")]
     pub snapshot: Option<std::path::PathBuf>,
 }
 
-pub fn run(args: ProbeArgs) -> Result<()> {
+/// Probes the topics of `config`, the config loaded from `args.config_path`.
+pub fn run(args: ProbeArgs, config: &DeploymentConfig) -> Result<()> {
     let topics: Vec<TopicId> = if args.topics.is_empty() {
-        args.config
-            .drones
-            .iter()
-            .map(|d| TopicId::Frame(d.id))
-            .collect()
+        config.drones.iter().map(|d| TopicId::Frame(d.id)).collect()
     } else {
         args.topics
             .iter()
@@ -207,7 +219,7 @@ pub fn run(args: ProbeArgs) -> Result<()> {
             })
             .collect::<Result<_>>()?
     };
-    let mut rt = ServiceRuntime::new(&args.name, &args.config)?;
+    let mut rt = ServiceRuntime::new(&args.name, config)?;
     let mut inputs = Vec::new();
     let mut ids = Vec::new();
     // Counter names must be 'static; a probe registers a handful once per process.

@@ -127,15 +127,21 @@ struct ServiceSummary {
     counters: BTreeMap<String, u64>,
 }
 
+/// `skyweave up`'s arguments.
+#[derive(Debug, clap::Args)]
 pub struct UpArgs {
+    #[arg(value_name = "CONFIG")]
     pub config_path: PathBuf,
-    pub config: DeploymentConfig,
+    /// Stop after this long (e.g. 30s); default: until Ctrl-C.
+    #[arg(long = "for", value_parser = skyweave_cli::parse_duration)]
     pub duration: Option<Duration>,
+    /// Write a JSON summary (restarts, exit states, last health counters) here.
+    #[arg(long)]
     pub summary: Option<PathBuf>,
 }
 
-pub fn run(args: UpArgs) -> Result<i32> {
-    let cfg = &args.config;
+/// Supervises the services of `cfg`, the config loaded from `args.config_path`.
+pub fn run(args: UpArgs, cfg: &DeploymentConfig) -> Result<i32> {
     if cfg.services.is_empty() {
         anyhow::bail!("{}: no [[service]] to start", args.config_path.display());
     }
