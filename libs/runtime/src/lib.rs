@@ -25,6 +25,7 @@
 
 pub mod args;
 mod exit;
+pub mod frames;
 mod logging;
 mod relay;
 mod service;
