@@ -8,7 +8,8 @@ use std::time::Duration;
 
 use skyweave_eval::det_files::{read_ground_truth, read_predictions};
 use skyweave_eval::detect::{DetectOptions, evaluate};
-use skyweave_tests::proc::{Namespace, Proc, bin, repo};
+use skyweave_tests::fabric::{DEFAULT, spawn_service};
+use skyweave_tests::proc::{Namespace, repo};
 
 const MODEL: &str = "models/person-832.onnx";
 const STEPS: u64 = 50;
@@ -25,7 +26,7 @@ const RUN: Duration = Duration::from_secs(600);
 /// consumer pacing waits for the frames' consumer (the detector), not for the recorder,
 /// and on a loaded machine a buffer of 4 lost detections (seen in CI: 197 of 200 frames).
 fn write_config(dir: &std::path::Path) -> String {
-    let text = std::fs::read_to_string(repo().join("configs/default.toml")).expect("default");
+    let text = std::fs::read_to_string(repo().join(DEFAULT)).expect("default");
     let pacing = "pacing = \"realtime\"";
     let timeout = "batch_timeout_ms = 50 ";
     let buffer = "message_buffer = 4\n";
@@ -53,12 +54,6 @@ fn write_config(dir: &std::path::Path) -> String {
     p.display().to_string()
 }
 
-fn spawn(ns: &Namespace, program: &str, config: &str, extra: &[&str]) -> Proc {
-    let mut c = ns.command(bin(program));
-    c.arg("--config").arg(config).args(extra);
-    Proc::spawn(program, c)
-}
-
 #[test]
 fn bundled_detector_finds_the_simulated_actors_with_recall_at_least_0_9() {
     assert!(
@@ -70,8 +65,9 @@ fn bundled_detector_finds_the_simulated_actors_with_recall_at_least_0_9() {
     let cfg = write_config(dir.path());
     let out = dir.path().join("rec");
     let frames = (STEPS * DRONES).to_string();
-    let mut rec = spawn(
+    let mut rec = spawn_service(
         &ns,
+        "det-recorder",
         "det-recorder",
         &cfg,
         &[
@@ -84,10 +80,10 @@ fn bundled_detector_finds_the_simulated_actors_with_recall_at_least_0_9() {
             "60",
         ],
     );
-    rec.expect_line("ready", T, |l| l.starts_with("recorder ready"));
-    let mut det = spawn(&ns, "skyweave-detector", &cfg, &[]);
-    det.expect_line("ready", T, |l| l.starts_with("detector ready"));
-    let _ingest = spawn(&ns, "skyweave-ingest", &cfg, &[]);
+    rec.expect_ready("det-recorder", T);
+    let mut det = spawn_service(&ns, "skyweave-detector", "skyweave-detector", &cfg, &[]);
+    det.expect_ready("detector", T);
+    let _ingest = spawn_service(&ns, "skyweave-ingest", "skyweave-ingest", &cfg, &[]);
     let done = rec.expect_line("done", RUN, |l| l.starts_with("done "));
     assert_eq!(done, format!("done {frames}"));
     assert!(rec.wait(T).success());

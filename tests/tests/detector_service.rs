@@ -4,10 +4,11 @@
 //! SIGKILL and restart, and what makes it refuse to start.
 
 use std::path::Path;
-use std::process::Command;
 use std::time::{Duration, Instant};
 
-use skyweave_tests::proc::{Namespace, Proc, bin};
+use skyweave_tests::fabric::{Exit, command, run_to_exit, spawn_service};
+use skyweave_tests::lines::{expect_health, health_counter, parse_line};
+use skyweave_tests::proc::{Namespace, Proc};
 
 const T: Duration = Duration::from_secs(30);
 const FIXTURE: &str = "services/detector/tests/fixtures/yolov8.onnx";
@@ -45,15 +46,9 @@ fn write_config(
     p.display().to_string()
 }
 
-fn spawn(ns: &Namespace, program: &str, name: &str, config: &str) -> Proc {
-    let mut c = ns.command(bin(program));
-    c.arg("--config").arg(config);
-    Proc::spawn(name, c)
-}
-
 fn detector(ns: &Namespace, config: &str) -> Proc {
-    let mut p = spawn(ns, "skyweave-detector", "detector", config);
-    p.expect_line("ready", T, |l| l.starts_with("detector ready"));
+    let mut p = spawn_service(ns, "detector", "skyweave-detector", config, &[]);
+    p.expect_ready("detector", T);
     p
 }
 
@@ -69,30 +64,20 @@ struct Det {
     boxes: String,
 }
 
-fn field<'a>(l: &'a str, key: &str) -> Option<&'a str> {
-    l.split_whitespace()
-        .find_map(|w| w.strip_prefix(key)?.strip_prefix('='))
-}
-
 fn parse_det(l: &str) -> Option<Det> {
-    let mut w = l.split_whitespace();
-    if w.next()? != "det" {
+    let f = parse_line(l);
+    if f.kind != "det" {
         return None;
     }
     Some(Det {
-        drone: w.next()?.parse().ok()?,
-        seq: field(l, "seq")?.parse().ok()?,
-        n: field(l, "n")?.parse().ok()?,
-        z: field(l, "z")?.parse().ok()?,
-        camw: field(l, "camw")?.parse().ok()?,
-        trace_ok: field(l, "trace")? == "ok",
-        boxes: field(l, "boxes").unwrap_or("").to_string(),
+        drone: f.word(0)?.parse().ok()?,
+        seq: f.num("seq")?,
+        n: f.num("n")?,
+        z: f.num("z")?,
+        camw: f.num("camw")?,
+        trace_ok: f.get("trace")? == "ok",
+        boxes: f.get("boxes").unwrap_or("").to_string(),
     })
-}
-
-fn counter(l: &str, key: &str) -> Option<u64> {
-    l.strip_prefix("health ")?;
-    field(l, key)?.parse().ok()
 }
 
 /// Reads det-listen lines for `dur` (or until `enough` says so); returns the detections.
@@ -109,10 +94,6 @@ fn collect(p: &mut Proc, dur: Duration, enough: impl Fn(&[Det]) -> bool) -> Vec<
     out
 }
 
-fn health_where(p: &mut Proc, what: &str, pred: impl Fn(&str) -> bool) -> String {
-    p.expect_line(what, T, |l| l.starts_with("health ") && pred(l))
-}
-
 // The fixture's boxes in a 128x72 drone's pixels (the 256x144 mosaic letterboxed into 64x64:
 // 4 drone pixels per model pixel).
 const BOXES: [&str; 4] = [
@@ -127,9 +108,9 @@ fn four_drones_get_their_own_detections_with_the_frames_origin() {
     let ns = Namespace::new();
     let dir = tempfile::tempdir().expect("tempdir");
     let cfg = write_config(dir.path(), "four.toml", 4, "batch_timeout_ms = 80", None);
-    let _ingest = spawn(&ns, "skyweave-ingest", "ingest", &cfg);
+    let _ingest = spawn_service(&ns, "ingest", "skyweave-ingest", &cfg, &[]);
     let _det = detector(&ns, &cfg);
-    let mut listen = spawn(&ns, "det-listen", "listen", &cfg);
+    let mut listen = spawn_service(&ns, "listen", "det-listen", &cfg, &[]);
     let dets = collect(&mut listen, T, |d| {
         (0..4).all(|k| d.iter().filter(|x| x.drone == k).count() >= 3)
     });
@@ -162,16 +143,19 @@ fn four_drones_get_their_own_detections_with_the_frames_origin() {
             "drone {k}: {mine:?}"
         );
     }
-    let h = health_where(&mut listen, "full batches", |l| {
-        counter(l, "batches_full").is_some_and(|n| n >= 3)
+    let h = expect_health(&mut listen, "full batches", T, |l| {
+        health_counter(l, "batches_full").is_some_and(|n| n >= 3)
     });
-    assert!(counter(&h, "frames_in").is_some_and(|n| n >= 12), "{h}");
-    assert_eq!(counter(&h, "frames_invalid"), Some(0), "{h}");
     assert!(
-        counter(&h, "detections_out").is_some_and(|n| n >= 3 * 4),
+        health_counter(&h, "frames_in").is_some_and(|n| n >= 12),
         "{h}"
     );
-    assert!(counter(&h, "infer_us").is_some(), "{h}");
+    assert_eq!(health_counter(&h, "frames_invalid"), Some(0), "{h}");
+    assert!(
+        health_counter(&h, "detections_out").is_some_and(|n| n >= 3 * 4),
+        "{h}"
+    );
+    assert!(health_counter(&h, "infer_us").is_some(), "{h}");
 }
 
 #[test]
@@ -182,12 +166,12 @@ fn a_drone_that_never_publishes_does_not_stall_the_others() {
     // missing drone, the others would get a detection every 300 ms at best.
     let det_cfg = write_config(dir.path(), "det.toml", 4, "batch_timeout_ms = 300", None);
     let ingest_cfg = write_config(dir.path(), "ingest.toml", 3, "", None);
-    let _ingest = spawn(&ns, "skyweave-ingest", "ingest", &ingest_cfg);
+    let _ingest = spawn_service(&ns, "ingest", "skyweave-ingest", &ingest_cfg, &[]);
     let _det = detector(&ns, &det_cfg);
-    let mut listen = spawn(&ns, "det-listen", "listen", &det_cfg);
+    let mut listen = spawn_service(&ns, "listen", "det-listen", &det_cfg, &[]);
     // Past the first timed-out batches.
-    health_where(&mut listen, "partial batches", |l| {
-        counter(l, "batches_partial").is_some_and(|n| n >= 4)
+    expect_health(&mut listen, "partial batches", T, |l| {
+        health_counter(l, "batches_partial").is_some_and(|n| n >= 4)
     });
     let t0 = Instant::now();
     let dets = collect(&mut listen, Duration::from_secs(3), |_| false);
@@ -208,13 +192,13 @@ fn a_drone_that_never_publishes_does_not_stall_the_others() {
                 .all(|d| d.boxes == BOXES[k as usize] && d.trace_ok)
         );
     }
-    let h = health_where(&mut listen, "counters", |_| true);
-    assert_eq!(counter(&h, "batches_full"), Some(0), "{h}");
+    let h = expect_health(&mut listen, "counters", T, |_| true);
+    assert_eq!(health_counter(&h, "batches_full"), Some(0), "{h}");
     assert!(
-        counter(&h, "quadrants_empty").is_some_and(|n| n >= 20),
+        health_counter(&h, "quadrants_empty").is_some_and(|n| n >= 20),
         "{h}"
     );
-    assert_eq!(counter(&h, "drones_absent"), Some(1), "{h}");
+    assert_eq!(health_counter(&h, "drones_absent"), Some(1), "{h}");
 }
 
 #[test]
@@ -223,9 +207,9 @@ fn a_frame_of_the_wrong_size_is_counted_and_the_batch_goes_on() {
     let dir = tempfile::tempdir().expect("tempdir");
     let det_cfg = write_config(dir.path(), "det.toml", 4, "batch_timeout_ms = 60", None);
     let ingest_cfg = write_config(dir.path(), "ingest.toml", 4, "", Some((64, 36)));
-    let _ingest = spawn(&ns, "skyweave-ingest", "ingest", &ingest_cfg);
+    let _ingest = spawn_service(&ns, "ingest", "skyweave-ingest", &ingest_cfg, &[]);
     let _det = detector(&ns, &det_cfg);
-    let mut listen = spawn(&ns, "det-listen", "listen", &det_cfg);
+    let mut listen = spawn_service(&ns, "listen", "det-listen", &det_cfg, &[]);
     let dets = collect(&mut listen, T, |d| {
         [0u32, 2, 3]
             .iter()
@@ -235,8 +219,8 @@ fn a_frame_of_the_wrong_size_is_counted_and_the_batch_goes_on() {
         dets.iter().all(|d| d.drone != 1),
         "drone 1's frames are the wrong size"
     );
-    health_where(&mut listen, "invalid frames counted", |l| {
-        counter(l, "frames_invalid").is_some_and(|n| n >= 3)
+    expect_health(&mut listen, "invalid frames counted", T, |l| {
+        health_counter(l, "frames_invalid").is_some_and(|n| n >= 3)
     });
 }
 
@@ -245,9 +229,9 @@ fn a_detector_killed_with_sigkill_and_restarted_resumes() {
     let ns = Namespace::new();
     let dir = tempfile::tempdir().expect("tempdir");
     let cfg = write_config(dir.path(), "four.toml", 4, "batch_timeout_ms = 80", None);
-    let _ingest = spawn(&ns, "skyweave-ingest", "ingest", &cfg);
+    let _ingest = spawn_service(&ns, "ingest", "skyweave-ingest", &cfg, &[]);
     let mut det = detector(&ns, &cfg);
-    let mut listen = spawn(&ns, "det-listen", "listen", &cfg);
+    let mut listen = spawn_service(&ns, "listen", "det-listen", &cfg, &[]);
     let before = collect(&mut listen, T, |d| {
         d.iter().filter(|x| x.drone == 0).count() >= 3
     });
@@ -272,24 +256,11 @@ fn a_detector_killed_with_sigkill_and_restarted_resumes() {
     eprintln!("detector back in the flow {took:?} after the restart");
 }
 
-fn run_to_exit(config: &str, env: &[(&str, &str)]) -> (Option<i32>, String) {
+fn detector_exit(config: &str, env: &[(&str, &str)]) -> Exit {
     let ns = Namespace::new();
-    let mut c: Command = ns.command(bin("skyweave-detector"));
-    c.arg("--config").arg(config);
-    for (k, v) in env {
-        c.env(k, v);
-    }
-    let out = c.output().expect("run detector");
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr).to_string(),
-    )
-}
-
-fn error_line(stderr: &str) -> String {
-    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error:")).collect();
-    assert_eq!(errors.len(), 1, "one error line expected: {stderr}");
-    errors[0].to_string()
+    let mut c = command(&ns, "skyweave-detector", config, &[]);
+    c.envs(env.iter().copied());
+    run_to_exit(c)
 }
 
 #[test]
@@ -300,9 +271,9 @@ fn a_detector_that_cannot_start_exits_2_naming_the_file_and_the_fix() {
         .unwrap()
         .replace(FIXTURE, "models/no-such.onnx");
     std::fs::write(&missing, text).unwrap();
-    let (code, err) = run_to_exit(&missing, &[]);
-    assert_eq!(code, Some(2), "{err}");
-    let l = error_line(&err);
+    let out = detector_exit(&missing, &[]);
+    assert_eq!(out.code, Some(2), "{}", out.stderr);
+    let l = out.error_line();
     assert!(
         l.contains("models/no-such.onnx") && l.contains("detector.model"),
         "{l}"
@@ -314,21 +285,21 @@ fn a_detector_that_cannot_start_exits_2_naming_the_file_and_the_fix() {
         "services/detector/tests/fixtures/bad-layout.onnx",
     );
     std::fs::write(&bad, text).unwrap();
-    let (code, err) = run_to_exit(&bad.display().to_string(), &[]);
-    assert_eq!(code, Some(2), "{err}");
-    let l = error_line(&err);
+    let out = detector_exit(&bad.display().to_string(), &[]);
+    assert_eq!(out.code, Some(2), "{}", out.stderr);
+    let l = out.error_line();
     assert!(
         l.contains("bad-layout.onnx") && l.contains("no known layout"),
         "{l}"
     );
 
     let good = write_config(dir.path(), "good.toml", 4, "", None);
-    let (code, err) = run_to_exit(
+    let out = detector_exit(
         &good,
         &[("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so")],
     );
-    assert_eq!(code, Some(2), "{err}");
-    let l = error_line(&err);
+    assert_eq!(out.code, Some(2), "{}", out.stderr);
+    let l = out.error_line();
     assert!(
         l.contains("/nonexistent/libonnxruntime.so") && l.contains("cargo xtask setup"),
         "{l}"
@@ -341,8 +312,8 @@ fn a_detector_that_cannot_start_exits_2_naming_the_file_and_the_fix() {
         "execution_provider = \"cuda\"",
         None,
     );
-    let (code, err) = run_to_exit(&cuda, &[]);
-    assert_eq!(code, Some(2), "{err}");
-    let l = error_line(&err);
+    let out = detector_exit(&cuda, &[]);
+    assert_eq!(out.code, Some(2), "{}", out.stderr);
+    let l = out.error_line();
     assert!(l.contains("cuda"), "{l}");
 }

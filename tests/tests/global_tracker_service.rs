@@ -5,41 +5,36 @@
 //! localizer is SIGKILLed: drone 0 drops out of the fusion, the count falls to the five
 //! people the others see; restarted, drone 0 is back and the count recovers to six.
 
-use std::collections::HashMap;
 use std::time::Duration;
 
-use skyweave_tests::proc::{Namespace, Proc, bin, repo};
+use skyweave_tests::fabric::{GLOBAL, command, config, run_to_exit, spawn_service};
+use skyweave_tests::lines::parse_line;
+use skyweave_tests::proc::{Namespace, Proc};
 
 const T: Duration = Duration::from_secs(20);
 
-fn config() -> String {
-    repo()
-        .join("tests/configs/global.toml")
-        .display()
-        .to_string()
-}
-
 fn localizer(ns: &Namespace, drone: u32) -> Proc {
-    let mut c = ns.command(bin("skyweave-localizer"));
-    c.args(["--drone", &drone.to_string(), "--config"])
-        .arg(config());
-    Proc::spawn(&format!("localizer-{drone}"), c)
-}
-
-fn fields(line: &str) -> HashMap<&str, &str> {
-    line.split_whitespace()
-        .filter_map(|kv| kv.split_once('='))
-        .collect()
+    let d = drone.to_string();
+    let name = format!("localizer-{drone}");
+    spawn_service(
+        ns,
+        &name,
+        "skyweave-localizer",
+        &config(GLOBAL),
+        &["--drone", &d],
+    )
 }
 
 /// `(step, count, drones mask, contributors)` of a `global ...` line.
 fn global(line: &str) -> Option<(u64, u32, u32, String)> {
-    line.strip_prefix("global ")?;
-    let f = fields(line);
+    let f = parse_line(line);
+    if f.kind != "global" {
+        return None;
+    }
     let mask = u32::from_str_radix(f.get("drones")?.trim_start_matches("0b"), 2).ok()?;
     Some((
-        f.get("step")?.parse().ok()?,
-        f.get("count")?.parse().ok()?,
+        f.num("step")?,
+        f.num("count")?,
         mask,
         f.get("contributors")?.to_string(),
     ))
@@ -48,17 +43,10 @@ fn global(line: &str) -> Option<(u64, u32, u32, String)> {
 #[test]
 fn the_global_count_falls_when_a_drone_s_localizer_dies_and_recovers_when_it_is_back() {
     let ns = Namespace::new();
-    let mut gt = {
-        let mut c = ns.command(bin("skyweave-global-tracker"));
-        c.arg("--config").arg(config());
-        Proc::spawn("global-tracker", c)
-    };
+    let cfg = config(GLOBAL);
+    let mut gt = spawn_service(&ns, "global-tracker", "skyweave-global-tracker", &cfg, &[]);
     let mut locs: Vec<Proc> = (0..4).map(|d| localizer(&ns, d)).collect();
-    let mut feed = {
-        let mut c = ns.command(bin("global-feed"));
-        c.arg("--config").arg(config());
-        Proc::spawn("global-feed", c)
-    };
+    let mut feed = spawn_service(&ns, "global-feed", "global-feed", &cfg, &[]);
     // Past start-up (SORT reports every track in its first min_hits steps, and drones join
     // one by one), with the drone-0 tracks present or gone as asked.
     let is = |count: u32, mask: u32, drone0: bool| {
@@ -103,10 +91,14 @@ fn the_global_count_falls_when_a_drone_s_localizer_dies_and_recovers_when_it_is_
 #[test]
 fn a_bad_config_exits_2_with_one_line() {
     let ns = Namespace::new();
-    let mut c = ns.command(bin("skyweave-global-tracker"));
-    c.args(["--config", "/nonexistent/skyweave.toml"]);
-    let out = c.output().unwrap_or_else(|e| panic!("cannot start: {e}"));
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let c = command(
+        &ns,
+        "skyweave-global-tracker",
+        "/nonexistent/skyweave.toml",
+        &[],
+    );
+    let out = run_to_exit(c);
+    assert_eq!(out.code, Some(2));
+    let err = &out.stderr;
     assert!(err.contains("/nonexistent/skyweave.toml"), "{err}");
 }

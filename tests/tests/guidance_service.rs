@@ -5,10 +5,11 @@
 //! `cmd-listen` prints every `drone/0/command` and the health of ingest and guidance.
 //! Guidance is then SIGKILLed and restarted while the others run: commands resume.
 
-use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
-use skyweave_tests::proc::{Namespace, Proc, bin, repo};
+use skyweave_tests::fabric::spawn_service;
+use skyweave_tests::lines::parse_line;
+use skyweave_tests::proc::{Namespace, repo};
 
 const MODEL: &str = "models/person-832.onnx";
 /// Model load and the first inferences on a loaded two-core machine.
@@ -35,27 +36,22 @@ fn write_config(dir: &std::path::Path) -> String {
     p.display().to_string()
 }
 
-fn spawn(ns: &Namespace, name: &str, program: &str, config: &str, extra: &[&str]) -> Proc {
-    let mut c = ns.command(bin(program));
-    c.arg("--config").arg(config).args(extra);
-    Proc::spawn(name, c)
-}
-
-fn fields(line: &str) -> HashMap<&str, &str> {
-    line.split_whitespace()
-        .filter_map(|kv| kv.split_once('='))
-        .collect()
-}
-
+/// Counter `name` of unit `unit` in a `health UNIT pid=P ...` line of cmd-listen.
 fn counter(line: &str, unit: &str, name: &str) -> Option<u64> {
-    line.strip_prefix("health ")?
-        .strip_prefix(unit)?
-        .strip_prefix(' ')
-        .and_then(|rest| fields(rest).get(name)?.parse().ok())
+    let l = parse_line(line);
+    (l.kind == "health" && l.word(0) == Some(unit))
+        .then(|| l.num(name))
+        .flatten()
+}
+
+/// The `pid` of a `health ...` line.
+fn pid(line: &str) -> Option<&str> {
+    parse_line(line).get("pid")
 }
 
 fn is_follow(line: &str) -> bool {
-    line.starts_with("cmd 0 ") && fields(line).get("mode") == Some(&"follow")
+    let l = parse_line(line);
+    line.starts_with("cmd 0 ") && l.get("mode") == Some("follow")
 }
 
 #[test]
@@ -64,31 +60,31 @@ fn guidance_follows_the_walker_through_the_fabric_and_comes_back_after_sigkill()
     let ns = Namespace::new();
     let dir = tempfile::tempdir().expect("tempdir");
     let cfg = write_config(dir.path());
-    let mut listen = spawn(
+    let mut listen = spawn_service(
         &ns,
         "cmd-listen",
         "cmd-listen",
         &cfg,
         &["--health", "ingest", "--health", "guidance-0"],
     );
-    listen.expect_line("ready", T, |l| l == "ready");
-    let mut det = spawn(&ns, "detector", "skyweave-detector", &cfg, &[]);
-    det.expect_line("ready", T, |l| l.starts_with("detector ready"));
-    let _trk = spawn(&ns, "tracker", "skyweave-tracker", &cfg, &["--drone", "0"]);
-    let guidance = spawn(
+    listen.expect_ready("cmd-listen", T);
+    let mut det = spawn_service(&ns, "detector", "skyweave-detector", &cfg, &[]);
+    det.expect_ready("detector", T);
+    let _trk = spawn_service(&ns, "tracker", "skyweave-tracker", &cfg, &["--drone", "0"]);
+    let guidance = spawn_service(
         &ns,
         "guidance",
         "skyweave-guidance",
         &cfg,
         &["--drone", "0"],
     );
-    let _ingest = spawn(&ns, "ingest", "skyweave-ingest", &cfg, &[]);
+    let _ingest = spawn_service(&ns, "ingest", "skyweave-ingest", &cfg, &[]);
 
     // The walker is detected, confirmed and followed.
     let first = listen.expect_line("a follow command", T, is_follow);
-    let f = fields(&first);
-    assert_eq!(f.get("trace"), Some(&"ok"), "{first}");
-    let target: u64 = f["target"].parse().expect("target id");
+    let f = parse_line(&first);
+    assert_eq!(f.get("trace"), Some("ok"), "{first}");
+    let target: u64 = f.num("target").expect("target id");
     assert_ne!(target, 0, "{first}");
     // Ingest applies them: its counter grows past the commands seen so far.
     let applied = |l: &str| counter(l, "ingest", "commands_applied");
@@ -124,8 +120,8 @@ fn guidance_follows_the_walker_through_the_fabric_and_comes_back_after_sigkill()
     // SIGKILL: the others keep running; a restarted guidance is back in the flow.
     guidance.signal(libc::SIGKILL);
     drop(guidance);
-    let killed_pid = fields(&g)["pid"].to_string();
-    let mut again = spawn(
+    let killed_pid = pid(&g).expect("pid").to_string();
+    let mut again = spawn_service(
         &ns,
         "guidance-again",
         "skyweave-guidance",
@@ -137,7 +133,7 @@ fn guidance_follows_the_walker_through_the_fabric_and_comes_back_after_sigkill()
     // flow again.
     listen.expect_line("health of the restarted guidance", T, |l| {
         l.starts_with("health guidance-0 ")
-            && fields(l).get("pid").is_some_and(|p| *p != killed_pid)
+            && pid(l).is_some_and(|p| p != killed_pid)
             && counter(l, "guidance-0", "mode_follow").is_some_and(|n| n > 0)
     });
     listen.expect_line("a follow command after the restart", T, is_follow);

@@ -2,18 +2,13 @@
 
 use std::time::Duration;
 
-use skyweave_tests::proc::{Namespace, Proc, bin, repo};
+use skyweave_tests::fabric::{DEFAULT, command, config, run_to_exit, spawn_service};
+use skyweave_tests::proc::{Namespace, Proc, bin};
 
 const T: Duration = Duration::from_secs(30);
 
-fn default_config() -> String {
-    repo().join("configs/default.toml").display().to_string()
-}
-
 fn ingest(ns: &Namespace, config: &str) -> Proc {
-    let mut c = ns.command(bin("skyweave-ingest"));
-    c.arg("--config").arg(config);
-    Proc::spawn("ingest", c)
+    spawn_service(ns, "ingest", "skyweave-ingest", config, &[])
 }
 
 fn probe(ns: &Namespace, name: &str) -> Proc {
@@ -21,7 +16,7 @@ fn probe(ns: &Namespace, name: &str) -> Proc {
     c.args([
         "probe",
         "--config",
-        &default_config(),
+        &config(DEFAULT),
         "--every",
         "500ms",
         "--name",
@@ -44,7 +39,7 @@ fn sees_frames(p: &mut Proc, d: u32) {
 #[test]
 fn four_drones_with_every_frame_subscriber_fit_in_64_mb_of_dev_shm() {
     let ns = Namespace::new();
-    let _ingest = ingest(&ns, &default_config());
+    let _ingest = ingest(&ns, &config(DEFAULT));
     // As many subscribers per frame topic as the config sizes for (frame_subscribers = 4).
     let mut probes: Vec<Proc> = (0..4).map(|k| probe(&ns, &format!("probe-{k}"))).collect();
     for p in probes.iter_mut() {
@@ -68,7 +63,7 @@ fn four_drones_with_every_frame_subscriber_fit_in_64_mb_of_dev_shm() {
     );
     assert!(used <= reserved);
     let cfg =
-        ipc_types::DeploymentConfig::load(std::path::Path::new(&default_config())).expect("config");
+        ipc_types::DeploymentConfig::load(std::path::Path::new(&config(DEFAULT))).expect("config");
     let estimate = cfg.fabric.shm_estimate(&[640 * 360 * 3; 4]);
     eprintln!("estimate for the whole fabric: {:.1} MiB", mib(estimate));
     assert!(
@@ -85,7 +80,7 @@ fn four_drones_with_every_frame_subscriber_fit_in_64_mb_of_dev_shm() {
 fn sigterm_ends_ingest_with_exit_0_and_releases_its_shared_memory() {
     let ns = Namespace::new();
     let mut p = probe(&ns, "probe");
-    let mut i = ingest(&ns, &default_config());
+    let mut i = ingest(&ns, &config(DEFAULT));
     sees_frames(&mut p, 0);
     i.signal(libc::SIGTERM);
     assert_eq!(i.wait(T).code(), Some(0));
@@ -99,7 +94,7 @@ fn sigterm_ends_ingest_with_exit_0_and_releases_its_shared_memory() {
 fn ingest_killed_and_restarted_comes_back_into_the_flow() {
     let ns = Namespace::new();
     let mut p = probe(&ns, "probe");
-    let first = ingest(&ns, &default_config());
+    let first = ingest(&ns, &config(DEFAULT));
     sees_frames(&mut p, 2);
     first.signal(libc::SIGKILL);
     drop(first);
@@ -107,7 +102,7 @@ fn ingest_killed_and_restarted_comes_back_into_the_flow() {
     p.expect_line("a window without frames", T, |l| {
         l.starts_with("skyweave/drone/2/frame: 0 msgs")
     });
-    let _second = ingest(&ns, &default_config());
+    let _second = ingest(&ns, &config(DEFAULT));
     sees_frames(&mut p, 2);
 }
 
@@ -121,14 +116,14 @@ fn ingest_with_a_bad_config_exits_2_naming_the_key() {
         "[sim]\nactors = 100000\n[[drone]]\nid = 0\nstart = [0.0, 0.0, 20.0]\n",
     )
     .expect("write");
-    let out = ns
-        .command(bin("skyweave-ingest"))
-        .arg("--config")
-        .arg(&path)
-        .output()
-        .expect("run");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let out = run_to_exit(command(
+        &ns,
+        "skyweave-ingest",
+        &path.display().to_string(),
+        &[],
+    ));
+    let stderr = &out.stderr;
+    assert_eq!(out.code, Some(2), "{stderr}");
     assert!(
         stderr.contains("bad.toml") && stderr.contains("sim.actors"),
         "{stderr}"
@@ -139,11 +134,11 @@ fn ingest_with_a_bad_config_exits_2_naming_the_key() {
 fn status_lists_the_live_ingest_node_and_its_health_counters() {
     let ns = Namespace::new();
     let mut p = probe(&ns, "probe");
-    let _i = ingest(&ns, &default_config());
+    let _i = ingest(&ns, &config(DEFAULT));
     sees_frames(&mut p, 0);
     let out = ns
         .command(bin("skyweave"))
-        .args(["status", "--config", &default_config()])
+        .args(["status", "--config", &config(DEFAULT)])
         .output()
         .expect("status");
     let text = String::from_utf8_lossy(&out.stdout);
@@ -195,17 +190,10 @@ fn the_images_source_replays_a_folder_of_frames_with_their_poses() {
         ),
     )
     .expect("config");
-    let mut listen = {
-        let mut c = ns.command(bin("fabric-peer"));
-        c.arg("--config").arg(&config).arg("listen");
-        Proc::spawn("listen", c)
-    };
-    listen.expect_line("ready", T, |l| l == "ready");
-    let mut ingest = {
-        let mut c = ns.command(bin("skyweave-ingest"));
-        c.arg("--config").arg(&config);
-        Proc::spawn("ingest", c)
-    };
+    let config = config.display().to_string();
+    let mut listen = spawn_service(&ns, "listen", "fabric-peer", &config, &["listen"]);
+    listen.expect_ready("peer-listen", T);
+    let mut ingest = ingest(&ns, &config);
     // Five files, played once: frames 1..5 arrive, then ingest ends by itself with 0.
     listen.expect_line("frame 5", T, |l| l.starts_with("frame 5 "));
     assert_eq!(ingest.wait(T).code(), Some(0));

@@ -5,32 +5,32 @@
 //! whole chain ingest -> detector (fixture) -> tracker -> localizer -> `loc-recorder`, whose
 //! records `skyweave-eval localize --records` reads.
 
-use std::collections::HashMap;
 use std::io::Write;
 use std::process::Stdio;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use skyweave_tests::proc::{Namespace, Proc, bin, repo};
+use skyweave_tests::fabric::{
+    FABRIC, command, config, expect_answers, restart_under_feed, run_to_exit, spawn_service,
+};
+use skyweave_tests::lines::{collect_until_done, expect_counters, health_counter, parse_line};
+use skyweave_tests::proc::{Namespace, Proc, bin};
 
 const T: Duration = Duration::from_secs(20);
 
-fn config() -> String {
-    repo()
-        .join("tests/configs/fabric.toml")
-        .display()
-        .to_string()
-}
-
 fn localizer(ns: &Namespace, name: &str) -> Proc {
-    let mut c = ns.command(bin("skyweave-localizer"));
-    c.args(["--drone", "0", "--config"]).arg(config());
-    Proc::spawn(name, c)
+    spawn_service(
+        ns,
+        name,
+        "skyweave-localizer",
+        &config(FABRIC),
+        &["--drone", "0"],
+    )
 }
 
 fn feeder(ns: &Namespace, args: &[&str]) -> Proc {
-    let mut c = ns.command(bin("tracks-feed"));
-    c.arg("--config").arg(config()).args(args);
-    Proc::spawn("tracks-feed", c)
+    let mut p = spawn_service(ns, "tracks-feed", "tracks-feed", &config(FABRIC), args);
+    p.expect_ready("tracks-feed", T);
+    p
 }
 
 /// One `targets ...` line of the feeder.
@@ -45,16 +45,12 @@ struct Line {
     targets: Vec<(u64, f64)>,
 }
 
-fn fields(line: &str) -> HashMap<&str, &str> {
-    line.split_whitespace()
-        .filter_map(|kv| kv.split_once('='))
-        .collect()
-}
-
 fn parse(line: &str) -> Option<Line> {
-    line.strip_prefix("targets ")?;
-    let f = fields(line);
-    let targets = match *f.get("targets")? {
+    let f = parse_line(line);
+    if f.kind != "targets" {
+        return None;
+    }
+    let targets = match f.get("targets")? {
         "-" => Vec::new(),
         list => list
             .split(',')
@@ -65,36 +61,18 @@ fn parse(line: &str) -> Option<Line> {
             .collect::<Option<_>>()?,
     };
     Some(Line {
-        seq: f.get("seq")?.parse().ok()?,
-        origin_ok: *f.get("origin_ok")? == "1",
-        trace_ok: *f.get("trace_ok")? == "1",
-        horizon: f.get("horizon")?.parse().ok()?,
-        grazing: f.get("grazing")?.parse().ok()?,
+        seq: f.num("seq")?,
+        origin_ok: f.get("origin_ok")? == "1",
+        trace_ok: f.get("trace_ok")? == "1",
+        horizon: f.num("horizon")?,
+        grazing: f.num("grazing")?,
         targets,
     })
 }
 
-fn collect_until_done(feed: &mut Proc) -> Vec<Line> {
-    let mut out = Vec::new();
-    loop {
-        let l = feed.expect_line("targets or done", T, |l| {
-            l.starts_with("targets ") || l == "done"
-        });
-        if l == "done" {
-            return out;
-        }
-        out.push(parse(&l).unwrap_or_else(|| panic!("unparsable: {l}")));
-    }
-}
-
-fn counter(line: &str, name: &str) -> Option<u64> {
-    fields(line).get(name)?.parse().ok()
-}
-
-fn expect_counters(feed: &mut Proc, want: &[(&str, u64)]) -> String {
-    feed.expect_line(&format!("health with {want:?}"), T, |l| {
-        l.starts_with("health ") && want.iter().all(|&(n, v)| counter(l, n) == Some(v))
-    })
+/// The feeder's `targets` lines until `done`.
+fn collect(feed: &mut Proc) -> Vec<Line> {
+    collect_until_done(feed, "targets", T, parse)
 }
 
 fn check_frame(l: &Line) {
@@ -132,8 +110,7 @@ fn tracks_become_targets_at_the_true_foot_points_with_origin_and_refusals_counte
             "localizer-0",
         ],
     );
-    feed.expect_line("ready", T, |l| l == "ready");
-    let lines = collect_until_done(&mut feed);
+    let lines = collect(&mut feed);
     let seqs: Vec<u64> = lines.iter().map(|l| l.seq).collect();
     assert_eq!(
         seqs,
@@ -147,6 +124,7 @@ fn tracks_become_targets_at_the_true_foot_points_with_origin_and_refusals_counte
     }
     let health = expect_counters(
         &mut feed,
+        T,
         &[
             ("messages_in", 25),
             ("messages_gap", 2),
@@ -160,48 +138,31 @@ fn tracks_become_targets_at_the_true_foot_points_with_origin_and_refusals_counte
         ],
     );
     // Still the same process, still beating.
-    let pid = counter(&health, "pid");
-    let beat = counter(&health, "beat");
+    let pid = health_counter(&health, "pid");
+    let beat = health_counter(&health, "beat");
     feed.expect_line("a later heartbeat of the same localizer", T, |l| {
-        l.starts_with("health ") && counter(l, "pid") == pid && counter(l, "beat") > beat
+        health_counter(l, "pid") == pid && health_counter(l, "beat") > beat
     });
 }
 
 #[test]
 fn a_localizer_killed_mid_stream_is_restarted_and_publishes_again_within_a_second() {
     let ns = Namespace::new();
-    let mut first = localizer(&ns, "localizer-a");
+    let first = localizer(&ns, "localizer-a");
     let mut feed = feeder(&ns, &["--reply-timeout-ms", "50"]);
-    feed.expect_line("ready", T, |l| l == "ready");
-    feed.expect_line("targets of frame 10", T, |l| {
-        parse(l).is_some_and(|l| l.seq >= 10)
+    let back = restart_under_feed(&mut feed, first, "targets", T, || {
+        localizer(&ns, "localizer-b")
     });
-    first.signal(libc::SIGKILL);
-    first.wait(T);
-    let l = feed.expect_line("a frame without an answer", T, |l| {
-        l.starts_with("timeout ")
-    });
-    let unanswered: u64 = l["timeout ".len()..].parse().expect("timeout SEQ");
-
-    let started = Instant::now();
-    let _second = localizer(&ns, "localizer-b");
-    let l = feed.expect_line("targets from the restarted localizer", T, |l| {
-        parse(l).is_some_and(|l| l.seq > unanswered)
-    });
-    let took = started.elapsed();
+    let took = back.took;
     eprintln!("the restarted localizer published after {took:?}");
     assert!(
         took < Duration::from_secs(1),
         "the restarted localizer took {took:?} to publish"
     );
-    check_frame(&parse(&l).unwrap());
-    let mut last = parse(&l).unwrap().seq;
-    for _ in 0..10 {
-        let l = feed.expect_line("more targets", T, |l| l.starts_with("targets "));
-        let l = parse(&l).expect("targets line");
-        assert!(l.seq > last, "{l:?}");
-        check_frame(&l);
-        last = l.seq;
+    let l = parse(&back.answer).expect("targets line");
+    check_frame(&l);
+    for l in expect_answers(&mut feed, "targets", 10, l.seq, T) {
+        check_frame(&parse(&l).expect("targets line"));
     }
 }
 
@@ -218,18 +179,14 @@ fn sigterm_ends_the_localizer_with_exit_0() {
 #[test]
 fn a_localizer_for_a_drone_missing_from_the_config_exits_2_naming_file_and_flag() {
     let ns = Namespace::new();
-    let out = ns
-        .command(bin("skyweave-localizer"))
-        .args(["--drone", "9", "--config"])
-        .arg(config())
-        .output()
-        .expect("run");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    let line = stderr
-        .lines()
-        .find(|l| l.starts_with("error:"))
-        .unwrap_or_else(|| panic!("no error line: {stderr}"));
+    let out = run_to_exit(command(
+        &ns,
+        "skyweave-localizer",
+        &config(FABRIC),
+        &["--drone", "9"],
+    ));
+    assert_eq!(out.code, Some(2), "{}", out.stderr);
+    let line = out.error_line();
     assert!(
         line.contains("fabric.toml") && line.contains("--drone") && line.contains("id = 9"),
         "{line}"
@@ -308,22 +265,18 @@ fn the_whole_chain_from_the_simulator_to_recorded_targets() {
     )
     .expect("write config");
     let cfg = cfg.display().to_string();
-    let spawn = |program: &str, extra: &[&str]| {
-        let mut c = ns.command(bin(program));
-        c.arg("--config").arg(&cfg).args(extra);
-        Proc::spawn(program, c)
-    };
+    let spawn = |program: &str, extra: &[&str]| spawn_service(&ns, program, program, &cfg, extra);
     let records = dir.path().join("records.jsonl");
     let frames = FRAMES.to_string();
     let mut rec = spawn(
         "loc-recorder",
         &["--out", records.to_str().unwrap(), "--frames", &frames],
     );
-    rec.expect_line("ready", T, |l| l.starts_with("recorder ready"));
+    rec.expect_ready("loc-recorder", T);
     let _loc = spawn("skyweave-localizer", &["--drone", "0"]);
     let _trk = spawn("skyweave-tracker", &["--drone", "0"]);
     let mut det = spawn("skyweave-detector", &[]);
-    det.expect_line("ready", T, |l| l.starts_with("detector ready"));
+    det.expect_ready("detector", T);
     // Give the tracker and the localizer time to subscribe; frames before are dropped.
     std::thread::sleep(Duration::from_millis(500));
     let _ingest = spawn("skyweave-ingest", &[]);

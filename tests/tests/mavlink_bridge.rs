@@ -9,23 +9,17 @@
 //!
 //! pymavlink lives in `target/venv-mavlink`, made by `cargo xtask setup`.
 
-use std::collections::HashMap;
 use std::f64::consts::FRAC_PI_2;
 use std::path::PathBuf;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use skyweave_tests::proc::{Namespace, Proc, bin, repo};
+use skyweave_tests::fabric::{FABRIC, command, config, run_to_exit, spawn_service};
+use skyweave_tests::lines::parse_line;
+use skyweave_tests::proc::{Namespace, Proc, repo};
 
 const T: Duration = Duration::from_secs(20);
-
-fn config() -> String {
-    repo()
-        .join("tests/configs/fabric.toml")
-        .display()
-        .to_string()
-}
 
 /// The venv's python, or a failure that says how to make it.
 fn venv_python() -> PathBuf {
@@ -62,36 +56,26 @@ fn peer(ns: &Namespace, args: &[&str]) -> (Proc, u16) {
 }
 
 fn bridge(ns: &Namespace, name: &str, port: u16) -> Proc {
-    let mut c = ns.command(bin("skyweave-mavlink"));
-    c.args(["--drone", "0", "--config"])
-        .arg(config())
-        .args(["--udp", &format!("127.0.0.1:{port}")])
-        .args(["--bind", "127.0.0.1:0"]);
-    Proc::spawn(name, c)
+    let udp = format!("127.0.0.1:{port}");
+    let args = ["--drone", "0", "--udp", &udp, "--bind", "127.0.0.1:0"];
+    spawn_service(ns, name, "skyweave-mavlink", &config(FABRIC), &args)
 }
 
 fn feed(ns: &Namespace, args: &[&str]) -> Proc {
-    feed_with(ns, &config(), "mavlink-0", args)
+    feed_with(ns, &config(FABRIC), "mavlink-0", args)
 }
 
 fn feed_with(ns: &Namespace, config: &str, health: &str, args: &[&str]) -> Proc {
-    let mut c = ns.command(bin("command-feed"));
-    c.args(["--config", config, "--health", health]).args(args);
-    Proc::spawn("command-feed", c)
+    let args = [&["--health", health], args].concat();
+    spawn_service(ns, "command-feed", "command-feed", config, &args)
 }
 
 fn json(line: &str) -> Value {
     serde_json::from_str(line).unwrap_or_else(|e| panic!("peer printed no JSON ({e}): {line}"))
 }
 
-fn fields(line: &str) -> HashMap<&str, &str> {
-    line.split_whitespace()
-        .filter_map(|kv| kv.split_once('='))
-        .collect()
-}
-
 fn num(line: &str, name: &str) -> Option<f64> {
-    fields(line).get(name)?.parse().ok()
+    parse_line(line).num(name)
 }
 
 fn f(v: &Value, k: &str) -> f64 {
@@ -190,7 +174,7 @@ fn setpoints_decode_in_pymavlink_as_ned_and_the_autopilot_pose_comes_back_in_enu
             "--command=0,0,0,0,9",
         ],
     );
-    feed.expect_line("ready", T, |l| l == "ready");
+    feed.expect_ready("command-feed", T);
 
     // ENU (vx, vy, vz, yaw rate CCW) -> NED (north, east, down, yaw rate CW); hold is zero.
     let want: [(&str, [f64; 4]); 3] = [
@@ -269,7 +253,7 @@ fn a_bridge_killed_with_sigkill_is_restarted_and_the_traffic_resumes() {
     let (mut peer, port) = peer(&ns, &["--garbage"]);
     let mut first = bridge(&ns, "bridge-a", port);
     let mut feed = feed(&ns, &["--command=0.5,1,0,0.2,follow"]);
-    feed.expect_line("ready", T, |l| l == "ready");
+    feed.expect_ready("command-feed", T);
     let want = [1.0, 0.5, 0.0, -0.2];
     let setpoint_from = |peer: &mut Proc, what: &str, not_port: Option<u64>| -> u64 {
         let l = peer.expect_line(what, T, |l| {
@@ -355,17 +339,9 @@ fn ingest_puts_the_bridged_pose_into_image_frames_while_it_is_fresh() {
     )
     .expect("config");
     let config = config.display().to_string();
-    let mut listen = {
-        let mut c = ns.command(bin("fabric-peer"));
-        c.args(["--config", &config, "listen"]);
-        Proc::spawn("listen", c)
-    };
-    listen.expect_line("ready", T, |l| l == "ready");
-    let _ingest = {
-        let mut c = ns.command(bin("skyweave-ingest"));
-        c.args(["--config", &config]);
-        Proc::spawn("ingest", c)
-    };
+    let mut listen = spawn_service(&ns, "listen", "fabric-peer", &config, &["listen"]);
+    listen.expect_ready("peer-listen", T);
+    let _ingest = spawn_service(&ns, "ingest", "skyweave-ingest", &config, &[]);
     // `frame SEQ stale N missed M x X`: X is the pose's east coordinate.
     let x_of = |l: &str| -> Option<f64> { l.rsplit(' ').next()?.parse().ok() };
     let seq_of = |l: &str| -> u64 {
@@ -380,9 +356,13 @@ fn ingest_puts_the_bridged_pose_into_image_frames_while_it_is_fresh() {
         "before any bridge, the CSV pose: {l}"
     );
 
-    let mut c = ns.command(bin("skyweave-mavlink"));
-    c.args(["--drone", "0", "--config", &config]);
-    let mut bridge = Proc::spawn("bridge", c);
+    let mut bridge = spawn_service(
+        &ns,
+        "bridge",
+        "skyweave-mavlink",
+        &config,
+        &["--drone", "0"],
+    );
     // command-feed reports ingest's health (its hold commands go to the peer as well).
     let mut feed = feed_with(&ns, &config, "ingest", &["--command=0,0,0,0,hold"]);
     // The peer's LOCAL_POSITION_NED y = -4 m east is the world's x = -4.
@@ -413,30 +393,21 @@ fn ingest_puts_the_bridged_pose_into_image_frames_while_it_is_fresh() {
 #[test]
 fn a_bridge_without_an_autopilot_endpoint_exits_2_naming_the_setting() {
     let ns = Namespace::new();
-    let out = ns
-        .command(bin("skyweave-mavlink"))
-        .args(["--drone", "0", "--config", &config()])
-        .output()
-        .expect("run skyweave-mavlink");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    let cfg = config(FABRIC);
+    let out = run_to_exit(command(&ns, "skyweave-mavlink", &cfg, &["--drone", "0"]));
+    let err = &out.stderr;
+    assert_eq!(out.code, Some(2), "{err}");
     assert!(
         err.contains("--udp HOST:PORT") && err.contains("mavlink = { udp"),
         "the line names the flag and the config key: {err}"
     );
-    let out = ns
-        .command(bin("skyweave-mavlink"))
-        .args([
-            "--drone",
-            "0",
-            "--config",
-            &config(),
-            "--udp",
-            "127.0.0.1:99999",
-        ])
-        .output()
-        .expect("run skyweave-mavlink");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    let out = run_to_exit(command(
+        &ns,
+        "skyweave-mavlink",
+        &cfg,
+        &["--drone", "0", "--udp", "127.0.0.1:99999"],
+    ));
+    let err = &out.stderr;
+    assert_eq!(out.code, Some(2), "{err}");
     assert!(err.contains("127.0.0.1:99999"), "{err}");
 }

@@ -2,30 +2,30 @@
 //! walking boxes; the feeder sends a frame once the tracks of the previous one came back,
 //! and prints every `tracks` message and heartbeat it receives).
 
-use std::collections::HashMap;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use skyweave_tests::proc::{Namespace, Proc, bin, repo};
+use skyweave_tests::fabric::{
+    FABRIC, command, config, expect_answers, restart_under_feed, run_to_exit, spawn_service,
+};
+use skyweave_tests::lines::{collect_until_done, expect_counters, health_counter, parse_line};
+use skyweave_tests::proc::{Namespace, Proc};
 
 const T: Duration = Duration::from_secs(20);
 
-fn config() -> String {
-    repo()
-        .join("tests/configs/fabric.toml")
-        .display()
-        .to_string()
-}
-
 fn tracker(ns: &Namespace, name: &str) -> Proc {
-    let mut c = ns.command(bin("skyweave-tracker"));
-    c.args(["--drone", "0", "--config"]).arg(config());
-    Proc::spawn(name, c)
+    spawn_service(
+        ns,
+        name,
+        "skyweave-tracker",
+        &config(FABRIC),
+        &["--drone", "0"],
+    )
 }
 
 fn feeder(ns: &Namespace, args: &[&str]) -> Proc {
-    let mut c = ns.command(bin("det-feed"));
-    c.arg("--config").arg(config()).args(args);
-    Proc::spawn("det-feed", c)
+    let mut p = spawn_service(ns, "det-feed", "det-feed", &config(FABRIC), args);
+    p.expect_ready("det-feed", T);
+    p
 }
 
 /// One `tracks ...` line of the feeder.
@@ -39,17 +39,13 @@ struct Line {
     tracks: Vec<(u64, char, u32, f32)>,
 }
 
-fn fields(line: &str) -> HashMap<&str, &str> {
-    line.split_whitespace()
-        .filter_map(|kv| kv.split_once('='))
-        .collect()
-}
-
 fn parse(line: &str) -> Option<Line> {
-    line.strip_prefix("tracks ")?;
-    let f = fields(line);
+    let f = parse_line(line);
+    if f.kind != "tracks" {
+        return None;
+    }
     let (status, followed) = f.get("follow")?.split_once(':')?;
-    let tracks = match *f.get("tracks")? {
+    let tracks = match f.get("tracks")? {
         "-" => Vec::new(),
         list => list
             .split(',')
@@ -65,37 +61,17 @@ fn parse(line: &str) -> Option<Line> {
             .collect::<Option<_>>()?,
     };
     Some(Line {
-        seq: f.get("seq")?.parse().ok()?,
-        origin_ok: *f.get("origin_ok")? == "1",
-        trace_ok: *f.get("trace_ok")? == "1",
+        seq: f.num("seq")?,
+        origin_ok: f.get("origin_ok")? == "1",
+        trace_ok: f.get("trace_ok")? == "1",
         follow: (status.to_string(), followed.parse().ok()?),
         tracks,
     })
 }
 
 /// The feeder's `tracks` lines until `done`.
-fn collect_until_done(feed: &mut Proc) -> Vec<Line> {
-    let mut out = Vec::new();
-    loop {
-        let l = feed.expect_line("tracks or done", T, |l| {
-            l.starts_with("tracks ") || l == "done"
-        });
-        if l == "done" {
-            return out;
-        }
-        out.push(parse(&l).unwrap_or_else(|| panic!("unparsable: {l}")));
-    }
-}
-
-fn counter(line: &str, name: &str) -> Option<u64> {
-    fields(line).get(name)?.parse().ok()
-}
-
-/// Waits for a heartbeat whose counters have the `want`ed values.
-fn expect_counters(feed: &mut Proc, want: &[(&str, u64)]) -> String {
-    feed.expect_line(&format!("health with {want:?}"), T, |l| {
-        l.starts_with("health ") && want.iter().all(|&(n, v)| counter(l, n) == Some(v))
-    })
+fn collect(feed: &mut Proc) -> Vec<Line> {
+    collect_until_done(feed, "tracks", T, parse)
 }
 
 /// Where the feeder draws box A (left, walking right) and B (right, walking left).
@@ -128,8 +104,7 @@ fn two_walking_boxes_keep_ids_confirm_after_min_hits_carry_origin_and_follow_the
             "tracker-0",
         ],
     );
-    feed.expect_line("ready", T, |l| l == "ready");
-    let lines = collect_until_done(&mut feed);
+    let lines = collect(&mut feed);
 
     let seqs: Vec<u64> = lines.iter().map(|l| l.seq).collect();
     let want: Vec<u64> = (1..=14).chain(25..=44).collect();
@@ -177,6 +152,7 @@ fn two_walking_boxes_keep_ids_confirm_after_min_hits_carry_origin_and_follow_the
     }
     expect_counters(
         &mut feed,
+        T,
         &[
             ("messages_in", 34),
             ("tracks_out", 34),
@@ -190,46 +166,26 @@ fn two_walking_boxes_keep_ids_confirm_after_min_hits_carry_origin_and_follow_the
 #[test]
 fn a_tracker_killed_mid_stream_is_restarted_and_publishes_again_within_a_second() {
     let ns = Namespace::new();
-    let mut first = tracker(&ns, "tracker-a");
+    let first = tracker(&ns, "tracker-a");
     // Endless; a frame every 50 ms while nobody answers.
     let mut feed = feeder(&ns, &["--reply-timeout-ms", "50"]);
-    feed.expect_line("ready", T, |l| l == "ready");
-    feed.expect_line("tracks of frame 10", T, |l| {
-        parse(l).is_some_and(|l| l.seq >= 10)
-    });
-    first.signal(libc::SIGKILL);
-    first.wait(T);
-    // The feeder goes on without a tracker.
-    let l = feed.expect_line("a frame without an answer", T, |l| {
-        l.starts_with("timeout ")
-    });
-    let unanswered: u64 = l["timeout ".len()..].parse().expect("timeout SEQ");
-
-    let started = Instant::now();
-    let _second = tracker(&ns, "tracker-b");
-    let l = feed.expect_line("tracks from the restarted tracker", T, |l| {
-        parse(l).is_some_and(|l| l.seq > unanswered)
-    });
-    let took = started.elapsed();
+    let back = restart_under_feed(&mut feed, first, "tracks", T, || tracker(&ns, "tracker-b"));
+    let took = back.took;
     eprintln!("the restarted tracker published after {took:?}");
     assert!(
         took < Duration::from_secs(1),
         "the restarted tracker took {took:?} to publish"
     );
     // A fresh tracker: its tracks start over.
-    let l = parse(&l).expect("tracks line");
+    let l = parse(&back.answer).expect("tracks line");
     assert!(l.origin_ok && l.trace_ok, "{l:?}");
     assert!(
         l.tracks.iter().all(|t| t.2 == 0),
         "not a fresh tracker: {l:?}"
     );
     // Both keep running: the stream goes on and tracks get confirmed again.
-    let mut last = l.seq;
-    for _ in 0..10 {
-        let l = feed.expect_line("more tracks", T, |l| l.starts_with("tracks "));
-        let l = parse(&l).expect("tracks line");
-        assert!(l.seq > last, "{l:?}");
-        last = l.seq;
+    for l in expect_answers(&mut feed, "tracks", 10, l.seq, T) {
+        parse(&l).expect("tracks line");
     }
     feed.expect_line("confirmed tracks from the restarted tracker", T, |l| {
         parse(l).is_some_and(|l| l.tracks.iter().any(|t| t.1 == 'c'))
@@ -264,8 +220,7 @@ fn bad_detections_are_counted_and_skipped_and_the_next_good_message_is_processed
             "tracker-0",
         ],
     );
-    feed.expect_line("ready", T, |l| l == "ready");
-    let lines = collect_until_done(&mut feed);
+    let lines = collect(&mut feed);
     let seqs: Vec<u64> = lines.iter().map(|l| l.seq).collect();
     assert_eq!(
         seqs,
@@ -281,6 +236,7 @@ fn bad_detections_are_counted_and_skipped_and_the_next_good_message_is_processed
     }
     let health = expect_counters(
         &mut feed,
+        T,
         &[
             ("messages_in", 16),
             ("tracks_out", 12),
@@ -293,28 +249,24 @@ fn bad_detections_are_counted_and_skipped_and_the_next_good_message_is_processed
         ],
     );
     // Still the same process, still beating.
-    let pid = counter(&health, "pid");
-    let beat = counter(&health, "beat");
+    let pid = health_counter(&health, "pid");
+    let beat = health_counter(&health, "beat");
     feed.expect_line("a later heartbeat of the same tracker", T, |l| {
-        l.starts_with("health ") && counter(l, "pid") == pid && counter(l, "beat") > beat
+        health_counter(l, "pid") == pid && health_counter(l, "beat") > beat
     });
 }
 
 #[test]
 fn a_tracker_for_a_drone_missing_from_the_config_exits_2_naming_file_and_flag() {
     let ns = Namespace::new();
-    let out = ns
-        .command(bin("skyweave-tracker"))
-        .args(["--drone", "9", "--config"])
-        .arg(config())
-        .output()
-        .expect("run");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    let line = stderr
-        .lines()
-        .find(|l| l.starts_with("error:"))
-        .unwrap_or_else(|| panic!("no error line: {stderr}"));
+    let out = run_to_exit(command(
+        &ns,
+        "skyweave-tracker",
+        &config(FABRIC),
+        &["--drone", "9"],
+    ));
+    assert_eq!(out.code, Some(2), "{}", out.stderr);
+    let line = out.error_line();
     assert!(
         line.contains("fabric.toml") && line.contains("--drone") && line.contains("id = 9"),
         "{line}"

@@ -3,13 +3,13 @@
 
 use std::time::Duration;
 
+use skyweave_tests::fabric::FABRIC;
 use skyweave_tests::proc::{Namespace, Proc, bin, repo};
 
 const T: Duration = Duration::from_secs(30);
 
 fn write_config(dir: &std::path::Path, services: &str) -> std::path::PathBuf {
-    let base =
-        std::fs::read_to_string(repo().join("tests/configs/fabric.toml")).expect("base config");
+    let base = std::fs::read_to_string(repo().join(FABRIC)).expect("base config");
     let path = dir.join("up.toml");
     std::fs::write(&path, format!("{base}\n{services}")).expect("write config");
     path

@@ -1,30 +1,24 @@
-//! Prints what guidance publishes, for the guidance process tests: `ready` once its ports
-//! are open, then one line per command,
+//! Prints what guidance publishes, for the guidance process tests: once its ports are open,
+//! the runtime's `cmd-listen ready`, then one line per command,
 //! `cmd D seq=S mode=hold|follow|search target=T v=vx,vy,vz yaw_rate=R x=X y=Y trace=ok|bad`
 //! (`x`, `y`: the drone's position in the frame the command reacts to; `trace=ok`: the
 //! guidance stages stamped in order, after the tracker's for a command that reacts to a
 //! frame), and every 200 ms `health NAME pid=P k=v ...` for each `--health` unit heard.
 
-use std::collections::BTreeMap;
-use std::io::Write;
-use std::path::PathBuf;
-use std::time::Duration;
+use std::process::ExitCode;
 
-use anyhow::Result;
 use clap::Parser;
-use ipc_types::ports::Receiver;
-use ipc_types::runtime::{Flow, ServiceRuntime, Wake, init_logging, load_config_or_exit};
-use ipc_types::{GuidanceCommand, GuidanceMode, Health, Stage, Topic};
+use ipc_types::{GuidanceCommand, GuidanceMode, Stage, topic};
+use runtime::ServiceArgs;
+use skyweave_tests::peer::listen;
 
 #[derive(Parser)]
 struct Args {
-    #[arg(long)]
-    config: PathBuf,
+    #[command(flatten)]
+    service: ServiceArgs,
     /// Health units to report (repeatable).
     #[arg(long)]
     health: Vec<String>,
-    #[arg(long, default_value = "cmd-listen")]
-    name: String,
 }
 
 fn line(c: &GuidanceCommand) -> String {
@@ -59,51 +53,10 @@ fn line(c: &GuidanceCommand) -> String {
     )
 }
 
-fn main() -> Result<()> {
-    init_logging();
+fn main() -> ExitCode {
     let args = Args::parse();
-    let cfg = load_config_or_exit(&args.config);
-    let mut rt = ServiceRuntime::new(&args.name, &cfg)?;
-    let rx: Vec<Receiver<GuidanceCommand>> = cfg
-        .drones
-        .iter()
-        .map(|d| rt.fabric().receiver(Topic::Command(d.id)))
-        .collect::<Result<_, _>>()?;
-    let health: Vec<(String, Receiver<Health>)> = args
-        .health
-        .iter()
-        .map(|h| Ok((h.clone(), rt.fabric().health_receiver(h)?)))
-        .collect::<Result<_, ipc_types::ports::PortError>>()?;
-    let listeners: Vec<_> = rx.iter().map(|r| r.listener()).collect();
-    let mut last: BTreeMap<String, Health> = BTreeMap::new();
-    println!("ready");
-    std::io::stdout().flush()?;
-    rt.run(&listeners, Some(Duration::from_millis(200)), |wake, _| {
-        let mut out = std::io::stdout().lock();
-        match wake {
-            Wake::Input(i) => {
-                while let Ok(Some(s)) = rx[i].receive() {
-                    let _ = writeln!(out, "{}", line(s.payload()));
-                }
-            }
-            Wake::Tick => {
-                for (name, r) in &health {
-                    while let Ok(Some(s)) = r.receive() {
-                        last.insert(name.clone(), *s.payload());
-                    }
-                }
-                for (name, h) in &last {
-                    let kv: Vec<String> = h
-                        .counters
-                        .iter()
-                        .map(|c| format!("{}={}", c.name.as_str(), c.value))
-                        .collect();
-                    let _ = writeln!(out, "health {name} pid={} {}", h.pid, kv.join(" "));
-                }
-            }
-        }
-        let _ = out.flush();
-        Flow::Continue
-    })?;
-    Ok(())
+    runtime::main(|| {
+        let (cfg, mut rt) = runtime::start("cmd-listen", &args.service)?;
+        listen(&mut rt, &cfg, topic::command, line, &args.health)
+    })
 }

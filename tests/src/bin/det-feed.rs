@@ -3,35 +3,27 @@
 //! one on `drone/{D}/tracks` (or `--reply-timeout-ms` passed, so it keeps going while the
 //! tracker is down), and prints what comes back:
 //!
-//! - `ready` once the tracker is connected, `done` after the last frame;
 //! - `tracks seq=S origin_ok=0|1 trace_ok=0|1 follow=STATUS:FOLLOWED tracks=ID:STATE:HITS:X1,...`
 //!   (STATE t/c/l; origin and trace checked against what was sent for that frame);
-//! - `timeout S` when no tracks came for frame S in time;
-//! - `health pid=P beat=N NAME=VALUE ...` for each heartbeat of `--health UNIT`.
+//! - `select S ID`, `bad S KIND` for what the script sends besides frame S;
+//! - and the lines of every feeder (`connected`, `timeout S`, `skip S`, `done`, `health ...`:
+//!   see [`skyweave_tests::peer::feed`]). Ready (the runtime's line): `det-feed ready`.
 
-use std::collections::HashMap;
-use std::io::Write;
-use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use ipc_types::ports::{Receiver, Sender};
-use ipc_types::runtime::{Flow, ServiceRuntime, init_logging, load_config_or_exit};
+use ipc_types::ports::Sender;
 use ipc_types::*;
+use skyweave_tests::peer::feed::{self, AnsweredArgs, Recent, Script, Step};
+use skyweave_tests::peer::{PeerArgs, say};
 
 #[derive(Parser)]
 struct Cli {
-    #[arg(long)]
-    config: PathBuf,
-    #[arg(long, default_value_t = 0)]
-    drone: u32,
-    /// Frames to send (0 = until killed).
-    #[arg(long, default_value_t = 0)]
-    frames: u64,
-    /// How long to wait for the tracks of a frame before sending the next one.
-    #[arg(long, default_value_t = 2000)]
-    reply_timeout_ms: u64,
+    #[command(flatten)]
+    peer: PeerArgs,
+    #[command(flatten)]
+    pace: AnsweredArgs,
     /// `FRAME:TRACK`: before frame FRAME, select TRACK (0 = clear).
     #[arg(long, value_parser = pair)]
     select: Vec<(u64, u64)>,
@@ -43,11 +35,6 @@ struct Cli {
     /// `A-B` or `A`: frames never sent (a gap in the sequence numbers).
     #[arg(long, value_parser = range)]
     skip: Vec<(u64, u64)>,
-    /// Print the heartbeats of this unit.
-    #[arg(long)]
-    health: Option<String>,
-    #[arg(long, default_value = "det-feed")]
-    name: String,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -88,12 +75,6 @@ fn range(s: &str) -> Result<(u64, u64), String> {
         a.parse().map_err(|_| "not a number")?,
         b.parse().map_err(|_| "not a number")?,
     ))
-}
-
-fn say(line: &str) {
-    let mut out = std::io::stdout().lock();
-    let _ = writeln!(out, "{line}");
-    let _ = out.flush();
 }
 
 /// The two walking boxes of frame `seq`: A walks right, B walks left, 4 px per frame, far
@@ -168,8 +149,8 @@ fn status_name(s: u32) -> &'static str {
     }
 }
 
-fn report(m: &Tracks, sent: &HashMap<u64, Detections>) -> String {
-    let want = sent.get(&m.origin.seq);
+fn report(m: &Tracks, sent: &Recent<Detections>) -> String {
+    let want = sent.get(m.origin.seq);
     let origin_ok = want.is_some_and(|w| w.origin == m.origin);
     let t = &m.trace;
     let trace_ok = want.is_some_and(|w| {
@@ -208,151 +189,102 @@ fn report(m: &Tracks, sent: &HashMap<u64, Detections>) -> String {
     )
 }
 
-fn main() -> Result<()> {
-    init_logging();
-    let cli = Cli::parse();
-    let cfg = load_config_or_exit(&cli.config);
-    let mut rt = ServiceRuntime::new(&cli.name, &cfg)?;
-    let d = cli.drone;
-    let det_tx = rt.fabric().sender::<Detections>(Topic::Detections(d))?;
-    let sel_tx = rt.fabric().sender::<TargetSelection>(Topic::Select(d))?;
-    let trk_rx: Receiver<Tracks> = rt.fabric().receiver(Topic::Tracks(d))?;
-    let health_rx: Option<Receiver<Health>> = match &cli.health {
-        Some(unit) => Some(rt.fabric().health_receiver(unit)?),
-        None => None,
-    };
-    let mut listeners = vec![trk_rx.listener()];
-    if let Some(h) = &health_rx {
-        listeners.push(h.listener());
-    }
-
-    let timeout = Duration::from_millis(cli.reply_timeout_ms);
-    let mut sent: HashMap<u64, Detections> = HashMap::new();
-    let mut ready = false;
-    let mut next = 1u64;
-    let mut awaiting: Option<(u64, Instant)> = None;
-    let mut done = false;
-    let mut last_beat = 0u64;
-    let mut failure: Option<anyhow::Error> = None;
-
-    rt.run(&listeners, Some(Duration::from_millis(10)), |_, _| {
-        while let Ok(Some(s)) = trk_rx.receive() {
-            let m = s.payload();
-            say(&report(m, &sent));
-            if awaiting.is_some_and(|(seq, _)| seq == m.origin.seq) {
-                awaiting = None;
-            }
-        }
-        if let Some(h) = &health_rx {
-            while let Ok(Some(s)) = h.receive() {
-                let h = s.payload();
-                if h.heartbeat != last_beat {
-                    last_beat = h.heartbeat;
-                    let kv: Vec<String> = h
-                        .counters
-                        .iter()
-                        .map(|c| format!("{}={}", c.name.as_str(), c.value))
-                        .collect();
-                    say(&format!(
-                        "health pid={} beat={} {}",
-                        h.pid,
-                        h.heartbeat,
-                        kv.join(" ")
-                    ));
-                }
-            }
-        }
-        if !ready {
-            if det_tx.subscribers() == 0 || trk_rx.publishers() == 0 {
-                return Flow::Continue;
-            }
-            ready = true;
-            say("ready");
-        }
-        if let Some((seq, deadline)) = awaiting {
-            if Instant::now() < deadline {
-                return Flow::Continue;
-            }
-            say(&format!("timeout {seq}"));
-            awaiting = None;
-        }
-        if done {
-            return Flow::Continue;
-        }
-        while cli.skip.iter().any(|&(a, b)| (a..=b).contains(&next)) {
-            next += 1;
-        }
-        if cli.frames != 0 && next > cli.frames {
-            done = true;
-            say("done");
-            return Flow::Continue;
-        }
-        let seq = next;
-        next += 1;
-        if let Err(e) = feed(&cli, seq, &det_tx, &sel_tx, &mut sent) {
-            failure = Some(e);
-            return Flow::Stop;
-        }
-        awaiting = Some((seq, Instant::now() + timeout));
-        Flow::Continue
-    })?;
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    Ok(())
+/// The script: the walking boxes frame by frame, with the selections and bad messages asked
+/// for.
+struct Detector<'a> {
+    cli: &'a Cli,
+    det_tx: Sender<Detections>,
+    sel_tx: Sender<TargetSelection>,
+    sent: Recent<Detections>,
 }
 
-/// Sends what the script has for frame `seq`: selections, bad messages, then the frame.
-fn feed(
-    cli: &Cli,
-    seq: u64,
-    det_tx: &Sender<Detections>,
-    sel_tx: &Sender<TargetSelection>,
-    sent: &mut HashMap<u64, Detections>,
-) -> Result<()> {
-    for &(_, id) in cli.select.iter().filter(|s| s.0 == seq) {
-        sel_tx.publish(|m| {
-            m.drone = cli.drone;
-            m.track_id = id;
-            m.time_ns = monotonic_ns();
-        })?;
-        say(&format!("select {seq} {id}"));
+impl Script for Detector<'_> {
+    type Answer = Tracks;
+
+    fn connected(&self) -> bool {
+        self.det_tx.subscribers() > 0
     }
-    let mut m = frame(cli.drone, seq);
-    for &(_, kind) in cli.bad.iter().filter(|b| b.0 == seq) {
-        match kind {
-            Bad::Corrupt => send(det_tx, &m, true)?,
-            Bad::Drone => {
-                let mut other = m;
-                other.origin.drone = cli.drone + 3;
-                send(det_tx, &other, false)?;
-            }
-            Bad::Dup | Bad::Old => {
-                let back = if kind == Bad::Dup { 1 } else { 2 };
-                let old = sent
-                    .get(&seq.saturating_sub(back))
-                    .with_context(|| format!("frame {seq}: no frame {back} back to resend"))?;
-                send(det_tx, old, false)?;
-            }
-            Bad::Nan | Bad::Inverted => {
-                let bbox = if kind == Bad::Nan {
-                    BoxPx::new(f32::NAN, 10.0, 50.0, 60.0)
-                } else {
-                    BoxPx::new(300.0, 10.0, 260.0, 60.0)
-                };
-                if !m.detections.push(Detection {
-                    bbox,
-                    score: 0.9,
-                    class_id: 0,
-                }) {
-                    bail!("no room for a bad box");
+
+    fn step(&mut self, seq: u64) -> Result<Step> {
+        if self.cli.skip.iter().any(|&(a, b)| (a..=b).contains(&seq)) {
+            return Ok(Step::Skipped);
+        }
+        self.feed(seq)?;
+        Ok(Step::Sent)
+    }
+
+    fn answer(&mut self, m: &Tracks) -> (Option<u64>, String) {
+        (Some(m.origin.seq), report(m, &self.sent))
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    runtime::main(|| {
+        let (_, mut rt) = runtime::start("det-feed", &cli.peer.service)?;
+        let d = cli.peer.drone;
+        let mut script = Detector {
+            cli: &cli,
+            det_tx: rt.sender(topic::detections(d))?,
+            sel_tx: rt.sender(topic::select(d))?,
+            sent: Recent::default(),
+        };
+        let tracks = rt.receiver(topic::tracks(d))?;
+        let health = cli.peer.health_receiver(&rt)?;
+        let feed = cli.pace.feed(&tracks, health.as_ref());
+        feed::run(&mut rt, &mut script, &feed)
+    })
+}
+
+impl Detector<'_> {
+    /// Sends what the script has for frame `seq`: selections, bad messages, then the frame.
+    fn feed(&mut self, seq: u64) -> Result<()> {
+        let (cli, drone) = (self.cli, self.cli.peer.drone);
+        for &(_, id) in cli.select.iter().filter(|s| s.0 == seq) {
+            self.sel_tx.publish(|m| {
+                m.drone = drone;
+                m.track_id = id;
+                m.time_ns = monotonic_ns();
+            })?;
+            say(&format!("select {seq} {id}"));
+        }
+        let det_tx = &self.det_tx;
+        let mut m = frame(drone, seq);
+        for &(_, kind) in cli.bad.iter().filter(|b| b.0 == seq) {
+            match kind {
+                Bad::Corrupt => send(det_tx, &m, true)?,
+                Bad::Drone => {
+                    let mut other = m;
+                    other.origin.drone = drone + 3;
+                    send(det_tx, &other, false)?;
+                }
+                Bad::Dup | Bad::Old => {
+                    let back = if kind == Bad::Dup { 1 } else { 2 };
+                    let old = self
+                        .sent
+                        .get(seq.saturating_sub(back))
+                        .with_context(|| format!("frame {seq}: no frame {back} back to resend"))?;
+                    send(det_tx, old, false)?;
+                }
+                Bad::Nan | Bad::Inverted => {
+                    let bbox = if kind == Bad::Nan {
+                        BoxPx::new(f32::NAN, 10.0, 50.0, 60.0)
+                    } else {
+                        BoxPx::new(300.0, 10.0, 260.0, 60.0)
+                    };
+                    if !m.detections.push(Detection {
+                        bbox,
+                        score: 0.9,
+                        class_id: 0,
+                    }) {
+                        bail!("no room for a bad box");
+                    }
                 }
             }
+            say(&format!("bad {seq} {kind:?}"));
         }
-        say(&format!("bad {seq} {kind:?}"));
+        send(det_tx, &m, false)?;
+        self.sent.keep(seq, m);
+        Ok(())
     }
-    send(det_tx, &m, false)?;
-    sent.insert(seq, m);
-    sent.remove(&seq.saturating_sub(64));
-    Ok(())
 }

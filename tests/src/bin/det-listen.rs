@@ -2,27 +2,23 @@
 //! detections message,
 //! `det D seq=S n=N cap=C z=Z camw=W trace=ok|bad boxes=x1,y1,x2,y2,score,class;...`
 //! (`trace=ok`: capture stamp = origin capture time, and detector recv <= infer <= send), and
-//! every 200 ms `health k=v ...` with the counters of the detector's health topic.
+//! every 200 ms `health detector pid=P k=v ...` with the counters of the detector's health
+//! topic (see [`skyweave_tests::peer::listen`]). Ready (the runtime's line): `det-listen ready`.
 
-use std::io::Write;
-use std::path::PathBuf;
-use std::time::Duration;
+use std::process::ExitCode;
 
-use anyhow::Result;
 use clap::Parser;
-use ipc_types::ports::Receiver;
-use ipc_types::runtime::{Flow, ServiceRuntime, Wake, init_logging, load_config_or_exit};
-use ipc_types::{Detections, Health, Stage, Topic};
+use ipc_types::{Detections, Stage, topic};
+use runtime::ServiceArgs;
+use skyweave_tests::peer::listen;
 
 #[derive(Parser)]
 struct Args {
-    #[arg(long)]
-    config: PathBuf,
+    #[command(flatten)]
+    service: ServiceArgs,
     /// Health unit to report.
     #[arg(long, default_value = "detector")]
     health: String,
-    #[arg(long, default_value = "det-listen")]
-    name: String,
 }
 
 fn line(m: &Detections) -> String {
@@ -57,43 +53,11 @@ fn line(m: &Detections) -> String {
     )
 }
 
-fn main() -> Result<()> {
-    init_logging();
+fn main() -> ExitCode {
     let args = Args::parse();
-    let cfg = load_config_or_exit(&args.config);
-    let mut rt = ServiceRuntime::new(&args.name, &cfg)?;
-    let rx: Vec<Receiver<Detections>> = cfg
-        .drones
-        .iter()
-        .map(|d| rt.fabric().receiver(Topic::Detections(d.id)))
-        .collect::<Result<_, _>>()?;
-    let health: Receiver<Health> = rt.fabric().health_receiver(&args.health)?;
-    let listeners: Vec<_> = rx.iter().map(|r| r.listener()).collect();
-    let mut last: Option<Health> = None;
-    rt.run(&listeners, Some(Duration::from_millis(200)), |wake, _| {
-        let mut out = std::io::stdout().lock();
-        match wake {
-            Wake::Input(i) => {
-                while let Ok(Some(s)) = rx[i].receive() {
-                    let _ = writeln!(out, "{}", line(s.payload()));
-                }
-            }
-            Wake::Tick => {
-                while let Ok(Some(s)) = health.receive() {
-                    last = Some(*s.payload());
-                }
-                if let Some(h) = &last {
-                    let kv: Vec<String> = h
-                        .counters
-                        .iter()
-                        .map(|c| format!("{}={}", c.name.as_str(), c.value))
-                        .collect();
-                    let _ = writeln!(out, "health pid={} {}", h.pid, kv.join(" "));
-                }
-            }
-        }
-        let _ = out.flush();
-        Flow::Continue
-    })?;
-    Ok(())
+    runtime::main(|| {
+        let (cfg, mut rt) = runtime::start("det-listen", &args.service)?;
+        let health = [args.health.clone()];
+        listen(&mut rt, &cfg, topic::detections, line, &health)
+    })
 }

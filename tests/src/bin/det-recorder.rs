@@ -2,28 +2,30 @@
 //! subscribes `sim/truth` and every configured drone's `drone/{d}/detections`, joins them by
 //! (drone, seq), and writes for each joined frame
 //! * `OUT/labels/sSSSSSS_dDD.txt`: the truth as YOLO labels (`0 cx cy w h`), the boxes that
-//!   ingest's dataset export labels ([`ingest::dataset::labelled`]), visible boxes;
+//!   the simulator's dataset export labels ([`sim::dataset::labelled`]), visible boxes;
 //! * `OUT/predictions/sSSSSSS_dDD.txt`: the detections (`class cx cy w h score`);
 //!
 //! both normalised by the frame size the detections carry, so `skyweave-eval detect
-//! OUT/labels OUT/predictions` evaluates them. Prints `recorder ready` once subscribed and
-//! `done N` after `--frames N` joined frames, then exits.
+//! OUT/labels OUT/predictions` evaluates them. Once subscribed, the runtime prints
+//! `det-recorder ready`; it prints `done N` after `--frames N` joined frames, then exits.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use ipc_types::ports::Receiver;
-use ipc_types::runtime::{Flow, ServiceRuntime, Wake, init_logging, load_config_or_exit};
-use ipc_types::{BoxPx, Detection, Detections, SimTruth, Topic};
+use ipc_types::{BoxPx, Detection, Detections, SimTruth, topic};
+use runtime::{Error, Event, Flow, ServiceArgs};
+use skyweave_tests::peer::join::Join;
+use skyweave_tests::peer::say;
 
 #[derive(Parser)]
 struct Args {
-    #[arg(long)]
-    config: PathBuf,
+    #[command(flatten)]
+    service: ServiceArgs,
     /// Output folder (created).
     #[arg(long)]
     out: PathBuf,
@@ -38,18 +40,29 @@ struct Args {
     /// once instead of hanging it. 0 = wait for `--frames` forever.
     #[arg(long, default_value_t = 0)]
     idle_exit_s: u64,
-    #[arg(long, default_value = "det-recorder")]
-    name: String,
 }
 
-/// Frames older than this many steps behind the newest are given up unjoined.
-const KEEP_STEPS: u64 = 256;
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Input {
+    Truth,
+    Detections(u32),
+}
 
 /// A frame's detections waiting for their truth.
 struct Pending {
     width: u32,
     height: u32,
     detections: Vec<Detection>,
+}
+
+impl Pending {
+    fn of(m: &Detections) -> Self {
+        Pending {
+            width: m.origin.camera.width,
+            height: m.origin.camera.height,
+            detections: m.detections.iter().copied().collect(),
+        }
+    }
 }
 
 /// `cx cy w h` of `b` normalised to a `w` x `h` frame.
@@ -95,7 +108,7 @@ fn truth_boxes(t: &SimTruth) -> HashMap<u32, Vec<BoxPx>> {
             let boxes = d
                 .boxes
                 .iter()
-                .filter(|b| ingest::dataset::labelled(b))
+                .filter(|b| sim::dataset::labelled(b))
                 .map(|b| b.bbox)
                 .collect();
             (d.drone, boxes)
@@ -103,120 +116,109 @@ fn truth_boxes(t: &SimTruth) -> HashMap<u32, Vec<BoxPx>> {
         .collect()
 }
 
-fn main() -> Result<()> {
-    init_logging();
+fn main() -> ExitCode {
     let args = Args::parse();
-    let cfg = load_config_or_exit(&args.config);
-    for dir in ["labels", "predictions"] {
-        let d = args.out.join(dir);
-        std::fs::create_dir_all(&d).with_context(|| format!("cannot create {}", d.display()))?;
-    }
-    let mut rt = ServiceRuntime::new(&args.name, &cfg)?;
-    let truth_rx: Receiver<SimTruth> = rt.fabric().receiver(Topic::SimTruth)?;
-    let det_rx: Vec<Receiver<Detections>> = cfg
-        .drones
-        .iter()
-        .map(|d| rt.fabric().receiver(Topic::Detections(d.id)))
-        .collect::<Result<_, _>>()?;
-    let mut listeners = vec![truth_rx.listener()];
-    listeners.extend(det_rx.iter().map(|r| r.listener()));
+    runtime::main(|| {
+        let (cfg, mut rt) = runtime::start("det-recorder", &args.service)?;
+        for dir in ["labels", "predictions"] {
+            let d = args.out.join(dir);
+            std::fs::create_dir_all(&d)
+                .map_err(|e| Error::cannot_start(format!("cannot create {}: {e}", d.display())))?;
+        }
+        let truth_rx = rt.receiver(topic::sim_truth())?;
+        let det_rx = cfg
+            .drones
+            .iter()
+            .map(|d| Ok((d.id, rt.receiver(topic::detections(d.id))?)))
+            .collect::<Result<BTreeMap<_, _>, Error>>()?;
+        let mut inputs = vec![(Input::Truth, truth_rx.listener())];
+        inputs.extend(
+            det_rx
+                .iter()
+                .map(|(d, r)| (Input::Detections(*d), r.listener())),
+        );
+        tracing::info!("recording {} drones", det_rx.len());
 
-    let mut truth: HashMap<u64, HashMap<u32, Vec<BoxPx>>> = HashMap::new();
-    let mut pending: HashMap<(u32, u64), Pending> = HashMap::new();
-    let mut newest = 0u64;
-    let mut joined = 0u64;
-    let mut failed: Option<anyhow::Error> = None;
-    println!("recorder ready: {} drones", det_rx.len());
-    let _ = std::io::stdout().flush();
-    let idle = (args.idle_exit_s > 0).then(|| std::time::Duration::from_secs(args.idle_exit_s));
-    let mut last_message: Option<std::time::Instant> = None;
-    let mut gave_up = false;
-    let tick = idle.map(|_| std::time::Duration::from_millis(500));
-    rt.run(&listeners, tick, |wake, rt| {
-        let Wake::Input(i) = wake else {
-            if let (Some(limit), Some(t)) = (idle, last_message)
-                && t.elapsed() >= limit
-            {
-                gave_up = true;
-                return Flow::Stop;
+        let mut join: Join<HashMap<u32, Vec<BoxPx>>, Pending> = Join::default();
+        let mut joined = 0u64;
+        let mut failed: Option<anyhow::Error> = None;
+        let idle = (args.idle_exit_s > 0).then(|| Duration::from_secs(args.idle_exit_s));
+        let mut last_message: Option<Instant> = None;
+        let mut gave_up = false;
+        let tick = idle.map(|_| Duration::from_millis(500));
+        rt.run(&inputs, tick, |event, rt| {
+            let Event::Input(input) = event else {
+                if let (Some(limit), Some(t)) = (idle, last_message)
+                    && t.elapsed() >= limit
+                {
+                    gave_up = true;
+                    return Flow::Stop;
+                }
+                return Flow::Continue;
+            };
+            last_message = Some(Instant::now());
+            match input {
+                Input::Truth => {
+                    while let Ok(Some(s)) = truth_rx.receive() {
+                        join.truth(s.payload().seq, truth_boxes(s.payload()));
+                    }
+                }
+                Input::Detections(d) => {
+                    while let Ok(Some(s)) = det_rx[&d].receive() {
+                        let o = s.payload().origin;
+                        join.seen(o.seq);
+                        if args.max_seq.is_none_or(|max| o.seq <= max) {
+                            join.frame(o.drone, o.seq, Pending::of(s.payload()));
+                        }
+                    }
+                }
             }
-            return Flow::Continue;
-        };
-        last_message = Some(std::time::Instant::now());
-        if i == 0 {
-            while let Ok(Some(s)) = truth_rx.receive() {
-                let t = s.payload();
-                newest = newest.max(t.seq);
-                truth.insert(t.seq, truth_boxes(t));
-            }
-        } else {
-            while let Ok(Some(s)) = det_rx[i - 1].receive() {
-                let m = s.payload();
-                newest = newest.max(m.origin.seq);
-                if args.max_seq.is_some_and(|max| m.origin.seq > max) {
+            for (key, p) in join.joined(|t, d| t.contains_key(&d)) {
+                if p.width == 0 || p.height == 0 {
+                    rt.counters.problem(
+                        "frames_unsized",
+                        format!("drone {} seq {}: no frame size", key.0, key.1),
+                    );
                     continue;
                 }
-                pending.insert(
-                    (m.origin.drone, m.origin.seq),
-                    Pending {
-                        width: m.origin.camera.width,
-                        height: m.origin.camera.height,
-                        detections: m.detections.iter().copied().collect(),
-                    },
-                );
+                // A joined frame's truth covers its drone.
+                let Some(truth) = join.truth_of(key.1).and_then(|t| t.get(&key.0)) else {
+                    continue;
+                };
+                if let Err(e) = write_frame(&args.out, key, truth, &p) {
+                    failed = Some(e);
+                    return Flow::Stop;
+                }
+                joined += 1;
+                if joined >= args.frames {
+                    return Flow::Stop;
+                }
+                // Progress, so a stalled run shows how far it got.
+                if joined.is_multiple_of(20) {
+                    say(&format!(
+                        "joined {joined} (newest seq {}, {} waiting)",
+                        join.newest(),
+                        join.waiting()
+                    ));
+                }
             }
+            join.forget_old();
+            Flow::Continue
+        })?;
+        if let Some(e) = failed {
+            return Err(Error::failed(format!("{e:#}")));
         }
-        let ready: Vec<(u32, u64)> = pending
-            .keys()
-            .filter(|(d, seq)| truth.get(seq).is_some_and(|t| t.contains_key(d)))
-            .copied()
-            .collect();
-        for key in ready {
-            let p = pending.remove(&key).expect("pending frame");
-            if p.width == 0 || p.height == 0 {
-                rt.counters.problem(
-                    "frames_unsized",
-                    format!("drone {} seq {}: no frame size", key.0, key.1),
-                );
-                continue;
-            }
-            if let Err(e) = write_frame(&args.out, key, &truth[&key.1][&key.0], &p) {
-                failed = Some(e);
-                return Flow::Stop;
-            }
-            joined += 1;
-            if joined >= args.frames {
-                return Flow::Stop;
-            }
-            // Progress, so a stalled run shows how far it got.
-            if joined.is_multiple_of(20) {
-                println!(
-                    "joined {joined} (newest seq {newest}, {} waiting)",
-                    pending.len()
-                );
-                let _ = std::io::stdout().flush();
-            }
+        say(&format!("done {joined}"));
+        if gave_up {
+            return Err(Error::failed(format!(
+                "det-recorder: nothing for {}s after {joined} of {} frames: {} detections \
+                 messages still without truth, {} truth steps kept",
+                args.idle_exit_s,
+                args.frames,
+                join.waiting(),
+                join.truth_steps()
+            )));
         }
-        let horizon = newest.saturating_sub(KEEP_STEPS);
-        truth.retain(|seq, _| *seq >= horizon);
-        pending.retain(|(_, seq), _| *seq >= horizon);
-        Flow::Continue
-    })?;
-    if let Some(e) = failed {
-        return Err(e);
-    }
-    println!("done {joined}");
-    if gave_up {
-        let _ = std::io::stdout().flush();
-        eprintln!(
-            "det-recorder: nothing for {}s after {joined} of {} frames: {} detections messages \
-             still without truth, {} truth steps kept",
-            args.idle_exit_s,
-            args.frames,
-            pending.len(),
-            truth.len()
-        );
-        std::process::exit(1);
-    }
-    Ok(())
+        Ok(())
+    })
 }

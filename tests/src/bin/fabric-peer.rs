@@ -1,22 +1,24 @@
 //! A fabric participant for the integration tests: sends or receives every message type, or
-//! streams frames until killed. It uses the same ports and runtime as the services.
+//! streams frames until killed. It uses the same ports and runtime as the services; a peer
+//! that waits on the fabric is ready when the runtime prints `{unit} ready` (`peer-recv`,
+//! `peer-listen` or the `--name` given).
 
-use std::fmt::Debug;
-use std::io::Write;
 use std::path::PathBuf;
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail};
 use clap::{Parser, Subcommand};
-use iceoryx2::prelude::ZeroCopySend;
-use ipc_types::ports::{Receiver, Sender};
-use ipc_types::runtime::{Flow, ServiceRuntime, Wake, init_logging, load_config_or_exit};
+use ipc_types::ports::{FrameSender, Receiver, Sender};
 use ipc_types::*;
+use runtime::{Error, Event, Flow, ServiceArgs, ServiceRuntime};
+use skyweave_tests::peer::say;
 use skyweave_tests::{TestSample, frame_pixels};
 
 #[derive(Parser)]
 struct Cli {
-    #[arg(long)]
+    /// The deployment config.
+    #[arg(long, value_name = "FILE")]
     config: PathBuf,
     #[command(subcommand)]
     cmd: Cmd,
@@ -30,7 +32,7 @@ enum Cmd {
         #[arg(long)]
         count: u64,
     },
-    /// Receive and check `count` samples of every type; print `ready` once subscribed.
+    /// Receive and check `count` samples of every type.
     RecvAll {
         #[arg(long)]
         count: u64,
@@ -51,28 +53,29 @@ enum Cmd {
     SendBadFrame,
 }
 
-fn main() -> Result<()> {
-    init_logging();
+fn main() -> ExitCode {
     let cli = Cli::parse();
-    let cfg = load_config_or_exit(&cli.config);
-    match cli.cmd {
-        Cmd::SendAll { count } => send_all(&cfg, count),
-        Cmd::RecvAll { count } => recv_all(&cfg, count),
-        Cmd::Stream { rate, name } => stream(&cfg, rate, &name),
-        Cmd::Listen { name } => listen(&cfg, &name),
-        Cmd::SendBadFrame => send_bad_frame(&cfg),
-    }
-}
-
-fn say(line: &str) {
-    let mut out = std::io::stdout().lock();
-    let _ = writeln!(out, "{line}");
-    let _ = out.flush();
+    runtime::main(|| {
+        let join = |unit: &str| {
+            let args = ServiceArgs {
+                config: cli.config.clone(),
+                name: None,
+            };
+            runtime::start(unit, &args).map(|(_, rt)| rt)
+        };
+        match &cli.cmd {
+            Cmd::SendAll { count } => send_all(&join("peer-send")?, *count),
+            Cmd::RecvAll { count } => recv_all(&mut join("peer-recv")?, *count),
+            Cmd::Stream { rate, name } => stream(&mut join(name)?, *rate),
+            Cmd::Listen { name } => listen(&mut join(name)?),
+            Cmd::SendBadFrame => send_bad_frame(&join("peer-bad")?),
+        }
+    })
 }
 
 const FRAME_CAP: usize = 112 * 48 * 3;
 
-fn send_frame(tx: &ipc_types::ports::FrameSender, i: u64) -> Result<()> {
+fn send_frame(tx: &FrameSender, i: u64) -> Result<()> {
     let h = FrameHeader::make(i);
     tx.publish(h.payload_len as usize, |hdr, px| {
         *hdr = h;
@@ -81,28 +84,26 @@ fn send_frame(tx: &ipc_types::ports::FrameSender, i: u64) -> Result<()> {
     Ok(())
 }
 
-fn send_typed<T: TestSample + Debug + ZeroCopySend + bytemuck::Zeroable>(
-    tx: &Sender<T>,
-    i: u64,
-) -> Result<()> {
+fn send_typed<T: TestSample + Message>(tx: &Sender<T>, i: u64) -> Result<()> {
     let v = T::make(i);
     tx.publish(|m| *m = v)?;
     Ok(())
 }
 
-fn send_all(cfg: &DeploymentConfig, count: u64) -> Result<()> {
-    let rt = ServiceRuntime::new("peer-send", cfg)?;
-    let f = rt.fabric();
-    let det = f.sender::<Detections>(Topic::Detections(0))?;
-    let trk = f.sender::<Tracks>(Topic::Tracks(0))?;
-    let tgt = f.sender::<Targets>(Topic::Targets(0))?;
-    let cmd = f.sender::<GuidanceCommand>(Topic::Command(0))?;
-    let sel = f.sender::<TargetSelection>(Topic::Select(0))?;
-    let glb = f.sender::<GlobalTracks>(Topic::GlobalTracks)?;
-    let tru = f.sender::<SimTruth>(Topic::SimTruth)?;
-    let hl = f.health_sender::<Health>("peer-health")?;
-    let frames = f.frame_sender(0, FRAME_CAP)?;
-    for i in 1..=count {
+fn send_all(rt: &ServiceRuntime, count: u64) -> Result<(), Error> {
+    let det = rt.sender(topic::detections(0))?;
+    let trk = rt.sender(topic::tracks(0))?;
+    let tgt = rt.sender(topic::targets(0))?;
+    let cmd = rt.sender(topic::command(0))?;
+    let sel = rt.sender(topic::select(0))?;
+    let glb = rt.sender(topic::global_tracks())?;
+    let tru = rt.sender(topic::sim_truth())?;
+    let hl = rt
+        .fabric()
+        .health_sender("peer-health")
+        .map_err(Error::cannot_start)?;
+    let frames = rt.frame_sender(topic::frame(0), FRAME_CAP)?;
+    let send = |i: u64| -> Result<()> {
         send_typed(&det, i)?;
         send_typed(&trk, i)?;
         send_typed(&tgt, i)?;
@@ -116,19 +117,25 @@ fn send_all(cfg: &DeploymentConfig, count: u64) -> Result<()> {
         if frames.wait_consumed(1, Duration::from_secs(10)) != 1 {
             bail!("frame {i} was not consumed within 10 s");
         }
-    }
-    Ok(())
+        Ok(())
+    };
+    (1..=count).try_for_each(send).map_err(failed)
+}
+
+/// A failure while running (exit 1).
+fn failed(e: anyhow::Error) -> Error {
+    Error::failed(format!("{e:#}"))
 }
 
 /// Checks samples of one type as they arrive, in order.
-struct Checker<T: Debug + ZeroCopySend + 'static> {
+struct Checker<T: Message> {
     name: &'static str,
     rx: Receiver<T>,
     /// Samples seen (a Cell: the loop holds the receiver's listener borrowed meanwhile).
     seen: std::cell::Cell<u64>,
 }
 
-impl<T: TestSample + PartialEq + Debug + ZeroCopySend> Checker<T> {
+impl<T: TestSample + PartialEq + Message> Checker<T> {
     fn new(name: &'static str, rx: Receiver<T>) -> Self {
         Self {
             name,
@@ -148,25 +155,31 @@ impl<T: TestSample + PartialEq + Debug + ZeroCopySend> Checker<T> {
     }
 }
 
-fn recv_all(cfg: &DeploymentConfig, count: u64) -> Result<()> {
-    let mut rt = ServiceRuntime::new("peer-recv", cfg)?;
-    let f = rt.fabric();
-    let det = Checker::new(
-        "detections",
-        f.receiver::<Detections>(Topic::Detections(0))?,
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Input {
+    Messages,
+    Frames,
+}
+
+fn recv_all(rt: &mut ServiceRuntime, count: u64) -> Result<(), Error> {
+    let det = Checker::new("detections", rt.receiver(topic::detections(0))?);
+    let trk = Checker::new("tracks", rt.receiver(topic::tracks(0))?);
+    let tgt = Checker::new("targets", rt.receiver(topic::targets(0))?);
+    let cmd = Checker::new("command", rt.receiver(topic::command(0))?);
+    let sel = Checker::new("select", rt.receiver(topic::select(0))?);
+    let glb = Checker::new("global", rt.receiver(topic::global_tracks())?);
+    let tru = Checker::new("truth", rt.receiver(topic::sim_truth())?);
+    let hl = Checker::new(
+        "health",
+        rt.fabric()
+            .health_receiver("peer-health")
+            .map_err(Error::cannot_start)?,
     );
-    let trk = Checker::new("tracks", f.receiver::<Tracks>(Topic::Tracks(0))?);
-    let tgt = Checker::new("targets", f.receiver::<Targets>(Topic::Targets(0))?);
-    let cmd = Checker::new("command", f.receiver::<GuidanceCommand>(Topic::Command(0))?);
-    let sel = Checker::new("select", f.receiver::<TargetSelection>(Topic::Select(0))?);
-    let glb = Checker::new("global", f.receiver::<GlobalTracks>(Topic::GlobalTracks)?);
-    let tru = Checker::new("truth", f.receiver::<SimTruth>(Topic::SimTruth)?);
-    let hl = Checker::new("health", f.health_receiver::<Health>("peer-health")?);
-    let frames = f.frame_receiver(0)?;
+    let frames = rt.frame_receiver(topic::frame(0))?;
     let mut frames_ok = 0u64;
     let mut failures = Vec::new();
 
-    let listeners = [
+    let mut inputs: Vec<_> = [
         det.rx.listener(),
         trk.rx.listener(),
         tgt.rx.listener(),
@@ -175,14 +188,16 @@ fn recv_all(cfg: &DeploymentConfig, count: u64) -> Result<()> {
         glb.rx.listener(),
         tru.rx.listener(),
         hl.rx.listener(),
-        frames.listener(),
-    ];
-    say("ready");
+    ]
+    .into_iter()
+    .map(|l| (Input::Messages, l))
+    .collect();
+    inputs.push((Input::Frames, frames.listener()));
     let deadline = Instant::now() + Duration::from_secs(20);
     let mut timed_out = false;
-    rt.run(&listeners, Some(Duration::from_millis(100)), |wake, _| {
-        match wake {
-            Wake::Input(8) => {
+    rt.run(&inputs, Some(Duration::from_millis(100)), |event, _| {
+        match event {
+            Event::Input(Input::Frames) => {
                 while let Ok(Some(s)) = frames.receive() {
                     frames_ok += 1;
                     let i = frames_ok;
@@ -197,7 +212,7 @@ fn recv_all(cfg: &DeploymentConfig, count: u64) -> Result<()> {
                     }
                 }
             }
-            Wake::Input(_) | Wake::Tick => {
+            Event::Input(Input::Messages) | Event::Tick => {
                 det.drain(&mut failures);
                 trk.drain(&mut failures);
                 tgt.drain(&mut failures);
@@ -247,22 +262,22 @@ fn recv_all(cfg: &DeploymentConfig, count: u64) -> Result<()> {
         say(&format!("FAIL {f}"));
     }
     if timed_out || !failures.is_empty() {
-        bail!(
+        return Err(Error::failed(format!(
             "recv-all failed (timed out: {timed_out}, {} mismatches)",
             failures.len()
-        );
+        )));
     }
     say("ok");
     Ok(())
 }
 
-fn stream(cfg: &DeploymentConfig, rate: f64, name: &str) -> Result<()> {
-    let mut rt = ServiceRuntime::new(name, cfg)?;
-    let frames = rt.fabric().frame_sender(0, FRAME_CAP)?;
-    let det = rt.fabric().sender::<Detections>(Topic::Detections(0))?;
+fn stream(rt: &mut ServiceRuntime, rate: f64) -> Result<(), Error> {
+    let frames = rt.frame_sender(topic::frame(0), FRAME_CAP)?;
+    let det = rt.sender(topic::detections(0))?;
     say(&format!("started pid {}", std::process::id()));
     let mut seq = 0u64;
-    rt.run(&[], Some(Duration::from_secs_f64(1.0 / rate)), |_, rt| {
+    let tick = Some(Duration::from_secs_f64(1.0 / rate));
+    rt.run(&[], tick, |_: Event<()>, rt| {
         seq += 1;
         let mut h = FrameHeader::make(seq);
         h.origin.seq = seq;
@@ -283,15 +298,17 @@ fn stream(cfg: &DeploymentConfig, rate: f64, name: &str) -> Result<()> {
     Ok(())
 }
 
-fn listen(cfg: &DeploymentConfig, name: &str) -> Result<()> {
-    let mut rt = ServiceRuntime::new(name, cfg)?;
-    let frames = rt.fabric().frame_receiver(0)?;
-    let det = rt.fabric().receiver::<Detections>(Topic::Detections(0))?;
+fn listen(rt: &mut ServiceRuntime) -> Result<(), Error> {
+    let frames = rt.frame_receiver(topic::frame(0))?;
+    let det = rt.receiver(topic::detections(0))?;
     let invalid = rt.counters.register("frames_invalid");
-    say("ready");
-    rt.run(&[frames.listener(), det.listener()], None, |wake, rt| {
-        match wake {
-            Wake::Input(0) => match frames.latest() {
+    let inputs = [
+        (Input::Frames, frames.listener()),
+        (Input::Messages, det.listener()),
+    ];
+    rt.run(&inputs, None, |event, rt| {
+        match event {
+            Event::Input(Input::Frames) => match frames.latest() {
                 Ok(l) => {
                     for e in &l.invalid {
                         rt.counters.inc(invalid);
@@ -319,21 +336,23 @@ fn listen(cfg: &DeploymentConfig, name: &str) -> Result<()> {
     Ok(())
 }
 
-fn send_bad_frame(cfg: &DeploymentConfig) -> Result<()> {
-    let rt = ServiceRuntime::new("peer-bad", cfg)?;
-    let frames = rt.fabric().frame_sender(0, FRAME_CAP)?;
+fn send_bad_frame(rt: &ServiceRuntime) -> Result<(), Error> {
+    let frames = rt.frame_sender(topic::frame(0), FRAME_CAP)?;
     let good = FrameHeader::make(1);
-    frames.publish(good.payload_len as usize, |hdr, px| {
-        *hdr = good;
-        hdr.height += 1; // claims a row more than it sends
-        frame_pixels(1, px);
-    })?;
-    if frames.wait_consumed(1, Duration::from_secs(10)) != 1 {
-        bail!("bad frame not consumed");
-    }
-    send_frame(&frames, 2)?;
-    if frames.wait_consumed(1, Duration::from_secs(10)) != 1 {
-        bail!("good frame not consumed");
-    }
-    Ok(())
+    let send = || -> Result<()> {
+        frames.publish(good.payload_len as usize, |hdr, px| {
+            *hdr = good;
+            hdr.height += 1; // claims a row more than it sends
+            frame_pixels(1, px);
+        })?;
+        if frames.wait_consumed(1, Duration::from_secs(10)) != 1 {
+            bail!("bad frame not consumed");
+        }
+        send_frame(&frames, 2)?;
+        if frames.wait_consumed(1, Duration::from_secs(10)) != 1 {
+            bail!("good frame not consumed");
+        }
+        Ok(())
+    };
+    send().map_err(failed)
 }

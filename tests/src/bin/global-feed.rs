@@ -8,25 +8,28 @@
 //! `global/tracks` message it receives:
 //!
 //! `global step=S count=C drones=MASK tracks=N contributors=D:T,...`
-//! (contributors of all tracks, sorted), and `sent K` every 10 frames.
+//! (contributors of all tracks, sorted), and `sent K` every 10 frames. Ready (the runtime's
+//! line): `global-feed ready`.
 
-use std::io::Write;
-use std::path::PathBuf;
+use std::process::ExitCode;
 use std::time::Duration;
 
-use anyhow::Result;
 use clap::Parser;
-use ipc_types::ports::{Receiver, Sender};
-use ipc_types::runtime::{Flow, ServiceRuntime, Wake, init_logging, load_config_or_exit};
+use ipc_types::ports::Sender;
 use ipc_types::*;
 use nalgebra::Point3;
+use runtime::{Event, Flow, ServiceArgs};
+use skyweave_tests::peer::say;
 
 #[derive(Parser)]
 struct Cli {
-    #[arg(long)]
-    config: PathBuf,
-    #[arg(long, default_value = "global-feed")]
-    name: String,
+    #[command(flatten)]
+    service: ServiceArgs,
+}
+
+#[derive(Clone, Copy)]
+enum Input {
+    GlobalTracks,
 }
 
 const PEOPLE: usize = 6;
@@ -48,90 +51,93 @@ fn person(i: usize, t: f64) -> Point3<f64> {
     Point3::new(6.0 * a.cos(), 6.0 * a.sin(), 0.0)
 }
 
-fn main() -> Result<()> {
-    init_logging();
+fn main() -> ExitCode {
     let cli = Cli::parse();
-    let cfg = load_config_or_exit(&cli.config);
-    let mut rt = ServiceRuntime::new(&cli.name, &cfg)?;
-    let drones: Vec<u32> = cfg.drones.iter().map(|d| d.id).collect();
-    let txs: Vec<Sender<Tracks>> = drones
-        .iter()
-        .map(|&d| rt.fabric().sender(Topic::Tracks(d)))
-        .collect::<Result<_, _>>()?;
-    let rx: Receiver<GlobalTracks> = rt.fabric().receiver(Topic::GlobalTracks)?;
-    let camera = CameraInfo::from_hfov(640, 360, 90f64.to_radians(), 57f64.to_radians());
-    let mut seq = 0u64;
-    let started = monotonic_ns();
-    rt.run(
-        &[rx.listener()],
-        Some(Duration::from_millis(100)),
-        |wake, _| {
-            let mut out = std::io::stdout().lock();
-            match wake {
-                Wake::Input(_) => {
+    runtime::main(|| {
+        let (cfg, mut rt) = runtime::start("global-feed", &cli.service)?;
+        let txs = cfg
+            .drones
+            .iter()
+            .map(|d| Ok((d.id, rt.sender(topic::tracks(d.id))?)))
+            .collect::<Result<Vec<_>, runtime::Error>>()?;
+        let rx = rt.receiver(topic::global_tracks())?;
+        let mut seq = 0u64;
+        let started = monotonic_ns();
+        let tick = Some(Duration::from_millis(100));
+        rt.run(&[(Input::GlobalTracks, rx.listener())], tick, |event, _| {
+            match event {
+                Event::Input(Input::GlobalTracks) => {
                     while let Ok(Some(s)) = rx.receive() {
-                        let m = s.payload();
-                        let mut c: Vec<String> = m
-                            .tracks
-                            .iter()
-                            .flat_map(|t| t.contributors.iter())
-                            .map(|c| format!("{}:{}", c.drone, c.track_id))
-                            .collect();
-                        c.sort();
-                        let _ = writeln!(
-                            out,
-                            "global step={} count={} drones={:#b} tracks={} contributors={}",
-                            m.step,
-                            m.count,
-                            m.drones_mask,
-                            m.tracks.len(),
-                            c.join(",")
-                        );
+                        say(&global_line(s.payload()));
                     }
                 }
-                Wake::Tick => {
+                Event::Tick => {
                     seq += 1;
                     let capture = monotonic_ns();
                     let t = (capture - started) as f64 * 1e-9;
-                    for (k, &d) in drones.iter().enumerate() {
-                        let p = pose(d);
-                        let mut m = Tracks {
-                            origin: Origin {
-                                drone: d,
-                                _reserved: 0,
-                                seq,
-                                capture_ns: capture,
-                                pose: p,
-                                camera,
-                            },
-                            ..Default::default()
-                        };
-                        m.trace.stamp(Stage::Capture, capture);
-                        for j in 0..3 {
-                            let i = (d as usize + j) % PEOPLE;
-                            if let Some((u, v, _)) = camera.project(&p, &person(i, t)) {
-                                let (u, v) = (u as f32, v as f32);
-                                m.tracks.push(Track {
-                                    id: i as u64 + 1,
-                                    bbox: BoxPx::new(u - 8.0, v - 40.0, u + 8.0, v),
-                                    score: 0.9,
-                                    state: TrackState::Confirmed as u32,
-                                    hits: 10,
-                                    ..Default::default()
-                                });
-                            }
-                        }
-                        m.trace.stamp(Stage::TrackerSend, monotonic_ns());
-                        let _ = txs[k].publish(|slot| *slot = m);
+                    for (d, tx) in &txs {
+                        send(tx, *d, seq, capture, t);
                     }
                     if seq.is_multiple_of(10) {
-                        let _ = writeln!(out, "sent {seq}");
+                        say(&format!("sent {seq}"));
                     }
                 }
             }
-            let _ = out.flush();
             Flow::Continue
+        })?;
+        Ok(())
+    })
+}
+
+fn global_line(m: &GlobalTracks) -> String {
+    let mut c: Vec<String> = m
+        .tracks
+        .iter()
+        .flat_map(|t| t.contributors.iter())
+        .map(|c| format!("{}:{}", c.drone, c.track_id))
+        .collect();
+    c.sort();
+    format!(
+        "global step={} count={} drones={:#b} tracks={} contributors={}",
+        m.step,
+        m.count,
+        m.drones_mask,
+        m.tracks.len(),
+        c.join(",")
+    )
+}
+
+/// Drone `d`'s tracks of frame `seq`, captured at `capture` (`t` s after the start), as its
+/// tracker would publish them.
+fn send(tx: &Sender<Tracks>, d: u32, seq: u64, capture: u64, t: f64) {
+    let camera = CameraInfo::from_hfov(640, 360, 90f64.to_radians(), 57f64.to_radians());
+    let p = pose(d);
+    let mut m = Tracks {
+        origin: Origin {
+            drone: d,
+            _reserved: 0,
+            seq,
+            capture_ns: capture,
+            pose: p,
+            camera,
         },
-    )?;
-    Ok(())
+        ..Default::default()
+    };
+    m.trace.stamp(Stage::Capture, capture);
+    for j in 0..3 {
+        let i = (d as usize + j) % PEOPLE;
+        if let Some((u, v, _)) = camera.project(&p, &person(i, t)) {
+            let (u, v) = (u as f32, v as f32);
+            m.tracks.push(Track {
+                id: i as u64 + 1,
+                bbox: BoxPx::new(u - 8.0, v - 40.0, u + 8.0, v),
+                score: 0.9,
+                state: TrackState::Confirmed as u32,
+                hits: 10,
+                ..Default::default()
+            });
+        }
+    }
+    m.trace.stamp(Stage::TrackerSend, monotonic_ns());
+    let _ = tx.publish(|slot| *slot = m);
 }

@@ -8,37 +8,29 @@
 //! people 30 m ahead, 4 m left and right, whose boxes' bottom-centres are their exact
 //! projected foot points, a box above the horizon and a grazing one. Lines:
 //!
-//! - `ready` once the localizer is connected, `done` after the last frame;
 //! - `targets seq=S origin_ok=0|1 trace_ok=0|1 horizon=H grazing=G targets=ID:ERR_M,...`
 //!   (ERR_M: distance of the target from the person's true foot point, metres; origin and
 //!   trace checked against what was sent for that frame);
-//! - `timeout S` when no targets came for frame S in time;
-//! - `health pid=P beat=N NAME=VALUE ...` for each heartbeat of `--health UNIT`.
+//! - `bad S KIND` for a bad message sent before frame S;
+//! - and the lines of every feeder (`connected`, `timeout S`, `skip S`, `done`, `health ...`:
+//!   see [`skyweave_tests::peer::feed`]). Ready (the runtime's line): `tracks-feed ready`.
 
-use std::collections::HashMap;
-use std::io::Write;
-use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::Parser;
-use ipc_types::ports::{Receiver, Sender};
-use ipc_types::runtime::{Flow, ServiceRuntime, init_logging, load_config_or_exit};
+use ipc_types::ports::Sender;
 use ipc_types::*;
 use nalgebra::Point3;
+use skyweave_tests::peer::feed::{self, AnsweredArgs, Recent, Script, Step};
+use skyweave_tests::peer::{PeerArgs, say};
 
 #[derive(Parser)]
 struct Cli {
-    #[arg(long)]
-    config: PathBuf,
-    #[arg(long, default_value_t = 0)]
-    drone: u32,
-    /// Frames to send (0 = until killed).
-    #[arg(long, default_value_t = 0)]
-    frames: u64,
-    /// How long to wait for the targets of a frame before sending the next one.
-    #[arg(long, default_value_t = 2000)]
-    reply_timeout_ms: u64,
+    #[command(flatten)]
+    peer: PeerArgs,
+    #[command(flatten)]
+    pace: AnsweredArgs,
     /// `FRAME:KIND`, KIND one of corrupt, drone, camera: an extra bad message before frame
     /// FRAME (corrupt list length, another drone's id, a camera with fx = 0).
     #[arg(long, value_parser = bad)]
@@ -46,11 +38,6 @@ struct Cli {
     /// Frames never sent (their sequence numbers are skipped: a gap downstream).
     #[arg(long)]
     skip: Vec<u64>,
-    /// Print the heartbeats of this unit.
-    #[arg(long)]
-    health: Option<String>,
-    #[arg(long, default_value = "tracks-feed")]
-    name: String,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -69,12 +56,6 @@ fn bad(s: &str) -> Result<(u64, Bad), String> {
         _ => return Err(format!("unknown kind {b:?}")),
     };
     Ok((a.parse().map_err(|_| "not a number")?, kind))
-}
-
-fn say(line: &str) {
-    let mut out = std::io::stdout().lock();
-    let _ = writeln!(out, "{line}");
-    let _ = out.flush();
 }
 
 fn pose(seq: u64) -> Pose {
@@ -161,8 +142,8 @@ fn send(tx: &Sender<Tracks>, m: &Tracks, corrupt: bool) -> Result<()> {
     Ok(())
 }
 
-fn report(m: &Targets, sent: &HashMap<u64, Tracks>) -> String {
-    let want = sent.get(&m.origin.seq);
+fn report(m: &Targets, sent: &Recent<Tracks>) -> String {
+    let want = sent.get(m.origin.seq);
     let origin_ok = want.is_some_and(|w| w.origin == m.origin);
     let t = &m.trace;
     let trace_ok = want.is_some_and(|w| {
@@ -203,117 +184,64 @@ fn report(m: &Targets, sent: &HashMap<u64, Tracks>) -> String {
     )
 }
 
-fn main() -> Result<()> {
-    init_logging();
-    let cli = Cli::parse();
-    let cfg = load_config_or_exit(&cli.config);
-    let mut rt = ServiceRuntime::new(&cli.name, &cfg)?;
-    let d = cli.drone;
-    let tx = rt.fabric().sender::<Tracks>(Topic::Tracks(d))?;
-    let rx: Receiver<Targets> = rt.fabric().receiver(Topic::Targets(d))?;
-    let health_rx: Option<Receiver<Health>> = match &cli.health {
-        Some(unit) => Some(rt.fabric().health_receiver(unit)?),
-        None => None,
-    };
-    let mut listeners = vec![rx.listener()];
-    if let Some(h) = &health_rx {
-        listeners.push(h.listener());
+/// The script: the two people frame by frame, with the bad messages asked for.
+struct Tracker<'a> {
+    cli: &'a Cli,
+    tx: Sender<Tracks>,
+    sent: Recent<Tracks>,
+}
+
+impl Script for Tracker<'_> {
+    type Answer = Targets;
+
+    fn connected(&self) -> bool {
+        self.tx.subscribers() > 0
     }
 
-    let timeout = Duration::from_millis(cli.reply_timeout_ms);
-    let mut sent: HashMap<u64, Tracks> = HashMap::new();
-    let mut ready = false;
-    let mut next = 1u64;
-    let mut awaiting: Option<(u64, Instant)> = None;
-    let mut done = false;
-    let mut last_beat = 0u64;
-    let mut failure: Option<anyhow::Error> = None;
-
-    rt.run(&listeners, Some(Duration::from_millis(10)), |_, _| {
-        while let Ok(Some(s)) = rx.receive() {
-            let m = s.payload();
-            say(&report(m, &sent));
-            if awaiting.is_some_and(|(seq, _)| seq == m.origin.seq) {
-                awaiting = None;
-            }
+    fn step(&mut self, seq: u64) -> Result<Step> {
+        if self.cli.skip.contains(&seq) {
+            return Ok(Step::Skipped);
         }
-        if let Some(h) = &health_rx {
-            while let Ok(Some(s)) = h.receive() {
-                let h = s.payload();
-                if h.heartbeat != last_beat {
-                    last_beat = h.heartbeat;
-                    let kv: Vec<String> = h
-                        .counters
-                        .iter()
-                        .map(|c| format!("{}={}", c.name.as_str(), c.value))
-                        .collect();
-                    say(&format!(
-                        "health pid={} beat={} {}",
-                        h.pid,
-                        h.heartbeat,
-                        kv.join(" ")
-                    ));
-                }
-            }
-        }
-        if !ready {
-            if tx.subscribers() == 0 || rx.publishers() == 0 {
-                return Flow::Continue;
-            }
-            ready = true;
-            say("ready");
-        }
-        if let Some((seq, deadline)) = awaiting {
-            if Instant::now() < deadline {
-                return Flow::Continue;
-            }
-            say(&format!("timeout {seq}"));
-            awaiting = None;
-        }
-        if done {
-            return Flow::Continue;
-        }
-        if cli.frames != 0 && next > cli.frames {
-            done = true;
-            say("done");
-            return Flow::Continue;
-        }
-        let seq = next;
-        next += 1;
-        if cli.skip.contains(&seq) {
-            say(&format!("skip {seq}"));
-            return Flow::Continue;
-        }
+        let d = self.cli.peer.drone;
         let m = frame(d, seq);
-        let r = (|| -> Result<()> {
-            for &(_, kind) in cli.bad.iter().filter(|b| b.0 == seq) {
-                let mut other = m;
-                match kind {
-                    Bad::Corrupt => send(&tx, &m, true)?,
-                    Bad::Drone => {
-                        other.origin.drone = d + 3;
-                        send(&tx, &other, false)?;
-                    }
-                    Bad::Camera => {
-                        other.origin.camera.fx = 0.0;
-                        send(&tx, &other, false)?;
-                    }
+        for &(_, kind) in self.cli.bad.iter().filter(|b| b.0 == seq) {
+            let mut other = m;
+            match kind {
+                Bad::Corrupt => send(&self.tx, &m, true)?,
+                Bad::Drone => {
+                    other.origin.drone = d + 3;
+                    send(&self.tx, &other, false)?;
                 }
-                say(&format!("bad {seq} {kind:?}"));
+                Bad::Camera => {
+                    other.origin.camera.fx = 0.0;
+                    send(&self.tx, &other, false)?;
+                }
             }
-            send(&tx, &m, false)
-        })();
-        if let Err(e) = r {
-            failure = Some(e);
-            return Flow::Stop;
+            say(&format!("bad {seq} {kind:?}"));
         }
-        sent.insert(seq, m);
-        sent.remove(&seq.saturating_sub(64));
-        awaiting = Some((seq, Instant::now() + timeout));
-        Flow::Continue
-    })?;
-    if let Some(e) = failure {
-        return Err(e);
+        send(&self.tx, &m, false)?;
+        self.sent.keep(seq, m);
+        Ok(Step::Sent)
     }
-    Ok(())
+
+    fn answer(&mut self, m: &Targets) -> (Option<u64>, String) {
+        (Some(m.origin.seq), report(m, &self.sent))
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    runtime::main(|| {
+        let (_, mut rt) = runtime::start("tracks-feed", &cli.peer.service)?;
+        let d = cli.peer.drone;
+        let mut script = Tracker {
+            cli: &cli,
+            tx: rt.sender(topic::tracks(d))?,
+            sent: Recent::default(),
+        };
+        let targets = rt.receiver(topic::targets(d))?;
+        let health = cli.peer.health_receiver(&rt)?;
+        let feed = cli.pace.feed(&targets, health.as_ref());
+        feed::run(&mut rt, &mut script, &feed)
+    })
 }
