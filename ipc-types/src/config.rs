@@ -26,10 +26,12 @@ pub struct DeploymentConfig {
     /// `[detector]`: the detector crate's section (`detector::DetectorConfig`).
     #[serde(default, rename = "detector")]
     _detector: serde::de::IgnoredAny,
-    #[serde(default)]
-    pub localizer: LocalizerConfig,
-    #[serde(default)]
-    pub guidance: GuidanceConfig,
+    /// `[localizer]`: the localizer crate's section (`localizer::Settings`).
+    #[serde(default, rename = "localizer")]
+    _localizer: serde::de::IgnoredAny,
+    /// `[guidance]`: the guidance crate's section (`guidance::GuidanceConfig`).
+    #[serde(default, rename = "guidance")]
+    _guidance: serde::de::IgnoredAny,
     #[serde(default)]
     pub global: GlobalConfig,
     /// Processes `skyweave up` starts, in order.
@@ -437,134 +439,6 @@ impl Default for DynamicsConfig {
     }
 }
 
-/// The per-drone localizer (track box -> ground point in ENU).
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct LocalizerConfig {
-    /// Height of the ground plane the targets stand on, ENU metres.
-    pub ground_z: f64,
-    /// Standard deviation of the foot point in the image, pixels (box noise).
-    pub pixel_sigma_px: f64,
-    /// Standard deviation of the camera height above the ground, metres.
-    pub altitude_sigma_m: f64,
-    /// Rays meeting the ground further than this from its normal (90 = grazing) are
-    /// refused as too oblique to trust, degrees.
-    pub max_incidence_deg: f64,
-    /// Which pixel of a box stands for the target's feet.
-    pub foot_point: FootPoint,
-}
-
-/// Which pixel of a target's box is taken as its foot point.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum FootPoint {
-    /// The middle of the box's bottom edge (the paper's choice).
-    BottomCentre,
-    /// Where the image of the vertical through the box centre meets the box's bottom
-    /// edge: a standing figure off the image centre of a tilted camera leans along the
-    /// image of the vertical, so its feet are not below the box centre.
-    #[default]
-    VerticalAxis,
-}
-
-impl Default for LocalizerConfig {
-    fn default() -> Self {
-        Self {
-            ground_z: 0.0,
-            pixel_sigma_px: 2.0,
-            altitude_sigma_m: 0.3,
-            max_incidence_deg: 85.0,
-            foot_point: FootPoint::default(),
-        }
-    }
-}
-
-/// How guidance smooths its commands over the previous ones (the paper: "smoothed
-/// considering their previous values", to spare Deep SORT abrupt camera motion).
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum GuidanceSmoothing {
-    /// Exponential, time constant `smoothing_tau_s` (independent of the frame rate).
-    #[default]
-    Exponential,
-    /// Mean of the last `smoothing_window` commands.
-    MovingAverage,
-    None,
-}
-
-/// Per-drone guidance: box centre -> velocity and yaw-rate commands (the paper's
-/// equations 13 and 14), hold and search.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct GuidanceConfig {
-    /// Forward speed per unit of vertical box offset (eq. 13's `vel`, offset / half
-    /// height), m/s. A box below the image centre is nearer than the aim point: back off.
-    pub gain_forward: f64,
-    /// Sideways speed per unit of horizontal box offset (offset / half width), m/s.
-    pub gain_lateral: f64,
-    /// Yaw rate per unit of horizontal box offset (eq. 14), rad/s.
-    pub gain_yaw: f64,
-    pub smoothing: GuidanceSmoothing,
-    pub smoothing_tau_s: f64,
-    pub smoothing_window: usize,
-    /// Horizontal speed limit of a command, m/s.
-    pub max_speed: f64,
-    /// Vertical speed limit, m/s.
-    pub max_climb: f64,
-    /// Yaw-rate limit, rad/s.
-    pub max_yaw_rate: f64,
-    /// Altitude to hold, ENU metres; not given: the altitude of the first pose guidance
-    /// sees (the paper keeps the altitude constant).
-    pub altitude_m: Option<f64>,
-    /// Climb rate per metre of altitude error, 1/s.
-    pub altitude_gain: f64,
-    /// After the followed target is lost for good, hold position this long before
-    /// searching again, s. Long enough for a walker hidden behind a tree to come out
-    /// (several seconds at the default 53 degree view from 15 m, more than the tracker's
-    /// max-age of 2 s), so the hold, not the search, finds them again.
-    pub hold_s: f64,
-    /// Area of the search pattern's random waypoints: ENU `[x_min, y_min, x_max, y_max]`, m.
-    pub search_area: [f64; 4],
-    /// Search flight speed, m/s.
-    pub search_speed: f64,
-    /// A search waypoint this close counts as reached, m.
-    pub waypoint_radius_m: f64,
-    /// Seed of the search waypoints (combined with the drone id).
-    pub seed: u64,
-    /// Rate of the check for missing input, Hz.
-    pub rate_hz: f64,
-    /// With no `tracks` message for this long, guidance commands a hold (it will not fly
-    /// on without perception), ms. Shorter than `sim.command_timeout_ms` (after which the
-    /// simulated drone would fly back to its path), longer than a slow detector's frame
-    /// interval on a loaded ground PC.
-    pub input_timeout_ms: u64,
-}
-
-impl Default for GuidanceConfig {
-    fn default() -> Self {
-        Self {
-            gain_forward: 4.0,
-            gain_lateral: 2.0,
-            gain_yaw: 0.8,
-            smoothing: GuidanceSmoothing::Exponential,
-            smoothing_tau_s: 0.3,
-            smoothing_window: 5,
-            max_speed: 4.0,
-            max_climb: 1.0,
-            max_yaw_rate: 0.8,
-            altitude_m: None,
-            altitude_gain: 0.5,
-            hold_s: 10.0,
-            search_area: [-20.0, -20.0, 20.0, 20.0],
-            search_speed: 2.0,
-            waypoint_radius_m: 2.0,
-            seed: 1,
-            rate_hz: 10.0,
-            input_timeout_ms: 800,
-        }
-    }
-}
-
 /// How the global tracker measures the distance of a world track to a detection.
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
@@ -926,19 +800,6 @@ impl DeploymentConfig {
             60_000.0,
         )?;
 
-        let l = &self.localizer;
-        in_range("localizer.ground_z", l.ground_z, -1000.0, 10_000.0)?;
-        in_range("localizer.pixel_sigma_px", l.pixel_sigma_px, 0.0, 100.0)?;
-        in_range("localizer.altitude_sigma_m", l.altitude_sigma_m, 0.0, 100.0)?;
-        in_range(
-            "localizer.max_incidence_deg",
-            l.max_incidence_deg,
-            1.0,
-            89.9,
-        )?;
-
-        validate_guidance(&self.guidance)?;
-
         let g = &self.global;
         in_range("global.cluster_radius_m", g.cluster_radius_m, 0.0, 1000.0)?;
         in_range("global.gate_m", g.gate_m, 0.01, 1000.0)?;
@@ -998,46 +859,6 @@ impl DeploymentConfig {
         }
         Ok(())
     }
-}
-
-fn validate_guidance(g: &GuidanceConfig) -> Result<(), (String, String)> {
-    in_range("guidance.gain_forward", g.gain_forward, 0.0, 100.0)?;
-    in_range("guidance.gain_lateral", g.gain_lateral, 0.0, 100.0)?;
-    in_range("guidance.gain_yaw", g.gain_yaw, 0.0, 20.0)?;
-    in_range("guidance.smoothing_tau_s", g.smoothing_tau_s, 0.0, 60.0)?;
-    in_range_usize("guidance.smoothing_window", g.smoothing_window, 1, 1000)?;
-    in_range("guidance.max_speed", g.max_speed, 0.0, 50.0)?;
-    in_range("guidance.max_climb", g.max_climb, 0.0, 20.0)?;
-    in_range("guidance.max_yaw_rate", g.max_yaw_rate, 0.0, 10.0)?;
-    if let Some(a) = g.altitude_m {
-        in_range("guidance.altitude_m", a, 1.0, 10_000.0)?;
-    }
-    in_range("guidance.altitude_gain", g.altitude_gain, 0.0, 10.0)?;
-    in_range("guidance.hold_s", g.hold_s, 0.0, 3600.0)?;
-    let [x0, y0, x1, y1] = g.search_area;
-    for (i, v) in g.search_area.iter().enumerate() {
-        finite(&format!("guidance.search_area[{i}]"), *v)?;
-    }
-    if !(x1 > x0 && y1 > y0) {
-        return Err((
-            "guidance.search_area".into(),
-            format!("[{x0}, {y0}, {x1}, {y1}] is not [x_min, y_min, x_max, y_max] with max > min"),
-        ));
-    }
-    in_range("guidance.search_speed", g.search_speed, 0.0, 50.0)?;
-    in_range(
-        "guidance.waypoint_radius_m",
-        g.waypoint_radius_m,
-        0.1,
-        1000.0,
-    )?;
-    in_range("guidance.rate_hz", g.rate_hz, 0.1, 1000.0)?;
-    in_range(
-        "guidance.input_timeout_ms",
-        g.input_timeout_ms as f64,
-        1.0,
-        60_000.0,
-    )
 }
 
 fn validate_camera(key: &str, c: &CameraConfig) -> Result<(), (String, String)> {
@@ -1215,58 +1036,6 @@ mod tests {
         }
         let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
         assert_eq!(e.key, "fabric.shm_budget_mib", "{e}");
-    }
-
-    #[test]
-    fn localizer_section_defaults_and_ranges() {
-        let c = DeploymentConfig::parse(MINIMAL, "t.toml").unwrap();
-        assert_eq!(c.localizer, LocalizerConfig::default());
-        let text = format!("[localizer]\nground_z = 1.5\nmax_incidence_deg = 80.0\n{MINIMAL}");
-        let c = DeploymentConfig::parse(&text, "t.toml").unwrap();
-        assert_eq!(
-            (c.localizer.ground_z, c.localizer.max_incidence_deg),
-            (1.5, 80.0)
-        );
-        let text = format!("[localizer]\nmax_incidence_deg = 90.0\n{MINIMAL}");
-        let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
-        assert_eq!(e.key, "localizer.max_incidence_deg");
-        let text = format!("[localizer]\npixel_sigma_px = -1.0\n{MINIMAL}");
-        let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
-        assert_eq!(e.key, "localizer.pixel_sigma_px");
-        let text = format!("[localizer]\nground = 0.0\n{MINIMAL}");
-        assert!(DeploymentConfig::parse(&text, "t.toml").is_err());
-    }
-
-    #[test]
-    fn guidance_section_defaults_and_ranges() {
-        let c = DeploymentConfig::parse(MINIMAL, "t.toml").unwrap();
-        assert_eq!(c.guidance, GuidanceConfig::default());
-        assert_eq!(c.guidance.altitude_m, None);
-        let text = format!(
-            "[guidance]\nsmoothing = \"moving_average\"\nsmoothing_window = 3\naltitude_m = 12.0\n\
-             search_area = [-5.0, -6.0, 5.0, 6.0]\n{MINIMAL}"
-        );
-        let c = DeploymentConfig::parse(&text, "t.toml").unwrap();
-        assert_eq!(c.guidance.smoothing, GuidanceSmoothing::MovingAverage);
-        assert_eq!(c.guidance.smoothing_window, 3);
-        assert_eq!(c.guidance.altitude_m, Some(12.0));
-        assert_eq!(c.guidance.search_area, [-5.0, -6.0, 5.0, 6.0]);
-        for (line, key) in [
-            ("max_speed = -1.0", "guidance.max_speed"),
-            ("smoothing_window = 0", "guidance.smoothing_window"),
-            ("altitude_m = 0.2", "guidance.altitude_m"),
-            (
-                "search_area = [5.0, 0.0, -5.0, 10.0]",
-                "guidance.search_area",
-            ),
-            ("gain_yaw = nan", "guidance.gain_yaw"),
-        ] {
-            let text = format!("[guidance]\n{line}\n{MINIMAL}");
-            let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
-            assert_eq!(e.key, key, "{line}");
-        }
-        let text = format!("[guidance]\nsmoothing = \"kalman\"\n{MINIMAL}");
-        assert!(DeploymentConfig::parse(&text, "t.toml").is_err());
     }
 
     #[test]

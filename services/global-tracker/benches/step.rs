@@ -74,7 +74,7 @@ fn settings(g: GlobalConfig) -> FusionSettings {
     let mut cfg = DeploymentConfig::parse("[[drone]]\nid = 0\nstart = [0.0, 0.0, 10.0]\n", "bench")
         .unwrap_or_else(|e| panic!("{e}"));
     cfg.global = g;
-    FusionSettings::from(&cfg)
+    FusionSettings::try_from(&cfg).unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn bench_size(c: &mut Criterion, drones: usize, actors: usize) {

@@ -2,7 +2,7 @@
 //! measurements (the kept detections, or with covariance fusion the kept ones fused with
 //! what they absorbed) -> [`WorldSort`] -> a `global/tracks` message.
 
-use ipc_types::config::{DeploymentConfig, GlobalFusion};
+use ipc_types::config::{ConfigError, DeploymentConfig, GlobalFusion};
 use ipc_types::{
     CameraInfo, Contributor, GlobalTrack, GlobalTracks, MAX_CONTRIBUTORS, Pose, Target, TrackState,
 };
@@ -24,17 +24,20 @@ pub struct FusionSettings {
     pub sort: SortSettings,
 }
 
-impl From<&DeploymentConfig> for FusionSettings {
-    fn from(c: &DeploymentConfig) -> Self {
-        Self {
+/// The `[global]` settings of `c`, with the ground plane of its `[localizer]`.
+impl TryFrom<&DeploymentConfig> for FusionSettings {
+    type Error = ConfigError;
+
+    fn try_from(c: &DeploymentConfig) -> Result<Self, ConfigError> {
+        Ok(Self {
             cluster_radius_m: c.global.cluster_radius_m,
             fusion: c.global.fusion,
             restore_by_drone_tracks: c.global.restore_by_drone_tracks,
             confirmed_only: c.global.confirmed_only,
             view_margin_px: c.global.view_margin_px,
-            ground_z: c.localizer.ground_z,
+            ground_z: c.section::<localizer::Settings>()?.ground_z,
             sort: SortSettings::from(&c.global),
-        }
+        })
     }
 }
 

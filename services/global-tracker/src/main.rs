@@ -26,7 +26,7 @@ fn main() -> ExitCode {
 
 fn serve(cli: &Cli) -> Result<(), Error> {
     let (cfg, mut rt) = runtime::start("global-tracker", &cli.service)?;
-    let settings = ServiceSettings::from_config(&cfg);
+    let settings = ServiceSettings::from_config(&cfg).map_err(Error::cannot_start)?;
     let tx = rt.sender(topic::global_tracks())?;
     let rxs = (settings.drones.iter())
         .map(|&d| rt.receiver(topic::targets(d)))

@@ -18,6 +18,7 @@
 use std::time::{Duration, Instant};
 
 use ipc_types::checks::{self, Rejected};
+use ipc_types::config::ConfigError;
 use ipc_types::health::{Counters, SeqGaps};
 use ipc_types::{DeploymentConfig, GlobalTracks, Stage, Targets};
 
@@ -52,15 +53,15 @@ pub struct ServiceSettings {
 }
 
 impl ServiceSettings {
-    pub fn from_config(cfg: &DeploymentConfig) -> Self {
+    pub fn from_config(cfg: &DeploymentConfig) -> Result<Self, ConfigError> {
         const MS: u64 = 1_000_000;
-        Self {
+        Ok(Self {
             drones: cfg.drones.iter().map(|d| d.id).collect(),
             step_timeout_ns: cfg.global.step_timeout_ms * MS,
             drone_timeout_ns: cfg.global.drone_timeout_ms * MS,
             first_dt_s: 1.0 / cfg.fabric.rate_hz,
-            fusion: FusionSettings::from(cfg),
-        }
+            fusion: FusionSettings::try_from(cfg)?,
+        })
     }
 
     /// How often the shell should call [`GlobalService::on_tick`]: the tick only closes a
@@ -254,7 +255,7 @@ mod tests {
             "test",
         )
         .unwrap_or_else(|e| panic!("{e}"));
-        let s = ServiceSettings::from_config(&cfg);
+        let s = ServiceSettings::from_config(&cfg).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(s.drones, vec![3, 5]);
         assert_eq!(s.tick(), Duration::from_millis(50));
         GlobalService::new(s, c)

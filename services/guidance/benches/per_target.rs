@@ -7,8 +7,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use guidance::Guidance;
-use ipc_types::config::GuidanceConfig;
+use guidance::{Guidance, GuidanceConfig};
 use ipc_types::{
     BoxPx, CameraInfo, FollowState, FollowStatus, GuidanceCommand, Origin, Pose, Track, TrackState,
     Tracks,

@@ -57,7 +57,6 @@ use std::collections::VecDeque;
 pub use ipc_types::Rejected;
 use ipc_types::camera::{CameraInfo, Pose};
 use ipc_types::checks;
-use ipc_types::config::{GuidanceConfig, GuidanceSmoothing};
 use ipc_types::geometry::BoxPx;
 use ipc_types::health::Counters;
 use ipc_types::messages::{
@@ -65,6 +64,9 @@ use ipc_types::messages::{
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+pub mod settings;
+pub use settings::{GuidanceConfig, GuidanceSmoothing};
 
 /// Yaw rate per radian of heading error toward a search waypoint, 1/s.
 const SEARCH_YAW_GAIN: f64 = 1.0;
@@ -375,7 +377,7 @@ pub struct Guidance {
 }
 
 impl Guidance {
-    /// `cfg` is taken as validated (`DeploymentConfig::load` does).
+    /// `cfg` is taken as validated (`DeploymentConfig::section` does).
     pub fn new(drone: u32, cfg: &GuidanceConfig) -> Self {
         let seed = cfg.seed ^ (drone as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
         Self {

@@ -30,13 +30,13 @@ fn main() -> ExitCode {
 
 fn serve(args: &DroneArgs) -> Result<(), Error> {
     let (cfg, _, mut rt) = runtime::start_drone_args("guidance", args)?;
+    let mut core = Guidance::new(args.drone, &cfg.section().map_err(Error::cannot_start)?);
     let tx = rt.sender(topic::command(args.drone))?;
     let rx = rt.receiver(topic::tracks(args.drone))?;
     Step::register(&mut rt.counters);
-    let mut core = Guidance::new(args.drone, &cfg.guidance);
-    let mut watch = InputWatch::new(&cfg.guidance, monotonic_ns());
-    let tick = Duration::from_secs_f64(1.0 / cfg.guidance.rate_hz);
-    tracing::info!(smoothing = ?cfg.guidance.smoothing, "{} -> {}", rx.name(), tx.name());
+    let mut watch = InputWatch::new(core.config(), monotonic_ns());
+    let tick = Duration::from_secs_f64(1.0 / core.config().rate_hz);
+    tracing::info!(smoothing = ?core.config().smoothing, "{} -> {}", rx.name(), tx.name());
     let stages = (Stage::GuidanceRecv, Stage::GuidanceSend);
     let inputs = [(Input::Tracks, rx.listener())];
     rt.run(&inputs, Some(tick), |event, rt| {

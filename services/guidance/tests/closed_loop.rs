@@ -125,7 +125,7 @@ impl Loop {
             sim,
             drone,
             tracker,
-            guidance: guidance::Guidance::new(drone, &cfg.guidance),
+            guidance: guidance::Guidance::new(drone, &cfg.section().expect("[guidance]")),
             det: Box::default(),
             tracks: Box::default(),
             cmd: Box::default(),

@@ -5,10 +5,10 @@ use std::io::BufRead;
 use std::path::{Path, PathBuf};
 
 use ipc_types::DeploymentConfig;
-use ipc_types::config::{ConfigError, LocalizerConfig};
+use ipc_types::config::ConfigError;
 
-use crate::geometry::Settings;
 use crate::jsonl::{self, RunSummary};
+use crate::settings::Settings;
 
 /// The options of file mode.
 #[derive(Debug, Clone, clap::Args)]
@@ -44,8 +44,8 @@ impl FileError {
 /// defaults without one.
 pub fn settings(config: Option<&Path>) -> Result<Settings, ConfigError> {
     Ok(match config {
-        Some(p) => Settings::from(&DeploymentConfig::load(p)?.localizer),
-        None => Settings::from(&LocalizerConfig::default()),
+        Some(p) => DeploymentConfig::load(p)?.section::<Settings>()?,
+        None => Settings::default(),
     })
 }
 
@@ -74,10 +74,7 @@ mod tests {
 
     #[test]
     fn without_a_config_the_section_defaults_are_used_and_a_bad_one_is_named() {
-        assert_eq!(
-            settings(None).unwrap(),
-            Settings::from(&LocalizerConfig::default())
-        );
+        assert_eq!(settings(None).unwrap(), Settings::default());
         let e = settings(Some(Path::new("/nonexistent/deployment.toml"))).unwrap_err();
         assert!(
             e.to_string().contains("/nonexistent/deployment.toml"),

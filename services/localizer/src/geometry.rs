@@ -26,42 +26,10 @@
 //! as independent of both. A unit test checks the Jacobians against central differences
 //! of [`CameraInfo::ground_point`].
 
-use ipc_types::config::{FootPoint, LocalizerConfig};
 use ipc_types::{BoxPx, CameraInfo, Pose};
 use nalgebra::{Matrix2, Vector2, Vector3};
 
-/// The localizer's parameters (the `[localizer]` section of the deployment config).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Settings {
-    /// Height of the ground plane, ENU metres.
-    pub ground_z: f64,
-    /// Foot-point noise in the image, pixels (1 sigma, u and v each).
-    pub pixel_sigma_px: f64,
-    /// Camera-height noise, metres (1 sigma).
-    pub altitude_sigma_m: f64,
-    /// Largest accepted angle between the ray and the ground normal, radians.
-    pub max_incidence_rad: f64,
-    /// Which pixel of a box is the foot point ([`foot_pixel`]).
-    pub foot_point: FootPoint,
-}
-
-impl From<&LocalizerConfig> for Settings {
-    fn from(c: &LocalizerConfig) -> Self {
-        Self {
-            ground_z: c.ground_z,
-            pixel_sigma_px: c.pixel_sigma_px,
-            altitude_sigma_m: c.altitude_sigma_m,
-            max_incidence_rad: c.max_incidence_deg.to_radians(),
-            foot_point: c.foot_point,
-        }
-    }
-}
-
-impl Default for Settings {
-    fn default() -> Self {
-        Self::from(&LocalizerConfig::default())
-    }
-}
+use crate::settings::{FootPoint, Settings};
 
 /// Why a pixel has no ground point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -163,7 +131,7 @@ pub fn localize_pixel(
         return Err(Refusal::Horizon);
     }
     let incidence = cos_inc.min(1.0).acos();
-    if incidence > s.max_incidence_rad {
+    if incidence > s.max_incidence_rad() {
         return Err(Refusal::Grazing);
     }
     let g = camera
@@ -210,7 +178,7 @@ mod tests {
 
     fn wide() -> Settings {
         Settings {
-            max_incidence_rad: 89.9f64.to_radians(),
+            max_incidence_deg: 89.9,
             ..Settings::default()
         }
     }
@@ -406,7 +374,7 @@ mod tests {
         // A camera looking at the horizon: the centre row is refused whatever the limit.
         let c = cam(90.0, CameraMount::Gimbal);
         let s = Settings {
-            max_incidence_rad: 89.99f64.to_radians(),
+            max_incidence_deg: 89.99,
             ..s
         };
         assert_eq!(

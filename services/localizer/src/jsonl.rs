@@ -19,7 +19,8 @@
 use ipc_types::{CameraInfo, CameraMount, Pose};
 use serde::Deserialize;
 
-use crate::geometry::{Settings, localize_pixel};
+use crate::geometry::localize_pixel;
+use crate::settings::Settings;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]

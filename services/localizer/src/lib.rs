@@ -1,5 +1,7 @@
 //! Per-drone localization, free of IPC so the service shell, the JSONL file mode and the
 //! evaluation share it:
+//! - [`settings`]: the `[localizer]` section of the deployment config, read straight into
+//!   the [`Settings`] the geometry uses;
 //! - [`geometry`]: one pixel (the foot point of a box) to a ground point in ENU with its 2x2
 //!   first-order covariance, or a counted reason why not (horizon, grazing);
 //! - [`service`]: one `tracks` message to one `targets` message, written in place, with the
@@ -14,6 +16,8 @@ pub mod file_mode;
 pub mod geometry;
 pub mod jsonl;
 pub mod service;
+pub mod settings;
 
-pub use geometry::{GroundFix, Refusal, Settings, foot_pixel, localize_pixel};
+pub use geometry::{GroundFix, Refusal, foot_pixel, localize_pixel};
 pub use service::{Localizer, Processed, Rejected};
+pub use settings::{FootPoint, Settings};

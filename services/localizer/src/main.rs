@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use clap::{CommandFactory, FromArgMatches, Parser};
 use ipc_types::{Stage, topic};
 use localizer::file_mode::{self, FileArgs};
-use localizer::{Localizer, Processed, Settings};
+use localizer::{Localizer, Processed};
 use runtime::{Error, Flow, ServiceArgs, relay};
 
 #[derive(Debug, Parser)]
@@ -54,11 +54,11 @@ fn main() -> ExitCode {
 
 fn serve(cli: &Cli, drone: u32) -> Result<(), Error> {
     let (cfg, _, mut rt) = runtime::start_drone("localizer", drone, &cli.service)?;
-    let core = Localizer::new(drone, Settings::from(&cfg.localizer));
+    let core = Localizer::new(drone, cfg.section().map_err(Error::cannot_start)?);
     let tx = rt.sender(topic::targets(drone))?;
     let rx = rt.receiver(topic::tracks(drone))?;
     Processed::register(&mut rt.counters);
-    let ground_z = cfg.localizer.ground_z;
+    let ground_z = core.settings().ground_z;
     tracing::info!(ground_z, "localizing {} into {}", rx.name(), tx.name());
     let stages = (Stage::LocalizerRecv, Stage::LocalizerSend);
     rt.run(&[(Input::Tracks, rx.listener())], None, |_, rt| {

@@ -25,7 +25,8 @@ use ipc_types::checks;
 use ipc_types::health::Counters;
 use ipc_types::messages::{Target, Targets, Tracks};
 
-use crate::geometry::{Refusal, Settings, foot_pixel, localize_pixel};
+use crate::geometry::{Refusal, foot_pixel, localize_pixel};
+use crate::settings::Settings;
 
 /// What one processed message amounted to (for the health counters).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

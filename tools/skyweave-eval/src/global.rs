@@ -43,6 +43,8 @@ use crate::mot::{Accumulator, MotCounts, MotMetrics};
 pub enum GlobalRunError {
     #[error(transparent)]
     Sim(#[from] SimError),
+    #[error(transparent)]
+    Config(#[from] ipc_types::config::ConfigError),
     #[error("input detector needs a detector")]
     NoDetector,
     #[error("detector: {0}")]
@@ -136,7 +138,7 @@ pub fn run_sim(
         return Err(GlobalRunError::NoDetector);
     }
     let mut sim = Simulator::new(cfg)?;
-    let loc_settings = Settings::from(&cfg.localizer);
+    let loc_settings: Settings = cfg.section()?;
     let mut pipes: Vec<DronePipe> = (0..sim.drone_count())
         .map(|i| DronePipe {
             tracker: Tracker::from_preset(Preset::Paper),

@@ -110,7 +110,7 @@ pub fn run(a: &GlobalArgs) -> anyhow::Result<()> {
     if !(a.match_m > 0.0 && a.match_m.is_finite()) {
         bail!("--match-m {} must be a positive distance", a.match_m);
     }
-    let base = FusionSettings::from(&cfg);
+    let base = FusionSettings::try_from(&cfg)?;
     let mut list = vec![("config".to_string(), base)];
     if a.compare {
         list.extend(variants(base));

@@ -442,9 +442,14 @@ fn usable(b: &TruthBox, width: u32, height: u32, min_visible: f32) -> bool {
 }
 
 /// Runs the simulator of `cfg` for `opts.steps` steps and localizes every usable truth
-/// box of every (chosen) drone with the `[localizer]` settings of `cfg`.
-pub fn run_sim(cfg: &DeploymentConfig, opts: &SimRunOptions) -> Result<SimRun, SimRunError> {
-    run_sim_with(cfg, opts, None)
+/// box of every (chosen) drone with `localizer` (the `[localizer]` section of `cfg`, or
+/// settings of its own).
+pub fn run_sim(
+    cfg: &DeploymentConfig,
+    localizer: &Settings,
+    opts: &SimRunOptions,
+) -> Result<SimRun, SimRunError> {
+    run_sim_with(cfg, localizer, opts, None)
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -459,11 +464,12 @@ pub enum SimRunError {
 /// localized and matched ([`SimRun::detector_errors`]).
 pub fn run_sim_with(
     cfg: &DeploymentConfig,
+    localizer: &Settings,
     opts: &SimRunOptions,
     mut detector: Option<&mut dyn FrameDetector>,
 ) -> Result<SimRun, SimRunError> {
     let mut sim = Simulator::new(cfg)?;
-    let settings = Settings::from(&cfg.localizer);
+    let settings = *localizer;
     let mut trackers: Vec<Option<DroneTracker>> = Vec::new();
     let mut truth: Box<SimTruth> = Box::default();
     let mut tracks: Box<Tracks> = Box::default();

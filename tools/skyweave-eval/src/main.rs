@@ -486,6 +486,7 @@ fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
         };
         let r = run_sim_with(
             &cfg,
+            &cfg.section()?,
             &opts,
             boxes.as_mut().map(|b| b as &mut dyn FrameDetector),
         )?;

@@ -34,7 +34,7 @@ fn exact_positions_give_the_right_count_in_every_step_and_no_identity_switch() {
     let runs = run_sim(
         &cfg,
         &options(InputMode::Truth),
-        &[("paper".into(), FusionSettings::from(&cfg))],
+        &[("paper".into(), FusionSettings::try_from(&cfg).unwrap())],
         None,
     )
     .unwrap();
@@ -56,7 +56,7 @@ fn localized_truth_boxes_are_tracked_within_a_metre() {
     let runs = run_sim(
         &cfg,
         &options(InputMode::Boxes),
-        &[("paper".into(), FusionSettings::from(&cfg))],
+        &[("paper".into(), FusionSettings::try_from(&cfg).unwrap())],
         None,
     )
     .unwrap();

@@ -16,19 +16,25 @@
 use std::path::Path;
 
 use ipc_types::DeploymentConfig;
-use ipc_types::config::FootPoint;
+use localizer::{FootPoint, Settings};
 use skyweave_eval::localize::{ErrorStats, SimRun, SimRunOptions, histogram_png, run_sim};
 
-fn config(foot_point: FootPoint) -> DeploymentConfig {
+/// The default config, and its `[localizer]` with `foot_point`.
+fn config(foot_point: FootPoint) -> (DeploymentConfig, Settings) {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
-    let mut c = DeploymentConfig::load(&p).unwrap();
-    c.localizer.foot_point = foot_point;
-    c
+    let c = DeploymentConfig::load(&p).unwrap();
+    let loc = Settings {
+        foot_point,
+        ..c.section().unwrap()
+    };
+    (c, loc)
 }
 
 fn run(foot_point: FootPoint) -> (SimRun, [ErrorStats; 4]) {
+    let (cfg, loc) = config(foot_point);
     let r = run_sim(
-        &config(foot_point),
+        &cfg,
+        &loc,
         &SimRunOptions {
             steps: 60,
             ..SimRunOptions::default()
@@ -160,7 +166,7 @@ fn the_localize_command_prints_the_tables_and_writes_the_histogram() {
 fn detector_boxes_are_localized_within_a_few_decimetres() {
     use skyweave_eval::detector_boxes::DetectorBoxes;
     use skyweave_eval::localize::{FrameDetector, run_sim_with};
-    let cfg = config(FootPoint::VerticalAxis);
+    let (cfg, loc) = config(FootPoint::VerticalAxis);
     let mut d = cfg.section::<detector::DetectorConfig>().unwrap();
     d.model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/person-832.onnx");
     let mut boxes = DetectorBoxes::new(&cfg, &d).expect("bundled detector (cargo xtask setup)");
@@ -170,7 +176,13 @@ fn detector_boxes_are_localized_within_a_few_decimetres() {
             track_detections: track,
             ..SimRunOptions::default()
         };
-        let r = run_sim_with(&cfg, &opts, Some(&mut boxes as &mut dyn FrameDetector)).unwrap();
+        let r = run_sim_with(
+            &cfg,
+            &loc,
+            &opts,
+            Some(&mut boxes as &mut dyn FrameDetector),
+        )
+        .unwrap();
         let s = ErrorStats::of(&r.detector_errors).unwrap();
         eprintln!(
             "{track:?}: {} detections, {} unmatched; {s}",

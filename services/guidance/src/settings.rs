@@ -1,0 +1,203 @@
+//! The `[guidance]` section of the deployment config, read straight into what
+//! [`crate::Guidance`] uses: `cfg.section::<guidance::GuidanceConfig>()`.
+
+use ipc_types::DeploymentConfig;
+use ipc_types::section::{Section, check};
+use serde::Deserialize;
+
+/// How guidance smooths its commands over the previous ones (the paper: "smoothed
+/// considering their previous values", to spare Deep SORT abrupt camera motion).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GuidanceSmoothing {
+    /// Exponential, time constant `smoothing_tau_s` (independent of the frame rate).
+    #[default]
+    Exponential,
+    /// Mean of the last `smoothing_window` commands.
+    MovingAverage,
+    None,
+}
+
+/// Per-drone guidance: box centre -> velocity and yaw-rate commands (the paper's
+/// equations 13 and 14), hold and search.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct GuidanceConfig {
+    /// Forward speed per unit of vertical box offset (eq. 13's `vel`, offset / half
+    /// height), m/s. A box below the image centre is nearer than the aim point: back off.
+    pub gain_forward: f64,
+    /// Sideways speed per unit of horizontal box offset (offset / half width), m/s.
+    pub gain_lateral: f64,
+    /// Yaw rate per unit of horizontal box offset (eq. 14), rad/s.
+    pub gain_yaw: f64,
+    pub smoothing: GuidanceSmoothing,
+    pub smoothing_tau_s: f64,
+    pub smoothing_window: usize,
+    /// Horizontal speed limit of a command, m/s.
+    pub max_speed: f64,
+    /// Vertical speed limit, m/s.
+    pub max_climb: f64,
+    /// Yaw-rate limit, rad/s.
+    pub max_yaw_rate: f64,
+    /// Altitude to hold, ENU metres; not given: the altitude of the first pose guidance
+    /// sees (the paper keeps the altitude constant).
+    pub altitude_m: Option<f64>,
+    /// Climb rate per metre of altitude error, 1/s.
+    pub altitude_gain: f64,
+    /// After the followed target is lost for good, hold position this long before
+    /// searching again, s. Long enough for a walker hidden behind a tree to come out
+    /// (several seconds at the default 53 degree view from 15 m, more than the tracker's
+    /// max-age of 2 s), so the hold, not the search, finds them again.
+    pub hold_s: f64,
+    /// Area of the search pattern's random waypoints: ENU `[x_min, y_min, x_max, y_max]`, m.
+    pub search_area: [f64; 4],
+    /// Search flight speed, m/s.
+    pub search_speed: f64,
+    /// A search waypoint this close counts as reached, m.
+    pub waypoint_radius_m: f64,
+    /// Seed of the search waypoints (combined with the drone id).
+    pub seed: u64,
+    /// Rate of the check for missing input, Hz.
+    pub rate_hz: f64,
+    /// With no `tracks` message for this long, guidance commands a hold (it will not fly
+    /// on without perception), ms. Shorter than `sim.command_timeout_ms` (after which the
+    /// simulated drone would fly back to its path), longer than a slow detector's frame
+    /// interval on a loaded ground PC.
+    pub input_timeout_ms: u64,
+}
+
+impl Default for GuidanceConfig {
+    fn default() -> Self {
+        Self {
+            gain_forward: 4.0,
+            gain_lateral: 2.0,
+            gain_yaw: 0.8,
+            smoothing: GuidanceSmoothing::Exponential,
+            smoothing_tau_s: 0.3,
+            smoothing_window: 5,
+            max_speed: 4.0,
+            max_climb: 1.0,
+            max_yaw_rate: 0.8,
+            altitude_m: None,
+            altitude_gain: 0.5,
+            hold_s: 10.0,
+            search_area: [-20.0, -20.0, 20.0, 20.0],
+            search_speed: 2.0,
+            waypoint_radius_m: 2.0,
+            seed: 1,
+            rate_hz: 10.0,
+            input_timeout_ms: 800,
+        }
+    }
+}
+
+impl Section for GuidanceConfig {
+    const NAME: &'static str = "guidance";
+
+    fn validate(&self, _: &DeploymentConfig) -> Result<(), (String, String)> {
+        use check::{finite, in_range, in_range_usize};
+        in_range("gain_forward", self.gain_forward, 0.0, 100.0)?;
+        in_range("gain_lateral", self.gain_lateral, 0.0, 100.0)?;
+        in_range("gain_yaw", self.gain_yaw, 0.0, 20.0)?;
+        in_range("smoothing_tau_s", self.smoothing_tau_s, 0.0, 60.0)?;
+        in_range_usize("smoothing_window", self.smoothing_window, 1, 1000)?;
+        in_range("max_speed", self.max_speed, 0.0, 50.0)?;
+        in_range("max_climb", self.max_climb, 0.0, 20.0)?;
+        in_range("max_yaw_rate", self.max_yaw_rate, 0.0, 10.0)?;
+        if let Some(a) = self.altitude_m {
+            in_range("altitude_m", a, 1.0, 10_000.0)?;
+        }
+        in_range("altitude_gain", self.altitude_gain, 0.0, 10.0)?;
+        in_range("hold_s", self.hold_s, 0.0, 3600.0)?;
+        let [x0, y0, x1, y1] = self.search_area;
+        for (i, v) in self.search_area.iter().enumerate() {
+            finite(&format!("search_area[{i}]"), *v)?;
+        }
+        if !(x1 > x0 && y1 > y0) {
+            return Err((
+                "search_area".into(),
+                format!(
+                    "[{x0}, {y0}, {x1}, {y1}] is not [x_min, y_min, x_max, y_max] with max > min"
+                ),
+            ));
+        }
+        in_range("search_speed", self.search_speed, 0.0, 50.0)?;
+        in_range("waypoint_radius_m", self.waypoint_radius_m, 0.1, 1000.0)?;
+        in_range("rate_hz", self.rate_hz, 0.1, 1000.0)?;
+        in_range(
+            "input_timeout_ms",
+            self.input_timeout_ms as f64,
+            1.0,
+            60_000.0,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = "[[drone]]\nid = 0\nstart = [0.0, 0.0, 20.0]\n";
+
+    fn section(text: &str) -> Result<GuidanceConfig, ipc_types::config::ConfigError> {
+        DeploymentConfig::parse(text, "t.toml")?.section::<GuidanceConfig>()
+    }
+
+    #[test]
+    fn guidance_section_defaults_and_ranges() {
+        let c = section(MINIMAL).unwrap();
+        assert_eq!(c, GuidanceConfig::default());
+        assert_eq!(c.altitude_m, None);
+        let text = format!(
+            "[guidance]\nsmoothing = \"moving_average\"\nsmoothing_window = 3\naltitude_m = 12.0\n\
+             search_area = [-5.0, -6.0, 5.0, 6.0]\n{MINIMAL}"
+        );
+        let c = section(&text).unwrap();
+        assert_eq!(c.smoothing, GuidanceSmoothing::MovingAverage);
+        assert_eq!(c.smoothing_window, 3);
+        assert_eq!(c.altitude_m, Some(12.0));
+        assert_eq!(c.search_area, [-5.0, -6.0, 5.0, 6.0]);
+        for (line, key) in [
+            ("max_speed = -1.0", "guidance.max_speed"),
+            ("smoothing_window = 0", "guidance.smoothing_window"),
+            ("altitude_m = 0.2", "guidance.altitude_m"),
+            (
+                "search_area = [5.0, 0.0, -5.0, 10.0]",
+                "guidance.search_area",
+            ),
+            (
+                "search_area = [0.0, nan, 5.0, 10.0]",
+                "guidance.search_area[1]",
+            ),
+            ("gain_yaw = nan", "guidance.gain_yaw"),
+        ] {
+            let text = format!("[guidance]\n{line}\n{MINIMAL}");
+            let e = section(&text).unwrap_err();
+            assert_eq!(e.key, key, "{line}");
+        }
+        let text = format!("[guidance]\nsmoothing = \"kalman\"\n{MINIMAL}");
+        assert!(section(&text).is_err());
+        let text = format!("[guidance]\ngain = 1.0\n{MINIMAL}");
+        let e = section(&text).unwrap_err();
+        assert!(e.problem.contains("gain"), "{e}");
+    }
+
+    /// Every deployment and scenario file of the project still loads with its `[guidance]`.
+    #[test]
+    fn every_config_of_the_project_reads_its_guidance_section() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let mut read = 0;
+        for dir in [root.clone(), root.join("scenarios")] {
+            for entry in std::fs::read_dir(&dir).unwrap() {
+                let path = entry.unwrap().path();
+                if path.extension().is_some_and(|e| e == "toml") {
+                    let cfg = DeploymentConfig::load(&path).unwrap();
+                    let s = cfg.section::<GuidanceConfig>();
+                    assert!(s.is_ok(), "{}: {:?}", path.display(), s.err());
+                    read += 1;
+                }
+            }
+        }
+        assert!(read >= 2, "{read} config files under {}", root.display());
+    }
+}
