@@ -1,6 +1,7 @@
 //! The `skyweave` CLI's pure parts: the supervisor's restart policy, duration parsing and
 //! the probe's statistics, kept apart from the process shell so they are easy to test.
 
+pub mod check;
 pub mod policy;
 pub mod stats;
 

@@ -21,6 +21,9 @@ struct Cli {
 enum Cmd {
     /// Start every [[service]] of CONFIG and supervise them.
     Up(up::UpArgs),
+    /// Check a whole deployment file, every section, without starting anything (exit 2 and
+    /// one line naming the file, the key and the problem when it is refused).
+    Check { config: PathBuf },
     /// List the fabric's nodes and each service's health counters.
     Status {
         #[arg(long, default_value = "configs/default.toml")]
@@ -30,12 +33,14 @@ enum Cmd {
     Probe(probe::ProbeArgs),
 }
 
-/// The config, or exit 2 with the file, key and problem (cannot start).
+/// The config with every section checked, or exit 2 with the file, key and problem.
 fn load_config_or_exit(path: &std::path::Path) -> DeploymentConfig {
-    DeploymentConfig::load(path).unwrap_or_else(|e| {
-        eprintln!("error: {e}");
-        std::process::exit(i32::from(runtime::EXIT_CANNOT_START))
-    })
+    DeploymentConfig::load(path)
+        .and_then(|cfg| skyweave_cli::check::check_sections(&cfg).map(|()| cfg))
+        .unwrap_or_else(|e| {
+            eprintln!("error: {e}");
+            std::process::exit(i32::from(runtime::EXIT_CANNOT_START))
+        })
 }
 
 fn main() {
@@ -45,6 +50,11 @@ fn main() {
         Cmd::Up(a) => {
             let cfg = load_config_or_exit(&a.config_path);
             up::run(a, &cfg)
+        }
+        Cmd::Check { config } => {
+            load_config_or_exit(&config);
+            println!("{}: ok", config.display());
+            Ok(0)
         }
         Cmd::Status { config } => status::run(&load_config_or_exit(&config)).map(|_| 0),
         Cmd::Probe(a) => {
