@@ -29,7 +29,7 @@ yaw_deg = -90.0
 
 fn bench(c: &mut Criterion) {
     let cfg = config();
-    let mut sim = ingest::Simulator::new(&cfg).expect("simulator");
+    let mut sim = sim::Simulator::new(&cfg).expect("simulator");
     let cam = sim.camera(0);
     let stride = cam.width as usize * 3;
     let mut frames = vec![vec![0u8; stride * cam.height as usize]; 4];
@@ -55,7 +55,7 @@ fn bench_ground_only(c: &mut Criterion) {
     let mut cfg = config();
     cfg.sim.actors = 0;
     cfg.sim.trees = 0;
-    let mut sim = ingest::Simulator::new(&cfg).expect("simulator");
+    let mut sim = sim::Simulator::new(&cfg).expect("simulator");
     let cam = sim.camera(0);
     let stride = cam.width as usize * 3;
     let mut frame = vec![0u8; stride * cam.height as usize];
@@ -69,7 +69,7 @@ fn bench_ground_only(c: &mut Criterion) {
 
 fn bench_two_threads(c: &mut Criterion) {
     let cfg = config();
-    let mut sim = ingest::Simulator::new(&cfg).expect("simulator");
+    let mut sim = sim::Simulator::new(&cfg).expect("simulator");
     sim.set_render_threads(2);
     let cam = sim.camera(0);
     let stride = cam.width as usize * 3;

@@ -22,7 +22,7 @@ use ipc_types::config::DeploymentConfig;
 use ipc_types::{BoxPx, TruthBox};
 use serde_json::{Value, json};
 
-use crate::sim::{SimError, Simulator};
+use crate::simulator::{SimError, Simulator};
 
 /// Actors less visible than this are not labelled.
 pub const MIN_VISIBLE_FRACTION: f32 = 0.3;

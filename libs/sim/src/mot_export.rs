@@ -26,7 +26,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::dataset::labelled;
-use crate::sim::{SimError, Simulator};
+use crate::simulator::{SimError, Simulator};
 
 /// How synthetic detections differ from the truth. Each truth box in `gt.txt` is, in order:
 /// missed with probability `miss_rate` (independently per box and frame); otherwise

@@ -2,7 +2,7 @@
 
 mod common;
 
-use ingest::dataset::{MIN_VISIBLE_FRACTION, export_dataset};
+use sim::dataset::{MIN_VISIBLE_FRACTION, export_dataset};
 
 fn read_labels(path: &std::path::Path) -> Vec<[f64; 5]> {
     std::fs::read_to_string(path)

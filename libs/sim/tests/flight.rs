@@ -1,7 +1,7 @@
 //! Drone flight: scripted paths and the response to guidance commands.
 
-use ingest::Simulator;
 use ipc_types::DeploymentConfig;
+use sim::Simulator;
 
 fn config(path: &str) -> DeploymentConfig {
     let text = format!(
@@ -40,13 +40,13 @@ fn orbit_keeps_its_radius_and_faces_the_centre() {
         let r = p.x.hypot(p.y);
         assert!((r - 20.0).abs() < 0.05, "step {k}: radius {r}");
         let to_centre = (-p.y).atan2(-p.x);
-        let yaw_err = ingest::world::wrap_pi(p.yaw - to_centre);
+        let yaw_err = sim::world::wrap_pi(p.yaw - to_centre);
         if k > 60 {
             assert!(yaw_err.abs() < 0.02, "step {k}: yaw error {yaw_err}");
         }
         assert!((p.z - 15.0).abs() < 1e-6);
         let a = p.y.atan2(p.x);
-        angle += ingest::world::wrap_pi(a - last);
+        angle += sim::world::wrap_pi(a - last);
         last = a;
     }
     // 40 s at 4 m/s on a 20 m circle: 8 rad, counter-clockwise

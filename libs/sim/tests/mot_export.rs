@@ -4,10 +4,10 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use ingest::dataset::labelled;
-use ingest::mot_export::{DetectionNoise, export_mot};
-use ingest::sim::Simulator;
 use ipc_types::DeploymentConfig;
+use sim::Simulator;
+use sim::dataset::labelled;
+use sim::mot_export::{DetectionNoise, export_mot};
 
 fn default_config() -> DeploymentConfig {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
@@ -227,7 +227,7 @@ fn no_noise_gives_the_truth_back_and_heavy_noise_loses_more() {
 /// with the frame it failed on.
 #[test]
 fn detected_export_writes_the_detector_boxes_beside_the_same_truth() {
-    use ingest::mot_export::export_mot_detected;
+    use sim::mot_export::export_mot_detected;
     let mut cfg = default_config();
     cfg.drones.truncate(2);
     let (noisy, detected) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());

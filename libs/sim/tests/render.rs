@@ -3,9 +3,9 @@
 
 mod common;
 
-use ingest::world::Tree;
-use ingest::{RenderStyle, Simulator, key_colour};
 use ipc_types::{BoxPx, DeploymentConfig, Pose};
+use sim::world::Tree;
+use sim::{RenderStyle, Simulator, key_colour};
 
 /// The camera model written out by hand from ARCHITECTURE.md's conventions: yaw CCW from
 /// +x, off-nadir from straight down, camera roll 0, OpenCV axes, pinhole fx fy cx cy.

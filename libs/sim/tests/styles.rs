@@ -8,7 +8,7 @@ use ipc_types::config::GroundStyle;
 fn render(style: GroundStyle) -> Vec<u8> {
     let mut cfg = common::four_drones(7, 20.0);
     cfg.sim.ground = style;
-    let mut sim = ingest::Simulator::new(&cfg).unwrap();
+    let mut sim = sim::Simulator::new(&cfg).unwrap();
     for _ in 0..10 {
         sim.step(1.0 / 30.0);
     }

@@ -4,12 +4,12 @@
 //! (SORT with the paper's settings and re-acquisition, headless: the first confirmed
 //! track), the guidance library, and the command applied to the simulated drone.
 
-use ingest::{RenderStyle, Simulator};
 use ipc_types::{
     BoxPx, DeploymentConfig, Detection, Detections, GuidanceCommand, GuidanceMode, Origin,
     TargetSelection, Tracks,
 };
 use nalgebra::Point3;
+use sim::{RenderStyle, Simulator};
 use tracker::{DroneTracker, FollowMode, Preset, ServiceSettings};
 
 const SCENARIO: &str = "configs/scenarios/follow-walker.toml";
@@ -177,7 +177,7 @@ impl Loop {
         };
         self.det.detections.clear();
         for b in self.sim.truth_boxes(0).expect("truth") {
-            if !ingest::dataset::labelled(b) {
+            if !sim::dataset::labelled(b) {
                 continue;
             }
             if let Some(s) = seen.get_mut(b.actor_id as usize) {
@@ -310,7 +310,7 @@ fn selecting_the_other_track_switches_the_followed_walker() {
         a.pos = start;
         a.heading = if dir > 0.0 { 0.0 } else { std::f64::consts::PI };
         a.speed = 1.3;
-        a.motion = ingest::world::Motion::Cross {
+        a.motion = sim::world::Motion::Cross {
             a: start,
             b: end,
             to_b: true,

@@ -7,7 +7,6 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Parser;
 use ingest::images::ImageFolder;
-use ingest::sim::Simulator;
 use ipc_types::config::{Pacing, SourceKind};
 use ipc_types::ports::{FrameSender, Receiver, Sender};
 use ipc_types::runtime::{
@@ -17,6 +16,7 @@ use ipc_types::{
     DeploymentConfig, DronePose, GuidanceCommand, GuidanceMode, Origin, Pose, SimTruth, Stage,
     Topic, monotonic_ns,
 };
+use sim::Simulator;
 
 #[derive(Parser)]
 #[command(
@@ -72,16 +72,16 @@ fn main() {
         cfg.sim.seed = seed;
     }
     let result = if let Some(dir) = &args.export_dataset {
-        ingest::dataset::export_dataset(&cfg, dir, args.steps, args.every)
+        sim::dataset::export_dataset(&cfg, dir, args.steps, args.every)
             .with_context(|| format!("exporting the dataset to {}", dir.display()))
             .map(|summary| tracing::info!("wrote {summary:?} to {}", dir.display()))
     } else if let Some(dir) = &args.export_mot {
-        let mut noise = ingest::mot_export::DetectionNoise::preset(&args.noise).unwrap_or_default();
+        let mut noise = sim::mot_export::DetectionNoise::preset(&args.noise).unwrap_or_default();
         noise.seed = args.noise_seed;
         noise.miss_rate = args.miss_rate.unwrap_or(noise.miss_rate);
         noise.jitter = args.jitter.unwrap_or(noise.jitter);
         noise.false_per_frame = args.fp_per_frame.unwrap_or(noise.false_per_frame);
-        ingest::mot_export::export_mot(&cfg, dir, args.steps, &noise)
+        sim::mot_export::export_mot(&cfg, dir, args.steps, &noise)
             .with_context(|| format!("exporting MOT sequences to {}", dir.display()))
             .map(|summary| tracing::info!("wrote {summary} to {}", dir.display()))
     } else {
@@ -259,7 +259,7 @@ fn run_sim(args: &Args, cfg: &DeploymentConfig) -> Result<()> {
                     };
                     send_frame(tx, rt, &ids, origin, (w, h), "render_failed", |px| {
                         sim.render_into(i, px, w as usize * 3)?;
-                        Ok::<_, ingest::sim::SimError>(sim.drone_pose(i))
+                        Ok::<_, sim::SimError>(sim.drone_pose(i))
                     });
                 }
                 rt.counters

@@ -4,9 +4,9 @@
 //! hands back each drone's detections.
 
 use detector::{DetectorConfig, FrameView, Model, Pipeline};
-use ingest::sim::Simulator;
 use ipc_types::Detection;
 use ipc_types::config::DeploymentConfig;
+use sim::Simulator;
 
 use crate::localize::FrameDetector;
 
@@ -90,11 +90,11 @@ impl FrameDetector for DetectorBoxes {
 
 impl DetectorBoxes {
     /// [`FrameDetector::detect`] as boxes and scores, the form
-    /// [`ingest::mot_export::export_mot_detected`] writes.
+    /// [`sim::mot_export::export_mot_detected`] writes.
     pub fn detect_boxes(
         &mut self,
         sim: &mut Simulator,
-    ) -> Result<Vec<ingest::mot_export::DetectedBoxes>, String> {
+    ) -> Result<Vec<sim::mot_export::DetectedBoxes>, String> {
         Ok(self
             .detect(sim)?
             .into_iter()

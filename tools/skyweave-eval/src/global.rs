@@ -29,10 +29,10 @@
 use std::path::Path;
 
 use global_tracker::{DroneInput, Fusion, FusionSettings};
-use ingest::sim::{SimError, Simulator};
 use ipc_types::config::DeploymentConfig;
 use ipc_types::{Detection, Origin, SimTruth, Stage, Target, Targets, TrackState, Tracks};
 use localizer::{Localizer, Settings};
+use sim::{SimError, Simulator};
 use tracker::{Preset, Tracker};
 
 use crate::localize::FrameDetector;

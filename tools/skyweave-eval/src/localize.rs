@@ -27,13 +27,13 @@
 use std::fmt;
 use std::path::Path;
 
-use ingest::sim::{SimError, Simulator};
 use ipc_types::config::DeploymentConfig;
 use ipc_types::{
     BoxPx, CameraInfo, Origin, Pose, SimTruth, Stage, Targets, Track, TrackState, Tracks, TruthBox,
 };
 use localizer::{Localizer, Settings, foot_pixel, localize_pixel};
 use nalgebra::Point3;
+use sim::{SimError, Simulator};
 use tracker::{DroneTracker, FollowMode, ServiceSettings};
 
 /// Upper edges of the paper's bins, metres; a fifth bin holds the rest.
@@ -376,7 +376,7 @@ pub struct SimRun {
 /// The box that the simulator's figure of a person (`height`, `width`, facing `heading`,
 /// feet at `(x, y)` on the plane `z = ground_z`) projects to, from points on the surfaces
 /// of its parts: two legs, torso, two arms and head, spheroids with the proportions of
-/// `ingest`'s renderer (`actor_parts`). It estimates where a tight box of the figure lies
+/// the `sim` crate's renderer (`actor_parts`). It estimates where a tight box of the figure lies
 /// without rendering: with it the truth-box error splits into what any tight box has (a
 /// tall figure seen off-centre by a tilted camera leans in the image, so the box's centre
 /// column is not the feet's column) and the rest (pixel quantisation, occlusion details).

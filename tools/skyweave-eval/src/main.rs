@@ -396,7 +396,7 @@ fn run_mot_export(config: &Path, steps: u64, out: &Path) -> anyhow::Result<()> {
     let d = cfg.section::<detector::DetectorConfig>()?;
     let mut det = DetectorBoxes::new(&cfg, &d)?;
     let summary =
-        ingest::mot_export::export_mot_detected(&cfg, out, steps, |sim| det.detect_boxes(sim))?;
+        sim::mot_export::export_mot_detected(&cfg, out, steps, |sim| det.detect_boxes(sim))?;
     println!(
         "{}: {} sequences of {} frames, {} truth boxes, {} detections ({})",
         out.display(),

@@ -20,7 +20,7 @@ fn config() -> (DeploymentConfig, DetectorConfig) {
 
 /// Drone 0's frame after a few steps of the default deployment.
 fn frame(cfg: &DeploymentConfig) -> (Vec<u8>, u32, u32) {
-    let mut sim = ingest::sim::Simulator::new(cfg).unwrap();
+    let mut sim = sim::Simulator::new(cfg).unwrap();
     for _ in 0..30 {
         sim.step(1.0 / 30.0);
     }

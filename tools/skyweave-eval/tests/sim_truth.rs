@@ -1,5 +1,5 @@
 //! The tracker presets against simulator truth: one drone of `configs/default.toml`,
-//! 150 steps (5 s), detections from `ingest::mot_export` with the default noise (jitter
+//! 150 steps (5 s), detections from `sim::mot_export` with the default noise (jitter
 //! 5 %, miss 10 %, 0.2 false positives per frame), tracked and scored as
 //! `tools/sim-mot-table.sh` does.
 //!
@@ -10,8 +10,8 @@
 
 use std::path::Path;
 
-use ingest::mot_export::{DetectionNoise, export_mot};
 use ipc_types::DeploymentConfig;
+use sim::mot_export::{DetectionNoise, export_mot};
 use skyweave_eval::mot::{MotCounts, evaluate};
 use tracker::mot::{MotFile, track_file};
 use tracker::{Preset, Tracker};
@@ -83,7 +83,7 @@ fn presets_reach_a_mota_floor_against_sim_truth() {
 /// 0.950 / 0.952, IDF1 0.964 / 0.976. Floors well below that, not targets; longer runs: `DETS=detector tools/sim-mot-table.sh`.
 #[test]
 fn presets_track_the_bundled_detectors_boxes_against_sim_truth() {
-    use ingest::mot_export::export_mot_detected;
+    use sim::mot_export::export_mot_detected;
     use skyweave_eval::detector_boxes::DetectorBoxes;
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
     let cfg = DeploymentConfig::load(&p).unwrap();

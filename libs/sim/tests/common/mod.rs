@@ -32,7 +32,7 @@ yaw_deg = -90.0
     DeploymentConfig::parse(&text, "test.toml").expect("test config parses")
 }
 
-pub fn frame(sim: &ingest::Simulator, i: usize) -> (Vec<u8>, usize, usize) {
+pub fn frame(sim: &sim::Simulator, i: usize) -> (Vec<u8>, usize, usize) {
     let c = sim.camera(i);
     (
         vec![0u8; c.width as usize * c.height as usize * 3],
