@@ -39,13 +39,19 @@ pub struct PredBox {
     pub score: f32,
 }
 
-#[derive(Debug, Clone, PartialEq)]
+/// How predictions are matched and counted; also `skyweave-eval detect`'s options (the
+/// defaults are [`DetectOptions::default`]'s).
+#[derive(Debug, Clone, PartialEq, clap::Args)]
 pub struct DetectOptions {
     /// Smallest IoU at which a prediction matches a ground-truth box.
+    #[arg(long, default_value_t = 0.5)]
     pub iou: f32,
-    /// Predictions below this score are left out of the counts (not out of AP).
+    /// Score from which a prediction counts for TP/FP/FN, recall, precision and F1.
+    #[arg(long, default_value_t = 0.25)]
     pub conf: f32,
-    /// Classes to evaluate; empty = every class that occurs.
+    /// Classes to evaluate (YOLO class ids; COCO categories by their index in ascending
+    /// id order); default: all that occur.
+    #[arg(long, num_args = 1.., value_delimiter = ',')]
     pub classes: Vec<u32>,
 }
 
@@ -281,6 +287,30 @@ pub fn evaluate(gt: &[GtBox], preds: &[PredBox], opts: &DetectOptions) -> Detect
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        opts: DetectOptions,
+    }
+
+    #[test]
+    fn the_command_line_defaults_are_the_library_defaults() {
+        use clap::Parser;
+        assert_eq!(Cli::parse_from(["detect"]).opts, DetectOptions::default());
+        let o = Cli::parse_from([
+            "detect",
+            "--iou",
+            "0.3",
+            "--conf",
+            "0.55",
+            "--classes",
+            "0,2",
+        ])
+        .opts;
+        assert_eq!((o.iou, o.conf, o.classes), (0.3, 0.55, vec![0, 2]));
+        assert!(Cli::try_parse_from(["detect", "--iou", "high"]).is_err());
+    }
 
     /// A YOLO-style normalised `cx cy w h` box.
     fn b(cx: f32, cy: f32, w: f32, h: f32) -> BoxPx {

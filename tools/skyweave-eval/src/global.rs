@@ -32,11 +32,15 @@ use global_tracker::{DroneInput, Fusion, FusionSettings};
 use ipc_types::config::DeploymentConfig;
 use ipc_types::{Detection, Origin, SimTruth, Stage, Target, Targets, TrackState, Tracks};
 use localizer::{Localizer, Settings};
+use plotters::coord::Shift;
+use plotters::coord::types::{RangedCoordu32, RangedCoordusize};
+use plotters::prelude::*;
 use sim::{SimError, Simulator};
 use tracker::{Preset, Tracker};
 
 use crate::localize::FrameDetector;
 use crate::mot::{Accumulator, MotCounts, MotMetrics};
+use crate::plot::{DrawError, FONT, Figure, PlotError, draw_legend, rgb, write_png, write_svg};
 
 /// Why a run stopped.
 #[derive(Debug, thiserror::Error)]
@@ -288,75 +292,111 @@ pub const TRUTH: [u8; 3] = [255, 127, 14];
 pub const DETECTIONS: [u8; 3] = [44, 160, 44];
 pub const ALL_CAMERAS: [u8; 3] = [31, 119, 180];
 
-/// The paper's figure as a PNG: per step the estimated count (red), the true count
-/// (orange), the sum of all cameras' detections (green) and the detections if every
-/// camera saw every actor (blue); grey grid lines every actor.
-pub fn count_png(frames: &[FrameCounts], path: &Path) -> Result<(), image::ImageError> {
-    let (w, h, margin) = (960u32, 400u32, 24u32);
-    let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
-    let top = frames
-        .iter()
-        .map(|f| {
-            f.all_cameras
-                .max(f.detections)
-                .max(f.estimated)
-                .max(f.truth)
-        })
-        .max()
-        .unwrap_or(1)
-        .max(1) as f64
-        + 1.0;
-    let (pw, ph) = ((w - 2 * margin) as f64, (h - 2 * margin) as f64);
-    let n = frames.len().max(2) as f64 - 1.0;
-    let px = |k: usize| margin as f64 + k as f64 / n * pw;
-    let py = |v: u32| (h - margin) as f64 - v as f64 / top * ph;
-    for v in 0..=top as u32 {
-        let y = py(v).round() as u32;
-        for x in margin..w - margin {
-            img.put_pixel(x, y.min(h - 1), image::Rgb([225, 225, 225]));
-        }
-    }
-    for x in margin..w - margin {
-        img.put_pixel(x, h - margin, image::Rgb([0, 0, 0]));
-    }
-    for y in margin..=h - margin {
-        img.put_pixel(margin - 1, y, image::Rgb([0, 0, 0]));
-    }
-    let series: [(Series, [u8; 3]); 4] = [
-        (|f| f.all_cameras, ALL_CAMERAS),
-        (|f| f.detections, DETECTIONS),
-        (|f| f.truth, TRUTH),
-        (|f| f.estimated, ESTIMATED),
-    ];
-    for (value, colour) in series {
-        for k in 1..frames.len() {
-            line(
-                &mut img,
-                (px(k - 1), py(value(&frames[k - 1]))),
-                (px(k), py(value(&frames[k]))),
-                colour,
-            );
-        }
-    }
-    img.save(path)
+/// Colour of the grid lines, one per actor.
+const GRID: [u8; 3] = [225, 225, 225];
+
+/// One line of the figure: its legend, its value per step, its colour, its width (pixels).
+type Series = (&'static str, fn(&FrameCounts) -> u32, [u8; 3], u32);
+
+/// The figure's lines, drawn in this order: the estimated count on top, over a wider true
+/// count, which shows beside it where the two are equal.
+const SERIES: [Series; 4] = [
+    (
+        "detections if every camera saw every actor",
+        |f| f.all_cameras,
+        ALL_CAMERAS,
+        2,
+    ),
+    ("detections of all cameras", |f| f.detections, DETECTIONS, 2),
+    ("actors in the area", |f| f.truth, TRUTH, 6),
+    ("estimated count", |f| f.estimated, ESTIMATED, 2),
+];
+
+/// The paper's figure: per step the estimated count (red), the true count (orange), the
+/// sum of all cameras' detections (green) and the detections if every camera saw every
+/// actor (blue); grey grid lines at the count labels (every actor or every few).
+#[derive(Debug, Clone, Copy)]
+pub struct CountFigure<'a> {
+    pub frames: &'a [FrameCounts],
 }
 
-/// One line of the figure: its value per step.
-type Series = fn(&FrameCounts) -> u32;
+/// The count axes of [`CountFigure`]: steps across, objects up.
+type CountChart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordusize, RangedCoordu32>>;
 
-/// A 2-pixel line from `a` to `b`.
-fn line(img: &mut image::RgbImage, a: (f64, f64), b: (f64, f64), c: [u8; 3]) {
-    let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
-    for s in 0..=steps {
-        let t = s as f64 / steps as f64;
-        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
-        for (dx, dy) in [(0.0, 0.0), (0.0, 1.0)] {
-            let (xi, yi) = ((x + dx).round() as i64, (y + dy).round() as i64);
-            if xi >= 0 && yi >= 0 && (xi as u32) < img.width() && (yi as u32) < img.height() {
-                img.put_pixel(xi as u32, yi as u32, image::Rgb(c));
-            }
-        }
+impl CountFigure<'_> {
+    /// The largest value of any line, plus one (room above the top line).
+    fn top(&self) -> u32 {
+        let max = self
+            .frames
+            .iter()
+            .flat_map(|f| SERIES.map(|(_, v, ..)| v(f)));
+        max.max().unwrap_or(1).max(1) + 1
     }
+
+    /// Step 1: the caption, the axes and the grid; the top third is left for the legend.
+    fn axes<'a, DB: DrawingBackend>(
+        &self,
+        root: &'a DrawingArea<DB, Shift>,
+    ) -> Result<CountChart<'a, DB>, DrawError<DB>> {
+        let top = self.top();
+        let last_step = self.frames.len().max(2) - 1;
+        let mut chart = ChartBuilder::on(root)
+            .caption("objects per step", (FONT, 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(44)
+            .build_cartesian_2d(0..last_step, 0..top + top.div_ceil(2))?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .y_labels((top as usize + 1).min(30))
+            .light_line_style(TRANSPARENT)
+            .bold_line_style(rgb(GRID))
+            .label_style((FONT, 13))
+            .x_desc("step")
+            .y_desc("objects")
+            .draw()?;
+        Ok(chart)
+    }
+
+    /// Step 2: one line per series, each with its legend entry.
+    fn lines<DB: DrawingBackend>(
+        &self,
+        chart: &mut CountChart<'_, DB>,
+    ) -> Result<(), DrawError<DB>> {
+        for (name, value, colour, width) in SERIES {
+            let style = rgb(colour).stroke_width(width);
+            let points = self.frames.iter().enumerate().map(|(k, f)| (k, value(f)));
+            chart
+                .draw_series(LineSeries::new(points, style))?
+                .label(name)
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], style));
+        }
+        Ok(())
+    }
+}
+
+impl Figure for CountFigure<'_> {
+    fn size(&self) -> (u32, u32) {
+        (960, 400)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), DrawError<DB>> {
+        root.fill(&WHITE)?;
+        let mut chart = self.axes(root)?;
+        self.lines(&mut chart)?;
+        draw_legend(&mut chart)
+    }
+}
+
+/// Writes the [`CountFigure`] of `frames` as a PNG.
+pub fn count_png(frames: &[FrameCounts], path: &Path) -> Result<(), PlotError> {
+    write_png(&CountFigure { frames }, path)
+}
+
+/// Writes the [`CountFigure`] of `frames` as an SVG.
+pub fn count_svg(frames: &[FrameCounts], path: &Path) -> Result<(), PlotError> {
+    write_svg(&CountFigure { frames }, path)
 }
 
 #[cfg(test)]
@@ -397,9 +437,33 @@ mod tests {
             .collect();
         count_png(&frames, &p).unwrap();
         let img = image::open(&p).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (960, 400));
         for c in [ESTIMATED, TRUTH, DETECTIONS, ALL_CAMERAS] {
             let n = img.pixels().filter(|p| p.0 == c).count();
             assert!(n > 500, "{c:?}: {n}");
+        }
+        // Higher values are drawn higher: the blue line (24) above the orange one (6).
+        let mean_row = |c: [u8; 3]| {
+            let rows: Vec<u32> = img
+                .enumerate_pixels()
+                .filter(|p| p.2.0 == c)
+                .map(|p| p.1)
+                .collect();
+            rows.iter().sum::<u32>() as f64 / rows.len() as f64
+        };
+        assert!(mean_row(ALL_CAMERAS) < mean_row(DETECTIONS));
+        assert!(mean_row(DETECTIONS) < mean_row(TRUTH));
+        let svg = dir.path().join("c.svg");
+        count_svg(&frames, &svg).unwrap();
+        let text = std::fs::read_to_string(&svg).unwrap();
+        for (name, _, [r, g, b], _) in SERIES {
+            assert!(text.contains(name), "{name}");
+            let stroke = format!("stroke=\"#{r:02X}{g:02X}{b:02X}\"");
+            assert_eq!(
+                text.matches(&stroke).count(),
+                2,
+                "{name}: its line and legend mark"
+            );
         }
     }
 }

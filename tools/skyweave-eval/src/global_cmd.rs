@@ -1,12 +1,18 @@
 //! `skyweave-eval global`: the global tracker over a simulated scenario (see
 //! [`skyweave_eval::global`]).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use global_tracker::FusionSettings;
 use ipc_types::config::{GlobalCount, GlobalFusion, GlobalGating};
-use skyweave_eval::global::{GlobalRun, GlobalRunOptions, InputMode, count_png, run_sim};
+use skyweave_eval::global::{
+    FrameCounts, GlobalRun, GlobalRunOptions, InputMode, count_png, count_svg, run_sim,
+};
+use skyweave_eval::plot::PlotError;
+
+/// Writes the count figure in one format.
+type CountWriter = fn(&[FrameCounts], &Path) -> Result<(), PlotError>;
 
 #[derive(Debug, clap::Args)]
 pub struct GlobalArgs {
@@ -36,6 +42,9 @@ pub struct GlobalArgs {
     /// The paper's figure (counts per step) of the scenario's own `[global]` settings.
     #[arg(long)]
     png: Option<PathBuf>,
+    /// The same figure as an SVG (for documents; may be given with `--png`).
+    #[arg(long)]
+    svg: Option<PathBuf>,
 }
 
 /// The variants of `--compare`: the paper's method, each option alone, all together.
@@ -165,8 +174,10 @@ pub fn run(a: &GlobalArgs) -> anyhow::Result<()> {
          seen by some camera; MOTA, IDF1, IDSW, FP, FN in world coordinates, pairs within {} m",
         a.match_m
     );
-    if let Some(p) = &a.png {
-        count_png(f0, p).with_context(|| format!("cannot write {}", p.display()))?;
+    let figures: [(&Option<PathBuf>, CountWriter); 2] = [(&a.png, count_png), (&a.svg, count_svg)];
+    for (p, write) in figures {
+        let Some(p) = p else { continue };
+        write(f0, p).with_context(|| format!("cannot write {}", p.display()))?;
         println!("figure: {}", p.display());
     }
     Ok(())

@@ -1,7 +1,8 @@
 //! skyweave metrics. [`mot`]: CLEAR-MOT and identity metrics as py-motmetrics computes them.
 //! [`detect`]: detection counts, precision, recall, F1 and AP; [`det_files`]: reading YOLO
 //! and COCO ground truth and predictions for it. [`localize`]: localization error against
-//! simulator truth (stats, the paper's bins, histogram PNG).
+//! simulator truth (stats, the paper's bins, histogram). [`global`]: the global tracker over a
+//! scenario and the paper's count figure. [`plot`]: writing figures as PNG or SVG.
 
 pub mod det_files;
 pub mod detect;
@@ -9,3 +10,4 @@ pub mod detector_boxes;
 pub mod global;
 pub mod localize;
 pub mod mot;
+pub mod plot;

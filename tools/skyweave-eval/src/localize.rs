@@ -33,8 +33,12 @@ use ipc_types::{
 };
 use localizer::{Localizer, Settings, foot_pixel, localize_pixel};
 use nalgebra::Point3;
+use plotters::coord::Shift;
+use plotters::prelude::*;
 use sim::{SimError, Simulator};
 use tracker::{DroneTracker, FollowMode, ServiceSettings};
+
+use crate::plot::{DrawError, FONT, Figure, PlotError, draw_legend, rgb, write_png, write_svg};
 
 /// Upper edges of the paper's bins, metres; a fifth bin holds the rest.
 pub const BIN_EDGES: [f64; 4] = [0.3, 0.6, 0.9, 1.2];
@@ -671,55 +675,107 @@ fn localize_detections(
     }
 }
 
-/// Writes a histogram of `errors` as a PNG: `bins` bars from 0 to `max_m` (the last bar
-/// also holds everything beyond), bar heights relative to the fullest bar, on a white
-/// background with the axis in black and the paper's bin edges as grey ticks where they
-/// fall in range.
+/// Colour of the histogram's bars.
+pub const BAR: [u8; 3] = [60, 110, 190];
+
+/// Colour of the paper's bin edges in the histogram.
+pub const BIN_EDGE: [u8; 3] = [128, 128, 128];
+
+/// The histogram of a set of errors: `bins` bars from 0 to `max_m` (the last bar also holds
+/// everything beyond), with the paper's bin edges as grey lines where they fall in range.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Histogram {
+    counts: Vec<usize>,
+    max_m: f64,
+}
+
+impl Histogram {
+    /// Non-finite errors are left out; `bins` is at least 1.
+    pub fn new(errors: &[f64], bins: usize, max_m: f64) -> Self {
+        let bins = bins.max(1);
+        let mut counts = vec![0usize; bins];
+        for &e in errors.iter().filter(|e| e.is_finite()) {
+            let k = ((e / max_m) * bins as f64).floor();
+            let k = if k.is_nan() || k < 0.0 {
+                0
+            } else {
+                (k as usize).min(bins - 1)
+            };
+            counts[k] += 1;
+        }
+        Self { counts, max_m }
+    }
+
+    /// Errors per bar.
+    pub fn counts(&self) -> &[usize] {
+        &self.counts
+    }
+}
+
+impl Figure for Histogram {
+    fn size(&self) -> (u32, u32) {
+        (640, 360)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), DrawError<DB>> {
+        root.fill(&WHITE)?;
+        let n: usize = self.counts.iter().sum();
+        let top = self.counts.iter().copied().max().unwrap_or(0).max(1);
+        let mut chart = ChartBuilder::on(root)
+            .caption(format!("localization error, {n} targets"), (FONT, 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(52)
+            .build_cartesian_2d(0.0..self.max_m, 0..top + top.div_ceil(10))?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .light_line_style(TRANSPARENT)
+            .bold_line_style(rgb([230, 230, 230]))
+            .label_style((FONT, 13))
+            .x_desc("horizontal distance to the actor's feet, m")
+            .y_desc("targets")
+            .draw()?;
+        let edges = BIN_EDGES.iter().filter(|&&e| e < self.max_m);
+        chart
+            .draw_series(edges.map(|&e| PathElement::new([(e, 0), (e, top)], rgb(BIN_EDGE))))?
+            .label("the paper's bin edges")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], rgb(BIN_EDGE)));
+        let w = self.max_m / self.counts.len() as f64;
+        let bars = self.counts.iter().enumerate().map(|(k, &c)| {
+            let mut bar = Rectangle::new(
+                [(k as f64 * w, 0), ((k + 1) as f64 * w, c)],
+                rgb(BAR).filled(),
+            );
+            bar.set_margin(0, 0, 0, 1);
+            bar
+        });
+        chart
+            .draw_series(bars)?
+            .label(format!("errors, {} bars of {:.3} m", self.counts.len(), w))
+            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 16, y + 5)], rgb(BAR).filled()));
+        draw_legend(&mut chart)
+    }
+}
+
+/// Writes the [`Histogram`] of `errors` as a PNG.
 pub fn histogram_png(
     errors: &[f64],
     bins: usize,
     max_m: f64,
     path: &Path,
-) -> Result<(), image::ImageError> {
-    let bins = bins.max(1);
-    let (w, h, margin) = (640u32, 360u32, 20u32);
-    let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
-    let mut counts = vec![0usize; bins];
-    for &e in errors.iter().filter(|e| e.is_finite()) {
-        let k = ((e / max_m) * bins as f64).floor();
-        let k = if k.is_nan() || k < 0.0 {
-            0
-        } else {
-            (k as usize).min(bins - 1)
-        };
-        counts[k] += 1;
-    }
-    let top = counts.iter().copied().max().unwrap_or(0).max(1);
-    let (plot_w, plot_h) = (w - 2 * margin, h - 2 * margin);
-    let bar_w = plot_w as f64 / bins as f64;
-    for (k, &c) in counts.iter().enumerate() {
-        let x0 = margin + (k as f64 * bar_w).round() as u32;
-        let x1 = margin + (((k + 1) as f64 * bar_w).round() as u32).saturating_sub(1);
-        let bar_h = (c as f64 / top as f64 * plot_h as f64).round() as u32;
-        for x in x0..x1.max(x0 + 1).min(w - margin) {
-            for y in (h - margin - bar_h)..(h - margin) {
-                img.put_pixel(x, y, image::Rgb([60, 110, 190]));
-            }
-        }
-    }
-    for x in margin..w - margin {
-        img.put_pixel(x, h - margin, image::Rgb([0, 0, 0]));
-    }
-    for y in margin..=h - margin {
-        img.put_pixel(margin - 1, y, image::Rgb([0, 0, 0]));
-    }
-    for edge in BIN_EDGES.iter().filter(|&&e| e < max_m) {
-        let x = margin + (edge / max_m * plot_w as f64).round() as u32;
-        for y in h - margin..(h - margin / 2) {
-            img.put_pixel(x.min(w - 1), y, image::Rgb([128, 128, 128]));
-        }
-    }
-    img.save(path)
+) -> Result<(), PlotError> {
+    write_png(&Histogram::new(errors, bins, max_m), path)
+}
+
+/// Writes the [`Histogram`] of `errors` as an SVG.
+pub fn histogram_svg(
+    errors: &[f64],
+    bins: usize,
+    max_m: f64,
+    path: &Path,
+) -> Result<(), PlotError> {
+    write_svg(&Histogram::new(errors, bins, max_m), path)
 }
 
 #[cfg(test)]
@@ -843,13 +899,38 @@ mod tests {
     }
 
     #[test]
-    fn histogram_is_a_png_of_bars() {
+    fn histogram_bars_count_errors_and_the_last_holds_the_rest() {
+        let h = Histogram::new(&[0.05, 0.1, 0.1, 0.5, 3.0, -0.2, f64::NAN], 12, 1.2);
+        // Bars of 0.1 m: an edge belongs to the bar above, negatives to the first, 3.0 m to
+        // the last, NaN to none.
+        assert_eq!(h.counts(), [2, 2, 0, 0, 0, 1, 0, 0, 0, 0, 0, 1]);
+        assert_eq!(Histogram::new(&[0.4], 0, 1.0).counts(), [1]);
+    }
+
+    #[test]
+    fn histogram_is_a_png_of_bars_and_an_svg() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("h.png");
         histogram_png(&[0.05, 0.1, 0.1, 0.5, 3.0], 12, 1.2, &p).unwrap();
         let img = image::open(&p).unwrap().to_rgb8();
         assert_eq!(img.dimensions(), (640, 360));
-        let blue = img.pixels().filter(|p| p.0 == [60, 110, 190]).count();
+        let blue = img.pixels().filter(|p| p.0 == BAR).count();
         assert!(blue > 1000, "{blue}");
+        // Bar 0 holds one error, bar 1 two: the second is twice as tall (bar pixels of the
+        // first column of each; the bars are apart by a white column).
+        let column = |x: u32| (0..360).filter(|&y| img.get_pixel(x, y).0 == BAR).count();
+        let first_x = (0..640).find(|&x| column(x) > 0).unwrap();
+        let gap = (first_x..640).find(|&x| column(x) == 0).unwrap();
+        let (one, two) = (column(first_x), column(gap + 1));
+        assert!(two.abs_diff(2 * one) <= 2, "{one} vs {two}");
+        let svg = dir.path().join("h.svg");
+        histogram_svg(&[0.05, 0.1, 0.1, 0.5, 3.0], 12, 1.2, &svg).unwrap();
+        let text = std::fs::read_to_string(&svg).unwrap();
+        assert_eq!(
+            text.matches("fill=\"#3C6EBE\"").count(),
+            12 + 1,
+            "12 bars and the legend"
+        );
+        assert!(text.contains("localization error, 5 targets"));
     }
 }

@@ -1,7 +1,7 @@
 //! `skyweave-eval`: metrics. `skyweave-eval mot GT HYP [--iou 0.5]` prints CLEAR-MOT and
 //! identity metrics per sequence and overall. `skyweave-eval detect LABELS PREDICTIONS` prints
 //! detection counts, recall, precision, F1 and AP@IoU per class and overall.
-//! `skyweave-eval localize [--config C] [--steps N] [--png H.png]` runs the simulator in
+//! `skyweave-eval localize [--config C] [--steps N] [--png H.png] [--svg H.svg]` runs the simulator in
 //! process and prints the localization error of the exact foot points and of the truth
 //! boxes (mean, geometric mean, median, max, the paper's bins).
 
@@ -11,10 +11,11 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use skyweave_eval::det_files::{read_ground_truth, read_predictions};
 use skyweave_eval::detect::{self, DetectMetrics, DetectOptions};
 use skyweave_eval::mot::{MotCounts, evaluate};
+use skyweave_eval::plot::PlotError;
 use tracker::mot::MotFile;
 
 #[derive(Debug, Parser)]
@@ -50,67 +51,15 @@ enum Command {
     Detect {
         labels: PathBuf,
         predictions: PathBuf,
-        /// Smallest IoU at which a prediction matches a ground-truth box.
-        #[arg(long, default_value_t = 0.5)]
-        iou: f32,
-        /// Score from which a prediction counts for TP/FP/FN, recall, precision and F1.
-        #[arg(long, default_value_t = 0.25)]
-        conf: f32,
-        /// Classes to evaluate (YOLO class ids; COCO categories by their index in ascending
-        /// id order); default: all that occur.
-        #[arg(long, num_args = 1.., value_delimiter = ',')]
-        classes: Vec<u32>,
+        #[command(flatten)]
+        opts: DetectOptions,
     },
     /// Localization error over a simulated run, in process: each drone's truth boxes
     /// become a tracks message, the localizer library places them on the ground, each
     /// target is matched to its sim-truth actor through the truth boxes (IoU) and its
     /// horizontal distance from the actor's feet is the error. The exact projected foot
     /// points are localized too (the geometry alone, expected ~0).
-    Localize {
-        /// Deployment config: drones, cameras, scene and `[localizer]`.
-        #[arg(long, default_value = "configs/default.toml")]
-        config: PathBuf,
-        /// Simulated steps (frames per drone).
-        #[arg(long, default_value_t = 150)]
-        steps: u64,
-        /// Seconds per step (default: 1 / fabric.rate_hz).
-        #[arg(long)]
-        dt: Option<f64>,
-        /// Drones to use (default: all).
-        #[arg(long, num_args = 1.., value_delimiter = ',')]
-        drones: Vec<u32>,
-        /// Smallest visible fraction of an actor whose truth box is used.
-        #[arg(long, default_value_t = 0.95)]
-        min_visible: f32,
-        /// Histogram of the truth-box errors as a PNG.
-        #[arg(long)]
-        png: Option<PathBuf>,
-        /// Histogram bars.
-        #[arg(long, default_value_t = 40)]
-        bins: usize,
-        /// Histogram range, metres (default: the largest error).
-        #[arg(long)]
-        range: Option<f64>,
-        /// Evaluate this records file (JSON lines of drone, seq, actors, truth boxes and
-        /// targets, as a recorder writes them) instead of simulating.
-        #[arg(long, value_name = "FILE")]
-        records: Option<PathBuf>,
-        /// Also write the simulated run's records to FILE.
-        #[arg(long, value_name = "FILE", conflicts_with = "records")]
-        write_records: Option<PathBuf>,
-        /// Smallest IoU of a target's box with a truth box to match.
-        #[arg(long, default_value_t = 0.5)]
-        iou: f32,
-        /// Also render every frame and run the config's `[detector]` (its model, mode,
-        /// thresholds) over them as the service does; its boxes are localized and
-        /// matched too, and `--png` then shows their errors.
-        #[arg(long, conflicts_with = "records")]
-        detector: bool,
-        /// With `--detector`: track each drone's detections first (the per-drone tracker
-        /// with this preset: sort, paper, byte) and localize the confirmed tracks' boxes.
-        #[arg(long, requires = "detector", value_name = "PRESET")]
-        track: Option<String>,
-    },
+    Localize(LocalizeArgs),
     /// The global tracker over a simulated scenario, in process: each step every drone's
     /// targets (true positions, or truth boxes through the per-drone tracker and the
     /// localizer), Algorithm 1 and SORT in world coordinates; the share of steps with the
@@ -151,39 +100,9 @@ fn main() -> ExitCode {
         Command::Detect {
             labels,
             predictions,
-            iou,
-            conf,
-            classes,
-        } => run_detect(&labels, &predictions, &DetectOptions { iou, conf, classes }),
-        Command::Localize {
-            config,
-            steps,
-            dt,
-            drones,
-            min_visible,
-            png,
-            bins,
-            range,
-            records,
-            write_records,
-            iou,
-            detector,
-            track,
-        } => run_localize(LocalizeArgs {
-            config,
-            steps,
-            dt,
-            drones,
-            min_visible,
-            png,
-            bins,
-            range,
-            records,
-            write_records,
-            iou,
-            detector,
-            track,
-        }),
+            opts,
+        } => run_detect(&labels, &predictions, &opts),
+        Command::Localize(a) => run_localize(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
@@ -374,19 +293,54 @@ fn print_detect_row(name: &str, m: &DetectMetrics) {
     );
 }
 
+/// The options of `skyweave-eval localize`.
+#[derive(Debug, Args)]
 struct LocalizeArgs {
+    /// Deployment config: drones, cameras, scene and `[localizer]`.
+    #[arg(long, default_value = "configs/default.toml")]
     config: PathBuf,
+    /// Simulated steps (frames per drone).
+    #[arg(long, default_value_t = 150)]
     steps: u64,
+    /// Seconds per step (default: 1 / fabric.rate_hz).
+    #[arg(long)]
     dt: Option<f64>,
+    /// Drones to use (default: all).
+    #[arg(long, num_args = 1.., value_delimiter = ',')]
     drones: Vec<u32>,
+    /// Smallest visible fraction of an actor whose truth box is used.
+    #[arg(long, default_value_t = 0.95)]
     min_visible: f32,
+    /// Histogram of the truth-box errors as a PNG.
+    #[arg(long)]
     png: Option<PathBuf>,
+    /// The same histogram as an SVG (for documents; may be given with `--png`).
+    #[arg(long)]
+    svg: Option<PathBuf>,
+    /// Histogram bars.
+    #[arg(long, default_value_t = 40)]
     bins: usize,
+    /// Histogram range, metres (default: the largest error).
+    #[arg(long)]
     range: Option<f64>,
+    /// Evaluate this records file (JSON lines of drone, seq, actors, truth boxes and
+    /// targets, as a recorder writes them) instead of simulating.
+    #[arg(long, value_name = "FILE")]
     records: Option<PathBuf>,
+    /// Also write the simulated run's records to FILE.
+    #[arg(long, value_name = "FILE", conflicts_with = "records")]
     write_records: Option<PathBuf>,
+    /// Smallest IoU of a target's box with a truth box to match.
+    #[arg(long, default_value_t = 0.5)]
     iou: f32,
+    /// Also render every frame and run the config's `[detector]` (its model, mode,
+    /// thresholds) over them as the service does; its boxes are localized and
+    /// matched too, and `--png` then shows their errors.
+    #[arg(long, conflicts_with = "records")]
     detector: bool,
+    /// With `--detector`: track each drone's detections first (the per-drone tracker
+    /// with this preset: sort, paper, byte) and localize the confirmed tracks' boxes.
+    #[arg(long, requires = "detector", value_name = "PRESET")]
     track: Option<String>,
 }
 
@@ -412,8 +366,10 @@ fn run_mot_export(config: &Path, steps: u64, out: &Path) -> anyhow::Result<()> {
 fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
     use skyweave_eval::detector_boxes::DetectorBoxes;
     use skyweave_eval::localize::{
-        ErrorStats, FrameDetector, SimRunOptions, histogram_png, read_records, run_sim_with,
+        ErrorStats, FrameDetector, SimRunOptions, histogram_png, histogram_svg, read_records,
+        run_sim_with,
     };
+    type HistogramWriter = fn(&[f64], usize, f64, &Path) -> Result<(), PlotError>;
     if !(0.0..=1.0).contains(&a.iou) {
         bail!("--iou {} is outside [0, 1]", a.iou);
     }
@@ -543,14 +499,16 @@ fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
             r.truth_box_errors
         }
     };
-    if let Some(p) = &a.png {
-        let max = a
-            .range
-            .or_else(|| ErrorStats::of(&errors).map(|s| s.max * 1.0001))
-            .filter(|m| *m > 0.0 && m.is_finite())
-            .unwrap_or(1.2);
-        histogram_png(&errors, a.bins, max, p)
-            .with_context(|| format!("cannot write {}", p.display()))?;
+    let max = a
+        .range
+        .or_else(|| ErrorStats::of(&errors).map(|s| s.max * 1.0001))
+        .filter(|m| *m > 0.0 && m.is_finite())
+        .unwrap_or(1.2);
+    let figures: [(&Option<PathBuf>, HistogramWriter); 2] =
+        [(&a.png, histogram_png), (&a.svg, histogram_svg)];
+    for (p, write) in figures {
+        let Some(p) = p else { continue };
+        write(&errors, a.bins, max, p).with_context(|| format!("cannot write {}", p.display()))?;
         println!(
             "histogram: {} ({} bars of {:.4} m from 0 to {max:.4} m)",
             p.display(),
