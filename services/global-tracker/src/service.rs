@@ -190,20 +190,7 @@ impl GlobalService {
         if timeout {
             c.add_to("step_timeouts", 1);
         }
-        let time_ns = taken
-            .iter()
-            .map(|&i| self.msgs[i].origin.capture_ns)
-            .max()
-            .unwrap_or(0);
-        if time_ns < self.last_time_ns {
-            c.problem(
-                "out_of_order",
-                "a timestep's capture time is older than the previous one's",
-            );
-            // As before the move into the library: counted by the problem and once more.
-            c.add_to("out_of_order", 1);
-        }
-        self.last_time_ns = self.last_time_ns.max(time_ns);
+        let time_ns = self.step_time(&taken, c);
         let inputs: Vec<DroneInput> = taken
             .iter()
             .map(|&i| {
@@ -236,6 +223,26 @@ impl GlobalService {
             report,
         };
         publish(&step, c);
+    }
+
+    /// The time of the step of drones `taken`: their newest capture. One older than the
+    /// previous step's is counted as `out_of_order`.
+    fn step_time(&mut self, taken: &[usize], c: &mut Counters) -> u64 {
+        let time_ns = taken
+            .iter()
+            .map(|&i| self.msgs[i].origin.capture_ns)
+            .max()
+            .unwrap_or(0);
+        if time_ns < self.last_time_ns {
+            c.problem(
+                "out_of_order",
+                "a timestep's capture time is older than the previous one's",
+            );
+            // As before the move into the library: counted by the problem and once more.
+            c.add_to("out_of_order", 1);
+        }
+        self.last_time_ns = self.last_time_ns.max(time_ns);
+        time_ns
     }
 }
 
