@@ -13,13 +13,15 @@
 //! * `drone{D}/seqinfo.ini`: name, frame rate, length and image size.
 //!
 //! Frame `k` (from 1) is the simulator state after `k` steps of `1 / fabric.rate_hz`; every
-//! step is a frame. Boxes are written with two decimals, scores with three. The export is a
-//! pure function of the config (its `sim.seed` included), `steps` and the noise (its `seed`
-//! included): the same inputs give byte-identical files.
+//! step is a frame. Boxes are written with two decimals, scores with three
+//! ([`algorithms::mot::MotLine`]). The export is a pure function of the config (its
+//! `sim.seed` included), `steps` and the noise (its `seed` included): the same inputs give
+//! byte-identical files.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use algorithms::mot::{Conf, MotLine};
 use ipc_types::config::DeploymentConfig;
 use ipc_types::{BoxPx, TruthBox};
 use rand::{Rng, SeedableRng};
@@ -248,15 +250,14 @@ fn jittered(rng: &mut ChaCha8Rng, b: &BoxPx, sigma: f32, w: f32, h: f32) -> Opti
     (out.width() >= 1.0 && out.height() >= 1.0).then_some(out)
 }
 
-fn line(out: &mut String, frame: u64, id: i64, b: &BoxPx, conf: &str) {
-    let _ = writeln!(
-        out,
-        "{frame},{id},{:.2},{:.2},{:.2},{:.2},{conf},-1,-1,-1",
-        b.x1,
-        b.y1,
-        b.width(),
-        b.height()
-    );
+fn line(out: &mut String, frame: u64, id: i64, bbox: &BoxPx, conf: Conf) {
+    let line = MotLine {
+        frame,
+        id,
+        bbox,
+        conf,
+    };
+    let _ = writeln!(out, "{line}");
 }
 
 /// The noise stream of drone `drone_id`.
@@ -291,11 +292,11 @@ fn detect_frame(
             continue;
         };
         let score = in_range(noise.true_score, (u + b.visible_fraction) / 2.0);
-        line(det, frame, -1, &d, &format!("{score:.3}"));
+        line(det, frame, -1, &d, Conf::Score(score));
         summary.true_detections += 1;
         if let Some(d2) = dup_box.filter(|_| dup) {
             let score = in_range(noise.duplicate_score, du);
-            line(det, frame, -1, &d2, &format!("{score:.3}"));
+            line(det, frame, -1, &d2, Conf::Score(score));
             summary.duplicates += 1;
         }
     }
@@ -316,7 +317,7 @@ fn detect_frame(
             frame,
             -1,
             &BoxPx::new(x, y, x + bw, y + bh),
-            &format!("{score:.3}"),
+            Conf::Score(score),
         );
         summary.false_positives += 1;
     }
@@ -380,7 +381,7 @@ pub fn export_mot_detected(
             }
         }
         for (b, score) in &per_drone[i] {
-            line(det, frame, -1, b, &format!("{score:.3}"));
+            line(det, frame, -1, b, Conf::Score(*score));
             summary.detections += 1;
         }
         Ok(())
@@ -421,7 +422,7 @@ fn write_sequences(
             truth.clear();
             truth.extend(sim.truth_boxes(i)?.iter().filter(|b| labelled(b)));
             for b in &truth {
-                line(&mut gt[i], frame, b.actor_id as i64 + 1, &b.bbox, "1");
+                line(&mut gt[i], frame, b.actor_id as i64 + 1, &b.bbox, Conf::One);
             }
             summary.gt_boxes += truth.len();
             let size = (cam.width as f32, cam.height as f32);

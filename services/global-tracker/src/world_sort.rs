@@ -1,7 +1,7 @@
 //! SORT in world coordinates (the paper's second stage, after Algorithm 1): a Kalman
 //! filter with a constant-velocity model in (x, y) per object, gating on a world distance
-//! and optimal assignment (the per-drone tracker's SciPy-compatible
-//! [`linear_sum_assignment`]), `max_age` and `min_hits` as in SORT.
+//! and optimal assignment (the SciPy-compatible [`linear_sum_assignment`] the per-drone
+//! tracker uses too), `max_age` and `min_hits` as in SORT.
 //!
 //! - **Model.** State `(x, y, vx, vy)`; white-noise acceleration of `accel_sigma` m/s^2
 //!   over the real time between timesteps (drones' capture times), so an irregular step
@@ -26,9 +26,9 @@
 
 use std::collections::HashMap;
 
+use algorithms::assignment::linear_sum_assignment;
 use ipc_types::config::{GlobalConfig, GlobalCount, GlobalGating};
 use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector4};
-use tracker::assignment::linear_sum_assignment;
 
 /// The parameters of [`WorldSort`] (from the `[global]` config section).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -10,8 +10,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use algorithms::mot::MotFile;
 use ipc_types::messages::Detection;
-use tracker::mot::MotFile;
 use tracker::{Preset, Tracker};
 
 fn det_files() -> Vec<(String, PathBuf)> {

@@ -5,7 +5,8 @@ use std::path::Path;
 
 use std::path::PathBuf;
 
-use crate::mot::{MotError, MotFile, track_file};
+use algorithms::mot::{MotError, MotFile, write_tracks};
+
 use crate::{Preset, Tracker, TrackerConfig};
 
 /// The options of file mode.
@@ -67,6 +68,24 @@ pub enum FileError {
         path: String,
         source: std::io::Error,
     },
+}
+
+/// Runs a tracker over every frame from 1 to the last (empty frames included, as the
+/// reference) and writes its reported tracks.
+pub fn track_file<W: Write>(
+    file: &MotFile,
+    tracker: &mut Tracker,
+    dt_s: f64,
+    out: &mut W,
+) -> std::io::Result<u64> {
+    let mut frames = 0;
+    for frame in 1..=file.last_frame() {
+        let dets = file.detections(frame);
+        let tracks = tracker.update(&dets, dt_s);
+        write_tracks(out, frame, tracks)?;
+        frames += 1;
+    }
+    Ok(frames)
 }
 
 /// Tracks every frame of `det` with `config` (`dt_s` between frames) into `out`.

@@ -3,16 +3,15 @@
 //! - [`sort`]: SORT exactly as the reference `sort.py`, the paper's settings, ByteTrack-style
 //!   association ([`Tracker::update`] once per frame);
 //! - [`follow`]: the paper's re-acquisition of the followed target ([`Follower`]);
-//! - [`mot`]: MOTChallenge text in and out (file mode);
+//! - [`file_mode`]: a MOTChallenge detections file tracked into a tracks file
+//!   ([`file_mode::track_file`]);
 //! - [`service`]: one drone's tracker as the service runs it (input checks, frame gaps,
-//!   following, the `tracks` message), without IPC;
-//! - [`assignment`]: SciPy-compatible rectangular linear sum assignment.
+//!   following, the `tracks` message), without IPC.
+//!
+//! The assignment solver, SORT's box filter and MOTChallenge files are in `algorithms`.
 
-pub mod assignment;
 pub mod file_mode;
 pub mod follow;
-pub mod kalman;
-pub mod mot;
 pub mod service;
 pub mod sort;
 

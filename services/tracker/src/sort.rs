@@ -2,11 +2,10 @@
 //! the paper's longer-lived variant, and ByteTrack-style two-round association
 //! (Zhang et al. 2022) on the same filter and bookkeeping.
 
+use algorithms::assignment::linear_sum_assignment;
+use algorithms::kalman::{BoxF64, BoxFilter, box_from_px, box_to_px};
 use ipc_types::geometry::BoxPx;
 use ipc_types::messages::{Detection, MAX_TRACKS, Track, TrackState, Tracks};
-
-use crate::assignment::linear_sum_assignment;
-use crate::kalman::{BoxF64, BoxFilter, box_from_px, box_to_px};
 
 /// How detections are associated with tracks.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -7,7 +7,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use tracker::mot::MotFile;
+use algorithms::mot::MotFile;
 use tracker::{Preset, Tracker};
 
 const TOL: f64 = 0.01 + 1e-6;
@@ -89,7 +89,7 @@ fn run_sort(det: &Path) -> String {
     assert!(file.bad_lines.is_empty());
     let mut t = Tracker::from_preset(Preset::Sort);
     let mut out = Vec::new();
-    tracker::mot::track_file(&file, &mut t, 1.0, &mut out).unwrap();
+    tracker::file_mode::track_file(&file, &mut t, 1.0, &mut out).unwrap();
     String::from_utf8(out).unwrap()
 }
 

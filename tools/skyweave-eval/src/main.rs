@@ -10,13 +10,13 @@ mod global_cmd;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use algorithms::mot::MotFile;
 use anyhow::{Context, bail};
 use clap::{Args, Parser, Subcommand};
 use skyweave_eval::det_files::{read_ground_truth, read_predictions};
 use skyweave_eval::detect::{self, DetectMetrics, DetectOptions};
 use skyweave_eval::mot::{MotCounts, evaluate};
 use skyweave_eval::plot::PlotError;
-use tracker::mot::MotFile;
 
 #[derive(Debug, Parser)]
 #[command(name = "skyweave-eval", about = "skyweave metrics")]

@@ -17,9 +17,9 @@
 
 use std::collections::{HashMap, HashSet};
 
+use algorithms::assignment::linear_sum_assignment;
+use algorithms::mot::MotFile;
 use ipc_types::geometry::BoxPx;
-use tracker::assignment::linear_sum_assignment;
-use tracker::mot::MotFile;
 
 /// Summed event counts of one or more sequences; metrics are derived from these, so the
 /// sum over sequences gives py-motmetrics' "OVERALL" row.

@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
+use algorithms::mot::MotFile;
 use skyweave_eval::mot::{MotCounts, evaluate};
-use tracker::mot::MotFile;
 
 fn seq(name: &str) -> MotCounts {
     let d = Path::new(env!("CARGO_MANIFEST_DIR"))

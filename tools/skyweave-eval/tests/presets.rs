@@ -3,8 +3,9 @@
 
 use std::path::Path;
 
+use algorithms::mot::MotFile;
 use skyweave_eval::mot::evaluate;
-use tracker::mot::{MotFile, track_file};
+use tracker::file_mode::track_file;
 use tracker::{Preset, Tracker};
 
 fn score(preset: Preset, seq: &str) -> skyweave_eval::mot::MotCounts {

@@ -10,10 +10,11 @@
 
 use std::path::Path;
 
+use algorithms::mot::MotFile;
 use ipc_types::DeploymentConfig;
 use sim::mot_export::{DetectionNoise, export_mot};
 use skyweave_eval::mot::{MotCounts, evaluate};
-use tracker::mot::{MotFile, track_file};
+use tracker::file_mode::track_file;
 use tracker::{Preset, Tracker};
 
 fn run(preset: Preset, seq: &Path) -> MotCounts {

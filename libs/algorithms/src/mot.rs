@@ -1,7 +1,13 @@
 //! MOTChallenge text files: `frame, id, left, top, width, height, conf, x, y, z`, one box a
 //! line, frames from 1. Detections files have id -1.
+//!
+//! Reading: [`MotFile`] (malformed lines are reported with their line number and skipped).
+//! Writing: [`MotLine`], the one form skyweave writes (the reference's: box with two
+//! decimals, `-1,-1,-1` for the world coordinates), and [`write_tracks`] for a frame's
+//! tracks.
 
 use std::collections::BTreeMap;
+use std::fmt;
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 
@@ -143,41 +149,60 @@ impl MotFile {
     }
 }
 
+/// The confidence column as skyweave writes it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Conf {
+    /// `1`: ground truth and tracks.
+    One,
+    /// A detection's score, three decimals.
+    Score(f32),
+}
+
+/// One line as skyweave writes it, without the newline:
+/// `frame,id,left,top,width,height,conf,-1,-1,-1`, the box with two decimals.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotLine<'a> {
+    pub frame: u64,
+    /// MOTChallenge ids start at 1; detections have -1.
+    pub id: i64,
+    pub bbox: &'a BoxPx,
+    pub conf: Conf,
+}
+
+impl fmt::Display for MotLine<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let b = self.bbox;
+        write!(
+            f,
+            "{},{},{:.2},{:.2},{:.2},{:.2},",
+            self.frame,
+            self.id,
+            b.x1,
+            b.y1,
+            b.width(),
+            b.height()
+        )?;
+        match self.conf {
+            Conf::One => f.write_str("1")?,
+            Conf::Score(s) => write!(f, "{s:.3}")?,
+        }
+        f.write_str(",-1,-1,-1")
+    }
+}
+
 /// Writes tracks as the reference does: `frame,id,left,top,width,height,1,-1,-1,-1`, two
 /// decimals.
 pub fn write_tracks<W: Write>(out: &mut W, frame: u32, tracks: &[Track]) -> std::io::Result<()> {
     for t in tracks {
-        let b = t.bbox;
-        writeln!(
-            out,
-            "{},{},{:.2},{:.2},{:.2},{:.2},1,-1,-1,-1",
-            frame,
-            t.id,
-            b.x1,
-            b.y1,
-            b.x2 - b.x1,
-            b.y2 - b.y1
-        )?;
+        let line = MotLine {
+            frame: frame.into(),
+            id: t.id as i64,
+            bbox: &t.bbox,
+            conf: Conf::One,
+        };
+        writeln!(out, "{line}")?;
     }
     Ok(())
-}
-
-/// Runs a tracker over every frame from 1 to the last (empty frames included, as the
-/// reference) and writes its reported tracks.
-pub fn track_file<W: Write>(
-    file: &MotFile,
-    tracker: &mut crate::Tracker,
-    dt_s: f64,
-    out: &mut W,
-) -> std::io::Result<u64> {
-    let mut frames = 0;
-    for frame in 1..=file.last_frame() {
-        let dets = file.detections(frame);
-        let tracks = tracker.update(&dets, dt_s);
-        write_tracks(out, frame, tracks)?;
-        frames += 1;
-    }
-    Ok(frames)
 }
 
 #[cfg(test)]
@@ -200,5 +225,39 @@ mod tests {
         let d = f.detections(3);
         assert_eq!(d[0].bbox, BoxPx::new(10.0, 20.0, 40.0, 60.0));
         assert!(f.detections(2).is_empty());
+    }
+
+    #[test]
+    fn lines_are_written_in_the_references_form_and_read_back() {
+        let b = BoxPx::new(10.0, 20.5, 40.25, 60.0);
+        let gt = MotLine {
+            frame: 3,
+            id: 7,
+            bbox: &b,
+            conf: Conf::One,
+        };
+        assert_eq!(gt.to_string(), "3,7,10.00,20.50,30.25,39.50,1,-1,-1,-1");
+        let det = MotLine {
+            id: -1,
+            conf: Conf::Score(0.8765),
+            ..gt
+        };
+        assert_eq!(
+            det.to_string(),
+            "3,-1,10.00,20.50,30.25,39.50,0.877,-1,-1,-1"
+        );
+        let row = parse_line(&det.to_string()).unwrap().unwrap();
+        assert_eq!((row.frame, row.id), (3, -1));
+        assert!((row.conf - 0.877).abs() < 1e-6, "{}", row.conf);
+        assert_eq!(row.bbox, b);
+
+        let track = Track {
+            id: 2,
+            bbox: b,
+            ..Track::default()
+        };
+        let mut out = Vec::new();
+        write_tracks(&mut out, 5, &[track]).unwrap();
+        assert_eq!(out, b"5,2,10.00,20.50,30.25,39.50,1,-1,-1,-1\n");
     }
 }
