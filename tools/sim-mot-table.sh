@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # MOTA / MOTP / IDF1 / ID switches of each tracker preset on simulated four-drone sequences,
-# scored against sim truth (issue 4). Detections are the truth boxes corrupted like a
-# detector's output (ingest --export-mot --noise ...), or with DETS=detector the boxes of
-# each config's [detector] (the bundled model) on the rendered frames (skyweave-eval
-# mot-export; slower: every frame is rendered and detected).
+# scored against sim truth (issue 4), exported by `skyweave-eval mot-export`. Detections are
+# the truth boxes corrupted like a detector's output (--detections noise --noise ...), or
+# with DETS=detector the boxes of each config's [detector] (the bundled model) on the
+# rendered frames (--detections detector; slower: every frame is rendered and detected).
 #
 #   tools/sim-mot-table.sh                 # 900 steps (30 s at 30 Hz), default noise
 #   STEPS=300 NOISE=heavy tools/sim-mot-table.sh
@@ -26,8 +26,7 @@ PRESETS=${PRESETS:-"sort paper byte"}
 OUT=target/sim-mot/$NOISE
 [ "$DETS" = detector ] && OUT=target/sim-mot/detector
 
-cargo build --release --quiet -p ingest --bin skyweave-ingest \
-    -p tracker --bin skyweave-tracker -p skyweave-eval --bin skyweave-eval
+cargo build --release --quiet -p tracker --bin skyweave-tracker -p skyweave-eval --bin skyweave-eval
 BIN=target/release
 
 rows=()
@@ -37,10 +36,11 @@ for cfg in $SCENARIOS; do
     rm -rf "$dir"
     mkdir -p "$dir"
     if [ "$DETS" = detector ]; then
-        RUST_LOG=warn "$BIN/skyweave-eval" mot-export --config "$cfg" --out "$dir" --steps "$STEPS"
+        RUST_LOG=warn "$BIN/skyweave-eval" mot-export --config "$cfg" --out "$dir" --steps "$STEPS" \
+            --detections detector >&2
     else
-        RUST_LOG=warn "$BIN/skyweave-ingest" --config "$cfg" --export-mot "$dir" \
-            --steps "$STEPS" --noise "$NOISE" ${SEED:+--seed "$SEED"}
+        RUST_LOG=warn "$BIN/skyweave-eval" mot-export --config "$cfg" --out "$dir" --steps "$STEPS" \
+            --detections noise --noise "$NOISE" ${SEED:+--seed "$SEED"} >&2
     fi
     for preset in $PRESETS; do
         trk=$dir/tracks-$preset

@@ -32,27 +32,6 @@ struct Args {
     /// Render a dataset into DIR instead of publishing (images, YOLO labels, COCO JSON).
     #[arg(long, value_name = "DIR")]
     export_dataset: Option<PathBuf>,
-    /// Simulate instead of publishing and write MOTChallenge sequences into DIR, one per
-    /// drone: `drone{D}/gt/gt.txt` (sim truth) and `drone{D}/det/det.txt` (truth corrupted
-    /// like a detector's output, see `--noise`).
-    #[arg(long, value_name = "DIR", conflicts_with = "export_dataset")]
-    export_mot: Option<PathBuf>,
-    /// `--export-mot` detection noise: light, default (jitter 5 %, miss 10 %, 0.2 false
-    /// positives per frame, 2 % duplicates) or heavy.
-    #[arg(long, default_value = "default", value_parser = ["light", "default", "heavy"])]
-    noise: String,
-    /// `--export-mot`: seed of the detection noise (combined with the sim seed).
-    #[arg(long, default_value_t = 0)]
-    noise_seed: u64,
-    /// `--export-mot`: override the preset's miss rate (0..1).
-    #[arg(long, value_name = "P")]
-    miss_rate: Option<f32>,
-    /// `--export-mot`: override the preset's jitter (fraction of the box size).
-    #[arg(long, value_name = "X")]
-    jitter: Option<f32>,
-    /// `--export-mot`: override the preset's mean false positives per frame.
-    #[arg(long, value_name = "N")]
-    fp_per_frame: Option<f32>,
     /// Steps to export.
     #[arg(long, default_value_t = 300)]
     steps: u64,
@@ -75,15 +54,6 @@ fn main() {
         sim::dataset::export_dataset(&cfg, dir, args.steps, args.every)
             .with_context(|| format!("exporting the dataset to {}", dir.display()))
             .map(|summary| tracing::info!("wrote {summary:?} to {}", dir.display()))
-    } else if let Some(dir) = &args.export_mot {
-        let mut noise = sim::mot_export::DetectionNoise::preset(&args.noise).unwrap_or_default();
-        noise.seed = args.noise_seed;
-        noise.miss_rate = args.miss_rate.unwrap_or(noise.miss_rate);
-        noise.jitter = args.jitter.unwrap_or(noise.jitter);
-        noise.false_per_frame = args.fp_per_frame.unwrap_or(noise.false_per_frame);
-        sim::mot_export::export_mot(&cfg, dir, args.steps, &noise)
-            .with_context(|| format!("exporting MOT sequences to {}", dir.display()))
-            .map(|summary| tracing::info!("wrote {summary} to {}", dir.display()))
     } else {
         match cfg.ingest.source {
             SourceKind::Sim => run_sim(&args, &cfg),

@@ -6,6 +6,7 @@
 //! boxes (mean, geometric mean, median, max, the paper's bins).
 
 mod global_cmd;
+mod mot_export_cmd;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -65,22 +66,13 @@ enum Command {
     /// localizer), Algorithm 1 and SORT in world coordinates; the share of steps with the
     /// right count, MOTA, IDF1 and ID switches in world coordinates, the paper's figure.
     Global(global_cmd::GlobalArgs),
-    /// Simulates a deployment, renders every drone's frames and runs its `[detector]` over
-    /// them as the service does, and writes one MOTChallenge sequence per drone:
-    /// `OUT/drone{D}/gt/gt.txt` (sim truth, as `skyweave-ingest --export-mot` labels it)
-    /// and `OUT/drone{D}/det/det.txt` (the detector's boxes and scores), for the trackers
-    /// to be scored on a real detector's output (`tools/sim-mot-table.sh` with DETS=detector).
-    MotExport {
-        /// Deployment config: drones, cameras, scene and `[detector]`.
-        #[arg(long, default_value = "configs/default.toml")]
-        config: PathBuf,
-        /// Simulated steps of 1 / fabric.rate_hz (frames per sequence).
-        #[arg(long, default_value_t = 300)]
-        steps: u64,
-        /// Output directory.
-        #[arg(long)]
-        out: PathBuf,
-    },
+    /// Simulates a deployment and writes one MOTChallenge sequence per drone:
+    /// `OUT/drone{D}/gt/gt.txt` (the labelled sim truth) and `OUT/drone{D}/det/det.txt`:
+    /// the config's `[detector]` run over the rendered frames as the service does
+    /// (`--detections detector`), or the truth corrupted like a detector's output
+    /// (`--detections noise`), for the trackers to be scored against sim truth
+    /// (`tools/sim-mot-table.sh`).
+    MotExport(mot_export_cmd::MotExportArgs),
 }
 
 fn main() -> ExitCode {
@@ -96,7 +88,7 @@ fn main() -> ExitCode {
     let r = match cli.command {
         Command::Mot { gt, hyp, iou } => run_mot(&gt, &hyp, iou),
         Command::Global(a) => global_cmd::run(&a),
-        Command::MotExport { config, steps, out } => run_mot_export(&config, steps, &out),
+        Command::MotExport(a) => mot_export_cmd::run(&a),
         Command::Detect {
             labels,
             predictions,
@@ -342,25 +334,6 @@ struct LocalizeArgs {
     /// with this preset: sort, paper, byte) and localize the confirmed tracks' boxes.
     #[arg(long, requires = "detector", value_name = "PRESET")]
     track: Option<String>,
-}
-
-fn run_mot_export(config: &Path, steps: u64, out: &Path) -> anyhow::Result<()> {
-    use skyweave_eval::detector_boxes::DetectorBoxes;
-    let cfg = ipc_types::DeploymentConfig::load(config)?;
-    let d = cfg.section::<detector::DetectorConfig>()?;
-    let mut det = DetectorBoxes::new(&cfg, &d)?;
-    let summary =
-        sim::mot_export::export_mot_detected(&cfg, out, steps, |sim| det.detect_boxes(sim))?;
-    println!(
-        "{}: {} sequences of {} frames, {} truth boxes, {} detections ({})",
-        out.display(),
-        summary.sequences,
-        summary.frames,
-        summary.gt_boxes,
-        summary.detections,
-        d.model.display()
-    );
-    Ok(())
 }
 
 fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
