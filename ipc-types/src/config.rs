@@ -32,8 +32,9 @@ pub struct DeploymentConfig {
     /// `[guidance]`: the guidance crate's section (`guidance::GuidanceConfig`).
     #[serde(default, rename = "guidance")]
     _guidance: serde::de::IgnoredAny,
-    #[serde(default)]
-    pub global: GlobalConfig,
+    /// `[global]`: the global tracker's section (`global_tracker::GlobalConfig`).
+    #[serde(default, rename = "global")]
+    _global: serde::de::IgnoredAny,
     /// Processes `skyweave up` starts, in order.
     #[serde(default, rename = "service")]
     pub services: Vec<ServiceConfig>,
@@ -439,116 +440,6 @@ impl Default for DynamicsConfig {
     }
 }
 
-/// How the global tracker measures the distance of a world track to a detection.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum GlobalGating {
-    /// Euclidean distance, gated at `gate_m`.
-    #[default]
-    Euclidean,
-    /// Mahalanobis distance with the track's and the detection's covariances, gated at
-    /// `gate_chi2` (chi-square, 2 degrees of freedom).
-    Mahalanobis,
-}
-
-/// Where a de-duplicated object's position comes from.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum GlobalFusion {
-    /// The paper: the detection Algorithm 1 kept, as it is.
-    #[default]
-    Select,
-    /// The kept detection fused with the ones it absorbed, weighted by inverse covariance.
-    Covariance,
-}
-
-/// What the live count counts.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum GlobalCount {
-    /// SORT's reported tracks: matched this step with a hit streak of `min_hits`.
-    #[default]
-    Reported,
-    /// Every confirmed track not yet deleted, coasting ones too, except a coasting one
-    /// within half the gate of a matched track (taken for its duplicate).
-    Confirmed,
-}
-
-/// The global tracker: Algorithm 1 across cameras, then SORT in world coordinates.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct GlobalConfig {
-    /// Algorithm 1's cluster radius, metres (the paper: 2 m).
-    pub cluster_radius_m: f64,
-    pub gating: GlobalGating,
-    /// Euclidean gate, metres.
-    pub gate_m: f64,
-    /// Mahalanobis gate, squared distance (9.21 = 99 % for 2 degrees of freedom).
-    pub gate_chi2: f64,
-    /// Steps a track may go unmatched before it is deleted.
-    pub max_age: u32,
-    /// Consecutive matches before a track is confirmed.
-    pub min_hits: u32,
-    /// White-noise acceleration of the constant-velocity model, m/s^2 (1 sigma).
-    pub accel_sigma: f64,
-    /// Smallest position noise of a detection, metres (1 sigma), also used for a target
-    /// without a usable covariance.
-    pub meas_sigma_m: f64,
-    /// A timestep is fused this long after its first message even when not every live
-    /// drone has reported, ms.
-    pub step_timeout_ms: u64,
-    /// A drone that sent nothing for this long drops out of the fusion until it sends
-    /// again, ms.
-    pub drone_timeout_ms: u64,
-    /// Use only targets of confirmed per-drone tracks.
-    pub confirmed_only: bool,
-    pub count: GlobalCount,
-    pub fusion: GlobalFusion,
-    /// Keep a global id through camera hand-over by the per-drone track ids that fed it.
-    pub keep_ids_by_drone_tracks: bool,
-    /// A detection Algorithm 1 removed is kept as an object of its own when its per-drone
-    /// track fed another global track than the detection kept in its cluster (two people
-    /// within the radius, each camera seeing one).
-    pub restore_by_drone_tracks: bool,
-    /// A track whose position no reporting camera sees is held (it does not age), not
-    /// deleted.
-    pub hold_out_of_view: bool,
-    /// How fast the gate of a held track widens while it is held (walking speed), m/s.
-    pub held_gate_mps: f64,
-    /// A track held longer than this is deleted after all (it may have left the area
-    /// where no camera looks, or the drone that saw it fell silent), s.
-    pub hold_max_s: f64,
-    /// Margin inside the image border within which a camera counts as seeing a point,
-    /// pixels.
-    pub view_margin_px: f64,
-}
-
-impl Default for GlobalConfig {
-    fn default() -> Self {
-        Self {
-            cluster_radius_m: 2.0,
-            gating: GlobalGating::Euclidean,
-            gate_m: 2.0,
-            gate_chi2: 9.21,
-            max_age: 10,
-            min_hits: 3,
-            accel_sigma: 1.0,
-            meas_sigma_m: 0.3,
-            step_timeout_ms: 100,
-            drone_timeout_ms: 1000,
-            confirmed_only: false,
-            count: GlobalCount::Reported,
-            fusion: GlobalFusion::Select,
-            keep_ids_by_drone_tracks: false,
-            restore_by_drone_tracks: false,
-            hold_out_of_view: false,
-            held_gate_mps: 1.5,
-            hold_max_s: 30.0,
-            view_margin_px: 10.0,
-        }
-    }
-}
-
 /// When `skyweave up` restarts a child (the systemd `Restart=` values it mirrors).
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -800,30 +691,6 @@ impl DeploymentConfig {
             60_000.0,
         )?;
 
-        let g = &self.global;
-        in_range("global.cluster_radius_m", g.cluster_radius_m, 0.0, 1000.0)?;
-        in_range("global.gate_m", g.gate_m, 0.01, 1000.0)?;
-        in_range("global.gate_chi2", g.gate_chi2, 0.01, 1000.0)?;
-        in_range("global.max_age", g.max_age as f64, 0.0, 100_000.0)?;
-        in_range("global.min_hits", g.min_hits as f64, 1.0, 1000.0)?;
-        in_range("global.accel_sigma", g.accel_sigma, 0.0, 100.0)?;
-        in_range("global.meas_sigma_m", g.meas_sigma_m, 0.001, 100.0)?;
-        in_range(
-            "global.step_timeout_ms",
-            g.step_timeout_ms as f64,
-            1.0,
-            60_000.0,
-        )?;
-        in_range(
-            "global.drone_timeout_ms",
-            g.drone_timeout_ms as f64,
-            g.step_timeout_ms as f64,
-            3_600_000.0,
-        )?;
-        in_range("global.view_margin_px", g.view_margin_px, 0.0, 1000.0)?;
-        in_range("global.held_gate_mps", g.held_gate_mps, 0.0, 100.0)?;
-        in_range("global.hold_max_s", g.hold_max_s, 0.0, 86_400.0)?;
-
         for (i, s) in self.services.iter().enumerate() {
             let key = format!("service[{i}]");
             if s.name.is_empty()
@@ -1036,35 +903,6 @@ mod tests {
         }
         let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
         assert_eq!(e.key, "fabric.shm_budget_mib", "{e}");
-    }
-
-    #[test]
-    fn global_section_defaults_and_ranges() {
-        let c = DeploymentConfig::parse(MINIMAL, "t.toml").unwrap();
-        assert_eq!(c.global, GlobalConfig::default());
-        assert_eq!(c.global.cluster_radius_m, 2.0);
-        let text = format!(
-            "[global]\ncluster_radius_m = 1.5\ngating = \"mahalanobis\"\nfusion = \"covariance\"\n\
-             count = \"confirmed\"\nhold_out_of_view = true\n{MINIMAL}"
-        );
-        let c = DeploymentConfig::parse(&text, "t.toml").unwrap();
-        assert_eq!(c.global.cluster_radius_m, 1.5);
-        assert_eq!(c.global.gating, GlobalGating::Mahalanobis);
-        assert_eq!(c.global.fusion, GlobalFusion::Covariance);
-        assert_eq!(c.global.count, GlobalCount::Confirmed);
-        assert!(c.global.hold_out_of_view);
-        for (line, key) in [
-            ("min_hits = 0", "global.min_hits"),
-            ("gate_m = 0.0", "global.gate_m"),
-            ("cluster_radius_m = -1.0", "global.cluster_radius_m"),
-            ("drone_timeout_ms = 10", "global.drone_timeout_ms"),
-        ] {
-            let text = format!("[global]\n{line}\n{MINIMAL}");
-            let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
-            assert_eq!(e.key, key, "{line}");
-        }
-        let text = format!("[global]\nradius = 2.0\n{MINIMAL}");
-        assert!(DeploymentConfig::parse(&text, "t.toml").is_err());
     }
 
     #[test]

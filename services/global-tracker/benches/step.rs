@@ -4,8 +4,7 @@
 //! over 20 steps of the same walking scene so that the measured step has a full track set.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use global_tracker::{DroneInput, Fusion, FusionSettings};
-use ipc_types::config::{DeploymentConfig, GlobalConfig};
+use global_tracker::{DroneInput, Fusion, GlobalConfig, GlobalCount, GlobalFusion, GlobalGating};
 use ipc_types::{CameraInfo, GlobalTracks, Pose, Target, TrackState};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -70,22 +69,15 @@ impl Scene {
     }
 }
 
-fn settings(g: GlobalConfig) -> FusionSettings {
-    let mut cfg = DeploymentConfig::parse("[[drone]]\nid = 0\nstart = [0.0, 0.0, 10.0]\n", "bench")
-        .unwrap_or_else(|e| panic!("{e}"));
-    cfg.global = g;
-    FusionSettings::try_from(&cfg).unwrap_or_else(|e| panic!("{e}"))
-}
-
 fn bench_size(c: &mut Criterion, drones: usize, actors: usize) {
     for (label, g) in [
         ("paper", GlobalConfig::default()),
         (
             "all-options",
             GlobalConfig {
-                gating: ipc_types::config::GlobalGating::Mahalanobis,
-                fusion: ipc_types::config::GlobalFusion::Covariance,
-                count: ipc_types::config::GlobalCount::Confirmed,
+                gating: GlobalGating::Mahalanobis,
+                fusion: GlobalFusion::Covariance,
+                count: GlobalCount::Confirmed,
                 keep_ids_by_drone_tracks: true,
                 hold_out_of_view: true,
                 ..GlobalConfig::default()
@@ -93,7 +85,8 @@ fn bench_size(c: &mut Criterion, drones: usize, actors: usize) {
         ),
     ] {
         let mut scene = Scene::new(drones, actors);
-        let mut fusion = Fusion::new(settings(g));
+        // The default `[localizer]`'s ground plane, z = 0.
+        let mut fusion = Fusion::new(g, 0.0);
         let mut out = Box::<GlobalTracks>::default();
         let mut k = 0u64;
         let step = |fusion: &mut Fusion, scene: &mut Scene, k: &mut u64| {

@@ -2,44 +2,14 @@
 //! measurements (the kept detections, or with covariance fusion the kept ones fused with
 //! what they absorbed) -> [`WorldSort`] -> a `global/tracks` message.
 
-use ipc_types::config::{ConfigError, DeploymentConfig, GlobalFusion};
 use ipc_types::{
     CameraInfo, Contributor, GlobalTrack, GlobalTracks, MAX_CONTRIBUTORS, Pose, Target, TrackState,
 };
 use nalgebra::{Matrix2, Point3, Vector2};
 
 use crate::algorithm1::{self, Scratch, Selection, WorldDetection};
-use crate::world_sort::{Measurement, SortSettings, UpdateReport, WorldSort};
-
-/// The parameters of a [`Fusion`].
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FusionSettings {
-    pub cluster_radius_m: f64,
-    pub fusion: GlobalFusion,
-    pub restore_by_drone_tracks: bool,
-    pub confirmed_only: bool,
-    pub view_margin_px: f64,
-    /// Ground plane height, for what a camera can see.
-    pub ground_z: f64,
-    pub sort: SortSettings,
-}
-
-/// The `[global]` settings of `c`, with the ground plane of its `[localizer]`.
-impl TryFrom<&DeploymentConfig> for FusionSettings {
-    type Error = ConfigError;
-
-    fn try_from(c: &DeploymentConfig) -> Result<Self, ConfigError> {
-        Ok(Self {
-            cluster_radius_m: c.global.cluster_radius_m,
-            fusion: c.global.fusion,
-            restore_by_drone_tracks: c.global.restore_by_drone_tracks,
-            confirmed_only: c.global.confirmed_only,
-            view_margin_px: c.global.view_margin_px,
-            ground_z: c.section::<localizer::Settings>()?.ground_z,
-            sort: SortSettings::from(&c.global),
-        })
-    }
-}
+use crate::settings::{GlobalConfig, GlobalFusion};
+use crate::world_sort::{Measurement, UpdateReport, WorldSort};
 
 /// One drone's targets in a timestep, with the pose and camera they were seen with.
 #[derive(Debug, Clone, Copy)]
@@ -75,7 +45,9 @@ fn usable(t: &Target) -> bool {
 /// The global tracker's state across timesteps.
 #[derive(Debug, Clone)]
 pub struct Fusion {
-    s: FusionSettings,
+    s: GlobalConfig,
+    /// Ground plane height, for what a camera can see (`[localizer] ground_z`).
+    ground_z: f64,
     sort: WorldSort,
     dets: Vec<WorldDetection>,
     selection: Selection,
@@ -92,13 +64,13 @@ pub struct Fusion {
 }
 
 impl Fusion {
-    pub fn new(s: FusionSettings) -> Self {
+    /// A fusion with no track yet, on the `[global]` section `s`, for targets standing on
+    /// the ground plane at `ground_z` (the `[localizer]`'s).
+    pub fn new(s: GlobalConfig, ground_z: f64) -> Self {
         Self {
             s,
-            sort: WorldSort::new(SortSettings {
-                keep_links: s.sort.keep_links || s.restore_by_drone_tracks,
-                ..s.sort
-            }),
+            ground_z,
+            sort: WorldSort::new(s),
             dets: Vec::new(),
             selection: Selection::default(),
             scratch: Scratch::default(),
@@ -112,7 +84,7 @@ impl Fusion {
         }
     }
 
-    pub fn settings(&self) -> &FusionSettings {
+    pub fn settings(&self) -> &GlobalConfig {
         &self.s
     }
 
@@ -177,7 +149,7 @@ impl Fusion {
         self.restored = 0;
         self.build_measurements();
         rep.restored = self.restored;
-        let (views, margin, gz) = (&self.views, self.s.view_margin_px, self.s.ground_z);
+        let (views, margin, gz) = (&self.views, self.s.view_margin_px, self.ground_z);
         let sees = |x: f64, y: f64| sees_any(views, margin, gz, x, y);
         rep.sort = self.sort.update(dt, &self.meas, sees);
         rep.count = self.sort.count();
@@ -352,7 +324,6 @@ pub fn sees_any(views: &[(Pose, CameraInfo)], margin: f64, ground_z: f64, x: f64
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ipc_types::config::GlobalConfig;
 
     fn camera() -> CameraInfo {
         CameraInfo::from_hfov(640, 360, 90f64.to_radians(), 57f64.to_radians())
@@ -389,22 +360,10 @@ mod tests {
         }
     }
 
-    fn settings(cfg: GlobalConfig) -> FusionSettings {
-        FusionSettings {
-            cluster_radius_m: cfg.cluster_radius_m,
-            fusion: cfg.fusion,
-            restore_by_drone_tracks: cfg.restore_by_drone_tracks,
-            confirmed_only: cfg.confirmed_only,
-            view_margin_px: cfg.view_margin_px,
-            ground_z: 0.0,
-            sort: SortSettings::from(&cfg),
-        }
-    }
-
     #[test]
     fn four_views_of_three_people_make_three_tracks_with_all_contributors() {
         let people = [(0.0, 0.0), (5.0, 1.0), (-4.0, -3.0)];
-        let mut f = Fusion::new(settings(GlobalConfig::default()));
+        let mut f = Fusion::new(GlobalConfig::default(), 0.0);
         let per_drone: Vec<Vec<Target>> = (0..4)
             .map(|d| {
                 people
@@ -450,7 +409,7 @@ mod tests {
             fusion: GlobalFusion::Covariance,
             ..GlobalConfig::default()
         };
-        let mut f = Fusion::new(settings(cfg));
+        let mut f = Fusion::new(cfg, 0.0);
         let a = Target {
             cov: [0.01, 0.0, 0.0, 0.01],
             ..target(1, 0.0, 0.0)
@@ -507,7 +466,7 @@ mod tests {
                 restore_by_drone_tracks: restore,
                 ..GlobalConfig::default()
             };
-            let mut f = Fusion::new(settings(cfg));
+            let mut f = Fusion::new(cfg, 0.0);
             // Both cameras see both people (1.5 m apart) for a while.
             let both0 = [target(1, 0.0, 0.0), target(2, 1.5, 0.0)];
             let both1 = [target(11, 0.05, 0.0), target(12, 1.55, 0.0)];

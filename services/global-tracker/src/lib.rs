@@ -1,5 +1,7 @@
 //! The global tracker, free of IPC so the service shell, the offline evaluation
 //! (`skyweave-eval global`) and the benchmarks share it:
+//! - [`settings`]: the `[global]` section of the deployment config ([`GlobalConfig`]),
+//!   what the fusion, the world SORT and the service's timesteps run on;
 //! - [`algorithm1`]: the paper's Algorithm 1, one timestep's detections of all drones to
 //!   the unique ones (cluster radius configurable);
 //! - [`world_sort`]: SORT in world coordinates (constant-velocity Kalman filter in x, y,
@@ -12,10 +14,12 @@
 pub mod algorithm1;
 pub mod fusion;
 pub mod service;
+pub mod settings;
 pub mod timestep;
 pub mod world_sort;
 
-pub use fusion::{DroneInput, Fusion, FusionSettings, StepReport};
+pub use fusion::{DroneInput, Fusion, StepReport};
 pub use service::{GlobalService, ServiceSettings, Step};
+pub use settings::{GlobalConfig, GlobalCount, GlobalFusion, GlobalGating};
 pub use timestep::{Assembler, Pending};
-pub use world_sort::{SortSettings, WorldSort};
+pub use world_sort::WorldSort;

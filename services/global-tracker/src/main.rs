@@ -31,7 +31,7 @@ fn serve(cli: &Cli) -> Result<(), Error> {
     let rxs = (settings.drones.iter())
         .map(|&d| rt.receiver(topic::targets(d)))
         .collect::<Result<Vec<_>, _>>()?;
-    let g = &cfg.global;
+    let g = &settings.global;
     tracing::info!(
         drones = ?settings.drones, cluster_radius_m = g.cluster_radius_m, gating = ?g.gating,
         fusion = ?g.fusion, count = ?g.count, keep_ids = g.keep_ids_by_drone_tracks,

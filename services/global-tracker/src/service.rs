@@ -22,7 +22,8 @@ use ipc_types::config::ConfigError;
 use ipc_types::health::{Counters, SeqGaps};
 use ipc_types::{DeploymentConfig, GlobalTracks, Stage, Targets};
 
-use crate::fusion::{DroneInput, Fusion, FusionSettings, StepReport};
+use crate::fusion::{DroneInput, Fusion, StepReport};
+use crate::settings::GlobalConfig;
 use crate::timestep::{Assembler, Pending};
 
 /// The service's health counters, registered at start in this order (zero until counted).
@@ -45,29 +46,29 @@ pub const COUNTERS: [&str; 11] = [
 pub struct ServiceSettings {
     /// The drones, by slot.
     pub drones: Vec<u32>,
-    pub step_timeout_ns: u64,
-    pub drone_timeout_ns: u64,
     /// The first step is taken to follow one of this length (`1 / fabric.rate_hz`).
     pub first_dt_s: f64,
-    pub fusion: FusionSettings,
+    /// The `[global]` section: timesteps and fusion.
+    pub global: GlobalConfig,
+    /// The ground plane the targets stand on (`[localizer] ground_z`).
+    pub ground_z: f64,
 }
 
 impl ServiceSettings {
+    /// The drones and rate of `cfg`, its `[global]` section and its `[localizer]`'s ground.
     pub fn from_config(cfg: &DeploymentConfig) -> Result<Self, ConfigError> {
-        const MS: u64 = 1_000_000;
         Ok(Self {
             drones: cfg.drones.iter().map(|d| d.id).collect(),
-            step_timeout_ns: cfg.global.step_timeout_ms * MS,
-            drone_timeout_ns: cfg.global.drone_timeout_ms * MS,
             first_dt_s: 1.0 / cfg.fabric.rate_hz,
-            fusion: FusionSettings::try_from(cfg)?,
+            global: cfg.section()?,
+            ground_z: cfg.section::<localizer::Settings>()?.ground_z,
         })
     }
 
     /// How often the shell should call [`GlobalService::on_tick`]: the tick only closes a
     /// step whose late drones did not come in time.
     pub fn tick(&self) -> Duration {
-        Duration::from_millis((self.step_timeout_ns / 1_000_000 / 2).max(5))
+        Duration::from_millis((self.global.step_timeout_ms / 2).max(5))
     }
 }
 
@@ -115,8 +116,12 @@ impl GlobalService {
         }
         let n = settings.drones.len();
         Self {
-            asm: Assembler::new(n, settings.step_timeout_ns, settings.drone_timeout_ns),
-            fusion: Fusion::new(settings.fusion),
+            asm: Assembler::new(
+                n,
+                settings.global.step_timeout_ns(),
+                settings.global.drone_timeout_ns(),
+            ),
+            fusion: Fusion::new(settings.global, settings.ground_z),
             msgs: (0..n).map(|_| Box::<Targets>::default()).collect(),
             recv_ns: vec![0; n],
             gaps: vec![SeqGaps::default(); n],

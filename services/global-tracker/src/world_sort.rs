@@ -27,56 +27,9 @@
 use std::collections::HashMap;
 
 use algorithms::assignment::linear_sum_assignment;
-use ipc_types::config::{GlobalConfig, GlobalCount, GlobalGating};
 use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector4};
 
-/// The parameters of [`WorldSort`] (from the `[global]` config section).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SortSettings {
-    pub gating: GlobalGating,
-    pub gate_m: f64,
-    pub gate_chi2: f64,
-    pub max_age: u32,
-    pub min_hits: u32,
-    pub accel_sigma: f64,
-    pub meas_sigma_m: f64,
-    pub count: GlobalCount,
-    pub keep_ids_by_drone_tracks: bool,
-    pub hold_out_of_view: bool,
-    /// How fast a held track's Euclidean gate widens, m/s.
-    pub held_gate_mps: f64,
-    /// A track held longer than this is deleted after all, s.
-    pub hold_max_s: f64,
-    /// Remember which per-drone tracks fed which global track (on with
-    /// `keep_ids_by_drone_tracks`; the fusion also asks for it).
-    pub keep_links: bool,
-}
-
-impl From<&GlobalConfig> for SortSettings {
-    fn from(c: &GlobalConfig) -> Self {
-        Self {
-            gating: c.gating,
-            gate_m: c.gate_m,
-            gate_chi2: c.gate_chi2,
-            max_age: c.max_age,
-            min_hits: c.min_hits,
-            accel_sigma: c.accel_sigma,
-            meas_sigma_m: c.meas_sigma_m,
-            count: c.count,
-            keep_ids_by_drone_tracks: c.keep_ids_by_drone_tracks,
-            hold_out_of_view: c.hold_out_of_view,
-            held_gate_mps: c.held_gate_mps,
-            hold_max_s: c.hold_max_s,
-            keep_links: c.keep_ids_by_drone_tracks || c.restore_by_drone_tracks,
-        }
-    }
-}
-
-impl Default for SortSettings {
-    fn default() -> Self {
-        Self::from(&GlobalConfig::default())
-    }
-}
+use crate::settings::{GlobalConfig, GlobalCount, GlobalGating};
 
 /// A per-drone track: (drone, track id).
 pub type DroneTrack = (u32, u64);
@@ -137,7 +90,7 @@ pub struct UpdateReport {
 /// SORT in world coordinates; see the module documentation.
 #[derive(Debug, Clone)]
 pub struct WorldSort {
-    s: SortSettings,
+    s: GlobalConfig,
     tracks: Vec<WorldTrack>,
     next_id: u64,
     steps: u64,
@@ -161,7 +114,9 @@ enum Cost {
 }
 
 impl WorldSort {
-    pub fn new(s: SortSettings) -> Self {
+    /// A tracker with no track yet, on the `[global]` section `s` (gating, gates, life,
+    /// count and links).
+    pub fn new(s: GlobalConfig) -> Self {
         Self {
             s,
             tracks: Vec::new(),
@@ -173,7 +128,7 @@ impl WorldSort {
         }
     }
 
-    pub fn settings(&self) -> &SortSettings {
+    pub fn settings(&self) -> &GlobalConfig {
         &self.s
     }
 
@@ -507,7 +462,7 @@ impl WorldSort {
     /// Remembers which per-drone tracks fed the matched tracks (forgetting deleted ones),
     /// when links are kept.
     fn update_links(&mut self, deleted: usize) {
-        if !(self.s.keep_links || self.s.keep_ids_by_drone_tracks) {
+        if !self.s.keep_links() {
             return;
         }
         if deleted > 0 {
@@ -535,11 +490,11 @@ mod tests {
         }
     }
 
-    fn settings() -> SortSettings {
-        SortSettings {
+    fn settings() -> GlobalConfig {
+        GlobalConfig {
             min_hits: 3,
             max_age: 5,
-            ..SortSettings::default()
+            ..GlobalConfig::default()
         }
     }
 

@@ -18,17 +18,17 @@
 //!   pipeline.
 //!
 //! **Scores**, per step: the estimated count (the tracker's count, see
-//! [`ipc_types::config::GlobalCount`]) against the true count (every actor in the area)
+//! [`global_tracker::GlobalCount`]) against the true count (every actor in the area)
 //! and against the actors seen by at least one camera; CLEAR-MOT and identity metrics in
 //! world coordinates (an actor and a counted track may pair within `match_m` metres,
 //! py-motmetrics' rules through [`crate::mot::Accumulator::update_distances`]).
 //!
-//! Several [`global_tracker::FusionSettings`] can run side by side on the same simulated
+//! Several [`global_tracker::GlobalConfig`] can run side by side on the same simulated
 //! inputs, so the paper's method and the options beyond it are compared on identical data.
 
 use std::path::Path;
 
-use global_tracker::{DroneInput, Fusion, FusionSettings};
+use global_tracker::{DroneInput, Fusion, GlobalConfig};
 use ipc_types::config::DeploymentConfig;
 use ipc_types::{Detection, Origin, SimTruth, Stage, Target, Targets, TrackState, Tracks};
 use localizer::{Localizer, Settings};
@@ -131,11 +131,12 @@ struct DronePipe {
 }
 
 /// Runs the simulator of `cfg` for `opts.steps` steps and scores each of `variants`
-/// (name, settings) on the same inputs; `detector` is used by [`InputMode::Detector`].
+/// (name, `[global]` settings) on the same inputs, over the ground plane of the scenario's
+/// `[localizer]`; `detector` is used by [`InputMode::Detector`].
 pub fn run_sim(
     cfg: &DeploymentConfig,
     opts: &GlobalRunOptions,
-    variants: &[(String, FusionSettings)],
+    variants: &[(String, GlobalConfig)],
     mut detector: Option<&mut dyn FrameDetector>,
 ) -> Result<Vec<GlobalRun>, GlobalRunError> {
     if opts.mode == InputMode::Detector && detector.is_none() {
@@ -149,7 +150,9 @@ pub fn run_sim(
             localizer: Localizer::new(sim.drone_id(i), loc_settings),
         })
         .collect();
-    let mut fusions: Vec<Fusion> = variants.iter().map(|(_, s)| Fusion::new(*s)).collect();
+    let mut fusions: Vec<Fusion> = (variants.iter())
+        .map(|(_, s)| Fusion::new(*s, loc_settings.ground_z))
+        .collect();
     let mut accs: Vec<Accumulator> = variants.iter().map(|_| Accumulator::new(0.0)).collect();
     let mut runs: Vec<GlobalRun> = variants
         .iter()

@@ -4,8 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use global_tracker::FusionSettings;
-use ipc_types::config::{GlobalCount, GlobalFusion, GlobalGating};
+use global_tracker::{GlobalConfig, GlobalCount, GlobalFusion, GlobalGating};
 use skyweave_eval::global::{
     FrameCounts, GlobalRun, GlobalRunOptions, InputMode, count_png, count_svg, run_sim,
 };
@@ -48,48 +47,44 @@ pub struct GlobalArgs {
 }
 
 /// The variants of `--compare`: the paper's method, each option alone, all together.
-fn variants(base: FusionSettings) -> Vec<(String, FusionSettings)> {
+fn variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
     let mut paper = base;
     paper.fusion = GlobalFusion::Select;
-    paper.sort.gating = GlobalGating::Euclidean;
-    paper.sort.count = GlobalCount::Reported;
-    paper.sort.keep_ids_by_drone_tracks = false;
-    paper.sort.hold_out_of_view = false;
+    paper.gating = GlobalGating::Euclidean;
+    paper.count = GlobalCount::Reported;
+    paper.keep_ids_by_drone_tracks = false;
+    paper.hold_out_of_view = false;
     paper.restore_by_drone_tracks = false;
-    let with = |name: &str, f: &dyn Fn(&mut FusionSettings)| {
+    let with = |name: &str, f: &dyn Fn(&mut GlobalConfig)| {
         let mut s = paper;
         f(&mut s);
         (name.to_string(), s)
     };
     vec![
         ("paper".to_string(), paper),
-        with("+count-confirmed", &|s| {
-            s.sort.count = GlobalCount::Confirmed
-        }),
-        with("+keep-ids", &|s| s.sort.keep_ids_by_drone_tracks = true),
+        with("+count-confirmed", &|s| s.count = GlobalCount::Confirmed),
+        with("+keep-ids", &|s| s.keep_ids_by_drone_tracks = true),
         with("+restore", &|s| s.restore_by_drone_tracks = true),
         with("+covariance", &|s| s.fusion = GlobalFusion::Covariance),
-        with("+mahalanobis", &|s| {
-            s.sort.gating = GlobalGating::Mahalanobis
-        }),
-        with("+hold", &|s| s.sort.hold_out_of_view = true),
+        with("+mahalanobis", &|s| s.gating = GlobalGating::Mahalanobis),
+        with("+hold", &|s| s.hold_out_of_view = true),
         with("+keep-ids+cov+hold", &|s| {
-            s.sort.keep_ids_by_drone_tracks = true;
+            s.keep_ids_by_drone_tracks = true;
             s.fusion = GlobalFusion::Covariance;
-            s.sort.hold_out_of_view = true;
+            s.hold_out_of_view = true;
         }),
         with("+ids+restore+cov+hold", &|s| {
-            s.sort.keep_ids_by_drone_tracks = true;
+            s.keep_ids_by_drone_tracks = true;
             s.restore_by_drone_tracks = true;
             s.fusion = GlobalFusion::Covariance;
-            s.sort.hold_out_of_view = true;
+            s.hold_out_of_view = true;
         }),
         with("all", &|s| {
-            s.sort.count = GlobalCount::Confirmed;
-            s.sort.keep_ids_by_drone_tracks = true;
+            s.count = GlobalCount::Confirmed;
+            s.keep_ids_by_drone_tracks = true;
             s.fusion = GlobalFusion::Covariance;
-            s.sort.gating = GlobalGating::Mahalanobis;
-            s.sort.hold_out_of_view = true;
+            s.gating = GlobalGating::Mahalanobis;
+            s.hold_out_of_view = true;
             s.restore_by_drone_tracks = true;
         }),
     ]
@@ -119,7 +114,7 @@ pub fn run(a: &GlobalArgs) -> anyhow::Result<()> {
     if !(a.match_m > 0.0 && a.match_m.is_finite()) {
         bail!("--match-m {} must be a positive distance", a.match_m);
     }
-    let base = FusionSettings::try_from(&cfg)?;
+    let base: GlobalConfig = cfg.section()?;
     let mut list = vec![("config".to_string(), base)];
     if a.compare {
         list.extend(variants(base));

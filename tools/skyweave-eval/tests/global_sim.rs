@@ -8,7 +8,6 @@
 
 use std::path::Path;
 
-use global_tracker::FusionSettings;
 use ipc_types::DeploymentConfig;
 use skyweave_eval::global::{GlobalRunOptions, InputMode, run_sim};
 
@@ -34,7 +33,7 @@ fn exact_positions_give_the_right_count_in_every_step_and_no_identity_switch() {
     let runs = run_sim(
         &cfg,
         &options(InputMode::Truth),
-        &[("paper".into(), FusionSettings::try_from(&cfg).unwrap())],
+        &[("paper".into(), cfg.section().unwrap())],
         None,
     )
     .unwrap();
@@ -56,7 +55,7 @@ fn localized_truth_boxes_are_tracked_within_a_metre() {
     let runs = run_sim(
         &cfg,
         &options(InputMode::Boxes),
-        &[("paper".into(), FusionSettings::try_from(&cfg).unwrap())],
+        &[("paper".into(), cfg.section().unwrap())],
         None,
     )
     .unwrap();

@@ -10,6 +10,7 @@ pub fn check_sections(cfg: &DeploymentConfig) -> Result<(), ConfigError> {
     cfg.section::<detector::DetectorConfig>()?;
     cfg.section::<localizer::Settings>()?;
     cfg.section::<guidance::GuidanceConfig>()?;
+    cfg.section::<global_tracker::GlobalConfig>()?;
     Ok(())
 }
 

@@ -1,0 +1,252 @@
+//! The `[global]` section of the deployment config, owned here: what [`crate::Fusion`]
+//! (Algorithm 1 and the options around it), [`crate::WorldSort`] and the service's
+//! timesteps use, deserialised straight into those settings (no copy of their own), and
+//! its range checks: `cfg.section::<global_tracker::GlobalConfig>()`.
+
+use ipc_types::section::check::in_range;
+use ipc_types::{DeploymentConfig, Section};
+use serde::Deserialize;
+
+/// How the global tracker measures the distance of a world track to a detection.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GlobalGating {
+    /// Euclidean distance, gated at `gate_m`.
+    #[default]
+    Euclidean,
+    /// Mahalanobis distance with the track's and the detection's covariances, gated at
+    /// `gate_chi2` (chi-square, 2 degrees of freedom).
+    Mahalanobis,
+}
+
+/// Where a de-duplicated object's position comes from.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GlobalFusion {
+    /// The paper: the detection Algorithm 1 kept, as it is.
+    #[default]
+    Select,
+    /// The kept detection fused with the ones it absorbed, weighted by inverse covariance.
+    Covariance,
+}
+
+/// What the live count counts.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GlobalCount {
+    /// SORT's reported tracks: matched this step with a hit streak of `min_hits`.
+    #[default]
+    Reported,
+    /// Every confirmed track not yet deleted, coasting ones too, except a coasting one
+    /// within half the gate of a matched track (taken for its duplicate).
+    Confirmed,
+}
+
+/// The global tracker: Algorithm 1 across cameras, then SORT in world coordinates.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct GlobalConfig {
+    /// Algorithm 1's cluster radius, metres (the paper: 2 m).
+    pub cluster_radius_m: f64,
+    pub gating: GlobalGating,
+    /// Euclidean gate, metres.
+    pub gate_m: f64,
+    /// Mahalanobis gate, squared distance (9.21 = 99 % for 2 degrees of freedom).
+    pub gate_chi2: f64,
+    /// Steps a track may go unmatched before it is deleted.
+    pub max_age: u32,
+    /// Consecutive matches before a track is confirmed.
+    pub min_hits: u32,
+    /// White-noise acceleration of the constant-velocity model, m/s^2 (1 sigma).
+    pub accel_sigma: f64,
+    /// Smallest position noise of a detection, metres (1 sigma), also used for a target
+    /// without a usable covariance.
+    pub meas_sigma_m: f64,
+    /// A timestep is fused this long after its first message even when not every live
+    /// drone has reported, ms.
+    pub step_timeout_ms: u64,
+    /// A drone that sent nothing for this long drops out of the fusion until it sends
+    /// again, ms.
+    pub drone_timeout_ms: u64,
+    /// Use only targets of confirmed per-drone tracks.
+    pub confirmed_only: bool,
+    pub count: GlobalCount,
+    pub fusion: GlobalFusion,
+    /// Keep a global id through camera hand-over by the per-drone track ids that fed it.
+    pub keep_ids_by_drone_tracks: bool,
+    /// A detection Algorithm 1 removed is kept as an object of its own when its per-drone
+    /// track fed another global track than the detection kept in its cluster (two people
+    /// within the radius, each camera seeing one).
+    pub restore_by_drone_tracks: bool,
+    /// A track whose position no reporting camera sees is held (it does not age), not
+    /// deleted.
+    pub hold_out_of_view: bool,
+    /// How fast the gate of a held track widens while it is held (walking speed), m/s.
+    pub held_gate_mps: f64,
+    /// A track held longer than this is deleted after all (it may have left the area
+    /// where no camera looks, or the drone that saw it fell silent), s.
+    pub hold_max_s: f64,
+    /// Margin inside the image border within which a camera counts as seeing a point,
+    /// pixels.
+    pub view_margin_px: f64,
+}
+
+impl Default for GlobalConfig {
+    fn default() -> Self {
+        Self {
+            cluster_radius_m: 2.0,
+            gating: GlobalGating::Euclidean,
+            gate_m: 2.0,
+            gate_chi2: 9.21,
+            max_age: 10,
+            min_hits: 3,
+            accel_sigma: 1.0,
+            meas_sigma_m: 0.3,
+            step_timeout_ms: 100,
+            drone_timeout_ms: 1000,
+            confirmed_only: false,
+            count: GlobalCount::Reported,
+            fusion: GlobalFusion::Select,
+            keep_ids_by_drone_tracks: false,
+            restore_by_drone_tracks: false,
+            hold_out_of_view: false,
+            held_gate_mps: 1.5,
+            hold_max_s: 30.0,
+            view_margin_px: 10.0,
+        }
+    }
+}
+
+const MS: u64 = 1_000_000;
+
+impl GlobalConfig {
+    /// Whether the world tracker remembers which per-drone tracks fed which global track:
+    /// both keeping ids through hand-over and restoring absorbed detections use them.
+    pub fn keep_links(&self) -> bool {
+        self.keep_ids_by_drone_tracks || self.restore_by_drone_tracks
+    }
+
+    /// [`Self::step_timeout_ms`] in ns.
+    pub fn step_timeout_ns(&self) -> u64 {
+        self.step_timeout_ms * MS
+    }
+
+    /// [`Self::drone_timeout_ms`] in ns.
+    pub fn drone_timeout_ns(&self) -> u64 {
+        self.drone_timeout_ms * MS
+    }
+}
+
+impl Section for GlobalConfig {
+    const NAME: &'static str = "global";
+
+    fn validate(&self, _: &DeploymentConfig) -> Result<(), (String, String)> {
+        in_range("cluster_radius_m", self.cluster_radius_m, 0.0, 1000.0)?;
+        in_range("gate_m", self.gate_m, 0.01, 1000.0)?;
+        in_range("gate_chi2", self.gate_chi2, 0.01, 1000.0)?;
+        in_range("max_age", self.max_age as f64, 0.0, 100_000.0)?;
+        in_range("min_hits", self.min_hits as f64, 1.0, 1000.0)?;
+        in_range("accel_sigma", self.accel_sigma, 0.0, 100.0)?;
+        in_range("meas_sigma_m", self.meas_sigma_m, 0.001, 100.0)?;
+        in_range(
+            "step_timeout_ms",
+            self.step_timeout_ms as f64,
+            1.0,
+            60_000.0,
+        )?;
+        in_range(
+            "drone_timeout_ms",
+            self.drone_timeout_ms as f64,
+            self.step_timeout_ms as f64,
+            3_600_000.0,
+        )?;
+        in_range("view_margin_px", self.view_margin_px, 0.0, 1000.0)?;
+        in_range("held_gate_mps", self.held_gate_mps, 0.0, 100.0)?;
+        in_range("hold_max_s", self.hold_max_s, 0.0, 86_400.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = "[[drone]]\nid = 0\nstart = [0.0, 0.0, 20.0]\n";
+
+    fn section(text: &str) -> Result<GlobalConfig, ipc_types::config::ConfigError> {
+        DeploymentConfig::parse(text, "t.toml")?.section::<GlobalConfig>()
+    }
+
+    #[test]
+    fn global_section_defaults_and_ranges() {
+        let c = section(MINIMAL).unwrap();
+        assert_eq!(c, GlobalConfig::default());
+        assert_eq!(c.cluster_radius_m, 2.0);
+        let text = format!(
+            "[global]\ncluster_radius_m = 1.5\ngating = \"mahalanobis\"\nfusion = \"covariance\"\n\
+             count = \"confirmed\"\nhold_out_of_view = true\n{MINIMAL}"
+        );
+        let c = section(&text).unwrap();
+        assert_eq!(c.cluster_radius_m, 1.5);
+        assert_eq!(c.gating, GlobalGating::Mahalanobis);
+        assert_eq!(c.fusion, GlobalFusion::Covariance);
+        assert_eq!(c.count, GlobalCount::Confirmed);
+        assert!(c.hold_out_of_view);
+        for (line, key) in [
+            ("min_hits = 0", "global.min_hits"),
+            ("gate_m = 0.0", "global.gate_m"),
+            ("cluster_radius_m = -1.0", "global.cluster_radius_m"),
+            ("drone_timeout_ms = 10", "global.drone_timeout_ms"),
+        ] {
+            let text = format!("[global]\n{line}\n{MINIMAL}");
+            let e = section(&text).unwrap_err();
+            assert_eq!(e.key, key, "{line}");
+            assert!(e.problem.contains("out of range"), "{e}");
+        }
+        let text = format!("[global]\nradius = 2.0\n{MINIMAL}");
+        let e = section(&text).unwrap_err();
+        assert!(e.to_string().starts_with("t.toml:2:"), "{e}");
+        assert!(e.problem.contains("radius"), "{e}");
+    }
+
+    #[test]
+    fn what_is_derived_from_the_section() {
+        let c = GlobalConfig {
+            step_timeout_ms: 40,
+            drone_timeout_ms: 900,
+            ..GlobalConfig::default()
+        };
+        assert_eq!(
+            (c.step_timeout_ns(), c.drone_timeout_ns()),
+            (40_000_000, 900_000_000)
+        );
+        assert!(!c.keep_links());
+        let ids = GlobalConfig {
+            keep_ids_by_drone_tracks: true,
+            ..c
+        };
+        let restore = GlobalConfig {
+            restore_by_drone_tracks: true,
+            ..c
+        };
+        assert!(ids.keep_links() && restore.keep_links());
+    }
+
+    /// Every deployment and scenario file of the project still loads with its `[global]`.
+    #[test]
+    fn every_config_of_the_project_reads_its_global_section() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let mut read = 0;
+        for dir in [root.clone(), root.join("scenarios")] {
+            for entry in std::fs::read_dir(&dir).unwrap() {
+                let path = entry.unwrap().path();
+                if path.extension().is_some_and(|e| e == "toml") {
+                    let cfg = DeploymentConfig::load(&path).unwrap();
+                    let s = cfg.section::<GlobalConfig>();
+                    assert!(s.is_ok(), "{}: {:?}", path.display(), s.err());
+                    read += 1;
+                }
+            }
+        }
+        assert!(read >= 2, "{read} config files under {}", root.display());
+    }
+}
