@@ -2,7 +2,7 @@
 //! every service. Unknown keys are refused; values are range-checked; an error names the
 //! file, the key and the problem in one line.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::Deserialize;
 
@@ -19,8 +19,8 @@ pub struct DeploymentConfig {
     pub camera: CameraConfig,
     #[serde(rename = "drone")]
     pub drones: Vec<DroneConfig>,
-    #[serde(default)]
-    pub ingest: IngestConfig,
+    #[serde(default, rename = "ingest")]
+    _ingest: serde::de::IgnoredAny,
     #[serde(default)]
     pub sim: SimConfig,
     /// `[detector]`: the detector crate's section (`detector::DetectorConfig`).
@@ -277,68 +277,6 @@ pub enum PathConfig {
 
 fn yes() -> bool {
     true
-}
-
-/// Where ingest's frames come from.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum SourceKind {
-    #[default]
-    Sim,
-    Images,
-}
-
-/// How fast ingest publishes.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum Pacing {
-    /// At `fabric.rate_hz` in wall-clock time.
-    #[default]
-    Realtime,
-    /// As fast as the slowest frame subscriber takes frames (offline runs, benchmarks).
-    Consumers,
-}
-
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct IngestConfig {
-    pub source: SourceKind,
-    pub pacing: Pacing,
-    /// Stop after this many steps (0 = run until stopped).
-    pub max_steps: u64,
-    /// In consumer pacing, how long to wait for a subscriber to take a frame before the
-    /// step goes on without it (counted as `consumer_timeouts`). Long: consumer pacing is
-    /// for lossless offline runs, and a loaded machine may infer slowly; a subscriber
-    /// that goes away ends the wait at once.
-    pub consumer_timeout_ms: u64,
-    /// Folder of frames for `source = "images"` (MOTChallenge `img1/` layout or flat).
-    pub images_dir: Option<PathBuf>,
-    /// Optional per-frame pose CSV for the images source.
-    pub images_pose_csv: Option<PathBuf>,
-    /// Drone id that the images are published as.
-    pub images_drone: u32,
-    /// Replay from the first frame again at the end of the folder.
-    pub images_loop: bool,
-    /// Images source: a `drone/{d}/pose` from the autopilot (MAVLink bridge) received at
-    /// most this long ago replaces the pose CSV's in a frame's origin; older or missing,
-    /// the frame keeps the CSV pose and is counted as `pose_stale`, ms.
-    pub pose_max_age_ms: u64,
-}
-
-impl Default for IngestConfig {
-    fn default() -> Self {
-        Self {
-            source: SourceKind::Sim,
-            pacing: Pacing::Realtime,
-            max_steps: 0,
-            consumer_timeout_ms: 60_000,
-            images_dir: None,
-            images_pose_csv: None,
-            images_drone: 0,
-            images_loop: false,
-            pose_max_age_ms: 500,
-        }
-    }
 }
 
 /// How simulated actors walk (the paper's scenario patterns).
@@ -663,33 +601,6 @@ impl DeploymentConfig {
             10.0,
         )?;
 
-        if self.ingest.source == SourceKind::Images && self.ingest.images_dir.is_none() {
-            return Err((
-                "ingest.images_dir".into(),
-                "source = \"images\" needs images_dir".into(),
-            ));
-        }
-        if self.ingest.source == SourceKind::Images
-            && self.drone(self.ingest.images_drone).is_none()
-        {
-            return Err((
-                "ingest.images_drone".into(),
-                format!("no [[drone]] has id {}", self.ingest.images_drone),
-            ));
-        }
-
-        in_range(
-            "ingest.consumer_timeout_ms",
-            self.ingest.consumer_timeout_ms as f64,
-            1.0,
-            3_600_000.0,
-        )?;
-        in_range(
-            "ingest.pose_max_age_ms",
-            self.ingest.pose_max_age_ms as f64,
-            1.0,
-            60_000.0,
-        )?;
 
         for (i, s) in self.services.iter().enumerate() {
             let key = format!("service[{i}]");

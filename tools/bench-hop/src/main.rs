@@ -13,8 +13,9 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, ValueEnum};
 use ipc_types::config::FabricConfig;
 use ipc_types::ports::{Fabric, FrameReceiver, FrameSender};
-use ipc_types::runtime::{Flow, ServiceRuntime, Wake};
+use ipc_types::topic;
 use ipc_types::{DeploymentConfig, FrameHeader, Origin, monotonic_ns};
+use runtime::{Event, Flow, ServiceRuntime};
 
 const W: u32 = 640;
 const H: u32 = 360;
@@ -115,7 +116,8 @@ fn spawn_self(extra: &[String]) -> Result<(Child, BufReader<std::process::ChildS
 fn expect(out: &mut BufReader<std::process::ChildStdout>, what: &str) -> Result<String> {
     let mut line = String::new();
     out.read_line(&mut line)?;
-    if !line.starts_with(what) {
+    // `ready` alone (a socket subscriber), or the runtime's `{unit} ready`.
+    if !(line.starts_with(what) || line.trim_end().ends_with(&format!(" {what}"))) {
         bail!("expected {what:?} from the subscriber, got {line:?}");
     }
     Ok(line.trim().to_string())
@@ -200,7 +202,7 @@ fn run_case(args: &Args, t: Transport, drones: u32, src: &[u8]) -> Result<Case> 
     let fabric = Fabric::new(&format!("bench-pub-{}", std::process::id()), &fabric_cfg())?;
     let senders: Vec<FrameSender> = if t == Transport::Shm {
         (0..drones)
-            .map(|d| fabric.frame_sender(d, FRAME))
+            .map(|d| fabric.frame_sender(topic::frame(d), FRAME))
             .collect::<Result<_, _>>()?
     } else {
         Vec::new()
@@ -312,16 +314,19 @@ fn subscriber(args: &Args) -> Result<()> {
             cfg.fabric = fabric_cfg();
             let mut rt = ServiceRuntime::new(&format!("bench-sub-{}", std::process::id()), &cfg)?;
             let rx: Vec<FrameReceiver> = (0..drones)
-                .map(|d| rt.fabric().frame_receiver(d))
+                .map(|d| rt.fabric().frame_receiver(topic::frame(d)))
                 .collect::<Result<_, _>>()?;
-            println!("ready");
-            std::io::stdout().flush()?;
-            let listeners: Vec<_> = rx.iter().map(|r| r.listener()).collect();
+            // The runtime prints `{unit} ready` once the loop waits.
+            let listeners: Vec<_> = rx
+                .iter()
+                .enumerate()
+                .map(|(i, r)| (i, r.listener()))
+                .collect();
             let mut sets = SetTracker::new(drones);
             let mut checksum = 0u64;
             let mut ended = 0;
-            rt.run(&listeners, None, |wake, _| {
-                if let Wake::Input(i) = wake {
+            rt.run(&listeners, None, |event, _| {
+                if let Event::Input(i) = event {
                     while let Ok(Some(s)) = rx[i].receive() {
                         let h: FrameHeader = *s.user_header();
                         if h.origin.seq == END {
@@ -404,10 +409,9 @@ fn idle_subscriber() -> Result<()> {
         DeploymentConfig::parse("[[drone]]\nid = 0\nstart = [0.0, 0.0, 10.0]\n", "bench")?;
     cfg.fabric = fabric_cfg();
     let mut rt = ServiceRuntime::new(&format!("bench-idle-{}", std::process::id()), &cfg)?;
-    let rx = rt.fabric().frame_receiver(0)?;
-    println!("ready");
-    std::io::stdout().flush()?;
-    rt.run(&[rx.listener()], None, |_, _| Flow::Continue)?;
+    let rx = rt.fabric().frame_receiver(topic::frame(0))?;
+    // The runtime prints `{unit} ready` once the loop waits.
+    rt.run(&[((), rx.listener())], None, |_, _| Flow::Continue)?;
     Ok(())
 }
 
