@@ -203,27 +203,4 @@ mod tests {
         );
         assert_eq!(p.max_candidates, DecodeParams::default().max_candidates);
     }
-
-    /// Every demo and scenario config under `configs/` loads, and its `[detector]` with it.
-    #[test]
-    fn every_config_under_configs_reads_its_detector_section() {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
-        let mut files = Vec::new();
-        for dir in [root.clone(), root.join("scenarios")] {
-            for entry in std::fs::read_dir(&dir).unwrap() {
-                let path = entry.unwrap().path();
-                if path.extension().is_some_and(|e| e == "toml") {
-                    files.push(path);
-                }
-            }
-        }
-        assert!(files.len() > 1, "{files:?}");
-        for f in &files {
-            let cfg = DeploymentConfig::load(f).unwrap_or_else(|e| panic!("{e}"));
-            let d = cfg
-                .section::<DetectorConfig>()
-                .unwrap_or_else(|e| panic!("{e}"));
-            assert!(!d.model.as_os_str().is_empty(), "{}", f.display());
-        }
-    }
 }

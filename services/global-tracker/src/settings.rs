@@ -230,23 +230,4 @@ mod tests {
         };
         assert!(ids.keep_links() && restore.keep_links());
     }
-
-    /// Every deployment and scenario file of the project still loads with its `[global]`.
-    #[test]
-    fn every_config_of_the_project_reads_its_global_section() {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
-        let mut read = 0;
-        for dir in [root.clone(), root.join("scenarios")] {
-            for entry in std::fs::read_dir(&dir).unwrap() {
-                let path = entry.unwrap().path();
-                if path.extension().is_some_and(|e| e == "toml") {
-                    let cfg = DeploymentConfig::load(&path).unwrap();
-                    let s = cfg.section::<GlobalConfig>();
-                    assert!(s.is_ok(), "{}: {:?}", path.display(), s.err());
-                    read += 1;
-                }
-            }
-        }
-        assert!(read >= 2, "{read} config files under {}", root.display());
-    }
 }

@@ -181,23 +181,4 @@ mod tests {
         let e = section(&text).unwrap_err();
         assert!(e.problem.contains("gain"), "{e}");
     }
-
-    /// Every deployment and scenario file of the project still loads with its `[guidance]`.
-    #[test]
-    fn every_config_of_the_project_reads_its_guidance_section() {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
-        let mut read = 0;
-        for dir in [root.clone(), root.join("scenarios")] {
-            for entry in std::fs::read_dir(&dir).unwrap() {
-                let path = entry.unwrap().path();
-                if path.extension().is_some_and(|e| e == "toml") {
-                    let cfg = DeploymentConfig::load(&path).unwrap();
-                    let s = cfg.section::<GuidanceConfig>();
-                    assert!(s.is_ok(), "{}: {:?}", path.display(), s.err());
-                    read += 1;
-                }
-            }
-        }
-        assert!(read >= 2, "{read} config files under {}", root.display());
-    }
 }

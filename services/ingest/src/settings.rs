@@ -138,19 +138,4 @@ mod tests {
         let e = read("[ingest]\nsorce = \"sim\"\n").unwrap_err();
         assert!(e.to_string().starts_with("t.toml:5:"), "{e}");
     }
-
-    #[test]
-    fn every_shipped_config_reads_its_ingest_section() {
-        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs");
-        for dir in [root.to_string(), format!("{root}/scenarios")] {
-            for e in std::fs::read_dir(&dir).expect("configs folder") {
-                let p = e.expect("entry").path();
-                if p.extension().is_some_and(|x| x == "toml") {
-                    let cfg = DeploymentConfig::load(&p).expect("loads");
-                    cfg.section::<IngestConfig>()
-                        .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-                }
-            }
-        }
-    }
 }

@@ -93,23 +93,4 @@ mod tests {
         let text = format!("[localizer]\nfoot_point = \"bottom_centre\"\n{MINIMAL}");
         assert_eq!(section(&text).unwrap().foot_point, FootPoint::BottomCentre);
     }
-
-    /// Every deployment and scenario file of the project still loads with its `[localizer]`.
-    #[test]
-    fn every_config_of_the_project_reads_its_localizer_section() {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
-        let mut read = 0;
-        for dir in [root.clone(), root.join("scenarios")] {
-            for entry in std::fs::read_dir(&dir).unwrap() {
-                let path = entry.unwrap().path();
-                if path.extension().is_some_and(|e| e == "toml") {
-                    let cfg = DeploymentConfig::load(&path).unwrap();
-                    let s = cfg.section::<Settings>();
-                    assert!(s.is_ok(), "{}: {:?}", path.display(), s.err());
-                    read += 1;
-                }
-            }
-        }
-        assert!(read >= 2, "{read} config files under {}", root.display());
-    }
 }

@@ -11,6 +11,7 @@ pub fn check_sections(cfg: &DeploymentConfig) -> Result<(), ConfigError> {
     cfg.section::<localizer::Settings>()?;
     cfg.section::<guidance::GuidanceConfig>()?;
     cfg.section::<global_tracker::GlobalConfig>()?;
+    cfg.section::<ingest::IngestConfig>()?;
     Ok(())
 }
 
@@ -20,6 +21,8 @@ mod tests {
 
     const DRONE: &str = "[[drone]]\nid = 0\nstart = [0.0, 0.0, 20.0]\n";
 
+    /// Every deployment and scenario file of the project loads with every section (the one
+    /// test of them all: each section's own tests check its keys and ranges).
     #[test]
     fn every_shipped_config_passes_and_a_bad_section_is_named() {
         let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs");
@@ -39,6 +42,9 @@ mod tests {
         let cfg = DeploymentConfig::parse(&text, "t.toml").expect("the core is fine");
         let e = check_sections(&cfg).unwrap_err();
         assert_eq!(e.key, "guidance.gain_forward", "{e}");
+        let text = format!("{DRONE}[global]\nmin_hits = 0\n");
+        let cfg = DeploymentConfig::parse(&text, "t.toml").expect("the core is fine");
+        assert_eq!(check_sections(&cfg).unwrap_err().key, "global.min_hits");
         let text = format!("{DRONE}[detector]\nmodle = \"x.onnx\"\n");
         let cfg = DeploymentConfig::parse(&text, "t.toml").expect("the core is fine");
         let e = check_sections(&cfg).unwrap_err();
