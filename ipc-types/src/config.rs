@@ -7,7 +7,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use crate::camera::{CameraInfo, CameraMount};
-use crate::messages::{MAX_ACTORS, MAX_DRONES};
+use crate::messages::MAX_DRONES;
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -21,8 +21,9 @@ pub struct DeploymentConfig {
     pub drones: Vec<DroneConfig>,
     #[serde(default, rename = "ingest")]
     _ingest: serde::de::IgnoredAny,
-    #[serde(default)]
-    pub sim: SimConfig,
+    /// `[sim]`: the simulator's section (`sim::SimConfig`).
+    #[serde(default, rename = "sim")]
+    _sim: serde::de::IgnoredAny,
     /// `[detector]`: the detector crate's section (`detector::DetectorConfig`).
     #[serde(default, rename = "detector")]
     _detector: serde::de::IgnoredAny,
@@ -279,105 +280,6 @@ fn yes() -> bool {
     true
 }
 
-/// How simulated actors walk (the paper's scenario patterns).
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum ActorPattern {
-    #[default]
-    RandomWalk,
-    /// Side by side in a line, all walking the same way.
-    StraightLine,
-    /// Toward the centre from around the area, across it and back.
-    CrossPath,
-    Static,
-}
-
-/// Kind of ground texture; each seed varies the layout.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum GroundStyle {
-    /// Grass with a road and gravel paths.
-    #[default]
-    Park,
-    /// Paving with planters and a road (a background never used for training).
-    Plaza,
-    /// Dry field with dirt tracks.
-    Field,
-    /// Domain-randomised ground for detector training: each seed draws its own palette,
-    /// noise scales, periodic pattern (none, stripes, grid or bricks, any period and
-    /// angle), patches and roads, so a detector trained on it learns people rather than
-    /// the look of a few grounds.
-    Randomized,
-}
-
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SimConfig {
-    pub seed: u64,
-    /// The world is `[-x, x] x [-y, y]` metres around the origin.
-    pub half_extent: [f64; 2],
-    pub actors: usize,
-    pub pattern: ActorPattern,
-    /// Walking speed range, m/s.
-    pub actor_speed: [f64; 2],
-    pub trees: usize,
-    pub ground: GroundStyle,
-    /// Sun elevation above the horizon, degrees (shading and shadow length).
-    pub sun_elevation_deg: f64,
-    /// Sun azimuth, degrees counter-clockwise from +x.
-    pub sun_azimuth_deg: f64,
-    /// Overall light level (1 = noon).
-    pub brightness: f64,
-    /// Drone response to guidance commands.
-    pub dynamics: DynamicsConfig,
-    /// A drone with no command for this long goes back to its scripted path, ms.
-    pub command_timeout_ms: u64,
-}
-
-impl Default for SimConfig {
-    fn default() -> Self {
-        Self {
-            seed: 42,
-            half_extent: [25.0, 25.0],
-            actors: 6,
-            pattern: ActorPattern::RandomWalk,
-            actor_speed: [0.8, 1.6],
-            trees: 8,
-            ground: GroundStyle::Park,
-            sun_elevation_deg: 55.0,
-            sun_azimuth_deg: 135.0,
-            brightness: 1.0,
-            dynamics: DynamicsConfig::default(),
-            command_timeout_ms: 1000,
-        }
-    }
-}
-
-/// First-order response of a simulated drone to velocity and yaw-rate set-points.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct DynamicsConfig {
-    /// Time constant of the velocity response, s.
-    pub tau_s: f64,
-    /// Horizontal speed limit, m/s.
-    pub max_speed: f64,
-    /// Vertical speed limit, m/s.
-    pub max_climb: f64,
-    /// Yaw-rate limit, rad/s.
-    pub max_yaw_rate: f64,
-}
-
-impl Default for DynamicsConfig {
-    fn default() -> Self {
-        Self {
-            tau_s: 0.4,
-            max_speed: 6.0,
-            max_climb: 2.0,
-            max_yaw_rate: 1.2,
-        }
-    }
-}
-
 /// When `skyweave up` restarts a child (the systemd `Restart=` values it mirrors).
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -576,31 +478,6 @@ impl DeploymentConfig {
             ));
         }
 
-        let s = &self.sim;
-        in_range_usize("sim.actors", s.actors, 0, MAX_ACTORS)?;
-        in_range_usize("sim.trees", s.trees, 0, 256)?;
-        in_range("sim.half_extent[0]", s.half_extent[0], 1.0, 10_000.0)?;
-        in_range("sim.half_extent[1]", s.half_extent[1], 1.0, 10_000.0)?;
-        in_range("sim.actor_speed[0]", s.actor_speed[0], 0.0, 20.0)?;
-        in_range(
-            "sim.actor_speed[1]",
-            s.actor_speed[1],
-            s.actor_speed[0],
-            20.0,
-        )?;
-        in_range("sim.sun_elevation_deg", s.sun_elevation_deg, 5.0, 90.0)?;
-        finite("sim.sun_azimuth_deg", s.sun_azimuth_deg)?;
-        in_range("sim.brightness", s.brightness, 0.1, 2.0)?;
-        in_range("sim.dynamics.tau_s", s.dynamics.tau_s, 0.0, 10.0)?;
-        in_range("sim.dynamics.max_speed", s.dynamics.max_speed, 0.0, 50.0)?;
-        in_range("sim.dynamics.max_climb", s.dynamics.max_climb, 0.0, 20.0)?;
-        in_range(
-            "sim.dynamics.max_yaw_rate",
-            s.dynamics.max_yaw_rate,
-            0.0,
-            10.0,
-        )?;
-
 
         for (i, s) in self.services.iter().enumerate() {
             let key = format!("service[{i}]");
@@ -775,7 +652,6 @@ mod tests {
         let c = DeploymentConfig::parse(MINIMAL, "t.toml").unwrap();
         assert_eq!(c.fabric.rate_hz, 30.0);
         assert_eq!(c.camera.width, 640);
-        assert_eq!(c.sim.actors, 6);
         assert_eq!(c.drones[0].path, PathConfig::Hover);
     }
 

@@ -52,10 +52,13 @@ fn bench(c: &mut Criterion) {
 }
 
 fn bench_ground_only(c: &mut Criterion) {
-    let mut cfg = config();
-    cfg.sim.actors = 0;
-    cfg.sim.trees = 0;
-    let mut sim = sim::Simulator::new(&cfg).expect("simulator");
+    let cfg = config();
+    let settings = sim::SimConfig {
+        actors: 0,
+        trees: 0,
+        ..cfg.section().expect("[sim]")
+    };
+    let mut sim = sim::Simulator::with_settings(&cfg, &settings).expect("simulator");
     let cam = sim.camera(0);
     let stride = cam.width as usize * 3;
     let mut frame = vec![0u8; stride * cam.height as usize];

@@ -22,6 +22,7 @@ use ipc_types::config::DeploymentConfig;
 use ipc_types::{BoxPx, TruthBox};
 use serde_json::{Value, json};
 
+use crate::settings::SimConfig;
 use crate::simulator::{SimError, Simulator};
 
 /// Actors less visible than this are not labelled.
@@ -155,17 +156,19 @@ fn save_png(path: &Path, rgb: &[u8], w: u32, h: u32) -> Result<(), DatasetError>
     })
 }
 
-/// Renders `steps` simulator steps of `cfg` (at `1 / fabric.rate_hz` each) and writes every
-/// `every_n`-th (0 counts as 1) as described in the module docs.
+/// Renders `steps` simulator steps of `cfg` (at `1 / fabric.rate_hz` each) in the world of
+/// `settings` (its `[sim]` section) and writes every `every_n`-th (0 counts as 1) as
+/// described in the module docs.
 pub fn export_dataset(
     cfg: &DeploymentConfig,
+    settings: &SimConfig,
     dir: &Path,
     steps: u64,
     every_n: u64,
 ) -> Result<DatasetSummary, DatasetError> {
     let every = every_n.max(1);
     let dt = 1.0 / cfg.fabric.rate_hz;
-    let mut sim = Simulator::new(cfg)?;
+    let mut sim = Simulator::with_settings(cfg, settings)?;
     let dirs = [
         dir.join("single/images"),
         dir.join("single/labels"),

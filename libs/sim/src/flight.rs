@@ -14,8 +14,9 @@
 //!   left the path (an orbit is rejoined at the nearest point of the circle).
 
 use ipc_types::Pose;
-use ipc_types::config::{DroneConfig, DynamicsConfig, PathConfig};
+use ipc_types::config::{DroneConfig, PathConfig};
 
+use crate::settings::{DynamicsConfig, SimConfig};
 use crate::world::wrap_pi;
 
 /// Position gain of path following, 1/s.
@@ -276,11 +277,14 @@ pub struct Drone {
     pub command: Option<Command>,
     path: Path,
     dynamics: DynamicsConfig,
+    /// `sim.command_timeout_ms`, s.
     timeout_s: f64,
 }
 
 impl Drone {
-    pub fn new(cfg: &DroneConfig, dynamics: &DynamicsConfig, command_timeout_ms: u64) -> Self {
+    /// Drone `cfg` at its start, responding as `sim` says.
+    pub fn new(cfg: &DroneConfig, sim: &SimConfig) -> Self {
+        let dynamics = &sim.dynamics;
         let path = Path::new(cfg);
         let mut d = Self {
             id: cfg.id,
@@ -292,7 +296,7 @@ impl Drone {
             command: None,
             path,
             dynamics: dynamics.clone(),
-            timeout_s: command_timeout_ms as f64 / 1000.0,
+            timeout_s: sim.command_timeout_s(),
         };
         // A drone that starts on its path starts at the path's pace.
         let r = d.path.reference();
@@ -422,7 +426,7 @@ mod tests {
             camera: None,
             mavlink: None,
         };
-        Drone::new(&cfg, &DynamicsConfig::default(), 1000)
+        Drone::new(&cfg, &SimConfig::default())
     }
 
     #[test]

@@ -5,10 +5,10 @@
 //! `y in (y1 - (j+1)*t, y1 - j*t]` (row `j` runs southward). Lighting (sun and brightness)
 //! is baked in: the light does not change during a run.
 
-use ipc_types::config::{GroundStyle, SimConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::settings::{GroundStyle, SimConfig};
 use crate::world::Rgb;
 
 /// Wanted size of a level-0 texel, m.

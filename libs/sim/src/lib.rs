@@ -9,8 +9,10 @@ pub mod flight;
 pub mod ground;
 pub mod mot_export;
 pub mod render;
+pub mod settings;
 pub mod simulator;
 pub mod world;
 
 pub use render::{RenderError, RenderStyle, key_colour};
+pub use settings::{ActorPattern, DynamicsConfig, GroundStyle, SimConfig};
 pub use simulator::{SimError, Simulator};

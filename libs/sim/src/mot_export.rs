@@ -28,6 +28,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::dataset::labelled;
+use crate::settings::SimConfig;
 use crate::simulator::{SimError, Simulator};
 
 /// How synthetic detections differ from the truth. Each truth box in `gt.txt` is, in order:
@@ -261,8 +262,8 @@ fn line(out: &mut String, frame: u64, id: i64, bbox: &BoxPx, conf: Conf) {
 }
 
 /// The noise stream of drone `drone_id`.
-fn rng_for(cfg: &DeploymentConfig, noise: &DetectionNoise, drone_id: u32) -> ChaCha8Rng {
-    let seed = cfg.sim.seed ^ noise.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x4D4F_5445;
+fn rng_for(settings: &SimConfig, noise: &DetectionNoise, drone_id: u32) -> ChaCha8Rng {
+    let seed = settings.seed ^ noise.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x4D4F_5445;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(drone_id as u64);
     rng
@@ -323,18 +324,19 @@ fn detect_frame(
     }
 }
 
-/// Simulates `steps` steps of `cfg` and writes one MOTChallenge sequence per drone under
-/// `dir` as described in the module docs.
+/// Simulates `steps` steps of `cfg` in the world of `settings` (its `[sim]` section) and
+/// writes one MOTChallenge sequence per drone under `dir` as described in the module docs.
 pub fn export_mot(
     cfg: &DeploymentConfig,
+    settings: &SimConfig,
     dir: &Path,
     steps: u64,
     noise: &DetectionNoise,
 ) -> Result<MotExportSummary, MotExportError> {
     noise.validate()?;
-    let sim = Simulator::new(cfg)?;
+    let sim = Simulator::with_settings(cfg, settings)?;
     let mut rngs: Vec<ChaCha8Rng> = (0..sim.drone_count())
-        .map(|i| rng_for(cfg, noise, sim.drone_id(i)))
+        .map(|i| rng_for(settings, noise, sim.drone_id(i)))
         .collect();
     let mut summary = write_sequences(
         cfg,
@@ -360,11 +362,12 @@ pub type DetectedBoxes = Vec<(BoxPx, f32)>;
 /// number of drones than the simulator has is an error naming the frame.
 pub fn export_mot_detected(
     cfg: &DeploymentConfig,
+    settings: &SimConfig,
     dir: &Path,
     steps: u64,
     mut detect: impl FnMut(&mut Simulator) -> Result<Vec<DetectedBoxes>, String>,
 ) -> Result<MotExportSummary, MotExportError> {
-    let sim = Simulator::new(cfg)?;
+    let sim = Simulator::with_settings(cfg, settings)?;
     let mut per_drone: Vec<DetectedBoxes> = Vec::new();
     write_sequences(cfg, sim, dir, steps, |sim, i, frame, _, _, det, summary| {
         if i == 0 {

@@ -1,16 +1,24 @@
 //! The simulator facade: world + drones + renderer, stepped together.
 
-use ipc_types::config::DeploymentConfig;
+use ipc_types::Section;
+use ipc_types::config::{ConfigError, DeploymentConfig};
 use ipc_types::{ActorTruth, CameraInfo, DroneTruth, Pose, SimTruth, TruthBox};
 
 use crate::flight::Drone;
 use crate::ground::{Ground, Light};
 use crate::render::{RenderError, RenderStyle, Renderer};
+use crate::settings::SimConfig;
 use crate::world::World;
 
 /// Why the simulator cannot start or take an input.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, Clone, thiserror::Error)]
 pub enum SimError {
+    /// The deployment's `[sim]` section cannot be read.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// A `[sim]` setting given to [`Simulator::with_settings`] is out of range.
+    #[error("sim.{key}: {problem}")]
+    Setting { key: String, problem: String },
     #[error("drone {drone}: camera is not valid ({info:?})")]
     InvalidCamera { drone: u32, info: Box<CameraInfo> },
     #[error("no drone has id {0}")]
@@ -48,7 +56,18 @@ pub struct Simulator {
 }
 
 impl Simulator {
+    /// The simulator of `cfg`: its drones and cameras, and its `[sim]` section.
     pub fn new(cfg: &DeploymentConfig) -> Result<Self, SimError> {
+        Self::with_settings(cfg, &cfg.section::<SimConfig>()?)
+    }
+
+    /// The simulator of `cfg`'s drones and cameras in the world of `settings` (the `[sim]`
+    /// section as read, or changed by the caller: a seed from the command line, a staged
+    /// scene), range-checked as the section is.
+    pub fn with_settings(cfg: &DeploymentConfig, settings: &SimConfig) -> Result<Self, SimError> {
+        settings
+            .validate(cfg)
+            .map_err(|(key, problem)| SimError::Setting { key, problem })?;
         let mut cameras = Vec::with_capacity(cfg.drones.len());
         for d in &cfg.drones {
             let info = cfg.camera_of(d).info();
@@ -63,12 +82,12 @@ impl Simulator {
         let drones = cfg
             .drones
             .iter()
-            .map(|d| Drone::new(d, &cfg.sim.dynamics, cfg.sim.command_timeout_ms))
+            .map(|d| Drone::new(d, settings))
             .collect::<Vec<_>>();
-        let light = Light::from_config(&cfg.sim);
-        let ground = Ground::new(&cfg.sim, &light);
+        let light = Light::from_config(settings);
+        let ground = Ground::new(settings, &light);
         Ok(Self {
-            world: World::new(&cfg.sim),
+            world: World::new(settings),
             truth: vec![TruthCache::default(); drones.len()],
             drones,
             cameras,

@@ -4,9 +4,10 @@
 //! Motion is driven only by `step(dt)` and the world's own seeded RNG, so the same config,
 //! seed and sequence of steps give the same world.
 
-use ipc_types::config::{ActorPattern, SimConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+use crate::settings::{ActorPattern, SimConfig};
 
 /// Linear RGB albedo in `[0, 1]`.
 pub type Rgb = [f32; 3];

@@ -21,7 +21,7 @@ fn export_writes_matching_yolo_and_coco() {
     let mut cfg = common::four_drones(5, 12.0);
     cfg.fabric.rate_hz = 10.0;
     let dir = tempfile::tempdir().unwrap();
-    let s = export_dataset(&cfg, dir.path(), 6, 3).unwrap();
+    let s = export_dataset(&cfg, &cfg.section().unwrap(), dir.path(), 6, 3).unwrap();
     assert_eq!(s.single_images, 2 * 4);
     assert_eq!(s.mosaic_images, 2);
     assert!(s.boxes > 0, "{s}");

@@ -5,9 +5,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use ipc_types::DeploymentConfig;
-use sim::Simulator;
 use sim::dataset::labelled;
 use sim::mot_export::{DetectionNoise, export_mot};
+use sim::{SimConfig, Simulator};
 
 fn default_config() -> DeploymentConfig {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
@@ -57,21 +57,22 @@ fn read_dir_files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
 #[test]
 fn export_is_deterministic_and_the_noise_seed_only_changes_detections() {
     let cfg = default_config();
+    let world: SimConfig = cfg.section().unwrap();
     let (a, b, c) = (
         tempfile::tempdir().unwrap(),
         tempfile::tempdir().unwrap(),
         tempfile::tempdir().unwrap(),
     );
     let noise = DetectionNoise::default();
-    let sa = export_mot(&cfg, a.path(), 15, &noise).unwrap();
-    let sb = export_mot(&cfg, b.path(), 15, &noise).unwrap();
+    let sa = export_mot(&cfg, &world, a.path(), 15, &noise).unwrap();
+    let sb = export_mot(&cfg, &world, b.path(), 15, &noise).unwrap();
     assert_eq!(sa, sb);
     let (fa, fb) = (read_dir_files(a.path()), read_dir_files(b.path()));
     assert_eq!(fa.len(), 4 * 3);
     assert_eq!(fa, fb);
 
     let other = DetectionNoise { seed: 7, ..noise };
-    export_mot(&cfg, c.path(), 15, &other).unwrap();
+    export_mot(&cfg, &world, c.path(), 15, &other).unwrap();
     let fc = read_dir_files(c.path());
     for d in 0..4 {
         let gt = format!("drone{d}/gt/gt.txt");
@@ -84,6 +85,7 @@ fn export_is_deterministic_and_the_noise_seed_only_changes_detections() {
 #[test]
 fn gt_is_the_labelled_truth_and_detections_follow_the_noise() {
     let cfg = default_config();
+    let world: SimConfig = cfg.section().unwrap();
     // Short (debug-build rendering is slow), so with more misses and false positives than
     // the default for the counts to say something.
     let steps = 45u64;
@@ -94,7 +96,7 @@ fn gt_is_the_labelled_truth_and_detections_follow_the_noise() {
         duplicate_rate: 0.05,
         ..DetectionNoise::default()
     };
-    let s = export_mot(&cfg, dir.path(), steps, &noise).unwrap();
+    let s = export_mot(&cfg, &world, dir.path(), steps, &noise).unwrap();
     assert_eq!((s.sequences, s.frames), (4, steps));
     assert_eq!(s.gt_boxes, s.true_detections + s.missed);
     assert_eq!(
@@ -188,6 +190,7 @@ fn gt_is_the_labelled_truth_and_detections_follow_the_noise() {
 #[test]
 fn no_noise_gives_the_truth_back_and_heavy_noise_loses_more() {
     let cfg = default_config();
+    let world: SimConfig = cfg.section().unwrap();
     let dir = tempfile::tempdir().unwrap();
     let clean = DetectionNoise {
         jitter: 0.0,
@@ -196,7 +199,7 @@ fn no_noise_gives_the_truth_back_and_heavy_noise_loses_more() {
         duplicate_rate: 0.0,
         ..DetectionNoise::default()
     };
-    let s = export_mot(&cfg, dir.path(), 10, &clean).unwrap();
+    let s = export_mot(&cfg, &world, dir.path(), 10, &clean).unwrap();
     assert_eq!((s.detections, s.missed), (s.gt_boxes, 0));
     let gt = read_rows(&dir.path().join("drone0/gt/gt.txt"));
     let det = read_rows(&dir.path().join("drone0/det/det.txt"));
@@ -206,8 +209,8 @@ fn no_noise_gives_the_truth_back_and_heavy_noise_loses_more() {
         assert!((0.6..=0.99).contains(&d.conf));
     }
 
-    let light = export_mot(&cfg, dir.path(), 20, &DetectionNoise::light()).unwrap();
-    let heavy = export_mot(&cfg, dir.path(), 20, &DetectionNoise::heavy()).unwrap();
+    let light = export_mot(&cfg, &world, dir.path(), 20, &DetectionNoise::light()).unwrap();
+    let heavy = export_mot(&cfg, &world, dir.path(), 20, &DetectionNoise::heavy()).unwrap();
     assert_eq!(light.gt_boxes, heavy.gt_boxes);
     assert!(heavy.missed > 2 * light.missed.max(1), "{light} / {heavy}");
     assert!(
@@ -219,7 +222,7 @@ fn no_noise_gives_the_truth_back_and_heavy_noise_loses_more() {
         jitter: f32::NAN,
         ..DetectionNoise::default()
     };
-    assert!(export_mot(&cfg, dir.path(), 1, &bad).is_err());
+    assert!(export_mot(&cfg, &world, dir.path(), 1, &bad).is_err());
 }
 
 /// A detector's boxes go to det.txt as they come (per drone and frame, with their scores),
@@ -230,12 +233,13 @@ fn detected_export_writes_the_detector_boxes_beside_the_same_truth() {
     use sim::mot_export::export_mot_detected;
     let mut cfg = default_config();
     cfg.drones.truncate(2);
+    let world: SimConfig = cfg.section().unwrap();
     let (noisy, detected) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
-    export_mot(&cfg, noisy.path(), 12, &DetectionNoise::default()).unwrap();
+    export_mot(&cfg, &world, noisy.path(), 12, &DetectionNoise::default()).unwrap();
     let mut calls = 0u64;
     // A "detector" that reports each drone's labelled truth boxes, shrunk by a pixel, and
     // scores them by drone index, so the det.txt lines can be told apart.
-    let s = export_mot_detected(&cfg, detected.path(), 12, |sim: &mut Simulator| {
+    let s = export_mot_detected(&cfg, &world, detected.path(), 12, |sim: &mut Simulator| {
         calls += 1;
         (0..sim.drone_count())
             .map(|i| {
@@ -270,7 +274,7 @@ fn detected_export_writes_the_detector_boxes_beside_the_same_truth() {
     }
     let failing = tempfile::tempdir().unwrap();
     let mut n = 0;
-    let err = export_mot_detected(&cfg, failing.path(), 12, |_| {
+    let err = export_mot_detected(&cfg, &world, failing.path(), 12, |_| {
         n += 1;
         if n == 5 {
             Err("model gone".into())

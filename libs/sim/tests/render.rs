@@ -5,7 +5,7 @@ mod common;
 
 use ipc_types::{BoxPx, DeploymentConfig, Pose};
 use sim::world::Tree;
-use sim::{RenderStyle, Simulator, key_colour};
+use sim::{RenderStyle, SimConfig, Simulator, key_colour};
 
 /// The camera model written out by hand from ARCHITECTURE.md's conventions: yaw CCW from
 /// +x, off-nadir from straight down, camera roll 0, OpenCV axes, pinhole fx fy cx cy.
@@ -275,15 +275,16 @@ fn render_into_respects_stride_and_refuses_small_buffers() {
 
 #[test]
 fn light_changes_colours() {
-    let mut cfg = one_actor_config(0);
-    let render = |cfg: &DeploymentConfig| {
-        let mut sim = Simulator::new(cfg).unwrap();
+    let cfg = one_actor_config(0);
+    let mut settings: SimConfig = cfg.section().unwrap();
+    let render = |settings: &SimConfig| {
+        let mut sim = Simulator::with_settings(&cfg, settings).unwrap();
         let (mut buf, w, _) = common::frame(&sim, 0);
         sim.render_into(0, &mut buf, w * 3).unwrap();
         buf.iter().map(|&b| b as u64).sum::<u64>()
     };
-    let noon = render(&cfg);
-    cfg.sim.brightness = 0.5;
-    let dim = render(&cfg);
+    let noon = render(&settings);
+    settings.brightness = 0.5;
+    let dim = render(&settings);
     assert!((dim as f64) < 0.7 * noon as f64, "{dim} vs {noon}");
 }

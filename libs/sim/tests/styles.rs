@@ -3,12 +3,15 @@
 
 mod common;
 
-use ipc_types::config::GroundStyle;
+use sim::{GroundStyle, SimConfig, Simulator};
 
 fn render(style: GroundStyle) -> Vec<u8> {
-    let mut cfg = common::four_drones(7, 20.0);
-    cfg.sim.ground = style;
-    let mut sim = sim::Simulator::new(&cfg).unwrap();
+    let cfg = common::four_drones(7, 20.0);
+    let settings = SimConfig {
+        ground: style,
+        ..cfg.section().unwrap()
+    };
+    let mut sim = Simulator::with_settings(&cfg, &settings).unwrap();
     for _ in 0..10 {
         sim.step(1.0 / 30.0);
     }

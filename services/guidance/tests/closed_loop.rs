@@ -9,7 +9,7 @@ use ipc_types::{
     TargetSelection, Tracks,
 };
 use nalgebra::Point3;
-use sim::{RenderStyle, Simulator};
+use sim::{RenderStyle, SimConfig, Simulator};
 use tracker::{DroneTracker, FollowMode, Preset, ServiceSettings};
 
 const SCENARIO: &str = "configs/scenarios/follow-walker.toml";
@@ -106,8 +106,8 @@ struct Loop {
 }
 
 impl Loop {
-    fn new(cfg: &DeploymentConfig, steer: Steer) -> Self {
-        let mut sim = Simulator::new(cfg).expect("simulator");
+    fn new(cfg: &DeploymentConfig, world: &SimConfig, steer: Steer) -> Self {
+        let mut sim = Simulator::with_settings(cfg, world).expect("simulator");
         // Flat colours render faster; the truth boxes are the same.
         sim.set_render_style(RenderStyle::Keyed);
         let drone = sim.drone_id(0);
@@ -237,8 +237,9 @@ impl Loop {
 
 fn run_walker(steer: Steer, seconds: f64) -> Stats {
     let cfg = scenario();
-    assert_eq!(cfg.sim.actors, 1, "{SCENARIO}: one walker");
-    let mut lp = Loop::new(&cfg, steer);
+    let world: SimConfig = cfg.section().expect("[sim]");
+    assert_eq!(world.actors, 1, "{SCENARIO}: one walker");
+    let mut lp = Loop::new(&cfg, &world, steer);
     let frames = (seconds * cfg.fabric.rate_hz).round() as usize;
     let mut stats = Stats::default();
     for k in 0..frames {
@@ -294,10 +295,13 @@ fn headless_guidance_keeps_a_walker_in_frame_for_90_seconds() {
 /// that one: it stays in frame and centred, and the first leaves the frame.
 #[test]
 fn selecting_the_other_track_switches_the_followed_walker() {
-    let mut cfg = scenario();
-    cfg.sim.actors = 2;
-    cfg.sim.trees = 0;
-    let mut lp = Loop::new(&cfg, Steer::Guidance);
+    let cfg = scenario();
+    let world = SimConfig {
+        actors: 2,
+        trees: 0,
+        ..cfg.section().expect("[sim]")
+    };
+    let mut lp = Loop::new(&cfg, &world, Steer::Guidance);
     // Deterministic walks: from 1.5 m apart in front of the camera, 30 m east and west.
     let pose = lp.sim.drone_pose(0);
     let cam = lp.sim.camera(0);
@@ -379,7 +383,7 @@ fn search_finds_a_walker_out_of_view_and_follows_it() {
     // Facing south, away from the walker 20 m to the north.
     cfg.drones[0].yaw_deg = -90.0;
     cfg.drones[0].path = ipc_types::config::PathConfig::Hover;
-    let mut lp = Loop::new(&cfg, Steer::Guidance);
+    let mut lp = Loop::new(&cfg, &cfg.section().expect("[sim]"), Steer::Guidance);
     let rate = cfg.fabric.rate_hz;
     let mut found_at = None;
     let mut modes = Vec::new();

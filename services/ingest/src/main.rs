@@ -10,6 +10,8 @@ use clap::Parser;
 use ingest::{IngestConfig, SourceKind};
 use ipc_types::DeploymentConfig;
 use runtime::{Error, ServiceArgs, ServiceRuntime};
+use sim::SimConfig;
+use sim::dataset::export_dataset;
 
 #[derive(Parser)]
 #[command(
@@ -37,13 +39,14 @@ fn main() -> ExitCode {
     let args = Args::parse();
     runtime::main(|| {
         let path = &args.service.config;
-        let mut cfg = DeploymentConfig::load(path).map_err(Error::cannot_start)?;
+        let cfg = DeploymentConfig::load(path).map_err(Error::cannot_start)?;
+        let mut world: SimConfig = cfg.section().map_err(Error::cannot_start)?;
         if let Some(seed) = args.seed {
-            cfg.sim.seed = seed;
+            world.seed = seed;
         }
         if let Some(dir) = &args.export_dataset {
             let summary =
-                sim::dataset::export_dataset(&cfg, dir, args.steps, args.every).map_err(|e| {
+                export_dataset(&cfg, &world, dir, args.steps, args.every).map_err(|e| {
                     Error::failed(format!("exporting the dataset to {}: {e}", dir.display()))
                 })?;
             tracing::info!("wrote {summary:?} to {}", dir.display());
@@ -52,7 +55,7 @@ fn main() -> ExitCode {
         let settings: IngestConfig = cfg.section().map_err(Error::cannot_start)?;
         let mut rt = ServiceRuntime::join(&args.service.unit("ingest"), &cfg)?;
         match settings.source {
-            SourceKind::Sim => serve::sim(path, &cfg, &settings, &mut rt),
+            SourceKind::Sim => serve::sim(path, &cfg, &world, &settings, &mut rt),
             SourceKind::Images => serve::images(path, &cfg, &settings, &mut rt),
         }
     })

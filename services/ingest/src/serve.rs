@@ -9,18 +9,19 @@ use ipc_types::messages::Origin;
 use ipc_types::{DeploymentConfig, monotonic_ns, topic};
 use runtime::frames::{publish_frame, wait_for_consumers};
 use runtime::{Error, Event, Flow, ServiceRuntime};
-use sim::Simulator;
+use sim::{SimConfig, Simulator};
 
-/// The simulator: a step per tick, every drone's frame and the truth published, guidance
-/// commands applied as they come.
+/// The simulator (in the world of `world`, the `[sim]` section): a step per tick, every
+/// drone's frame and the truth published, guidance commands applied as they come.
 pub fn sim(
     path: &Path,
     cfg: &DeploymentConfig,
+    world: &SimConfig,
     settings: &IngestConfig,
     rt: &mut ServiceRuntime,
 ) -> Result<(), Error> {
-    let mut sim =
-        Simulator::new(cfg).map_err(|e| Error::cannot_start(format!("{}: {e}", path.display())))?;
+    let mut sim = Simulator::with_settings(cfg, world)
+        .map_err(|e| Error::cannot_start(format!("{}: {e}", path.display())))?;
     let drones = 0..sim.drone_count();
     let senders = drones
         .clone()

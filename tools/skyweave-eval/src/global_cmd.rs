@@ -151,7 +151,7 @@ pub fn run(a: &GlobalArgs) -> anyhow::Result<()> {
         a.steps,
         dt_s,
         cfg.drones.len(),
-        cfg.sim.actors,
+        cfg.section::<sim::SimConfig>()?.actors,
         a.input,
         mean(|f| f.seen),
         mean(|f| f.detections),

@@ -6,6 +6,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
+use sim::SimConfig;
 use sim::mot_export::{DetectionNoise, export_mot, export_mot_detected};
 use skyweave_eval::detector_boxes::DetectorBoxes;
 
@@ -93,9 +94,10 @@ pub fn run(a: &MotExportArgs) -> anyhow::Result<()> {
              --detections noise"
         );
     }
-    let mut cfg = ipc_types::DeploymentConfig::load(&a.config)?;
+    let cfg = ipc_types::DeploymentConfig::load(&a.config)?;
+    let mut world: SimConfig = cfg.section()?;
     if let Some(seed) = a.seed {
-        cfg.sim.seed = seed;
+        world.seed = seed;
     }
     let out = &a.out;
     let context = || format!("exporting MOT sequences to {}", out.display());
@@ -103,8 +105,9 @@ pub fn run(a: &MotExportArgs) -> anyhow::Result<()> {
         DetectionSource::Detector => {
             let d = cfg.section::<detector::DetectorConfig>()?;
             let mut det = DetectorBoxes::new(&cfg, &d)?;
-            let summary = export_mot_detected(&cfg, out, a.steps, |sim| det.detect_boxes(sim))
-                .with_context(context)?;
+            let summary =
+                export_mot_detected(&cfg, &world, out, a.steps, |sim| det.detect_boxes(sim))
+                    .with_context(context)?;
             println!(
                 "{}: {} sequences of {} frames, {} truth boxes, {} detections ({})",
                 out.display(),
@@ -117,7 +120,7 @@ pub fn run(a: &MotExportArgs) -> anyhow::Result<()> {
         }
         DetectionSource::Noise => {
             let noise = a.noise.noise()?;
-            let summary = export_mot(&cfg, out, a.steps, &noise).with_context(context)?;
+            let summary = export_mot(&cfg, &world, out, a.steps, &noise).with_context(context)?;
             println!("{}: {summary}", out.display());
         }
     }

@@ -72,14 +72,17 @@ fn noise_export_is_the_librarys_with_the_options_given() {
     );
     assert!(stdout.contains("4 sequences of 12 frames"), "{stdout}");
 
-    let mut cfg = DeploymentConfig::load(&repo().join("configs/default.toml")).unwrap();
-    cfg.sim.seed = 5;
+    let cfg = DeploymentConfig::load(&repo().join("configs/default.toml")).unwrap();
+    let world = sim::SimConfig {
+        seed: 5,
+        ..cfg.section().unwrap()
+    };
     let noise = DetectionNoise {
         seed: 3,
         jitter: 0.07,
         ..DetectionNoise::heavy()
     };
-    export_mot(&cfg, &lib, 12, &noise).unwrap();
+    export_mot(&cfg, &world, &lib, 12, &noise).unwrap();
     let (a, b) = (files(&cli), files(&lib));
     assert_eq!(a.len(), 12, "{:?}", a.keys());
     assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());

@@ -12,6 +12,7 @@ use std::path::Path;
 
 use algorithms::mot::MotFile;
 use ipc_types::DeploymentConfig;
+use sim::SimConfig;
 use sim::mot_export::{DetectionNoise, export_mot};
 use skyweave_eval::mot::{MotCounts, evaluate};
 use tracker::file_mode::track_file;
@@ -38,8 +39,9 @@ fn presets_reach_a_mota_floor_against_sim_truth() {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
     let mut cfg = DeploymentConfig::load(&p).unwrap();
     cfg.drones.truncate(1);
+    let world: SimConfig = cfg.section().unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let s = export_mot(&cfg, dir.path(), 150, &DetectionNoise::default()).unwrap();
+    let s = export_mot(&cfg, &world, dir.path(), 150, &DetectionNoise::default()).unwrap();
     assert!(s.gt_boxes > 300, "{s}");
     let seq = dir.path().join("drone0");
     let mut scores = Vec::new();
@@ -91,8 +93,10 @@ fn presets_track_the_bundled_detectors_boxes_against_sim_truth() {
     let mut d = cfg.section::<detector::DetectorConfig>().unwrap();
     d.model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/person-832.onnx");
     let mut boxes = DetectorBoxes::new(&cfg, &d).expect("bundled detector (cargo xtask setup)");
+    let world: SimConfig = cfg.section().unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let s = export_mot_detected(&cfg, dir.path(), 60, |sim| boxes.detect_boxes(sim)).unwrap();
+    let s =
+        export_mot_detected(&cfg, &world, dir.path(), 60, |sim| boxes.detect_boxes(sim)).unwrap();
     assert_eq!(s.sequences, cfg.drones.len());
     assert!(s.gt_boxes > 800 && s.detections > 600, "{s}");
     for preset in [Preset::Sort, Preset::Byte] {

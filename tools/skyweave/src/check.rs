@@ -12,6 +12,7 @@ pub fn check_sections(cfg: &DeploymentConfig) -> Result<(), ConfigError> {
     cfg.section::<guidance::GuidanceConfig>()?;
     cfg.section::<global_tracker::GlobalConfig>()?;
     cfg.section::<ingest::IngestConfig>()?;
+    cfg.section::<sim::SimConfig>()?;
     Ok(())
 }
 
