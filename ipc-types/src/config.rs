@@ -6,6 +6,8 @@ use std::path::Path;
 
 use serde::Deserialize;
 
+use crate::section::check::{finite, in_range, in_range_usize};
+
 use crate::camera::{CameraInfo, CameraMount};
 use crate::messages::MAX_DRONES;
 
@@ -395,22 +397,16 @@ impl DeploymentConfig {
             .unwrap_or(0)
     }
 
+    /// The core's checks, in order: `[fabric]`, `[camera]` and the drones, the shared-memory
+    /// budget, the services. (Each section's own checks are its [`crate::Section::validate`].)
     fn validate(&self) -> Result<(), (String, String)> {
-        let f = &self.fabric;
-        in_range("fabric.rate_hz", f.rate_hz, 0.1, 1000.0)?;
-        in_range_usize("fabric.frame_subscribers", f.frame_subscribers, 1, 16)?;
-        in_range_usize("fabric.frame_buffer", f.frame_buffer, 1, 16)?;
-        in_range_usize("fabric.message_subscribers", f.message_subscribers, 1, 64)?;
-        in_range_usize("fabric.message_buffer", f.message_buffer, 1, 256)?;
-        in_range_usize("fabric.publishers", f.publishers, 1, 16)?;
-        in_range_usize("fabric.nodes", f.nodes, 2, 1024)?;
-        in_range(
-            "fabric.health_interval_ms",
-            f.health_interval_ms as f64,
-            10.0,
-            60_000.0,
-        )?;
+        validate_fabric(&self.fabric)?;
+        self.validate_drones()?;
+        self.validate_shm_budget()?;
+        self.validate_services()
+    }
 
+    fn validate_drones(&self) -> Result<(), (String, String)> {
         validate_camera("camera", &self.camera)?;
         if self.drones.is_empty() {
             return Err(("drone".into(), "at least one [[drone]] is needed".into()));
@@ -422,43 +418,53 @@ impl DeploymentConfig {
             ));
         }
         for (i, d) in self.drones.iter().enumerate() {
-            let key = format!("drone[{i}]");
-            if d.id as usize >= MAX_DRONES {
-                return Err((
-                    format!("{key}.id"),
-                    format!("{} is out of range 0..{MAX_DRONES}", d.id),
-                ));
+            self.validate_drone(i, d)?;
+        }
+        Ok(())
+    }
+
+    fn validate_drone(&self, i: usize, d: &DroneConfig) -> Result<(), (String, String)> {
+        let key = format!("drone[{i}]");
+        if d.id as usize >= MAX_DRONES {
+            return Err((
+                format!("{key}.id"),
+                format!("{} is out of range 0..{MAX_DRONES}", d.id),
+            ));
+        }
+        if self.drones[..i].iter().any(|o| o.id == d.id) {
+            return Err((
+                format!("{key}.id"),
+                format!("drone id {} is used twice", d.id),
+            ));
+        }
+        for (j, v) in d.start.iter().enumerate() {
+            finite(&format!("{key}.start[{j}]"), *v)?;
+        }
+        if d.start[2] <= 0.5 {
+            return Err((
+                format!("{key}.start[2]"),
+                format!("altitude {} m must be above 0.5 m", d.start[2]),
+            ));
+        }
+        finite(&format!("{key}.yaw_deg"), d.yaw_deg)?;
+        if let Some(c) = &d.camera {
+            validate_camera(&format!("{key}.camera"), c)?;
+        }
+        validate_path(&format!("{key}.path"), &d.path)?;
+        if let Some(m) = &d.mavlink {
+            if m.udp.trim().is_empty() {
+                return Err((format!("{key}.mavlink.udp"), "must be HOST:PORT".into()));
             }
-            if self.drones[..i].iter().any(|o| o.id == d.id) {
-                return Err((
-                    format!("{key}.id"),
-                    format!("drone id {} is used twice", d.id),
-                ));
-            }
-            for (j, v) in d.start.iter().enumerate() {
-                finite(&format!("{key}.start[{j}]"), *v)?;
-            }
-            if d.start[2] <= 0.5 {
-                return Err((
-                    format!("{key}.start[2]"),
-                    format!("altitude {} m must be above 0.5 m", d.start[2]),
-                ));
-            }
-            finite(&format!("{key}.yaw_deg"), d.yaw_deg)?;
-            if let Some(c) = &d.camera {
-                validate_camera(&format!("{key}.camera"), c)?;
-            }
-            validate_path(&format!("{key}.path"), &d.path)?;
-            if let Some(m) = &d.mavlink {
-                if m.udp.trim().is_empty() {
-                    return Err((format!("{key}.mavlink.udp"), "must be HOST:PORT".into()));
-                }
-                for (j, v) in m.local_origin.iter().enumerate() {
-                    finite(&format!("{key}.mavlink.local_origin[{j}]"), *v)?;
-                }
+            for (j, v) in m.local_origin.iter().enumerate() {
+                finite(&format!("{key}.mavlink.local_origin[{j}]"), *v)?;
             }
         }
+        Ok(())
+    }
 
+    /// Every drone's services fit `fabric.shm_budget_mib`.
+    fn validate_shm_budget(&self) -> Result<(), (String, String)> {
+        let f = &self.fabric;
         let frames: Vec<usize> = self
             .drones
             .iter()
@@ -477,8 +483,10 @@ impl DeploymentConfig {
                 ),
             ));
         }
+        Ok(())
+    }
 
-
+    fn validate_services(&self) -> Result<(), (String, String)> {
         for (i, s) in self.services.iter().enumerate() {
             let key = format!("service[{i}]");
             if s.name.is_empty()
@@ -514,6 +522,23 @@ impl DeploymentConfig {
         }
         Ok(())
     }
+}
+
+fn validate_fabric(f: &FabricConfig) -> Result<(), (String, String)> {
+    in_range("fabric.rate_hz", f.rate_hz, 0.1, 1000.0)?;
+    in_range_usize("fabric.frame_subscribers", f.frame_subscribers, 1, 16)?;
+    in_range_usize("fabric.frame_buffer", f.frame_buffer, 1, 16)?;
+    in_range_usize("fabric.message_subscribers", f.message_subscribers, 1, 64)?;
+    in_range_usize("fabric.message_buffer", f.message_buffer, 1, 256)?;
+    in_range_usize("fabric.publishers", f.publishers, 1, 16)?;
+    in_range_usize("fabric.nodes", f.nodes, 2, 1024)?;
+    in_range(
+        "fabric.health_interval_ms",
+        f.health_interval_ms as f64,
+        10.0,
+        60_000.0,
+    )?;
+    Ok(())
 }
 
 fn validate_camera(key: &str, c: &CameraConfig) -> Result<(), (String, String)> {
@@ -579,30 +604,6 @@ fn validate_path(key: &str, p: &PathConfig) -> Result<(), (String, String)> {
             in_range(&format!("{key}.spacing"), *spacing, 0.1, 10_000.0)?;
             in_range(&format!("{key}.speed"), *speed, 0.01, 50.0)
         }
-    }
-}
-
-fn finite(key: &str, v: f64) -> Result<(), (String, String)> {
-    if v.is_finite() {
-        Ok(())
-    } else {
-        Err((key.into(), format!("{v} is not a finite number")))
-    }
-}
-
-fn in_range(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), (String, String)> {
-    if v.is_finite() && v >= lo && v <= hi {
-        Ok(())
-    } else {
-        Err((key.into(), format!("{v} is out of range [{lo}, {hi}]")))
-    }
-}
-
-fn in_range_usize(key: &str, v: usize, lo: usize, hi: usize) -> Result<(), (String, String)> {
-    if v >= lo && v <= hi {
-        Ok(())
-    } else {
-        Err((key.into(), format!("{v} is out of range [{lo}, {hi}]")))
     }
 }
 
