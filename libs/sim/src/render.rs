@@ -625,6 +625,9 @@ impl Renderer {
         }
     }
 
+    /// Rasterises figure `f`: its pixel window, each part's screen box, then row by row the
+    /// nearest part each pixel's ray hits (depth test, id, colour); an actor's hits are
+    /// counted for its truth box.
     #[allow(clippy::too_many_arguments)]
     fn draw_figure(
         &mut self,
@@ -637,6 +640,57 @@ impl Renderer {
         stride: usize,
     ) {
         let fig = self.figures[f];
+        let Some(window) = self.figure_window(&fig, cam, rot, pose, v) else {
+            return;
+        };
+        let parts = &self.parts[fig.parts.0..fig.parts.1];
+        let part_bb = part_bounds(parts, cam, rot, pose, v);
+        let n = parts.len().min(part_bb.len());
+        let is_actor = fig.id != ID_TREE;
+        let raster = FigureRaster {
+            id: fig.id,
+            is_actor,
+            parts: &parts[..n],
+            part_bb: &part_bb[..n],
+            window,
+            v,
+            key: self.key_of(fig.id),
+            light: &self.light,
+            cam_xyz: [v.p.x as f32, v.p.y as f32, v.p.z as f32],
+        };
+        let mut target = Target {
+            depth: &mut self.depth,
+            ids: &mut self.ids,
+            out,
+            stride,
+        };
+        let count = raster.draw(&mut target);
+        if is_actor && let Some(c) = self.counts.get_mut(fig.id as usize - 1) {
+            *c = count;
+        }
+    }
+
+    /// The flat colour of figure `id` in the keyed style; `None` when shaded.
+    fn key_of(&self, id: u16) -> Option<[u8; 3]> {
+        match (self.style, id) {
+            (RenderStyle::Shaded, _) => None,
+            (RenderStyle::Keyed, ID_TREE) => Some(KEY_TREE),
+            (RenderStyle::Keyed, _) => Some(key_colour(id as usize - 1)),
+        }
+    }
+
+    /// The pixels `[x0, y0, x1, y1)` figure `fig` may cover (none when it is off screen),
+    /// marked dirty inside the frame. Actors are rasterised beyond the frame edge too
+    /// (counting only), so the visible fraction accounts for truncation; limited to one
+    /// frame size around.
+    fn figure_window(
+        &mut self,
+        fig: &Figure,
+        cam: &CameraInfo,
+        rot: &nalgebra::Matrix3<f64>,
+        pose: &Pose,
+        v: &View,
+    ) -> Option<[i64; 4]> {
         let (lo, hi) = (fig.lo, fig.hi);
         let corners = (0..8).map(|k| {
             Point3::new(
@@ -645,14 +699,9 @@ impl Renderer {
                 if k & 4 == 0 { lo[2] } else { hi[2] },
             )
         });
-        let Some(bb) = screen_bounds(cam, rot, pose, corners, v) else {
-            return;
-        };
-        let is_actor = fig.id != ID_TREE;
-        // Actors are rasterised beyond the frame edge too (counting only), so the
-        // visible fraction accounts for truncation; limited to one frame size around.
+        let bb = screen_bounds(cam, rot, pose, corners, v)?;
         let (w, h) = (v.w as i64, v.h as i64);
-        let lim = if is_actor {
+        let lim = if fig.id != ID_TREE {
             [-w, -h, 2 * w, 2 * h]
         } else {
             [0, 0, w, h]
@@ -662,146 +711,13 @@ impl Renderer {
         let x1 = bb[2].min(lim[2]);
         let y1 = bb[3].min(lim[3]);
         if x0 >= x1 || y0 >= y1 {
-            return;
+            return None;
         }
-        {
-            let c = clip([x0, y0, x1, y1], v.w, v.h);
-            if c[0] < c[2] && c[1] < c[3] {
-                self.dirty.push(c);
-            }
+        let c = clip([x0, y0, x1, y1], v.w, v.h);
+        if c[0] < c[2] && c[1] < c[3] {
+            self.dirty.push(c);
         }
-        let parts = &self.parts[fig.parts.0..fig.parts.1];
-        // Screen box of each part: a pixel outside it cannot hit the part.
-        let mut part_bb = [[0i64; 4]; 8];
-        for (pb, p) in part_bb.iter_mut().zip(parts) {
-            let c = [
-                p.c[0] as f64 + v.p.x,
-                p.c[1] as f64 + v.p.y,
-                p.c[2] as f64 + v.p.z,
-            ];
-            let (r, hh) = (p.r as f64, p.h as f64);
-            let (zlo, zhi) = match p.shape {
-                Shape::Spheroid => (c[2] - hh, c[2] + hh),
-                Shape::Cylinder => (0.0, hh),
-            };
-            let corners = (0..8).map(|k| {
-                Point3::new(
-                    c[0] + if k & 1 == 0 { -r } else { r },
-                    c[1] + if k & 2 == 0 { -r } else { r },
-                    if k & 4 == 0 { zlo } else { zhi },
-                )
-            });
-            *pb = screen_bounds(cam, rot, pose, corners, v).unwrap_or([0, 0, -1, -1]);
-            if *pb == [0, 0, v.w as i64, v.h as i64] {
-                // straddles the camera plane: no useful bound
-                *pb = [i64::MIN, i64::MIN, i64::MAX, i64::MAX];
-            }
-        }
-        let part_bb = &part_bb[..parts.len().min(8)];
-        let parts = &parts[..part_bb.len()];
-        let r0 = v.r0.map(|x| x as f32);
-        let du = v.du.map(|x| x as f32);
-        let dv = v.dv.map(|x| x as f32);
-        let keyed = self.style == RenderStyle::Keyed;
-        let key = if is_actor {
-            key_colour(fig.id as usize - 1)
-        } else {
-            KEY_TREE
-        };
-        let mut count = ActorCount::default();
-        let cam_z = v.p.z as f32;
-        let cam_xyz = [v.p.x as f32, v.p.y as f32, cam_z];
-        for j in y0..y1 {
-            let inside_row = j >= 0 && j < h;
-            let rj = r0 + dv * j as f32;
-            // Columns of this row each part can hit (inclusive), from its screen box and
-            // the analytic span of its discriminant; the row's hull of them.
-            let mut spans = [(0i64, -1i64); 8];
-            let (mut row_lo, mut row_hi) = (i64::MAX, i64::MIN);
-            let rjd = v.r0 + v.dv * j as f64;
-            for ((sp, p), pb) in spans.iter_mut().zip(parts).zip(part_bb) {
-                if j < pb[1] || j >= pb[3] {
-                    continue;
-                }
-                let (lo, hi) = row_span(p, &rjd, &v.du, pb[0].max(x0), pb[2].min(x1) - 1);
-                if lo <= hi {
-                    *sp = (lo, hi);
-                    row_lo = row_lo.min(lo);
-                    row_hi = row_hi.max(hi);
-                }
-            }
-            if row_lo > row_hi {
-                continue;
-            }
-            for i in row_lo..=row_hi {
-                let d = rj + du * i as f32;
-                let d = [d.x, d.y, d.z];
-                let mut best = f32::INFINITY;
-                let mut best_k = usize::MAX;
-                for (k, (p, sp)) in parts.iter().zip(&spans).enumerate() {
-                    if i < sp.0 || i > sp.1 {
-                        continue;
-                    }
-                    let t = intersect(p, d, cam_z);
-                    if t < best {
-                        best = t;
-                        best_k = k;
-                    }
-                }
-                if best_k == usize::MAX {
-                    continue;
-                }
-                let inside = inside_row && i >= 0 && i < w;
-                if is_actor {
-                    count.projected += 1;
-                    if inside {
-                        let (ii, jj) = (i as i32, j as i32);
-                        count.full = Some(match count.full {
-                            None => [ii, jj, ii, jj],
-                            Some(b) => [b[0].min(ii), b[1].min(jj), b[2].max(ii), b[3].max(jj)],
-                        });
-                    }
-                }
-                if !inside {
-                    continue;
-                }
-                let idx = j as usize * v.w + i as usize;
-                if best >= self.depth[idx] {
-                    continue;
-                }
-                self.depth[idx] = best;
-                self.ids[idx] = fig.id;
-                let rgb = if keyed {
-                    key
-                } else {
-                    let p = &parts[best_k];
-                    let hit = [d[0] * best, d[1] * best, d[2] * best];
-                    let n = normal(p, hit);
-                    let sun = self.light.sun;
-                    let lam = (n[0] * sun[0] + n[1] * sun[1] + n[2] * sun[2]).max(0.0);
-                    let mut c: [f32; 3] = std::array::from_fn(|k| p.lit0[k] + p.lit1[k] * lam);
-                    if p.leafy {
-                        let q = |k: usize| floor_i32((hit[k] + cam_xyz[k]) * 4.0);
-                        let hsh = (q(0).wrapping_mul(73_856_093)
-                            ^ q(1).wrapping_mul(19_349_663)
-                            ^ q(2).wrapping_mul(83_492_791))
-                            as u32;
-                        let jit = 0.8 + 0.4 * ((hsh >> 8) & 0xff) as f32 / 255.0;
-                        c = c.map(|x| x * jit);
-                    }
-                    let u = pack(c).to_le_bytes();
-                    [u[0], u[1], u[2]]
-                };
-                let o = j as usize * stride + i as usize * 3;
-                out[o..o + 3].copy_from_slice(&rgb);
-            }
-        }
-        if is_actor {
-            let slot = fig.id as usize - 1;
-            if let Some(c) = self.counts.get_mut(slot) {
-                *c = count;
-            }
-        }
+        Some([x0, y0, x1, y1])
     }
 
     fn collect_boxes(&mut self, w: usize, _h: usize) {
@@ -836,6 +752,214 @@ impl Renderer {
                 visible_fraction: vis as f32 / c.projected.max(1) as f32,
                 bbox: to_box(bb),
                 full_bbox: to_box(full),
+            });
+        }
+    }
+}
+
+/// Screen box of each of the first 8 parts (camera-relative, as [`View`] sees them): a
+/// pixel outside it cannot hit the part. A part straddling the camera plane gets no useful
+/// bound (all pixels), one wholly behind it none.
+fn part_bounds(
+    parts: &[Part],
+    cam: &CameraInfo,
+    rot: &nalgebra::Matrix3<f64>,
+    pose: &Pose,
+    v: &View,
+) -> [[i64; 4]; 8] {
+    let mut part_bb = [[0i64; 4]; 8];
+    for (pb, p) in part_bb.iter_mut().zip(parts) {
+        let c = [
+            p.c[0] as f64 + v.p.x,
+            p.c[1] as f64 + v.p.y,
+            p.c[2] as f64 + v.p.z,
+        ];
+        let (r, hh) = (p.r as f64, p.h as f64);
+        let (zlo, zhi) = match p.shape {
+            Shape::Spheroid => (c[2] - hh, c[2] + hh),
+            Shape::Cylinder => (0.0, hh),
+        };
+        let corners = (0..8).map(|k| {
+            Point3::new(
+                c[0] + if k & 1 == 0 { -r } else { r },
+                c[1] + if k & 2 == 0 { -r } else { r },
+                if k & 4 == 0 { zlo } else { zhi },
+            )
+        });
+        *pb = screen_bounds(cam, rot, pose, corners, v).unwrap_or([0, 0, -1, -1]);
+        if *pb == [0, 0, v.w as i64, v.h as i64] {
+            // straddles the camera plane: no useful bound
+            *pb = [i64::MIN, i64::MIN, i64::MAX, i64::MAX];
+        }
+    }
+    part_bb
+}
+
+/// The buffers a figure is drawn into: depth and ids (`View::w` per row), and the RGB8
+/// frame (`stride` bytes per row).
+struct Target<'a> {
+    depth: &'a mut [f32],
+    ids: &'a mut [u16],
+    out: &'a mut [u8],
+    stride: usize,
+}
+
+/// The columns of one row each part of a figure can hit (inclusive; `(0, -1)`: none).
+type RowSpans = [(i64, i64); 8];
+
+/// One figure set up for rasterisation (see [`Renderer::draw_figure`]).
+struct FigureRaster<'a> {
+    id: u16,
+    is_actor: bool,
+    /// At most 8 parts, with their screen boxes.
+    parts: &'a [Part],
+    part_bb: &'a [[i64; 4]],
+    /// Pixels `[x0, y0, x1, y1)` to scan (beyond the frame for an actor).
+    window: [i64; 4],
+    v: &'a View,
+    /// The flat colour of the keyed style; `None` shades.
+    key: Option<[u8; 3]>,
+    light: &'a Light,
+    cam_xyz: [f32; 3],
+}
+
+impl FigureRaster<'_> {
+    /// Scans the window row by row; what an actor's rays hit, counted.
+    fn draw(&self, t: &mut Target) -> ActorCount {
+        let r0 = self.v.r0.map(|x| x as f32);
+        let du = self.v.du.map(|x| x as f32);
+        let dv = self.v.dv.map(|x| x as f32);
+        let mut count = ActorCount::default();
+        for j in self.window[1]..self.window[3] {
+            let Some((spans, lo, hi)) = self.row_spans(j) else {
+                continue;
+            };
+            let rj = r0 + dv * j as f32;
+            for i in lo..=hi {
+                self.pixel(i, j, rj + du * i as f32, &spans, t, &mut count);
+            }
+        }
+        count
+    }
+
+    /// Columns of row `j` each part can hit (inclusive), from its screen box and the
+    /// analytic span of its discriminant, and the row's hull of them (`None`: no part).
+    #[inline]
+    fn row_spans(&self, j: i64) -> Option<(RowSpans, i64, i64)> {
+        let v = self.v;
+        let [x0, _, x1, _] = self.window;
+        let mut spans = [(0i64, -1i64); 8];
+        let (mut row_lo, mut row_hi) = (i64::MAX, i64::MIN);
+        let rjd = v.r0 + v.dv * j as f64;
+        for ((sp, p), pb) in spans.iter_mut().zip(self.parts).zip(self.part_bb) {
+            if j < pb[1] || j >= pb[3] {
+                continue;
+            }
+            let (lo, hi) = row_span(p, &rjd, &v.du, pb[0].max(x0), pb[2].min(x1) - 1);
+            if lo <= hi {
+                *sp = (lo, hi);
+                row_lo = row_lo.min(lo);
+                row_hi = row_hi.max(hi);
+            }
+        }
+        (row_lo <= row_hi).then_some((spans, row_lo, row_hi))
+    }
+
+    /// Pixel `(i, j)` with ray `d`: the nearest part hit, counted for an actor; inside the
+    /// frame and nearer than what is there, it takes the pixel's depth, id and colour.
+    #[inline(always)]
+    fn pixel(
+        &self,
+        i: i64,
+        j: i64,
+        d: Vector3<f32>,
+        spans: &RowSpans,
+        t: &mut Target,
+        count: &mut ActorCount,
+    ) {
+        let d = [d.x, d.y, d.z];
+        let Some((best, k)) = nearest_hit(self.parts, spans, i, d, self.cam_xyz[2]) else {
+            return;
+        };
+        let v = self.v;
+        let inside = j >= 0 && j < v.h as i64 && i >= 0 && i < v.w as i64;
+        if self.is_actor {
+            count.add(i, j, inside);
+        }
+        if !inside {
+            return;
+        }
+        let idx = j as usize * v.w + i as usize;
+        if best >= t.depth[idx] {
+            return;
+        }
+        t.depth[idx] = best;
+        t.ids[idx] = self.id;
+        let rgb = match self.key {
+            Some(key) => key,
+            None => self.shade(&self.parts[k], d, best),
+        };
+        let o = j as usize * t.stride + i as usize * 3;
+        t.out[o..o + 3].copy_from_slice(&rgb);
+    }
+
+    /// Lit colour of part `p` where ray `d` hits it at `t`: ambient plus sun on its normal,
+    /// leaves jittered per 25 cm cell.
+    #[inline(always)]
+    fn shade(&self, p: &Part, d: [f32; 3], t: f32) -> [u8; 3] {
+        let hit = [d[0] * t, d[1] * t, d[2] * t];
+        let n = normal(p, hit);
+        let sun = self.light.sun;
+        let lam = (n[0] * sun[0] + n[1] * sun[1] + n[2] * sun[2]).max(0.0);
+        let mut c: [f32; 3] = std::array::from_fn(|k| p.lit0[k] + p.lit1[k] * lam);
+        if p.leafy {
+            let q = |k: usize| floor_i32((hit[k] + self.cam_xyz[k]) * 4.0);
+            let hsh = (q(0).wrapping_mul(73_856_093)
+                ^ q(1).wrapping_mul(19_349_663)
+                ^ q(2).wrapping_mul(83_492_791)) as u32;
+            let jit = 0.8 + 0.4 * ((hsh >> 8) & 0xff) as f32 / 255.0;
+            c = c.map(|x| x * jit);
+        }
+        let u = pack(c).to_le_bytes();
+        [u[0], u[1], u[2]]
+    }
+}
+
+/// The nearest hit `(t, part index)` of ray `d` among the parts whose span of this row
+/// holds column `i`.
+#[inline(always)]
+fn nearest_hit(
+    parts: &[Part],
+    spans: &RowSpans,
+    i: i64,
+    d: [f32; 3],
+    cam_z: f32,
+) -> Option<(f32, usize)> {
+    let mut best = f32::INFINITY;
+    let mut best_k = usize::MAX;
+    for (k, (p, sp)) in parts.iter().zip(spans).enumerate() {
+        if i < sp.0 || i > sp.1 {
+            continue;
+        }
+        let t = intersect(p, d, cam_z);
+        if t < best {
+            best = t;
+            best_k = k;
+        }
+    }
+    (best_k != usize::MAX).then_some((best, best_k))
+}
+
+impl ActorCount {
+    /// One more pixel whose ray hits the actor; `inside` the frame it widens the full box.
+    #[inline(always)]
+    fn add(&mut self, i: i64, j: i64, inside: bool) {
+        self.projected += 1;
+        if inside {
+            let (ii, jj) = (i as i32, j as i32);
+            self.full = Some(match self.full {
+                None => [ii, jj, ii, jj],
+                Some(b) => [b[0].min(ii), b[1].min(jj), b[2].max(ii), b[3].max(jj)],
             });
         }
     }
