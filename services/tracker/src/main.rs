@@ -58,6 +58,7 @@ fn serve(cli: &Cli, drone: u32) -> Result<(), Error> {
     let tx = rt.sender(topic::tracks(drone))?;
     let det = rt.receiver(topic::detections(drone))?;
     let sel = rt.receiver(topic::select(drone))?;
+    rt.counters.register("selections");
     tracing::info!(preset = preset.name(), follow = ?cli.follow, "{} -> {}", det.name(), tx.name());
     let inputs = [
         (Input::Detections, det.listener()),
