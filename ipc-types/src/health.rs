@@ -41,6 +41,14 @@ impl Counters {
         self.values[id.0] = self.values[id.0].saturating_add(n);
     }
 
+    /// Registers every name of `names`, in order (so a service's counters are published at
+    /// 0 from its start).
+    pub fn register_all(&mut self, names: &[&'static str]) {
+        for name in names {
+            self.register(name);
+        }
+    }
+
     /// Adds `n` to the counter `name`, registering it on first use.
     pub fn add_to(&mut self, name: &'static str, n: u64) {
         let id = self.register(name);

@@ -29,17 +29,6 @@ pub trait Section: DeserializeOwned + Default {
     }
 }
 
-/// The names of the sections, as the deployment's own parser lets them through (it refuses
-/// any other top-level key).
-pub const SECTIONS: &[&str] = &[
-    "ingest",
-    "sim",
-    "detector",
-    "localizer",
-    "guidance",
-    "global",
-];
-
 /// The one table named `T::NAME` of a document, if it is there; every other key is skipped
 /// unread (the deployment's own parser checks them).
 pub(crate) struct Only<T>(pub Option<T>);

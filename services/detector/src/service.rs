@@ -188,9 +188,7 @@ impl<F> Detector<F> {
         batch_timeout_ms: u64,
         c: &mut Counters,
     ) -> Self {
-        for name in COUNTERS {
-            c.register(name);
-        }
+        c.register_all(&COUNTERS);
         Self {
             batcher: Batcher::new(slots.len(), batch_timeout_ms * 1_000_000),
             slots,

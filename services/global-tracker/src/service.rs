@@ -111,9 +111,7 @@ pub struct GlobalService {
 impl GlobalService {
     /// A service with nothing received yet; registers its [`COUNTERS`] in `c`.
     pub fn new(settings: ServiceSettings, c: &mut Counters) -> Self {
-        for name in COUNTERS {
-            c.register(name);
-        }
+        c.register_all(&COUNTERS);
         let n = settings.drones.len();
         Self {
             asm: Assembler::new(

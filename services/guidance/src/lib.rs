@@ -257,16 +257,14 @@ impl Step {
     /// Registers the service's own counters, so that they are published (at 0) from the
     /// start.
     pub fn register(c: &mut Counters) {
-        for name in [
+        c.register_all(&[
             "mode_follow",
             "mode_hold",
             "mode_search",
             "holds_no_input",
             "limited",
             "commands_out",
-        ] {
-            c.register(name);
-        }
+        ]);
     }
 
     /// Adds the command sent for this step to the health counters (its mode, whether a

@@ -8,16 +8,14 @@ use sim::Simulator;
 
 /// The health counters every live mode publishes, registered at 0 in this order.
 pub fn register(c: &mut Counters) {
-    for name in [
+    c.register_all(&[
         "steps",
         "frames_sent",
         "render_us",
         "consumer_timeouts",
         "commands_applied",
         "command_latency_us",
-    ] {
-        c.register(name);
-    }
+    ]);
 }
 
 /// Applies drone `i`'s guidance command to the simulator at its current time. A command

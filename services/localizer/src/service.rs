@@ -46,14 +46,12 @@ impl Processed {
     /// Registers the service's own counters, so that they are published (at 0) from the
     /// start.
     pub fn register(c: &mut Counters) {
-        for name in [
+        c.register_all(&[
             "targets_out",
             "rejected_horizon",
             "rejected_grazing",
             "overflow",
-        ] {
-            c.register(name);
-        }
+        ]);
     }
 
     /// Adds this message's figures to the health counters.
