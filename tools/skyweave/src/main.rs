@@ -1,5 +1,6 @@
-//! `skyweave`: the fabric's command line: `up`, `status`, `probe`.
+//! `skyweave`: the fabric's command line: `up`, `status`, `probe`, `flow`.
 
+mod flow;
 mod probe;
 mod status;
 mod up;
@@ -31,6 +32,8 @@ enum Cmd {
     },
     /// Subscribe to topics and report rates, latency and losses.
     Probe(probe::ProbeArgs),
+    /// Run a command (a kill, a restart) and time until each topic flows again.
+    Flow(flow::FlowArgs),
 }
 
 /// The config with every section checked, or exit 2 with the file, key and problem.
@@ -60,6 +63,10 @@ fn main() {
         Cmd::Probe(a) => {
             let cfg = load_config_or_exit(&a.config_path);
             probe::run(a, &cfg).map(|_| 0)
+        }
+        Cmd::Flow(a) => {
+            let cfg = load_config_or_exit(&a.config_path);
+            flow::run(a, &cfg)
         }
     };
     match code {
