@@ -1,8 +1,9 @@
-//! `cargo xtask setup | test | bench | demo` — the project's build tasks.
+//! `cargo xtask setup | test | bench | demo | soak` — the project's build tasks.
 //!
 //! Every child process started from here gets `ORT_DYLIB_PATH` (see [`ort_dylib_path`]).
 
 mod setup;
+mod soak;
 
 use std::ffi::OsStr;
 use std::fmt;
@@ -29,7 +30,7 @@ Environment:
 #[command(
     name = "xtask",
     bin_name = "cargo xtask",
-    about = "The project's build tasks: setup | test | bench | demo",
+    about = "The project's build tasks: setup | test | bench | demo | soak",
     after_help = ENVIRONMENT
 )]
 struct Cli {
@@ -64,6 +65,10 @@ enum Task {
               value_parser = parse_duration)]
         duration: Duration,
     },
+    /// Setup, release build, the default deployment under `skyweave up` for DUR (default
+    /// 10m), recorded: rates, drops, latency, memory, shared memory; prints which targets
+    /// hold (exit 1 when one does not) and draws DIR/soak.png.
+    Soak(soak::SoakArgs),
 }
 
 /// A duration as humantime reads it (`30s`, `2m`, `1m 30s`), or a plain number of seconds
@@ -112,6 +117,7 @@ fn run(task: Task) -> Result<()> {
         Task::Test { runner_args } => test(&runner_args),
         Task::Bench { criterion_args } => bench(&criterion_args),
         Task::Demo { duration } => demo(duration),
+        Task::Soak(a) => soak::soak(&a),
     }
 }
 
@@ -423,6 +429,16 @@ fn bench(args: &[String]) -> Result<()> {
             .arg(root().join(dir).join("Cargo.toml"))
             .args(["--bin", bin]);
         run_cmd(c)?;
+    }
+    // A short soak: the fabric's own figures, from this code (see soak.rs); a target it
+    // misses is reported, not a failed bench.
+    if filters.is_empty() || filters.iter().any(|f| "soak".contains(f.as_str())) {
+        soak::build_release()?;
+        soak::run(
+            Duration::from_secs(60),
+            Duration::from_secs(10),
+            &target_dir().join("bench-soak"),
+        )?;
     }
     Ok(())
 }

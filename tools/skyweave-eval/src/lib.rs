@@ -2,7 +2,8 @@
 //! [`detect`]: detection counts, precision, recall, F1 and AP; [`det_files`]: reading YOLO
 //! and COCO ground truth and predictions for it. [`localize`]: localization error against
 //! simulator truth (stats, the paper's bins, histogram). [`global`]: the global tracker over a
-//! scenario and the paper's count figure. [`plot`]: writing figures as PNG or SVG.
+//! scenario and the paper's count figure. [`plot`]: writing figures as PNG or SVG. [`soak`]:
+//! the soak's series, its targets and its figure.
 
 pub mod det_files;
 pub mod detect;
@@ -11,3 +12,4 @@ pub mod global;
 pub mod localize;
 pub mod mot;
 pub mod plot;
+pub mod soak;

@@ -7,6 +7,7 @@
 
 mod global_cmd;
 mod mot_export_cmd;
+mod soak_cmd;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -73,6 +74,10 @@ enum Command {
     /// (`--detections noise`), for the trackers to be scored against sim truth
     /// (`tools/sim-mot-table.sh`).
     MotExport(mot_export_cmd::MotExportArgs),
+    /// The soak (`cargo xtask soak`): `record` a running fabric's latency, rates, drops,
+    /// memory and shared memory over time; `report` them against the targets, with a figure.
+    #[command(subcommand)]
+    Soak(soak_cmd::SoakCmd),
 }
 
 fn main() -> ExitCode {
@@ -82,6 +87,11 @@ fn main() -> ExitCode {
         Command::Mot { gt, hyp, iou } => run_mot(&gt, &hyp, iou),
         Command::Global(a) => global_cmd::run(&a),
         Command::MotExport(a) => mot_export_cmd::run(&a),
+        // A report whose targets do not all hold exits 3 (after printing it).
+        Command::Soak(c) => match soak_cmd::run(&c) {
+            Ok(false) => return ExitCode::from(3),
+            other => other.map(|_| ()),
+        },
         Command::Detect {
             labels,
             predictions,
