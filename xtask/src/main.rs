@@ -366,6 +366,14 @@ fn test(runner_args: &[String]) -> Result<()> {
     let mut c = command("bash");
     c.args(["deploy/test.sh", "verify"]);
     steps.push(step("deploy: systemd-analyze verify", c));
+    // The fabric under a real systemd in private namespaces, on the debug build above.
+    if built {
+        let mut c = command("bash");
+        c.arg("deploy/systemd-test.sh");
+        steps.push(step("deploy: fabric under systemd", c));
+    } else {
+        steps.push(not_run("deploy: fabric under systemd", "build failed"));
+    }
 
     eprintln!("\nxtask test summary ({:.0?} in all):", t0.elapsed());
     for s in &steps {

@@ -18,7 +18,10 @@ use crate::target_dir;
 
 /// Debian packages the build, the tests or the demo need beyond a Rust toolchain and
 /// python3 (with pip).
-pub const DEBIAN_PACKAGES: &[&str] = &["python3-venv"];
+///
+/// `systemd` and `iproute2`: deploy/systemd-test.sh boots systemd in private namespaces and
+/// brings up their loopback.
+pub const DEBIAN_PACKAGES: &[&str] = &["python3-venv", "systemd", "iproute2"];
 
 /// ONNX Runtime version, matching ort's `api-31` feature in the workspace.
 pub const ORT_VERSION: &str = "1.31.1";
