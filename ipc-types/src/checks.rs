@@ -2,7 +2,8 @@
 //! message's origin that every stage makes the same way. A refused message is counted under
 //! [`Rejected::kind`] in the receiver's health and logged once (see the runtime's counters).
 
-use crate::camera::Pose;
+use crate::camera::{CameraInfo, Pose};
+use crate::geometry::BoxPx;
 use crate::messages::{Origin, TargetSelection};
 
 /// Why a received message was refused. `what` names the message kind (`"detections"`,
@@ -42,6 +43,17 @@ pub enum Rejected {
     },
     #[error("{what} message with follow status {status} (not 0..=3), skipped")]
     InvalidFollowStatus { what: &'static str, status: u32 },
+    /// A box of the message with a non-finite corner or no area (`x2 <= x1` or `y2 <= y1`).
+    #[error("{what} box {bbox:?} is not finite or is inverted, dropped")]
+    InvalidBox { what: &'static str, bbox: BoxPx },
+    /// A box that cannot have been seen in its frame (see [`bbox`]).
+    #[error("{what} box {bbox:?} lies outside the {width}x{height} frame, dropped")]
+    BoxOutsideFrame {
+        what: &'static str,
+        bbox: BoxPx,
+        width: u32,
+        height: u32,
+    },
     #[error("selection for drone {got} on drone {want}'s topic, ignored")]
     SelectWrongDrone { got: u32, want: u32 },
     #[error(
@@ -63,6 +75,8 @@ impl Rejected {
             Rejected::InvalidPose { .. } => "invalid_pose",
             Rejected::InvalidCamera { .. } => "invalid_camera",
             Rejected::InvalidFollowStatus { .. } => "invalid_follow_status",
+            Rejected::InvalidBox { .. } => "invalid_box",
+            Rejected::BoxOutsideFrame { .. } => "box_outside_frame",
             Rejected::SelectWrongDrone { .. } => "select_wrong_drone",
             Rejected::SelectStale { .. } => "select_stale",
         }
@@ -101,6 +115,47 @@ pub fn pose(what: &'static str, pose: &Pose) -> Result<(), Rejected> {
     }
 }
 
+/// The camera of a message is usable: positive finite focal lengths, a finite principal
+/// point and off-nadir angle, a frame size and a known mount.
+pub fn camera(what: &'static str, camera: &CameraInfo) -> Result<(), Rejected> {
+    if camera.is_valid() {
+        Ok(())
+    } else {
+        Err(Rejected::InvalidCamera {
+            what,
+            width: camera.width,
+            height: camera.height,
+        })
+    }
+}
+
+/// One box of a message in its drone's `width` x `height` frame: finite, with positive width
+/// and height, overlapping the frame, and no corner more than one frame size beyond an edge
+/// (a coasting track's prediction may drift out of view; a box farther out, or wholly
+/// outside, cannot have been seen in this frame). With an unknown frame size (0) only
+/// finiteness and orientation are checked.
+pub fn bbox(what: &'static str, b: &BoxPx, width: u32, height: u32) -> Result<(), Rejected> {
+    if !b.is_valid() {
+        return Err(Rejected::InvalidBox { what, bbox: *b });
+    }
+    if width == 0 || height == 0 {
+        return Ok(());
+    }
+    let (w, h) = (width as f32, height as f32);
+    let overlaps = b.x2 > 0.0 && b.y2 > 0.0 && b.x1 < w && b.y1 < h;
+    let near = b.x1 >= -w && b.y1 >= -h && b.x2 <= 2.0 * w && b.y2 <= 2.0 * h;
+    if overlaps && near {
+        Ok(())
+    } else {
+        Err(Rejected::BoxOutsideFrame {
+            what,
+            bbox: *b,
+            width,
+            height,
+        })
+    }
+}
+
 /// A selection on drone `want`'s topic names drone `want`.
 pub fn selection(sel: &TargetSelection, want: u32) -> Result<(), Rejected> {
     if sel.drone == want {
@@ -136,5 +191,34 @@ mod tests {
         assert_eq!(pose("tracks", &p), Ok(()));
         p.x = f64::NAN;
         assert_eq!(pose("tracks", &p).unwrap_err().kind(), "invalid_pose");
+    }
+
+    #[test]
+    fn a_box_must_be_finite_upright_and_in_its_frame() {
+        let ok = BoxPx::new(10.0, 10.0, 20.0, 30.0);
+        assert_eq!(bbox("detections", &ok, 64, 48), Ok(()));
+        // Partly out of view (clipped by nobody, or a coasting prediction): kept.
+        assert_eq!(
+            bbox("tracks", &BoxPx::new(-5.0, 40.0, 8.0, 60.0), 64, 48),
+            Ok(())
+        );
+        let inverted = BoxPx::new(20.0, 10.0, 10.0, 30.0);
+        assert_eq!(
+            bbox("detections", &inverted, 64, 48).unwrap_err().kind(),
+            "invalid_box"
+        );
+        for out in [
+            BoxPx::new(70.0, 10.0, 80.0, 20.0),
+            BoxPx::new(-20.0, -20.0, -1.0, -1.0),
+            BoxPx::new(-1e30, 10.0, 1e30, 20.0),
+        ] {
+            let e = bbox("detections", &out, 64, 48).unwrap_err();
+            assert_eq!(e.kind(), "box_outside_frame", "{out:?}");
+            assert!(e.to_string().contains("64x48 frame"), "{e}");
+        }
+        assert_eq!(
+            bbox("tracks", &BoxPx::new(70.0, 10.0, 80.0, 20.0), 0, 0),
+            Ok(())
+        );
     }
 }

@@ -5,8 +5,9 @@
 //! and sends. Every figure goes into the health [`Counters`] by name.
 //!
 //! - **Inputs.** Drone slot `i` is the `i`-th `[[drone]]` of the config; a message on its
-//!   topic from another drone, or with a corrupt target list, is refused (its sequence
-//!   number still counts towards `messages_gap`).
+//!   topic from another drone, with a corrupt target list or a non-finite pose (the fusion
+//!   reasons about what each camera sees from it), is refused (its sequence number still
+//!   counts towards `messages_gap`).
 //! - **Timesteps.** See [`crate::timestep`]: a step is fused when every live drone has a
 //!   message waiting, when a drone sends again before its step was fused (its new message
 //!   opens the next step), or at a tick `step_timeout` after the step opened (counted in
@@ -152,6 +153,7 @@ impl GlobalService {
         c.add_to("messages_gap", self.gaps[slot].observe(msg.origin.seq));
         checks::drone("targets", &msg.origin, self.settings.drones[slot])?;
         checks::list("targets", msg.targets.is_corrupt())?;
+        checks::pose("targets", &msg.origin.pose)?;
         if self.asm.arrive(slot, now_ns) == Pending::FuseFirst {
             self.fuse(false, now_ns, c, publish);
             self.asm.store(slot, now_ns);

@@ -16,7 +16,9 @@
 //! - **Refused tracks.** A box whose ray meets no ground (horizon) or meets it too obliquely
 //!   (grazing) yields no target and is counted in the message's `rejected_horizon` /
 //!   `rejected_grazing`. A non-finite or inverted box is dropped and counted
-//!   ([`Processed::invalid_boxes`]).
+//!   ([`Processed::invalid_boxes`]). A box outside the frame is a coasting track's
+//!   prediction (the tracker drops detections outside it, [`checks::bbox`]) and is
+//!   localized like any other.
 //!
 //! [`BoxPx::bottom_centre`]: ipc_types::BoxPx::bottom_centre
 
@@ -99,13 +101,7 @@ impl Localizer {
         let o = &tracks.origin;
         checks::drone("tracks", o, self.drone)?;
         checks::list("tracks", tracks.tracks.is_corrupt())?;
-        if !o.camera.is_valid() {
-            return Err(Rejected::InvalidCamera {
-                what: "tracks",
-                width: o.camera.width,
-                height: o.camera.height,
-            });
-        }
+        checks::camera("tracks", &o.camera)?;
         checks::pose("tracks", &o.pose)?;
         out.origin = *o;
         out.trace = tracks.trace;

@@ -17,8 +17,10 @@
 //!   message and is rejected, unless its capture time is later than the last one: then the
 //!   frame source was restarted (its numbering begins again) and the message is taken as
 //!   the next frame ([`Processed::stream_restarted`]).
-//! - **Bad boxes.** A non-finite or inverted box is dropped from the frame and counted; the
-//!   frame's other detections are used (the frame still happened, so the filter steps).
+//! - **Bad boxes.** A non-finite or inverted box, or one outside the frame
+//!   ([`checks::bbox`]), is dropped from the frame and counted (`invalid_box`,
+//!   `box_outside_frame`); the frame's other detections are used (the frame still happened,
+//!   so the filter steps).
 //!   A corrupt list length makes the whole message untrustworthy: it is rejected.
 //! - **Published tracks.** Every live track with its state: confirmed (what SORT reports),
 //!   tentative, and coasting ones (`Lost`), confirmed first, then tentative, then coasting,
@@ -34,7 +36,7 @@ pub use ipc_types::Rejected;
 use ipc_types::checks;
 use ipc_types::health::Counters;
 use ipc_types::messages::{
-    Detections, FollowStatus, MAX_TRACKS, TargetSelection, Track, TrackState, Tracks,
+    Detection, Detections, FollowStatus, MAX_TRACKS, TargetSelection, Track, TrackState, Tracks,
 };
 
 use crate::follow::{Follower, FollowerConfig};
@@ -82,6 +84,8 @@ pub struct Processed {
     pub gap: u64,
     /// Detections dropped for a non-finite or inverted box.
     pub invalid_boxes: usize,
+    /// Detections dropped for a box outside the frame.
+    pub outside_frame: usize,
     /// Live tracks that did not fit into the message.
     pub overflow: usize,
     /// The sequence numbers began again with a later capture time.
@@ -126,6 +130,16 @@ impl Processed {
             );
             c.add_to("invalid_box", self.invalid_boxes as u64 - 1);
         }
+        if self.outside_frame > 0 {
+            c.problem(
+                "box_outside_frame",
+                format_args!(
+                    "{} detection boxes outside the frame dropped",
+                    self.outside_frame
+                ),
+            );
+            c.add_to("box_outside_frame", self.outside_frame as u64 - 1);
+        }
         if self.stream_restarted {
             c.problem("stream_restarts", "frame numbers began again; new stream");
         }
@@ -148,6 +162,9 @@ pub struct DroneTracker {
     selected: bool,
     /// `(seq, capture_ns)` of the last frame used.
     last: Option<(u64, u64)>,
+    /// The detections of the current frame that passed [`checks::bbox`] (kept between
+    /// frames to reuse its allocation).
+    kept: Vec<Detection>,
 }
 
 impl DroneTracker {
@@ -163,6 +180,7 @@ impl DroneTracker {
             follower,
             selected: false,
             last: None,
+            kept: Vec::with_capacity(ipc_types::messages::MAX_DETECTIONS),
         }
     }
 
@@ -238,17 +256,22 @@ impl DroneTracker {
         };
         self.last = Some((origin.seq, origin.capture_ns));
 
-        let dets = det.detections.as_slice();
-        p.invalid_boxes = dets.iter().filter(|d| !d.bbox.is_valid()).count();
-        // The tracker skips invalid boxes itself.
-        self.tracker.update_steps(dets, steps, dt_s);
-        let live = self.tracker.live();
-
         let (w, h) = if origin.camera.width > 0 && origin.camera.height > 0 {
             (origin.camera.width, origin.camera.height)
         } else {
             (self.settings.frame_w, self.settings.frame_h)
         };
+        self.kept.clear();
+        for d in det.detections.iter() {
+            match checks::bbox("detections", &d.bbox, w, h) {
+                Ok(()) => self.kept.push(*d),
+                Err(Rejected::BoxOutsideFrame { .. }) => p.outside_frame += 1,
+                Err(_) => p.invalid_boxes += 1,
+            }
+        }
+        self.tracker.update_steps(&self.kept, steps, dt_s);
+        let live = self.tracker.live();
+
         if self.settings.follow == FollowMode::First
             && !self.selected
             && matches!(
