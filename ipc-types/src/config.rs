@@ -38,6 +38,9 @@ pub struct DeploymentConfig {
     /// `[global]`: the global tracker's section (`global_tracker::GlobalConfig`).
     #[serde(default, rename = "global")]
     _global: serde::de::IgnoredAny,
+    /// `[console]`: the operator console's section (`skyweave_console::ConsoleConfig`).
+    #[serde(default, rename = "console")]
+    _console: serde::de::IgnoredAny,
     /// Processes `skyweave up` starts, in order.
     #[serde(default, rename = "service")]
     pub services: Vec<ServiceConfig>,
@@ -311,6 +314,11 @@ pub struct ServiceConfig {
     pub start_limit_burst: u32,
     #[serde(default = "default_interval")]
     pub start_limit_interval_sec: f64,
+    /// Watchdog, s: a service whose event loop sends no `WATCHDOG=1` for this long after it
+    /// was ready is killed and restarted (systemd's `WatchdogSec=`, mirrored by
+    /// `skyweave up`); 0 turns it off.
+    #[serde(default = "default_watchdog")]
+    pub watchdog_sec: f64,
 }
 
 fn default_restart_sec() -> f64 {
@@ -321,6 +329,10 @@ fn default_burst() -> u32 {
 }
 fn default_interval() -> f64 {
     10.0
+}
+/// The units' `WatchdogSec=3s`.
+fn default_watchdog() -> f64 {
+    3.0
 }
 
 /// A config that cannot be used: which file, which key, what is wrong.
@@ -507,6 +519,7 @@ impl DeploymentConfig {
                 return Err((format!("{key}.program"), "must not be empty".into()));
             }
             in_range(&format!("{key}.restart_sec"), s.restart_sec, 0.0, 600.0)?;
+            in_range(&format!("{key}.watchdog_sec"), s.watchdog_sec, 0.0, 3600.0)?;
             in_range(
                 &format!("{key}.start_limit_interval_sec"),
                 s.start_limit_interval_sec,

@@ -81,6 +81,11 @@ impl Counters {
             .map(|i| self.values[i])
     }
 
+    /// Every counter, name and value, in the order registered.
+    pub fn iter(&self) -> impl Iterator<Item = (&'static str, u64)> + '_ {
+        self.names.iter().copied().zip(self.values.iter().copied())
+    }
+
     /// Counts a problem of `kind` (a counter of that name) and logs it the first time only.
     pub fn problem(&mut self, kind: &'static str, detail: impl Display) {
         let id = self.register(kind);

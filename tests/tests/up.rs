@@ -104,3 +104,70 @@ fn a_service_that_keeps_failing_hits_the_start_limit() {
     assert_eq!(b["starts"], 3);
     assert!(s["ran_s"].as_f64().is_some_and(|t| t < 15.0), "{s}");
 }
+
+/// Readiness and the watchdog come from the services' own notify datagrams (the protocol
+/// systemd reads): a stopped (SIGSTOP) service stops pinging, and `skyweave up` kills and
+/// restarts it; the one beside it is untouched.
+#[test]
+fn a_hung_service_is_caught_by_the_watchdog_and_restarted() {
+    let ns = Namespace::new();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let peer = bin("fabric-peer").display().to_string();
+    let config = write_config(
+        dir.path(),
+        &format!(
+            "[[service]]\nname = \"stream\"\nprogram = \"{peer}\"\nwatchdog_sec = 1.0\nargs = [\"--config\", \"{{config}}\", \"stream\", \"--rate\", \"100\"]\n\n\
+             [[service]]\nname = \"listen\"\nprogram = \"{peer}\"\nwatchdog_sec = 1.0\nargs = [\"--config\", \"{{config}}\", \"listen\"]\n"
+        ),
+    );
+    let summary = dir.path().join("summary.json");
+    let mut sup = up(&ns, &config, &summary, &[]);
+    let first = sup.expect_line("the stream's pid", T, |l| {
+        l.starts_with("[stream] started pid")
+    });
+    let first_pid = pid_in(&first).expect("pid");
+    sup.expect_line("the stream ready", T, |l| l == "[stream] peer-stream ready");
+    sup.expect_line("frames reaching the listener", T, |l| {
+        l.starts_with("[listen] frame ")
+    });
+    // Past a few watchdog intervals, a running service is not touched.
+    std::thread::sleep(Duration::from_millis(2500));
+    // SAFETY: kill(2) on a process of this test's fabric.
+    unsafe { libc::kill(first_pid, libc::SIGSTOP) };
+    let second = sup.expect_line("the restarted stream", T, |l| {
+        l.starts_with("[stream] started pid")
+    });
+    assert_ne!(pid_in(&second), Some(first_pid));
+    sup.expect_line("the new stream ready", T, |l| {
+        l == "[stream] peer-stream ready"
+    });
+    sup.signal(libc::SIGTERM);
+    assert_eq!(sup.wait(T).code(), Some(0));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary")).expect("json");
+    let svc = |name: &str| {
+        s["services"]
+            .as_array()
+            .and_then(|a| a.iter().find(|x| x["name"] == name))
+            .cloned()
+            .expect(name)
+    };
+    // The restart was the watchdog's (SIGSTOP alone ends nothing), and both starts were
+    // seen ready through their READY=1.
+    let stream = svc("stream");
+    assert_eq!(stream["watchdog_kills"], 1, "{stream}");
+    assert_eq!(stream["restarts"], 1, "{stream}");
+    assert_eq!(
+        stream["ready_ms"].as_array().map(Vec::len),
+        Some(2),
+        "{stream}"
+    );
+    let listen = svc("listen");
+    assert_eq!(listen["watchdog_kills"], 0, "{listen}");
+    assert_eq!(listen["restarts"], 0, "{listen}");
+    // Its STATUS= line carries its counters.
+    assert!(
+        listen["status"].as_str().is_some_and(|st| st.contains('=')),
+        "{listen}"
+    );
+}

@@ -19,6 +19,8 @@
 //!   1 failure while running, 2 cannot start (bad config, missing model, shm too small);
 //! - [`ServiceRuntime`]: the node, the health heartbeat, the WaitSet loop with named inputs,
 //!   a periodic tick, SIGTERM/SIGINT, dead-peer cleanup and the readiness line;
+//! - [`notify`]: the service manager's protocol (READY=1, WATCHDOG=1, STATUS=, STOPPING=1),
+//!   spoken to systemd and to `skyweave up` alike;
 //! - [`Counters`] (from `ipc_types::health`): health counters, problems counted always and
 //!   logged once;
 //! - [`relay`]: the loop of a one-in, one-out stage.
@@ -27,6 +29,7 @@ pub mod args;
 mod exit;
 pub mod frames;
 mod logging;
+pub mod notify;
 mod relay;
 mod service;
 

@@ -14,6 +14,7 @@ use ipc_types::{DeploymentConfig, Topic, monotonic_ns};
 
 use crate::args::{DroneArgs, ServiceArgs};
 use crate::exit::Error;
+use crate::notify::{Notifier, status_line};
 use ipc_types::health::{Counters, SeqGaps};
 
 /// Loads the config and joins the fabric as unit `--name`, else `kind`: what a service of the
@@ -96,6 +97,8 @@ pub struct ServiceRuntime {
     health_interval: Duration,
     /// The sequence numbers [`crate::relay`] has seen (a service runs one relay).
     pub(crate) relay_input_seq: SeqGaps,
+    /// The service manager (systemd, or `skyweave up`), when one started this process.
+    notifier: Notifier,
 }
 
 impl ServiceRuntime {
@@ -112,6 +115,7 @@ impl ServiceRuntime {
             heartbeat: 0,
             health_interval: Duration::from_millis(cfg.fabric.health_interval_ms),
             relay_input_seq: SeqGaps::default(),
+            notifier: Notifier::from_env(),
         })
     }
 
@@ -161,10 +165,11 @@ impl ServiceRuntime {
             .map_err(|e| self.at_start(e))
     }
 
-    /// The readiness signal: one line `{unit} ready` on stdout, flushed, and the same in the
-    /// log.
-    fn announce_ready(&self) {
+    /// The readiness signal: `READY=1` to the service manager, one line `{unit} ready` on
+    /// stdout, flushed, and the same in the log.
+    fn announce_ready(&mut self) {
         use std::io::Write;
+        self.notifier.ready(&status_line(&self.counters));
         let mut out = std::io::stdout().lock();
         let _ = writeln!(out, "{} ready", self.name);
         let _ = out.flush();
@@ -201,7 +206,10 @@ impl ServiceRuntime {
     /// consumed (it then drains that receiver), and with [`Event::Tick`] every `tick` if one
     /// is given. Health is published every `fabric.health_interval_ms`, and dead peers are
     /// cleaned up when an input reports one. Once everything is attached, the service is
-    /// ready: it prints `{unit} ready` on stdout (the one readiness signal) and logs it.
+    /// ready: it sends `READY=1` to its service manager (systemd or `skyweave up`, see
+    /// [`crate::notify`]), prints `{unit} ready` on stdout and logs it. While it runs, the
+    /// loop itself sends `WATCHDOG=1` and a `STATUS=` line of the counters, so a loop that
+    /// stops turning is noticed; SIGTERM sends `STOPPING=1`.
     pub fn run<I: Copy>(
         &mut self,
         inputs: &[(I, &Listener<ipc::Service>)],
@@ -223,6 +231,14 @@ impl ServiceRuntime {
             .attach_interval(self.health_interval)
             .map_err(|e| RuntimeError::WaitSet(format!("{e:?}")))?;
         let tick_guard = match tick {
+            Some(t) => Some(
+                waitset
+                    .attach_interval(t)
+                    .map_err(|e| RuntimeError::WaitSet(format!("{e:?}")))?,
+            ),
+            None => None,
+        };
+        let notify_guard = match self.notifier.interval() {
             Some(t) => Some(
                 waitset
                     .attach_interval(t)
@@ -265,11 +281,18 @@ impl ServiceRuntime {
             if id.has_event_from(&health_guard) {
                 self.publish_health();
             }
+            if let Some(g) = &notify_guard
+                && id.has_event_from(g)
+            {
+                let line = status_line(&self.counters);
+                self.notifier.alive(&line);
+            }
             CallbackProgression::Continue
         });
         match result {
             Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
                 tracing::info!(service = %self.name, "signal received, shutting down");
+                self.notifier.stopping();
                 Ok(Ended::Signal)
             }
             Ok(_) if stopped => Ok(Ended::Stopped),

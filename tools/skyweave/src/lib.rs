@@ -2,6 +2,7 @@
 //! the probe's statistics, kept apart from the process shell so they are easy to test.
 
 pub mod check;
+pub mod notify;
 pub mod policy;
 pub mod stats;
 

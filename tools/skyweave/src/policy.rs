@@ -109,6 +109,7 @@ mod tests {
             restart_sec: 0.2,
             start_limit_burst: 3,
             start_limit_interval_sec: 10.0,
+            watchdog_sec: 3.0,
         }
     }
 

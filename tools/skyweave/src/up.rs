@@ -1,6 +1,10 @@
 //! `skyweave up CONFIG`: a development supervisor. Starts every `[[service]]` of the config as
 //! a child process, prefixes its log lines, restarts it by the policy a systemd unit would
 //! have, and ends all cleanly on Ctrl-C/SIGTERM (or after `--for`).
+//!
+//! Like systemd with `Type=notify` and `WatchdogSec=`, it hands each child a notify socket
+//! (`NOTIFY_SOCKET`, `WATCHDOG_USEC`): the child is ready when it sends `READY=1`, and one
+//! that sends no `WATCHDOG=1` for `watchdog_sec` after that is killed and restarted.
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
@@ -12,6 +16,7 @@ use anyhow::{Context, Result};
 use ipc_types::config::ServiceConfig;
 use ipc_types::ports::{Fabric, Receiver};
 use ipc_types::{DeploymentConfig, Health};
+use skyweave_cli::notify::{Notice, NotifySocket};
 use skyweave_cli::policy::{Decision, Exit, RestartState};
 
 /// How long children get to end after SIGTERM before SIGKILL.
@@ -34,6 +39,75 @@ struct Unit {
     starts: u32,
     health: Option<Receiver<Health>>,
     last_health: Option<Health>,
+    live: Liveness,
+}
+
+/// What a unit's child said on its notify socket, and the watchdog over it.
+struct Liveness {
+    notify: Option<NotifySocket>,
+    watchdog: Option<Duration>,
+    /// When the running child said `READY=1`, and when it last said `WATCHDOG=1`.
+    ready_at: Option<Instant>,
+    last_ping: Instant,
+    /// Start-to-ready time of each start that got ready.
+    ready_after: Vec<Duration>,
+    watchdog_kills: u32,
+    status: Option<String>,
+}
+
+impl Liveness {
+    fn new(notify: Option<NotifySocket>, watchdog_sec: f64) -> Self {
+        Self {
+            notify,
+            watchdog: (watchdog_sec > 0.0).then(|| Duration::from_secs_f64(watchdog_sec)),
+            ready_at: None,
+            last_ping: Instant::now(),
+            ready_after: Vec::new(),
+            watchdog_kills: 0,
+            status: None,
+        }
+    }
+
+    /// A new child starts: not ready yet, and what a killed one left unread is dropped.
+    fn restarted(&mut self) {
+        self.ready_at = None;
+        if let Some(n) = &self.notify {
+            n.drain();
+        }
+    }
+
+    /// Reads what the running child (started at `started`) said: readiness, logged with its
+    /// start-to-ready time; watchdog pings; its status line.
+    fn observe(&mut self, name: &str, started: Instant, now: Instant) {
+        let notices = self
+            .notify
+            .as_ref()
+            .map(NotifySocket::drain)
+            .unwrap_or_default();
+        for n in notices {
+            match n {
+                Notice::Ready if self.ready_at.is_none() => {
+                    self.ready_at = Some(now);
+                    self.last_ping = now;
+                    let after = now.duration_since(started);
+                    self.ready_after.push(after);
+                    tracing::info!(unit = %name, "ready after {:.0} ms", after.as_secs_f64() * 1e3);
+                }
+                Notice::Ready => {}
+                Notice::Watchdog => self.last_ping = now,
+                Notice::Stopping => tracing::debug!(unit = %name, "stopping"),
+                Notice::Status(s) => self.status = Some(s),
+            }
+        }
+    }
+
+    /// How long a ready child has been silent, when that is over its watchdog.
+    fn overdue(&self, now: Instant) -> Option<(Duration, Duration)> {
+        let w = self.watchdog?;
+        self.ready_at?;
+        let silent = now.duration_since(self.last_ping);
+        (silent > w).then_some((silent, w))
+    }
 }
 
 /// A unit's program: a path as given, else beside this binary, else on PATH.
@@ -62,10 +136,20 @@ fn exit_of(status: std::process::ExitStatus) -> Exit {
 }
 
 fn spawn(unit: &Unit, config_path: &Path) -> Result<Child> {
-    let mut child = Command::new(&unit.program)
-        .args(&unit.args)
+    let mut cmd = Command::new(&unit.program);
+    cmd.args(&unit.args)
         .env("SKYWEAVE_UNIT", &unit.cfg.name)
         .env("SKYWEAVE_CONFIG", config_path)
+        .env_remove("NOTIFY_SOCKET")
+        .env_remove("WATCHDOG_USEC")
+        .env_remove("WATCHDOG_PID");
+    if let Some(n) = &unit.live.notify {
+        cmd.env("NOTIFY_SOCKET", n.path());
+        if let Some(w) = unit.live.watchdog {
+            cmd.env("WATCHDOG_USEC", w.as_micros().to_string());
+        }
+    }
+    let mut child = cmd
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -124,6 +208,11 @@ struct ServiceSummary {
     restarts: u32,
     state: &'static str,
     last_exit: Option<String>,
+    /// Start-to-`READY=1` of each start, ms.
+    ready_ms: Vec<f64>,
+    watchdog_kills: u32,
+    /// The last `STATUS=` line it sent.
+    status: Option<String>,
     counters: BTreeMap<String, u64>,
 }
 
@@ -147,6 +236,7 @@ pub fn run(args: UpArgs, cfg: &DeploymentConfig) -> Result<i32> {
     }
     let fabric = Fabric::new(&format!("skyweave-up-{}", std::process::id()), &cfg.fabric)?;
     let config_str = args.config_path.display().to_string();
+    let notify_dir = NotifyDir::create()?;
     let mut units: Vec<Unit> = cfg
         .services
         .iter()
@@ -165,6 +255,7 @@ pub fn run(args: UpArgs, cfg: &DeploymentConfig) -> Result<i32> {
             starts: 0,
             health: fabric.health_receiver(&s.name).ok(),
             last_health: None,
+            live: Liveness::new(notify_dir.socket(&s.name), s.watchdog_sec),
             cfg: s.clone(),
         })
         .collect();
@@ -188,6 +279,7 @@ pub fn run(args: UpArgs, cfg: &DeploymentConfig) -> Result<i32> {
             }
             match &mut u.state {
                 UnitState::Waiting { until } if now >= *until => {
+                    u.live.restarted();
                     match spawn(u, &args.config_path) {
                         Ok(child) => {
                             u.restart.started(now);
@@ -205,6 +297,18 @@ pub fn run(args: UpArgs, cfg: &DeploymentConfig) -> Result<i32> {
                     }
                 }
                 UnitState::Running { child, started } => {
+                    u.live.observe(&u.cfg.name, *started, now);
+                    if let Some((silent, w)) = u.live.overdue(now) {
+                        tracing::error!(
+                            unit = %u.cfg.name,
+                            "watchdog: no WATCHDOG=1 for {:.1} s (watchdog_sec {:.1}); killing it",
+                            silent.as_secs_f64(),
+                            w.as_secs_f64()
+                        );
+                        let _ = child.kill();
+                        u.live.watchdog_kills += 1;
+                        u.live.ready_at = None;
+                    }
                     if let Ok(Some(status)) = child.try_wait() {
                         let exit = exit_of(status);
                         u.last_exit = Some(exit);
@@ -238,6 +342,13 @@ pub fn run(args: UpArgs, cfg: &DeploymentConfig) -> Result<i32> {
         }
     }
     tracing::info!("stopping ({stop_reason})");
+    // What the children said since the last turn of the loop (a READY=1 just sent).
+    let now = Instant::now();
+    for u in units.iter_mut() {
+        if let UnitState::Running { started, .. } = &u.state {
+            u.live.observe(&u.cfg.name, *started, now);
+        }
+    }
     stop_all(&mut units);
     for u in units.iter_mut() {
         if let Some(r) = &u.health {
@@ -301,6 +412,14 @@ fn write_summary(path: &Path, config: &str, ran: Duration, units: &[Unit]) -> Re
                     _ => "stopped",
                 },
                 last_exit: u.last_exit.map(|e| format!("{e:?}")),
+                ready_ms: u
+                    .live
+                    .ready_after
+                    .iter()
+                    .map(|d| d.as_secs_f64() * 1e3)
+                    .collect(),
+                watchdog_kills: u.live.watchdog_kills,
+                status: u.live.status.clone(),
                 counters: u
                     .last_health
                     .map(|h| {
@@ -319,4 +438,38 @@ fn write_summary(path: &Path, config: &str, ran: Duration, units: &[Unit]) -> Re
     std::fs::write(path, serde_json::to_string_pretty(&summary)?)
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
+}
+
+/// The folder of the children's notify sockets, removed at the end.
+struct NotifyDir(PathBuf);
+
+impl NotifyDir {
+    fn create() -> Result<Self> {
+        use std::os::unix::fs::DirBuilderExt;
+        let dir = std::env::temp_dir().join(format!("skyweave-up-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::DirBuilder::new()
+            .mode(0o700)
+            .create(&dir)
+            .with_context(|| format!("cannot create {}", dir.display()))?;
+        Ok(Self(dir))
+    }
+
+    /// A socket for unit `name`; `None` (the unit runs without readiness and watchdog, said
+    /// in the log) when it cannot be bound.
+    fn socket(&self, name: &str) -> Option<NotifySocket> {
+        match NotifySocket::bind(&self.0, name) {
+            Ok(s) => Some(s),
+            Err(e) => {
+                tracing::warn!(unit = %name, "no notify socket in {}: {e}; no watchdog", self.0.display());
+                None
+            }
+        }
+    }
+}
+
+impl Drop for NotifyDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
