@@ -211,6 +211,23 @@ elif ! cmp -s "$CONFIG" "$DEST$ETC/skyweave.toml"; then
     echo "install.sh: note: $ETC/skyweave.toml differs from $CONFIG; kept it, new one at $ETC/skyweave.toml.new" >&2
 fi
 
+# The services' environment, read by every unit (EnvironmentFile=): where ONNX Runtime is,
+# and the log level. Never overwritten either, like the config.
+ENV_FILE=$(mktemp)
+trap 'rm -f "$ENV_FILE"' EXIT
+cat >"$ENV_FILE" <<EOF_ENV
+# Environment of every skyweave service (EnvironmentFile= in each unit). Installed once by
+# deploy/install.sh and then yours: a re-install puts a differing new one beside it.
+ORT_DYLIB_PATH=/opt/skyweave/lib/libonnxruntime.so
+RUST_LOG=info
+EOF_ENV
+if [[ ! -f $DEST$ETC/skyweave.env ]]; then
+    put "$ENV_FILE" "$ETC/skyweave.env" 644
+elif ! cmp -s "$ENV_FILE" "$DEST$ETC/skyweave.env"; then
+    put "$ENV_FILE" "$ETC/skyweave.env.new" 644
+    echo "install.sh: note: $ETC/skyweave.env differs from the one this install writes; kept it, new one at $ETC/skyweave.env.new" >&2
+fi
+
 # ---- user and units
 
 put "$REPO/deploy/sysusers.d/skyweave.conf" "$SYSUSERS" 644

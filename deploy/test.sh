@@ -52,7 +52,8 @@ check_units_policy() {
     for u in "$REPO"/deploy/systemd/*.service; do
         for line in Restart=on-failure RestartSec=200ms StartLimitBurst=5 \
             StartLimitIntervalSec=10s KillSignal=SIGTERM User=skyweave \
-            Environment=ORT_DYLIB_PATH=/opt/skyweave/lib/libonnxruntime.so \
+            EnvironmentFile=/etc/skyweave/skyweave.env WorkingDirectory=/opt/skyweave/share \
+            Type=notify NotifyAccess=main WatchdogSec=3s WatchdogSignal=SIGKILL \
             WantedBy=skyweave.target PartOf=skyweave.target; do
             grep -qx "$line" "$u" || fail "$(basename "$u") lacks '$line'"
         done
@@ -94,6 +95,10 @@ test_install() {
     [[ $(readlink "$root/opt/skyweave/lib/libonnxruntime.so") = libonnxruntime.so.1.31.1 ]] \
         || fail "libonnxruntime.so link wrong"
     cmp -s "$TMP/config.toml" "$root/etc/skyweave/skyweave.toml" || fail "config not installed"
+    grep -qx 'ORT_DYLIB_PATH=/opt/skyweave/lib/libonnxruntime.so' "$root/etc/skyweave/skyweave.env" \
+        || fail "skyweave.env does not name the installed ONNX Runtime"
+    # Every unit's EnvironmentFile and WorkingDirectory exist in the installed layout.
+    [[ -d $root/opt/skyweave/share/configs ]] || fail "no share/configs (the units' WorkingDirectory)"
     local wants=$root/etc/systemd/system/skyweave.target.wants n
     n=$(find "$wants" -maxdepth 1 -type l | wc -l)
     ((n == ${#DRONES[@]} * ${#PER_DRONE[@]})) || fail "$n instance links, expected $((${#DRONES[@]} * ${#PER_DRONE[@]}))"
@@ -118,6 +123,11 @@ test_install() {
     # shellcheck disable=SC2046
     out=$("$INSTALL" $(install_args "$root") --drones "1 2" 2>&1) || fail "re-install failed: $out"
     grep -q '# edited' "$root/etc/skyweave/skyweave.toml" || fail "operator config overwritten"
+    echo 'RUST_LOG=debug' >>"$root/etc/skyweave/skyweave.env"
+    # shellcheck disable=SC2046
+    "$INSTALL" $(install_args "$root") --drones "1 2" >/dev/null 2>&1 || fail "re-install failed"
+    grep -qx 'RUST_LOG=debug' "$root/etc/skyweave/skyweave.env" || fail "operator env file overwritten"
+    [[ -f $root/etc/skyweave/skyweave.env.new ]] || fail "no skyweave.env.new"
     [[ -f $root/etc/skyweave/skyweave.toml.new ]] || fail "no skyweave.toml.new"
     [[ ! -e $wants/skyweave-tracker@7.service ]] || fail "instance of dropped drone 7 kept"
     [[ -L $wants/skyweave-mavlink@1.service ]] || fail "re-install removed an enabled MAVLink bridge"
