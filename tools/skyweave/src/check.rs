@@ -13,6 +13,7 @@ pub fn check_sections(cfg: &DeploymentConfig) -> Result<(), ConfigError> {
     cfg.section::<global_tracker::GlobalConfig>()?;
     cfg.section::<ingest::IngestConfig>()?;
     cfg.section::<sim::SimConfig>()?;
+    cfg.section::<skyweave_console::ConsoleConfig>()?;
     Ok(())
 }
 
