@@ -28,8 +28,8 @@ pub const MAX_TRUTH_BOXES: usize = 128;
 /// Counters one health message may carry (a probe of the default deployment's 21 topics
 /// publishes 8 each).
 pub const MAX_COUNTERS: usize = 256;
-/// Trace stamps per message, one per [`Stage`].
-pub const MAX_STAGES: usize = 16;
+/// Trace stamps per message, one per [`Stage`] (room for a few more).
+pub const MAX_STAGES: usize = 20;
 
 /// Pixel layout of a frame payload.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -53,7 +53,9 @@ impl PixelFormat {
     }
 }
 
-/// The stages a message passes; each writes its stamp into [`Trace`] at its own index.
+/// The stages a message passes; each writes its stamp into [`Trace`] at its own index (the
+/// wire value; later stages keep their index when one is added, so [`Stage::ALL`] gives the
+/// pipeline order).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Stage {
     Capture = 0,
@@ -70,13 +72,25 @@ pub enum Stage {
     GlobalRecv = 11,
     GlobalSend = 12,
     SimApply = 13,
+    /// The detector took the batch the frame is in: its batching wait ends, the frames'
+    /// preprocessing (letterbox into the model input) begins.
+    DetectorBatch = 14,
+    /// Every frame of the batch is in the model input.
+    DetectorPreprocessed = 15,
+    /// [`Stage::DetectorPreprocessed`] plus the time the model runs themselves took (ONNX
+    /// Runtime's `run`, summed over the batch's runs); from here to
+    /// [`Stage::DetectorInferDone`] is decoding, NMS and mapping boxes back to the drones.
+    DetectorModelDone = 16,
 }
 
 impl Stage {
-    pub const ALL: [Stage; 14] = [
+    pub const ALL: [Stage; 17] = [
         Stage::Capture,
         Stage::IngestSend,
         Stage::DetectorRecv,
+        Stage::DetectorBatch,
+        Stage::DetectorPreprocessed,
+        Stage::DetectorModelDone,
         Stage::DetectorInferDone,
         Stage::DetectorSend,
         Stage::TrackerRecv,
@@ -106,6 +120,9 @@ impl Stage {
             Stage::GlobalRecv => "global.recv",
             Stage::GlobalSend => "global.send",
             Stage::SimApply => "sim.apply",
+            Stage::DetectorBatch => "detector.batch",
+            Stage::DetectorPreprocessed => "detector.preprocessed",
+            Stage::DetectorModelDone => "detector.model",
         }
     }
 }

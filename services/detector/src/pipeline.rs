@@ -2,7 +2,7 @@
 //! the way back into each drone's pixels, put together (no IPC: the service shell feeds it
 //! frames borrowed from shared memory, tests and benchmarks feed it buffers).
 
-use ipc_types::Detection;
+use ipc_types::{Detection, monotonic_ns};
 
 use crate::decode::{Candidate, DecodeError, DecodeParams, Decoder, Layout, detect_layout};
 use crate::flip;
@@ -46,6 +46,8 @@ pub struct Pipeline {
     mirrored_candidates: Vec<Vec<Candidate>>,
     fuser: flip::Fuser,
     fused: Vec<Candidate>,
+    /// Nanoseconds the model runs of the last [`Pipeline::infer`] took, decoding not counted.
+    model_ns: u64,
 }
 
 impl Pipeline {
@@ -89,6 +91,7 @@ impl Pipeline {
             mirrored_candidates: Vec::new(),
             fuser: flip::Fuser::default(),
             fused: Vec::new(),
+            model_ns: 0,
         };
         // Warm-up on the empty input; its output shape tells the layout.
         let len = p.pre.image_len() * chunk;
@@ -140,6 +143,12 @@ impl Pipeline {
         self.pre.write(slot, frame)
     }
 
+    /// Nanoseconds the model runs of the last [`Pipeline::infer`] took (ONNX Runtime's `run`
+    /// and reading its output), decoding, NMS and box mapping not counted.
+    pub fn model_ns(&self) -> u64 {
+        self.model_ns
+    }
+
     /// Runs the model over the images that hold a frame of a `present` slot and puts each
     /// present slot's detections (its own pixels, best first) into `out[slot]`.
     pub fn infer(
@@ -161,6 +170,7 @@ impl Pipeline {
             .collect();
         let per = self.pre.image_len();
         let mut start = 0;
+        self.model_ns = 0;
         while start < images {
             let n = self.chunk.min(images - start);
             if !needed[start..start + n].iter().any(|&b| b) {
@@ -170,7 +180,9 @@ impl Pipeline {
             let data = &self.pre.tensor()[start * per..(start + n) * per];
             let (layout, params) = (self.layout, &self.view_params);
             let (decoder, cands) = (&mut self.decoder, &mut self.candidates);
+            let (t0, model_ns) = (monotonic_ns(), &mut self.model_ns);
             self.model.run(data, n, |shape, values| {
+                *model_ns += monotonic_ns().saturating_sub(t0);
                 decoder.decode(layout, shape, values, n, params, cands)
             })??;
             if self.settings.flip_tta {
@@ -178,7 +190,9 @@ impl Pipeline {
                 self.mirrored.resize(data.len(), 0.0);
                 flip::mirror_rows(data, &mut self.mirrored, w as usize);
                 let (decoder, cands) = (&mut self.decoder, &mut self.mirrored_candidates);
+                let (t0, model_ns) = (monotonic_ns(), &mut self.model_ns);
                 self.model.run(&self.mirrored, n, |shape, values| {
+                    *model_ns += monotonic_ns().saturating_sub(t0);
                     decoder.decode(layout, shape, values, n, params, cands)
                 })??;
                 for (plain, mirrored) in self

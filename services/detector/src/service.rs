@@ -123,14 +123,33 @@ pub struct Output<'a> {
     pub slot: usize,
     pub header: FrameHeader,
     pub recv_ns: u64,
+    /// When the batch was taken, its preprocessing done, and its model runs done
+    /// ([`BatchStamps`]).
+    pub batch: BatchStamps,
     pub done_ns: u64,
     pub detections: &'a [Detection],
 }
 
+/// The stamps a batch gives each of its frames: [`Stage::DetectorBatch`] (taken, the
+/// batching wait over), [`Stage::DetectorPreprocessed`] and [`Stage::DetectorModelDone`]
+/// (preprocessed plus the model runs' own time).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BatchStamps {
+    pub taken_ns: u64,
+    pub preprocessed_ns: u64,
+    pub model_done_ns: u64,
+}
+
 impl Output<'_> {
-    /// Fills the drone's `detections` message (see [`fill_detections`]).
+    /// Fills the drone's `detections` message (see [`fill_detections`]) with the batch's
+    /// stamps.
     pub fn fill(&self, m: &mut Detections) {
         fill_detections(&self.header, self.recv_ns, self.done_ns, self.detections, m);
+        m.trace.stamp(Stage::DetectorBatch, self.batch.taken_ns);
+        m.trace
+            .stamp(Stage::DetectorPreprocessed, self.batch.preprocessed_ns);
+        m.trace
+            .stamp(Stage::DetectorModelDone, self.batch.model_done_ns);
     }
 }
 
@@ -144,6 +163,7 @@ pub struct Detector<F> {
     written: Vec<Option<(FrameHeader, u64)>>,
     present: Vec<bool>,
     out: Vec<Vec<Detection>>,
+    batch: BatchStamps,
     done_ns: u64,
     tick: Duration,
 }
@@ -196,6 +216,7 @@ impl<F> Detector<F> {
             written: Vec::new(),
             present: Vec::new(),
             out: Vec::new(),
+            batch: BatchStamps::default(),
             done_ns: 0,
             tick: tick(batch_timeout_ms),
         }
@@ -274,7 +295,7 @@ impl<F> Detector<F> {
         P: Fn(&F) -> &[u8],
     {
         let ran = self.run_batch(now_ns, &pixels, c);
-        let done_ns = self.done_ns;
+        let (done_ns, batch) = (self.done_ns, self.batch);
         self.written
             .iter()
             .zip(&self.out)
@@ -285,6 +306,7 @@ impl<F> Detector<F> {
                     slot,
                     header,
                     recv_ns,
+                    batch,
                     done_ns,
                     detections: dets,
                 })
@@ -319,6 +341,11 @@ impl<F> Detector<F> {
             return false;
         }
         self.done_ns = monotonic_ns();
+        self.batch = BatchStamps {
+            taken_ns: t0,
+            preprocessed_ns: t1,
+            model_done_ns: (t1 + self.pipeline.model_ns()).min(self.done_ns),
+        };
         c.set_to("infer_us", (self.done_ns - t1) / 1000);
         true
     }

@@ -113,6 +113,21 @@ fn a_full_batch_gives_every_drone_its_boxes_and_its_frames_back_before_publishin
         Some(outputs[3].done_ns)
     );
     assert!(m.trace.get(Stage::DetectorSend) >= Some(outputs[3].done_ns));
+    // The batch's stamps, in the order the stages ran: taken, preprocessed, model run,
+    // decoded (the model's share measured inside the pipeline, so it ends by the decode).
+    let order = [
+        Stage::DetectorBatch,
+        Stage::DetectorPreprocessed,
+        Stage::DetectorModelDone,
+        Stage::DetectorInferDone,
+    ];
+    let stamps: Vec<u64> = order.iter().map(|&s| m.trace.get(s).unwrap_or(0)).collect();
+    assert!(stamps[0] > 0, "no batch stamp: {stamps:?}");
+    assert!(stamps.windows(2).all(|w| w[0] <= w[1]), "{stamps:?}");
+    assert!(
+        stamps[2] > stamps[1],
+        "the model run took no time: {stamps:?}"
+    );
     drop(outputs);
     assert_eq!(count(&c, "frames_in"), 4);
     assert_eq!(count(&c, "batches_full"), 1);

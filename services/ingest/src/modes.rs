@@ -3,7 +3,7 @@
 
 use ipc_types::health::Counters;
 use ipc_types::messages::{DronePose, GuidanceCommand, GuidanceMode, Origin};
-use ipc_types::{Pose, monotonic_ns};
+use ipc_types::{Pose, Stage, monotonic_ns};
 use sim::Simulator;
 
 /// The health counters every live mode publishes, registered at 0 in this order.
@@ -15,13 +15,15 @@ pub fn register(c: &mut Counters) {
         "consumer_timeouts",
         "commands_applied",
         "command_latency_us",
+        "command_apply_us",
     ]);
 }
 
 /// Applies drone `i`'s guidance command to the simulator at its current time. A command
 /// with a non-finite velocity or an unknown mode is refused (`commands_invalid`). An
 /// applied one counts as `commands_applied`, and `command_latency_us` is set to the age of
-/// the frame it reacts to (hold commands sent without a frame carry no capture time).
+/// the frame it reacts to (hold commands sent without a frame carry no capture time), and
+/// `command_apply_us` to the time since guidance sent it (its `guidance.send` stamp).
 pub fn apply_command(sim: &mut Simulator, i: usize, c: &GuidanceCommand, counters: &mut Counters) {
     let drone = sim.drone_id(i);
     let finite = [c.vx, c.vy, c.vz, c.yaw_rate].iter().all(|v| v.is_finite());
@@ -33,9 +35,13 @@ pub fn apply_command(sim: &mut Simulator, i: usize, c: &GuidanceCommand, counter
     match sim.apply_command(drone, c.vx, c.vy, c.vz, c.yaw_rate, now) {
         Ok(()) => {
             counters.add_to("commands_applied", 1);
+            let now = monotonic_ns();
             if c.origin.capture_ns > 0 {
-                let age = monotonic_ns().saturating_sub(c.origin.capture_ns);
+                let age = now.saturating_sub(c.origin.capture_ns);
                 counters.set_to("command_latency_us", age / 1000);
+            }
+            if let Some(sent) = c.trace.get(Stage::GuidanceSend) {
+                counters.set_to("command_apply_us", now.saturating_sub(sent) / 1000);
             }
         }
         Err(e) => counters.problem("commands_invalid", e),

@@ -29,7 +29,7 @@ use std::time::Duration;
 use crossbeam::channel::{Receiver, Sender, TrySendError, bounded};
 use ipc_types::config::MavlinkConfig;
 use ipc_types::health::Counters;
-use ipc_types::{DronePose, GuidanceCommand, monotonic_ns, topic};
+use ipc_types::{DronePose, GuidanceCommand, Stage, monotonic_ns, topic};
 use mavlink::dialects::common::MavMessage;
 
 use crate::{Applied, Link, PoseAssembler, decode_datagram, encode, heartbeat, setpoint};
@@ -41,9 +41,10 @@ const QUEUE: usize = 256;
 const HEARTBEAT_EVERY_NS: u64 = 1_000_000_000;
 
 /// The bridge's counters, registered when it opens so every heartbeat carries them.
-pub const COUNTERS: [&str; 12] = [
+pub const COUNTERS: [&str; 13] = [
     "commands_in",
     "setpoints_sent",
+    "setpoint_send_us",
     "heartbeats_sent",
     "datagrams_in",
     "mavlink_in",
@@ -248,7 +249,8 @@ impl Bridge {
         &self.link
     }
 
-    /// Sends one command at once as a set-point (counted `commands_in`, `setpoints_sent`);
+    /// Sends one command at once as a set-point (counted `commands_in`, `setpoints_sent`;
+    /// `setpoint_send_us` is the time from its `guidance.send` stamp to the send);
     /// a refused one is counted under its kind.
     pub fn command(&mut self, cmd: &GuidanceCommand, now_ns: u64, counters: &mut Counters) {
         counters.add_to("commands_in", 1);
@@ -257,6 +259,11 @@ impl Bridge {
             Ok(sp) => {
                 if self.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp), counters) {
                     counters.add_to("setpoints_sent", 1);
+                    // guidance.send -> the datagram handed to the socket.
+                    if let Some(sent) = cmd.trace.get(Stage::GuidanceSend) {
+                        let us = monotonic_ns().saturating_sub(sent) / 1000;
+                        counters.set_to("setpoint_send_us", us);
+                    }
                 }
             }
             Err(e) => counters.problem(e.kind(), e),
