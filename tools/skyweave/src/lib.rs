@@ -1,10 +1,14 @@
 //! The `skyweave` CLI's pure parts: the supervisor's restart policy, duration parsing and
 //! the probe's statistics, kept apart from the process shell so they are easy to test.
 
+pub mod breakdown_plot;
 pub mod check;
+pub mod chrome_trace;
 pub mod notify;
 pub mod policy;
+pub mod profiling;
 pub mod stats;
+pub mod topview;
 
 /// Parses a duration as `humantime` reads it (`30s`, `500ms`, `2m`, `1h 30m`), or decimal
 /// seconds, bare or with `s` (`3`, `1.5s`: what `cargo xtask demo` passes on).

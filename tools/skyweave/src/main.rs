@@ -2,7 +2,9 @@
 
 mod flow;
 mod probe;
+mod profile;
 mod status;
+mod top;
 mod up;
 
 use std::path::PathBuf;
@@ -34,6 +36,10 @@ enum Cmd {
     Probe(probe::ProbeArgs),
     /// Run a command (a kill, a restart) and time until each topic flows again.
     Flow(flow::FlowArgs),
+    /// Join every topic's trace stamps by (drone, seq): per-stage latency, end to end, drops.
+    Profile(profile::ProfileArgs),
+    /// A live terminal view of every unit: state, restarts, rates, latency, drops, CPU, RSS.
+    Top(top::TopArgs),
 }
 
 /// The config with every section checked, or exit 2 with the file, key and problem.
@@ -47,8 +53,11 @@ fn load_config_or_exit(path: &std::path::Path) -> DeploymentConfig {
 }
 
 fn main() {
-    init_logging();
     let cli = Cli::parse();
+    // Top owns the terminal: log lines would write over its screen.
+    if !matches!(cli.cmd, Cmd::Top(_)) {
+        init_logging();
+    }
     let code = match cli.cmd {
         Cmd::Up(a) => {
             let cfg = load_config_or_exit(&a.config_path);
@@ -67,6 +76,14 @@ fn main() {
         Cmd::Flow(a) => {
             let cfg = load_config_or_exit(&a.config_path);
             flow::run(a, &cfg)
+        }
+        Cmd::Profile(a) => {
+            let cfg = load_config_or_exit(&a.config_path);
+            profile::run(a, &cfg).map(|_| 0)
+        }
+        Cmd::Top(a) => {
+            let cfg = load_config_or_exit(&a.config_path);
+            top::run(a, &cfg).map(|_| 0)
         }
     };
     match code {

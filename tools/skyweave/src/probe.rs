@@ -1,6 +1,7 @@
-//! `skyweave probe`: subscribes to topics and reports rates, hop latency (publisher's send
-//! stamp to receipt), age (capture to receipt) and losses. Its figures are also published as
-//! health counters, so `skyweave status` and `skyweave up --summary` see them.
+//! `skyweave probe`: subscribes to topics and reports rates, hop latency (the publisher's own
+//! send stamp, e.g. `tracker.send` on `drone/{d}/tracks`, to the probe's receipt), age (the
+//! capture stamp to receipt) and losses. Its figures are also published as health counters,
+//! so `skyweave status` and `skyweave up --summary` see them.
 
 use std::time::{Duration, Instant};
 
@@ -12,6 +13,7 @@ use ipc_types::{
     DeploymentConfig, Frame, Message, Stage, Topic, TopicId, TopicVisitor, Traced, monotonic_ns,
 };
 use runtime::{Event, Flow, ServiceRuntime};
+use skyweave_cli::profiling::send_stage;
 use skyweave_cli::stats::StreamStats;
 
 /// One probed topic, whatever it carries.
@@ -23,7 +25,8 @@ trait Input {
 }
 
 struct FrameInput(FrameReceiver);
-struct MessageInput<T: Message>(Receiver<T>);
+/// A message topic and the stamp its publisher writes last, just before it sends.
+struct MessageInput<T: Message>(Receiver<T>, Stage);
 
 impl Input for FrameInput {
     fn listener(&self) -> &Listener<ipc::Service> {
@@ -58,7 +61,7 @@ impl<T: Message + Traced> Input for MessageInput<T> {
 
     fn drain(&self, stats: &mut TotalAndWindow, _keep: Option<&mut Option<Snapshot>>) {
         while let Ok(Some(s)) = self.0.receive() {
-            record(stats, s.payload(), Stage::Capture);
+            record(stats, s.payload(), self.1);
         }
     }
 }
@@ -74,7 +77,12 @@ impl TopicVisitor for Open<'_> {
     }
 
     fn traced<T: Message + Traced>(self, topic: Topic<T>) -> Self::Output {
-        Ok(Box::new(MessageInput(self.0.fabric().receiver(topic)?)))
+        let send = send_stage(&topic.id())
+            .with_context(|| format!("probe knows no send stamp of {topic}"))?;
+        Ok(Box::new(MessageInput(
+            self.0.fabric().receiver(topic)?,
+            send,
+        )))
     }
 
     fn plain<T: Message>(self, topic: Topic<T>) -> Self::Output {
@@ -154,10 +162,11 @@ struct TotalAndWindow {
     window: StreamStats,
 }
 
+/// Records one message received now: its hop from the `send_stage` stamp (none when the
+/// message lacks it: no other stamp stands in for it), its age from its capture.
 fn record<T: Traced>(stats: &mut TotalAndWindow, m: &T, send_stage: Stage) {
     let now = monotonic_ns();
-    let sent = m.trace().get(send_stage).or_else(|| m.trace().last_stamp());
-    let hop = sent.and_then(|t| now.checked_sub(t));
+    let hop = m.trace().get(send_stage).and_then(|t| now.checked_sub(t));
     let age = (m.capture_ns() > 0).then(|| now.saturating_sub(m.capture_ns()));
     stats.total.record(m.seq(), now, hop, age);
     stats.window.record(m.seq(), now, hop, age);
@@ -318,8 +327,9 @@ pub fn run(args: ProbeArgs, config: &DeploymentConfig) -> Result<()> {
 
 fn report_line(topic: &TopicId, s: &StreamStats) -> String {
     let f = |v: Option<f64>| v.map(|x| format!("{x:.0}")).unwrap_or_else(|| "-".into());
+    let send = send_stage(topic).map(Stage::name).unwrap_or("?");
     format!(
-        "{topic}: {} msgs, {} items, {:.1} Hz, hop p50 {} us p99 {} us, age p50 {} us, missed {}, invalid {}",
+        "{topic}: {} msgs, {} items, {:.1} Hz, hop ({send} .. probe) p50 {} us p99 {} us, age (capture .. probe) p50 {} us, missed {}, invalid {}",
         s.messages,
         s.items,
         s.rate_hz(),
