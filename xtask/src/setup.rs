@@ -20,8 +20,9 @@ use crate::target_dir;
 /// python3 (with pip).
 ///
 /// `systemd` and `iproute2`: deploy/systemd-test.sh boots systemd in private namespaces and
-/// brings up their loopback.
-pub const DEBIAN_PACKAGES: &[&str] = &["python3-venv", "systemd", "iproute2"];
+/// brings up their loopback. `chromium`: the operator console's browser test
+/// (tests/tests/console.rs, driven by playwright-core from [`browser_tests`]).
+pub const DEBIAN_PACKAGES: &[&str] = &["python3-venv", "systemd", "iproute2", "chromium"];
 
 /// ONNX Runtime version, matching ort's `api-31` feature in the workspace.
 pub const ORT_VERSION: &str = "1.31.1";
@@ -90,7 +91,55 @@ pub fn setup() -> Result<()> {
             _ => return Err(e),
         }
     }
-    mavlink_venv()
+    mavlink_venv()?;
+    browser_tests()
+}
+
+// ---------------------------------------------------------------------------------------
+// The operator console's browser test
+
+/// Where `npm ci` installs playwright-core for tests/tests/console.rs (`node_modules/`).
+pub fn browser_dir() -> PathBuf {
+    target_dir().join("browser")
+}
+
+/// Installs the pinned `tests/browser/package-lock.json` (playwright-core; the browser is
+/// Debian's chromium, never a download) into [`browser_dir`], unless the copy of the lock
+/// it was installed from (written last) is the same.
+fn browser_tests() -> Result<()> {
+    let dir = browser_dir();
+    let src = crate::root().join("tests/browser");
+    let lock = fs::read(src.join("package-lock.json"))
+        .with_context(|| format!("cannot read {}/package-lock.json", src.display()))?;
+    let stamp = dir.join("package-lock.installed.json");
+    let pkg = dir.join("node_modules/playwright-core/package.json");
+    if pkg.is_file() && fs::read(&stamp).is_ok_and(|have| have == lock) {
+        return Ok(());
+    }
+    eprintln!(
+        "xtask setup: installing playwright-core (tests/browser/package-lock.json) into {}",
+        dir.display()
+    );
+    fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for f in ["package.json", "package-lock.json"] {
+        fs::copy(src.join(f), dir.join(f))
+            .with_context(|| format!("cannot copy tests/browser/{f}"))?;
+    }
+    let out = Command::new("npm")
+        .args(["ci", "--no-audit", "--no-fund", "--loglevel=error"])
+        .current_dir(&dir)
+        .env("PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD", "1")
+        .output()
+        .context("cannot run npm (install nodejs and npm)")?;
+    if !out.status.success() {
+        bail!(
+            "`npm ci` in {} failed: {}\n  fix: check network access to the npm registry",
+            dir.display(),
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    fs::write(&stamp, &lock).with_context(|| format!("cannot write {}", stamp.display()))?;
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------

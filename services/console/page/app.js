@@ -5,7 +5,7 @@
 const S = (window.skyweave = {
   connected: false, connects: 0, disconnects: 0,
   drones: [], services: [], feeds: {}, global: null, targets: {}, health: null,
-  drawn: {}, map: { drones: 0, tracks: 0, count: null }, acks: [], switches: [],
+  drawn: {}, map: { drones: 0, tracks: 0, count: null }, acks: [], switches: [], changes: [],
 });
 const COLORS = ["#4fc3f7", "#ff8a65", "#ba68c8", "#aed581", "#ffd54f", "#4db6ac", "#f06292", "#90a4ae"];
 const $ = (id) => document.getElementById(id);
@@ -56,7 +56,7 @@ function onJson(m) {
 }
 
 function hello(m) {
-  S.services = m.services;
+  S.services = m.services; S.consolePid = m.pid;
   if (JSON.stringify(S.drones) !== JSON.stringify(m.drones)) {
     S.drones = m.drones;
     const box = $("feeds");
@@ -127,6 +127,7 @@ function drawFeed(d) {
     g.font = "14px system-ui, sans-serif";
     for (const k of t.tracks) {
       const [x1, y1, x2, y2] = k.b, isFol = k.id === fol;
+      if (k.s === "lost" && !isFol) continue; // coasting on its prediction: not seen now
       g.setLineDash(k.s === "tentative" ? [5, 4] : []);
       g.lineWidth = isFol ? 4 : 2;
       g.strokeStyle = isFol ? "#ffd23f" : k.s === "confirmed" ? "#39e75f" : k.s === "tentative" ? "#a0a0a0" : "#707070";
@@ -147,6 +148,11 @@ function stateLabel(d) {
   const el = $("feed-" + d), f = feed(d);
   if (!el || !f.cmd) return;
   const s = el.querySelector(".state");
+  if (s.dataset.state !== f.cmd.state || el.dataset.target !== String(f.cmd.target)) {
+    S.changes.push({ drone: d, state: f.cmd.state, target: f.cmd.target, at: performance.now() });
+    if (S.changes.length > 200) S.changes.shift();
+  }
+  el.dataset.target = f.cmd.target;
   s.textContent = f.cmd.state; s.className = "state " + f.cmd.state; s.dataset.state = f.cmd.state;
   el.dataset.state = f.cmd.state;
   el.querySelector(".target").textContent = f.cmd.mode === "follow" ? "#" + f.cmd.target : "";

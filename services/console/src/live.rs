@@ -177,6 +177,9 @@ impl Console {
             .targets
             .iter()
             .filter(|k| k.x.is_finite() && k.y.is_finite())
+            .filter(|k| {
+                ipc_types::TrackState::from_wire(k.track_state) != Some(ipc_types::TrackState::Lost)
+            })
             .map(|k| {
                 json!([
                     (k.x * 100.0).round() / 100.0,

@@ -453,7 +453,7 @@ async fn page_client(hub: Arc<Hub>, mut socket: WebSocket, client: SocketAddr) {
     let mut events = hub.events.subscribe();
     let mut previews = hub.previews.subscribe();
     let mut watching = HashSet::new();
-    let hello = json!({"t": "hello", "drones": hub.drones, "services": hub.units});
+    let hello = json!({"t": "hello", "pid": std::process::id(), "drones": hub.drones, "services": hub.units});
     let mut first = vec![hello.to_string()];
     if let Ok(l) = hub.latest.lock() {
         first.extend(l.values().map(|v| v.to_string()));
