@@ -7,6 +7,7 @@ pub mod chrome_trace;
 pub mod notify;
 pub mod policy;
 pub mod profiling;
+pub mod recording;
 pub mod stats;
 pub mod topview;
 

@@ -3,6 +3,8 @@
 mod flow;
 mod probe;
 mod profile;
+mod record;
+mod replay;
 mod status;
 mod top;
 mod up;
@@ -36,6 +38,10 @@ enum Cmd {
     Probe(probe::ProbeArgs),
     /// Run a command (a kill, a restart) and time until each topic flows again.
     Flow(flow::FlowArgs),
+    /// Record every topic of a running fabric (or --topics) to an MCAP file.
+    Record(record::RecordArgs),
+    /// Publish a recording back into a fabric (--speed 1.0|N|max, --topics GLOB).
+    Replay(replay::ReplayArgs),
     /// Join every topic's trace stamps by (drone, seq): per-stage latency, end to end, drops.
     Profile(profile::ProfileArgs),
     /// A live terminal view of every unit: state, restarts, rates, latency, drops, CPU, RSS.
@@ -76,6 +82,14 @@ fn main() {
         Cmd::Flow(a) => {
             let cfg = load_config_or_exit(&a.config_path);
             flow::run(a, &cfg)
+        }
+        Cmd::Record(a) => {
+            let cfg = load_config_or_exit(&a.config_path);
+            record::run(a, &cfg).map(|_| 0)
+        }
+        Cmd::Replay(a) => {
+            let cfg = load_config_or_exit(&a.config_path);
+            replay::run(a, &cfg).map(|_| 0)
         }
         Cmd::Profile(a) => {
             let cfg = load_config_or_exit(&a.config_path);
