@@ -72,7 +72,7 @@ if [[ -n $DEST ]]; then
 fi
 
 # One per service unit; a per-drone unit is a template named skyweave-<svc>@.service.
-SERVICES=(ingest detector global-tracker)
+SERVICES=(ingest detector global-tracker console)
 PER_DRONE=(tracker localizer guidance)
 # Installed when built, never required.
 TOOLS=(skyweave skyweave-eval skyweave-mavlink)

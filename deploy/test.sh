@@ -17,7 +17,7 @@ trap 'rm -rf "$TMP"' EXIT
 
 fail() { echo "deploy/test.sh: FAIL: $*" >&2; exit 1; }
 
-SERVICES=(ingest detector global-tracker)
+SERVICES=(ingest detector global-tracker console)
 PER_DRONE=(tracker localizer guidance)
 # Per-drone units install.sh installs without enabling them.
 OPT_IN_PER_DRONE=(mavlink)
