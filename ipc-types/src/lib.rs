@@ -14,6 +14,7 @@ pub mod messages;
 pub mod names;
 pub mod ports;
 pub mod section;
+pub mod shm;
 
 pub use camera::{CameraInfo, CameraMount, Pose};
 pub use checks::Rejected;

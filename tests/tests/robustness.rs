@@ -14,7 +14,9 @@
 //!
 //! Property tests run from a fixed seed unless `PROPTEST_RNG_SEED` is set ([`prop_config`]).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
 
 use ipc_types::messages::{Detection, FollowStatus, MAX_TRACKS};
 use ipc_types::{
@@ -23,7 +25,8 @@ use ipc_types::{
 };
 use proptest::prelude::*;
 use proptest::test_runner::{RngSeed, TestCaseError, TestRunner};
-use skyweave_tests::proc::repo;
+use skyweave_tests::fabric::{Exit, command, run_to_exit};
+use skyweave_tests::proc::{Namespace, Proc, bin, repo};
 
 // ---------------------------------------------------------------------------------------
 // Shared strategies
@@ -701,4 +704,369 @@ fn arbitrary_text_as_a_config_never_panics_and_names_the_line() {
             load_everything(&text, "fuzz.toml")
         })
         .unwrap_or_else(|e| panic!("{e}"));
+}
+
+// ---------------------------------------------------------------------------------------
+// Real processes
+
+const T: Duration = Duration::from_secs(30);
+
+/// Four simulated drones at 640x360 (the default deployment's size), 30 Hz.
+const FOUR_DRONES: &str = "[[drone]]\nid = 0\nstart = [10.0, 10.0, 15.0]\nyaw_deg = -135.0\n\
+    [[drone]]\nid = 1\nstart = [-10.0, 10.0, 15.0]\nyaw_deg = -45.0\n\
+    [[drone]]\nid = 2\nstart = [-10.0, -10.0, 15.0]\nyaw_deg = 45.0\n\
+    [[drone]]\nid = 3\nstart = [10.0, -10.0, 15.0]\nyaw_deg = 135.0\n";
+
+/// `program --config config` in fabric `ns`, inside a private mount namespace whose
+/// `/dev/shm` is a fresh tmpfs of `size` (e.g. `2M`).
+fn with_shm_of(ns: &Namespace, size: &str, program: &str, config: &Path) -> Command {
+    let mut c = ns.command(PathBuf::from("unshare"));
+    c.args(["--mount", "sh", "-c"])
+        .arg(format!(
+            "mount --make-rprivate / && mount -t tmpfs -o size={size} tmpfs /dev/shm && exec \"$0\" \"$@\""
+        ))
+        .arg(bin(program))
+        .arg("--config")
+        .arg(config);
+    c
+}
+
+/// Why this kernel refuses a private mount namespace with a tmpfs on `/dev/shm`, if it does.
+fn mount_namespace_refused() -> Option<String> {
+    let out = Command::new("unshare")
+        .args(["--mount", "sh", "-c"])
+        .arg("mount --make-rprivate / && mount -t tmpfs -o size=1M tmpfs /dev/shm")
+        .output();
+    match out {
+        Ok(o) if o.status.success() => None,
+        Ok(o) => Some(String::from_utf8_lossy(&o.stderr).trim().to_string()),
+        Err(e) => Some(format!("cannot run unshare: {e}")),
+    }
+}
+
+#[test]
+fn a_dev_shm_too_small_stops_a_service_at_start_and_one_big_enough_runs() {
+    if let Some(why) = mount_namespace_refused() {
+        // The one case this test cannot run: say so, loudly.
+        eprintln!("SKIPPED (77): no private mount namespace here: {why}");
+        return;
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = dir.path().join("four.toml");
+    std::fs::write(&config, FOUR_DRONES).expect("write config");
+
+    let ns = Namespace::new();
+    let out = run_to_exit(with_shm_of(&ns, "2M", "skyweave-ingest", &config));
+    assert_eq!(
+        out.code,
+        Some(2),
+        "exit 2 at start (not SIGBUS): {}",
+        out.stderr
+    );
+    let l = out.error_line();
+    assert!(
+        l.contains("/dev/shm holds 2.0 MiB")
+            && l.contains("4 drones")
+            && l.contains("fabric.frame_buffer"),
+        "{l}"
+    );
+    assert!(
+        !out.stdout.contains("ingest ready"),
+        "it must refuse before it is ready: {}",
+        out.stdout
+    );
+
+    // A /dev/shm of the budget's size (64 MiB): it starts, publishes four drones' frames
+    // for two seconds without a SIGBUS, and ends cleanly on SIGTERM.
+    let ns = Namespace::new();
+    let mut p = Proc::spawn(
+        "ingest",
+        with_shm_of(&ns, "64M", "skyweave-ingest", &config),
+    );
+    p.expect_ready("ingest", T);
+    std::thread::sleep(Duration::from_secs(2));
+    p.signal(libc::SIGTERM);
+    let status = p.wait(T);
+    assert_eq!(status.code(), Some(0), "{status:?}");
+}
+
+/// The detector started on `model` (with extra `[detector]` lines), to its end.
+fn detector_with(dir: &Path, model: &Path, extra: &str) -> Exit {
+    let config = dir.join("detector.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "{FOUR_DRONES}[detector]\nmodel = \"{}\"\nintra_threads = 1\n{extra}\n",
+            model.display()
+        ),
+    )
+    .expect("write config");
+    let ns = Namespace::new();
+    run_to_exit(command(
+        &ns,
+        "skyweave-detector",
+        &config.display().to_string(),
+        &[],
+    ))
+}
+
+#[test]
+fn a_model_file_missing_truncated_or_of_another_shape_stops_the_detector_naming_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bundled = repo().join("models/person-832.onnx");
+    let bytes = std::fs::read(&bundled).expect("the bundled model");
+
+    let missing = dir.path().join("gone.onnx");
+    let out = detector_with(dir.path(), &missing, "");
+    assert_eq!(out.code, Some(2), "{}", out.stderr);
+    let l = out.error_line();
+    assert!(
+        l.contains(&missing.display().to_string()) && l.contains("does not exist"),
+        "{l}"
+    );
+
+    for (name, keep) in [("half.onnx", bytes.len() / 2), ("empty.onnx", 0)] {
+        let cut = dir.path().join(name);
+        std::fs::write(&cut, &bytes[..keep]).expect("write the cut model");
+        let out = detector_with(dir.path(), &cut, "");
+        assert_eq!(out.code, Some(2), "{name}: {}", out.stderr);
+        let l = out.error_line();
+        assert!(
+            l.contains(&format!("model file {}", cut.display()))
+                && l.contains("cannot be loaded")
+                && l.contains("truncated")
+                && l.contains("detector.model"),
+            "{l}"
+        );
+    }
+
+    // A model of another input size than the config asks for: the 64x64 fixture where
+    // detector.input_size says 832.
+    let small = repo().join("services/detector/tests/fixtures/yolov8.onnx");
+    let out = detector_with(dir.path(), &small, "input_size = 832");
+    assert_eq!(out.code, Some(2), "{}", out.stderr);
+    let l = out.error_line();
+    assert!(
+        l.contains(&format!("model file {}", small.display()))
+            && l.contains("fixed at 64")
+            && l.contains("detector.input_size says 832"),
+        "{l}"
+    );
+}
+
+/// A unit's heartbeat as `skyweave status` shows it.
+#[derive(Debug, Clone, Copy)]
+struct Beat {
+    pid: u32,
+    up_s: f64,
+    age_ms: f64,
+}
+
+/// The heartbeats `skyweave status CONFIG` shows in fabric `ns`, by unit.
+fn status(ns: &Namespace, config: &Path) -> std::collections::BTreeMap<String, Beat> {
+    let mut c = ns.command(bin("skyweave"));
+    c.arg("status").arg("--config").arg(config);
+    let out = run_to_exit(c);
+    assert_eq!(out.code, Some(0), "skyweave status: {}", out.stderr);
+    let mut beats = std::collections::BTreeMap::new();
+    let health = out.stdout.split("health:").nth(1).unwrap_or("");
+    for l in health.lines() {
+        // "  unit  pid P up U s, heartbeat A ms ago"
+        let w: Vec<&str> = l.split_whitespace().collect();
+        if let [
+            unit,
+            "pid",
+            pid,
+            "up",
+            up,
+            "s,",
+            "heartbeat",
+            age,
+            "ms",
+            "ago",
+        ] = w[..]
+            && let (Ok(pid), Ok(up_s), Ok(age_ms)) = (pid.parse(), up.parse(), age.parse())
+        {
+            beats.insert(unit.to_string(), Beat { pid, up_s, age_ms });
+        }
+    }
+    beats
+}
+
+/// `skyweave up`, its stdout and stderr lines (each intact) in one stream; SIGTERMed when
+/// dropped, so that its children end with it when a check fails.
+struct Up {
+    child: Option<std::process::Child>,
+    lines: std::sync::mpsc::Receiver<String>,
+    seen: Vec<String>,
+}
+
+impl Up {
+    fn start(ns: &Namespace, config: &Path) -> Up {
+        use std::io::BufRead;
+        let mut c = ns.command(bin("skyweave"));
+        c.arg("up")
+            .arg(config)
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped());
+        let mut child = c.spawn().expect("start skyweave up");
+        let (tx, rx) = std::sync::mpsc::channel();
+        let out: Box<dyn std::io::Read + Send> = Box::new(child.stdout.take().expect("stdout"));
+        let err: Box<dyn std::io::Read + Send> = Box::new(child.stderr.take().expect("stderr"));
+        for stream in [out, err] {
+            let tx = tx.clone();
+            std::thread::spawn(move || {
+                for l in std::io::BufReader::new(stream)
+                    .lines()
+                    .map_while(Result::ok)
+                {
+                    if tx.send(l).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        Up {
+            child: Some(child),
+            lines: rx,
+            seen: Vec::new(),
+        }
+    }
+
+    /// Waits for a line matching `pred`; panics with the last lines on timeout.
+    fn expect(&mut self, what: &str, pred: impl Fn(&str) -> bool) -> String {
+        let deadline = std::time::Instant::now() + T;
+        loop {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(l) => {
+                    self.seen.push(l.clone());
+                    if pred(&l) {
+                        return l;
+                    }
+                }
+                Err(_) => panic!(
+                    "skyweave up: no line {what} within {T:?}; last lines: {:#?}",
+                    self.seen.iter().rev().take(15).collect::<Vec<_>>()
+                ),
+            }
+        }
+    }
+
+    /// SIGTERM, then its exit status.
+    fn stop(mut self) -> std::process::ExitStatus {
+        let mut child = self.child.take().expect("running");
+        // SAFETY: kill(2) on our own child.
+        unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+        let deadline = std::time::Instant::now() + T;
+        loop {
+            if let Ok(Some(s)) = child.try_wait() {
+                return s;
+            }
+            assert!(std::time::Instant::now() < deadline, "up did not end");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Up {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            // SAFETY: kill(2) on our own child, not yet reaped.
+            unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+            for _ in 0..400 {
+                if let Ok(Some(_)) = child.try_wait() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+#[test]
+fn a_service_restarted_on_a_bad_config_refuses_with_file_key_and_reason_and_the_rest_run_on() {
+    let ns = Namespace::new();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let good_text =
+        std::fs::read_to_string(repo().join("tests/configs/restart.toml")).expect("config");
+    // `skyweave status` reads a copy that stays good; `up` and its children read `live`.
+    let good = dir.path().join("good.toml");
+    let live = dir.path().join("live.toml");
+    std::fs::write(&good, &good_text).expect("write");
+    std::fs::write(&live, &good_text).expect("write");
+    let write_live = |text: &str| {
+        let tmp = dir.path().join("live.toml.new");
+        std::fs::write(&tmp, text).expect("write");
+        std::fs::rename(&tmp, &live).expect("replace the config");
+    };
+
+    let mut up = Up::start(&ns, &live);
+    let mut ready = std::collections::BTreeSet::new();
+    while ready.len() < 3 {
+        let l = up.expect("the three units ready", |l| {
+            ["ingest", "tracker-0", "localizer-0"]
+                .iter()
+                .any(|u| l == format!("[{u}] {u} ready"))
+        });
+        ready.insert(l);
+    }
+    let before = status(&ns, &good);
+    let loc = before
+        .get("localizer-0")
+        .copied()
+        .expect("localizer heartbeat");
+
+    let bad_text = good_text.replace("max_incidence_deg = 80.0", "max_incidence_deg = 95.0");
+    assert_ne!(bad_text, good_text);
+    write_live(&bad_text);
+    // SAFETY: kill(2) on the localizer of this test's fabric.
+    unsafe { libc::kill(loc.pid as i32, libc::SIGKILL) };
+    let live_name = live.display().to_string();
+    let refusal = up.expect("the localizer's refusal", |l| {
+        l.starts_with("[localizer-0] error:")
+    });
+    assert!(
+        refusal.contains(&live_name)
+            && refusal.contains("localizer.max_incidence_deg")
+            && refusal.contains("95 is out of range"),
+        "{refusal}"
+    );
+    eprintln!("refusal under skyweave up: {refusal}");
+    up.expect("the localizer's exit status 2", |l| {
+        l.contains("localizer-0") && l.contains("Code(2)")
+    });
+    // It keeps refusing while the file is bad; the others run on, beating.
+    up.expect("a second refusal", |l| {
+        l.starts_with("[localizer-0] error:")
+    });
+    let during = status(&ns, &good);
+    for unit in ["ingest", "tracker-0"] {
+        let (b, d) = (before[unit], during.get(unit).copied().expect(unit));
+        assert_eq!(b.pid, d.pid, "{unit} was restarted");
+        assert!(
+            d.up_s > b.up_s && d.age_ms < 1000.0,
+            "{unit}: {b:?} then {d:?}"
+        );
+    }
+
+    write_live(&good_text);
+    up.expect("the localizer back", |l| {
+        l == "[localizer-0] localizer-0 ready"
+    });
+    let after = status(&ns, &good);
+    let back = after
+        .get("localizer-0")
+        .copied()
+        .expect("localizer heartbeat");
+    assert_ne!(back.pid, loc.pid);
+    assert!(back.age_ms < 1000.0, "{back:?}");
+    for unit in ["ingest", "tracker-0"] {
+        assert_eq!(after[unit].pid, before[unit].pid, "{unit} was restarted");
+    }
+    let status = up.stop();
+    assert_eq!(status.code(), Some(0), "{status:?}");
 }

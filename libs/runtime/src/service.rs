@@ -121,6 +121,8 @@ impl ServiceRuntime {
 
     /// [`new`](Self::new), failing as [`Error::CannotStart`].
     pub fn join(name: &str, cfg: &DeploymentConfig) -> Result<Self, Error> {
+        // Before any port: a /dev/shm too small for the fabric is a SIGBUS later.
+        ipc_types::shm::check(cfg).map_err(|e| Error::cannot_start(format!("{name}: {e}")))?;
         Self::new(name, cfg)
             .map_err(|e| Error::cannot_start(format!("{name}: cannot join the fabric: {e}")))
     }

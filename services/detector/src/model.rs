@@ -22,9 +22,15 @@ pub enum ModelError {
         "model file {path} does not exist: set detector.model in the config to an ONNX detector (the bundled models/person-832.onnx comes from tools/train-detector, see models/README.md)"
     )]
     Missing { path: PathBuf },
-    #[error("model {path} cannot be loaded: {detail}")]
+    #[error(
+        "model file {path} cannot be loaded: {detail} (is it truncated, or not an ONNX model? \
+         copy it again, or set detector.model to a complete ONNX detector, see models/README.md)"
+    )]
     Load { path: PathBuf, detail: String },
-    #[error("model {path}: {detail}")]
+    #[error(
+        "model file {path} does not fit: {detail} (set detector.model to a detector of \
+         this kind, see models/README.md)"
+    )]
     Unsupported { path: PathBuf, detail: String },
     #[error("execution provider {ep}: {detail}")]
     Provider { ep: &'static str, detail: String },
