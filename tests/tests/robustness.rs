@@ -238,7 +238,7 @@ fn drone_tracker() -> tracker::DroneTracker {
 }
 
 proptest! {
-    #![proptest_config(prop_config(48))]
+    #![proptest_config(prop_config(128))]
 
     /// A stream of detections with faults: each fault is refused with its kind (wrong
     /// drone, corrupt list, duplicate, out of order) or its boxes dropped and counted;
@@ -326,7 +326,7 @@ fn tracks_message(o: Origin, boxes: &[BoxPx]) -> Box<Tracks> {
 }
 
 proptest! {
-    #![proptest_config(prop_config(48))]
+    #![proptest_config(prop_config(128))]
 
     /// Tracks with faults: a bad pose, camera, drone or list refuses the message; bad and
     /// outside boxes are dropped and counted; every track of a taken message is accounted
@@ -375,7 +375,7 @@ proptest! {
 // Guidance
 
 proptest! {
-    #![proptest_config(prop_config(48))]
+    #![proptest_config(prop_config(128))]
 
     /// Tracks with faults: refused with their kind (wrong drone, corrupt list, bad pose,
     /// no frame size, unknown follow status, a capture not after the last one); the rest
@@ -431,7 +431,7 @@ proptest! {
 // The global tracker
 
 proptest! {
-    #![proptest_config(prop_config(32))]
+    #![proptest_config(prop_config(96))]
 
     /// Targets of two drones with faults: another drone's, a corrupt list or a bad pose is
     /// refused with its kind; non-finite targets are skipped and counted; the published
