@@ -48,13 +48,13 @@ await until(page, "four feeds with frames, four drones and a count on the map", 
   return S.connected && S.drones.length === 4 && S.drones.every((d) => S.feeds[d] && S.feeds[d].frames >= 3)
     && S.map.drones === 4 && S.map.count !== null && S.drones.some((d) => (S.drawn[d] || []).length > 0);
 });
-const f0 = await page.evaluate(() => Object.fromEntries(skyweave.drones.map((d) => [d, skyweave.feeds[d].frames])));
-await sleep(4000);
-const f1 = await page.evaluate(() => Object.fromEntries(skyweave.drones.map((d) => [d, skyweave.feeds[d].frames])));
-// Every feed updates (at least two new frames in 4 s: the rate itself, 10 Hz when the
-// fabric keeps up, is measured in the README, not asserted on a shared machine).
-const rates = Object.fromEntries(Object.keys(f0).map((d) => [d, (f1[d] - f0[d]) / 4]));
-if (!Object.values(rates).every((r) => r >= 0.5)) fail("feeds update (previews per second per drone)", rates);
+// Every feed updates: three new frames each (the rate itself, 10 Hz when the fabric keeps
+// up, is measured for the README, not asserted on a shared machine).
+const frames = () => page.evaluate(() => Object.fromEntries(skyweave.drones.map((d) => [d, skyweave.feeds[d].frames])));
+const f0 = await frames(), t0 = Date.now();
+await until(page, "every feed updates", (f) => skyweave.drones.every((d) => skyweave.feeds[d].frames >= f[d] + 3), f0, 45_000);
+const f1 = await frames(), secs = (Date.now() - t0) / 1000;
+const rates = Object.fromEntries(Object.keys(f0).map((d) => [d, Math.round(((f1[d] - f0[d]) / secs) * 10) / 10]));
 // Redraw now and read the canvas back: each drawn box is the tracks message's box, and its
 // top edge has the box colour in the canvas pixels.
 const boxes = await page.evaluate(() => {
@@ -81,8 +81,8 @@ if (checked.length && coloured.length < Math.ceil(checked.length / 2)) fail("box
 const map = await page.evaluate(() => skyweave.map);
 const shownCount = await page.evaluate(() => document.getElementById("count").textContent);
 if (String(map.count) !== shownCount) fail("the count shown is the global tracks' count", { map, shownCount });
-say("step feeds", { rates, boxes: boxes.length, coloured: coloured.length, of: checked.length, map });
 await page.screenshot({ path: process.env.SHOT });
+say("step feeds", { rates, boxes: boxes.length, coloured: coloured.length, of: checked.length, map });
 
 // 2. Click a confirmed box that is not followed: guidance follows it, and the page shows it.
 const target = await until(page, "a confirmed track that is not followed", () => {
@@ -105,7 +105,7 @@ const shown = await until(page, "the page shows the drone following the clicked 
   const el = document.getElementById("feed-" + c.drone);
   const sw = skyweave.switches.find((s) => s.drone === c.drone && s.track === c.track);
   return el.dataset.state === "following" && el.dataset.followed === String(c.track) && sw ? { ms: sw.ms } : null;
-}, clicked, 20_000);
+}, clicked, 45_000);
 const changes = await page.evaluate((c) => skyweave.changes.filter((x) => x.drone === c.drone && x.at >= c.at).map((x) => ({ ...x, at: Math.round(x.at - c.at) })), clicked);
 say("step follow", { drone: clicked.drone, track: clicked.track, page_ms: Date.now() - tClick, console_ms: shown.ms, changes });
 

@@ -79,8 +79,12 @@ fn the_console_in_a_browser_against_four_simulated_drones() {
     let mut up = ns.command(bin("skyweave"));
     up.arg("up").arg(&config);
     let mut up = Proc::spawn("skyweave up", up);
-    up.expect_ready("[console] console", T);
-    up.expect_ready("[detector] detector", T);
+    // In whatever order they come.
+    for want in ["[console] console ready", "[detector] detector ready"] {
+        if !up.seen.iter().any(|l| l == want) {
+            up.expect_line(want, T, |l| l == want);
+        }
+    }
     let cfg = config.display().to_string();
     let mut cmds = spawn_service(&ns, "cmd-listen", "cmd-listen", &cfg, &[]);
     cmds.expect_ready("cmd-listen", T);

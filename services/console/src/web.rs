@@ -167,6 +167,11 @@ impl Hub {
             return Err("too many selections: wait a moment".into());
         }
         tracing::info!(%client, drone, track, "selection");
+        // The page shows the operator's choice from the command that follows it, before
+        // the selection comes back on drone/{d}/select.
+        if let Ok(mut p) = self.picture.lock() {
+            p.selection(drone, track);
+        }
         if track != 0
             && let Ok(mut p) = self.pending.lock()
         {
