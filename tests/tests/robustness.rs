@@ -248,6 +248,8 @@ proptest! {
         let mut t = drone_tracker();
         let mut out = Box::<Tracks>::default();
         let mut last: Option<(u64, u64)> = None;
+        let mut counters = ipc_types::Counters::default();
+        let mut want_counted = (0u64, 0u64);
         for (i, (fault, pose, good)) in steps.iter().enumerate() {
             let seq = 10 + i as u64;
             let mut det = Box::<Detections>::default();
@@ -271,10 +273,12 @@ proptest! {
                     // The tracker neither needs the pose nor the intrinsics (the localizer
                     // refuses those): the frame is taken, its bad boxes counted.
                     let p = r.map_err(|e| TestCaseError::fail(format!("refused {fault:?}: {e}")))?;
-                    if !matches!(fault, Fault::BadCamera(4)) {
-                        prop_assert_eq!(p.invalid_boxes, invalid, "{:?}", fault);
-                        prop_assert_eq!(p.outside_frame, outside, "{:?}", fault);
-                    }
+                    // (A message without a frame size is judged by the config's, the same.)
+                    prop_assert_eq!(p.invalid_boxes, invalid, "{:?}", fault);
+                    prop_assert_eq!(p.outside_frame, outside, "{:?}", fault);
+                    p.count(&mut counters);
+                    want_counted.0 += invalid as u64;
+                    want_counted.1 += outside as u64;
                     last = Some((det.origin.seq, det.origin.capture_ns));
                     prop_assert!(out.tracks.len() <= MAX_TRACKS);
                     for tr in out.tracks.iter() {
@@ -284,6 +288,9 @@ proptest! {
                 }
             }
         }
+        // Every dropped box is in the health counters, under its kind.
+        let counted = |k| counters.value(k).unwrap_or(0);
+        prop_assert_eq!((counted("invalid_box"), counted("box_outside_frame")), want_counted);
     }
 
     /// Selections of another drone or made before the tracker started are refused; the
