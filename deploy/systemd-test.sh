@@ -95,11 +95,12 @@ if ! err=$(unshare --fork --pid --mount --net --mount-proc true 2>&1); then
 fi
 
 # One run at a time on a machine: the namespaced systemd shares the machine's cgroup tree.
-mkdir -p "$TARGET_DIR/tmp"
-exec 9>"$TARGET_DIR/tmp/systemd-test.lock"
-flock -w 600 9 || die "another deploy/systemd-test.sh held $TARGET_DIR/tmp/systemd-test.lock for 10 minutes"
+# (Outside the repository and the target dir, which are bound into the namespace's root.)
+TMP_BASE=${TMPDIR:-/tmp}
+exec 9>"$TMP_BASE/skyweave-systemd-test.lock"
+flock -w 600 9 || die "another deploy/systemd-test.sh held $TMP_BASE/skyweave-systemd-test.lock for 10 minutes"
 
-WORK=$(mktemp -d "$TARGET_DIR/tmp/systemd-test.XXXXXX")
+WORK=$(mktemp -d "$TMP_BASE/skyweave-systemd-test.XXXXXX")
 NS_PID=
 SHELL_PID=
 
@@ -177,16 +178,7 @@ boot() {
         kill -0 "$SHELL_PID" 2>/dev/null || break
         sleep 0.1
     done
-    if [[ -z $NS_PID ]]; then
-        local rc=0
-        wait "$SHELL_PID" || rc=$?
-        SHELL_PID=
-        if ((rc == EXIT_SKIP)); then
-            echo "systemd-test: SKIPPED: the kernel refuses the overlay root: $(cat "$WORK/boot.log")" >&2
-            exit "$EXIT_SKIP"
-        fi
-        die "the namespace did not start (exit $rc): $(cat "$WORK/boot.log")"
-    fi
+    [[ -n $NS_PID ]] || boot_failed
     # PID 1 is ready to be entered once it is the program it ends as (after the mounts and,
     # for systemd, the chroot): nsenter -r takes the root PID 1 has then.
     local comm=systemd
@@ -196,8 +188,7 @@ boot() {
         kill -0 "$NS_PID" 2>/dev/null || break
         sleep 0.1
     done
-    [[ $(cat "/proc/$NS_PID/comm" 2>/dev/null) = "$comm" ]] \
-        || die "the namespace did not come up: $(cat "$WORK/boot.log")"
+    [[ $(cat "/proc/$NS_PID/comm" 2>/dev/null) = "$comm" ]] || boot_failed
     [[ $MODE = up ]] && return 0
     local state rc=0
     # Until systemd has opened its socket, systemctl cannot connect: try again, bounded.
@@ -213,6 +204,23 @@ boot() {
     log "systemd booted in the namespace (PID $NS_PID outside, $state)"
 }
 
+# boot_failed: the namespace's first process ended (or never became PID 1's program): a skip
+# where it said the kernel refused the overlay (exit 77), else a failure.
+boot_failed() {
+    local rc=0
+    if ! timeout 10 tail --pid="$SHELL_PID" -f /dev/null; then
+        die "the namespace did not come up within 10 s: $(cat "$WORK/boot.log")"
+    fi
+    wait "$SHELL_PID" || rc=$?
+    SHELL_PID=
+    NS_PID=
+    if ((rc == EXIT_SKIP)); then
+        echo "systemd-test: SKIPPED: the kernel refuses the overlay root: $(cat "$WORK/boot.log")" >&2
+        exit "$EXIT_SKIP"
+    fi
+    die "the namespace did not start (exit $rc): $(cat "$WORK/boot.log")"
+}
+
 # ---- systemd mode
 
 # as_sw CMD...: as the skyweave user inside the namespace, in the units' working directory,
@@ -220,8 +228,8 @@ boot() {
 as_sw() {
     local wd
     wd=$(prop skyweave-detector.service WorkingDirectory)
-    timeout 90 nsenter -t "$NS_PID" -p -m -n -r --wd="${wd:-/}" \
-        setpriv --reuid=skyweave --regid=skyweave --init-groups -- "$@"
+    ns setpriv --reuid=skyweave --regid=skyweave --init-groups -- \
+        sh -c 'cd "$0" && exec "$@"' "${wd:-/}" "$@"
 }
 SW=/opt/skyweave/bin/skyweave
 ETC_CONFIG=/etc/skyweave/skyweave.toml
@@ -367,7 +375,7 @@ run_systemd() {
             changed=$(changed_restarts "$before" "$after" | tr '\n' ' ')
             if [[ $changed = "$unit+1 " ]]; then
                 pass "kill -s KILL $unit: back on $topic after $ms ms, NRestarts +1 for it alone, global tracks flowing"
-                ROWS+=("$kind $unit $ms")
+                ROWS+=("$kind $unit $ms $(start_to_ready "$unit")")
             else
                 fail "kill -s KILL $unit: NRestarts changed: ${changed:-none}"
             fi
@@ -400,7 +408,7 @@ check_watchdog() {
     if ns journalctl --no-pager -q -u "$unit" --since=-90s 2>/dev/null | grep -q 'Watchdog timeout'; then
         if [[ $changed = "$unit+1 " ]]; then
             pass "watchdog ($wd): the SIGSTOPped detector was killed and restarted, back after $ms ms"
-            ROWS+=("detector-hung $unit $ms")
+            ROWS+=("detector-hung $unit $ms $(start_to_ready "$unit")")
         else
             fail "watchdog: NRestarts changed: ${changed:-none}"
         fi
@@ -435,7 +443,7 @@ check_model_swap() {
     fi
     if ns journalctl --no-pager -q -u "$unit" --since=-90s 2>/dev/null | grep 'detector model ready' | tail -1 | grep -q "$new"; then
         pass "model swap: the detector runs $new after systemctl restart, back after $ms ms"
-        ROWS+=("detector-new-model $unit $ms")
+        ROWS+=("detector-new-model $unit $ms $(start_to_ready "$unit")")
     else
         fail "model swap: the detector's journal does not name $new:"$'\n'"$(journal_of "$unit" 10)"
     fi
@@ -452,6 +460,19 @@ check_model_swap() {
         fail "model swap: track ids not kept on ${none[*]:-every drone}:"$'\n'"$(grep ' watched ' <<<"$lines")"
     fi
     model_load
+}
+
+# start_to_ready UNIT: ms from its main process's start to READY=1 (Type=notify: the unit
+# becomes active then), "-" for another type.
+start_to_ready() {
+    local start active
+    start=$(prop "$1" ExecMainStartTimestampMonotonic)
+    active=$(prop "$1" ActiveEnterTimestampMonotonic)
+    if [[ $(prop "$1" Type) = notify && $start =~ ^[1-9][0-9]*$ && $active =~ ^[0-9]+$ ]] && ((active > start)); then
+        echo $(((active - start) / 1000))
+    else
+        echo -
+    fi
 }
 
 # model_load: the detector's start-to-"detector model ready" time of its latest start, from
@@ -534,8 +555,11 @@ run_up() {
             if lines=$(ns "$BIN_DIR/skyweave" flow --config "$CONFIG" --timeout 30s "$topic" --ids global/tracks \
                 -- kill -KILL "$pid" 2>"$WORK/flow.err" | grep '^flow '); then
                 ms=$(back_ms "$lines" "$topic")
-                pass "kill -KILL $name (pid $pid): back on $topic after $ms ms"
-                ROWS+=("$kind $name $ms")
+                local ready
+                ready=$(ns grep -h "ready after .* unit=$name\$" "$log" | tail -1 \
+                    | sed -E 's/.*ready after ([0-9]+) ms.*/\1/' || true)
+                pass "kill -KILL $name (pid $pid): back on $topic after $ms ms (start to ready ${ready:--} ms)"
+                ROWS+=("$kind $name $ms ${ready:--}")
             else
                 fail "$kind: no flow on $topic after kill -KILL $name: $(cat "$WORK/flow.err")"
             fi
@@ -580,15 +604,16 @@ up_pid() {
 print_table() {
     local title=$1
     echo
-    echo "recovery, $title: kill -> the stage's data flowing downstream again (skyweave flow)"
-    printf '  %-20s %-34s %s\n' kind unit "ms (each round)"
+    echo "recovery, $title: kill -> the stage's data flowing downstream again (skyweave flow),"
+    echo "and in brackets the restarted process's start to READY=1, ms, each round"
+    printf '  %-20s %-32s %s\n' kind unit "kill to flow [start to ready]"
     local kind seen=() r
     for r in "${ROWS[@]}"; do
         kind=${r%% *}
         [[ " ${seen[*]} " = *" $kind "* ]] && continue
         seen+=("$kind")
-        printf '  %-20s %-34s %s\n' "$kind" "$(awk '{ print $2 }' <<<"$r")" \
-            "$(printf '%s\n' "${ROWS[@]}" | awk -v k="$kind" '$1 == k { printf "%s ", $3 }')"
+        printf '  %-20s %-32s %s\n' "$kind" "$(awk '{ print $2 }' <<<"$r")" \
+            "$(printf '%s\n' "${ROWS[@]}" | awk -v k="$kind" '$1 == k { printf "%s [%s]  ", $3, $4 }')"
     done
     if [[ -n $MODEL_LOAD_MS ]]; then
         echo "  detector model load (process start to 'detector model ready'): $MODEL_LOAD_MS ms"
