@@ -11,8 +11,9 @@ use std::time::Duration;
 
 use clap::Parser;
 use ipc_types::monotonic_ns;
+use ports::Input;
 use runtime::{Error, Event, Flow, ServiceArgs, drain};
-use skyweave_console::{Console, ConsoleConfig, FrameUse, bind};
+use skyweave_console::Console;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -24,17 +25,6 @@ struct Cli {
     service: ServiceArgs,
 }
 
-#[derive(Clone, Copy)]
-enum Input {
-    Frame(usize),
-    Tracks(usize),
-    Targets(usize),
-    Command(usize),
-    Select(usize),
-    Global,
-    Health(usize),
-}
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
     runtime::main(|| serve(&cli.service))
@@ -42,12 +32,7 @@ fn main() -> ExitCode {
 
 fn serve(args: &ServiceArgs) -> Result<(), Error> {
     let (cfg, mut rt) = runtime::start("console", args)?;
-    let s: ConsoleConfig = cfg.section().map_err(Error::cannot_start)?;
-    let ground_z = cfg
-        .section::<localizer::Settings>()
-        .map_err(Error::cannot_start)?
-        .ground_z;
-    let web = bind(&s, &args.config.display().to_string()).map_err(Error::cannot_start)?;
+    let (s, ground_z, web) = ports::settings(&cfg, args)?;
     let units: Vec<String> = cfg
         .services
         .iter()
@@ -61,7 +46,7 @@ fn serve(args: &ServiceArgs) -> Result<(), Error> {
     let publisher = ports::selections(
         cfg.fabric.clone(),
         format!("{}-select", rt.name()),
-        ids.clone(),
+        ids,
         asks,
     )?;
     tracing::info!(
@@ -69,43 +54,12 @@ fn serve(args: &ServiceArgs) -> Result<(), Error> {
         "operator console on http://{}/",
         s.listen
     );
-    let mut inputs = vec![(Input::Global, p.global.listener())];
-    for i in 0..ids.len() {
-        inputs.push((Input::Frame(i), p.frames[i].listener()));
-        inputs.push((Input::Tracks(i), p.tracks[i].listener()));
-        inputs.push((Input::Targets(i), p.targets[i].listener()));
-        inputs.push((Input::Command(i), p.commands[i].listener()));
-        inputs.push((Input::Select(i), p.selects[i].listener()));
-    }
-    inputs.extend(
-        p.health
-            .iter()
-            .enumerate()
-            .map(|(i, h)| (Input::Health(i), h.listener())),
-    );
+    let inputs = p.inputs();
     let mut failed = None;
     rt.run(&inputs, Some(Duration::from_millis(500)), |event, rt| {
         let c = &mut console;
         match event {
-            Event::Input(Input::Frame(i)) => match p.frames[i].latest() {
-                Ok(l) => {
-                    rt.counters.add_to("frames_skipped", l.skipped_stale);
-                    rt.counters.add_to("frames_missed", l.missed);
-                    l.invalid
-                        .iter()
-                        .for_each(|e| rt.counters.problem("invalid_frame", e));
-                    match l
-                        .frame
-                        .map(|f| c.frame(i, f.user_header(), f.payload(), monotonic_ns()))
-                    {
-                        Some(Ok(FrameUse::Previewed)) => rt.counters.add_to("previews", 1),
-                        Some(Ok(FrameUse::Dropped)) => rt.counters.add_to("previews_dropped", 1),
-                        Some(Err(e)) => rt.counters.problem("preview_failed", e),
-                        _ => {}
-                    }
-                }
-                Err(e) => rt.counters.problem("receive_failed", e),
-            },
+            Event::Input(Input::Frame(i)) => ports::frame(c, i, &p.frames[i], rt),
             Event::Input(Input::Tracks(i)) => {
                 drain(&p.tracks[i], rt, "tracks_in", |t| c.tracks(i, t))
             }
