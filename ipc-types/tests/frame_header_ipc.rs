@@ -129,4 +129,26 @@ fn frames_with_lying_headers_are_refused_and_the_good_ones_taken() {
             Ok(())
         })
         .unwrap_or_else(|e| panic!("{e}"));
+    drop((tx, rx, fabric));
+    remove_fabric_files(&format!("sw{ns}_"));
+}
+
+/// Removes what iceoryx2 keeps of a fabric once its last process is gone (its global
+/// management segment in /dev/shm, node files under /tmp/iceoryx2).
+fn remove_fabric_files(prefix: &str) {
+    fn walk(dir: &std::path::Path, prefix: &str) {
+        let Ok(rd) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in rd.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(&p, prefix);
+            } else if e.file_name().to_string_lossy().starts_with(prefix) {
+                let _ = std::fs::remove_file(p);
+            }
+        }
+    }
+    walk(std::path::Path::new("/dev/shm"), prefix);
+    walk(std::path::Path::new("/tmp/iceoryx2"), prefix);
 }
