@@ -3,6 +3,7 @@
 
 pub mod breakdown_plot;
 pub mod check;
+pub mod export;
 pub mod chrome_trace;
 pub mod notify;
 pub mod policy;

@@ -42,6 +42,8 @@ enum Cmd {
     Record(record::RecordArgs),
     /// Publish a recording back into a fabric (--speed 1.0|N|max, --topics GLOB).
     Replay(replay::ReplayArgs),
+    /// Write a recording as Foxglove's well-known schemas (images, annotations, 3D scene, count).
+    Export(skyweave_cli::export::ExportArgs),
     /// Join every topic's trace stamps by (drone, seq): per-stage latency, end to end, drops.
     Profile(profile::ProfileArgs),
     /// A live terminal view of every unit: state, restarts, rates, latency, drops, CPU, RSS.
@@ -91,6 +93,9 @@ fn main() {
             let cfg = load_config_or_exit(&a.config_path);
             replay::run(a, &cfg).map(|_| 0)
         }
+        Cmd::Export(a) => skyweave_cli::export::run(a)
+            .map(|_| 0)
+            .map_err(anyhow::Error::from),
         Cmd::Profile(a) => {
             let cfg = load_config_or_exit(&a.config_path);
             profile::run(a, &cfg).map(|_| 0)
