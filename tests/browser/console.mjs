@@ -81,7 +81,6 @@ if (checked.length && coloured.length < Math.ceil(checked.length / 2)) fail("box
 const map = await page.evaluate(() => skyweave.map);
 const shownCount = await page.evaluate(() => document.getElementById("count").textContent);
 if (String(map.count) !== shownCount) fail("the count shown is the global tracks' count", { map, shownCount });
-await page.screenshot({ path: process.env.SHOT });
 say("step feeds", { rates, boxes: boxes.length, coloured: coloured.length, of: checked.length, map });
 
 // 2. Click a confirmed box that is not followed: guidance follows it, and the page shows it.
@@ -107,6 +106,7 @@ const shown = await until(page, "the page shows the drone following the clicked 
   return el.dataset.state === "following" && el.dataset.followed === String(c.track) && sw ? { ms: sw.ms } : null;
 }, clicked, 45_000);
 const changes = await page.evaluate((c) => skyweave.changes.filter((x) => x.drone === c.drone && x.at >= c.at).map((x) => ({ ...x, at: Math.round(x.at - c.at) })), clicked);
+await page.screenshot({ path: process.env.SHOT });
 say("step follow", { drone: clicked.drone, track: clicked.track, page_ms: Date.now() - tClick, console_ms: shown.ms, changes });
 
 // The control that returns it to headless.

@@ -108,7 +108,6 @@ fn the_console_in_a_browser_against_four_simulated_drones() {
     let feeds = step(&feeds, "step feeds").unwrap_or_else(|| panic!("{feeds}"));
     eprintln!("console: feeds {feeds}");
     assert_eq!(feeds["map"]["drones"], 4, "{feeds}");
-    assert!(shot.is_file(), "no screenshot at {}", shot.display());
 
     // The click: guidance of that drone follows the clicked track.
     let clicked = node.expect_line("the click", T, |l| {
@@ -146,6 +145,7 @@ fn the_console_in_a_browser_against_four_simulated_drones() {
         seen.push(v);
     }
     assert_eq!(seen[0]["track"], track, "{}", seen[0]);
+    assert!(shot.is_file(), "no screenshot at {}", shot.display());
     assert_eq!(seen[3]["foreign"], "refused");
     assert!(seen[4]["restarts"].as_u64() >= Some(1), "{}", seen[4]);
     assert_ne!(seen[5]["old_pid"], seen[5]["new_pid"]);

@@ -33,15 +33,15 @@ cpu() { awk '{print $14 + $15}' "/proc/$CPID/stat"; }
 rss() { awk '/VmRSS/ {print $2}' "/proc/$CPID/status"; }
 probe() {
     "$BIN/skyweave" probe --config "$TMP/m.toml" --name "probe-$1" --for "${SECS}s" --every "${SECS}s" \
-        drone/0/tracks drone/1/tracks drone/2/tracks drone/3/tracks \
-        drone/0/command drone/1/command drone/2/command drone/3/command global/tracks 2>/dev/null
+        drone/0/frame drone/0/detections drone/0/tracks drone/0/targets drone/0/command \
+        drone/1/frame drone/1/tracks drone/1/command global/tracks 2>/dev/null | sed -n '/-- totals --/,$p' 
 }
 half() {
     local c0 c1
     c0=$(cpu)
     probe "$1" >"$TMP/probe-$1.txt"
     c1=$(cpu)
-    echo "== $1: console CPU $(python3 -c "print(round(($c1-$c0)/$TICK/$SECS*100,1))") % of one core, VmRSS $(rss) kB"
+    echo "== $1: load average $(cut -d' ' -f1-3 /proc/loadavg), console CPU $(python3 -c "print(round(($c1-$c0)/$TICK/$SECS*100,1))") % of one core, VmRSS $(rss) kB"
     cat "$TMP/probe-$1.txt"
 }
 half no-watcher

@@ -245,10 +245,13 @@ impl Picture {
     }
 }
 
-/// Latency since capture at the stages the console sees, averaged over a window.
+/// Latency since capture at the stages the console sees, averaged over a window; a stage
+/// without a message in the last window keeps its previous mean (a slow detector reports
+/// less often than the health strip is sent).
 #[derive(Debug, Default)]
 pub struct Latency {
     sums: BTreeMap<&'static str, (f64, u64)>,
+    last: BTreeMap<&'static str, Value>,
 }
 
 /// The stages whose stamps the console reads, in pipeline order.
@@ -280,18 +283,18 @@ impl Latency {
         }
     }
 
-    /// Mean ms since capture per stage over the window, and a new window.
+    /// Mean ms since capture per stage over the window (or the last window that had one),
+    /// and a new window.
     pub fn take(&mut self) -> Value {
-        let out: Vec<Value> = LATENCY_STAGES
+        for (stage, (sum, n)) in std::mem::take(&mut self.sums) {
+            let ms = (sum / n.max(1) as f64 * 10.0).round() / 10.0;
+            self.last
+                .insert(stage, json!({"stage": stage, "ms": ms, "n": n}));
+        }
+        let out = LATENCY_STAGES
             .iter()
-            .filter_map(|s| {
-                self.sums.get(s.name()).map(|&(sum, n)| {
-                    json!({"stage": s.name(), "ms": (sum / n.max(1) as f64 * 10.0).round() / 10.0, "n": n})
-                })
-            })
-            .collect();
-        self.sums.clear();
-        Value::Array(out)
+            .filter_map(|s| self.last.get(s.name()).cloned());
+        Value::Array(out.collect())
     }
 }
 
@@ -606,11 +609,15 @@ mod tests {
             t.stamp(Stage::TrackerSend, 1_000 + d * 1_000_000);
             l.add(&t, 1_000, &[Stage::TrackerSend, Stage::GuidanceSend]);
         }
-        assert_eq!(
-            l.take(),
-            json!([{"stage": "tracker.send", "ms": 20.0, "n": 2}])
-        );
-        assert_eq!(l.take(), json!([]));
+        let tracker = json!({"stage": "tracker.send", "ms": 20.0, "n": 2});
+        assert_eq!(l.take(), json!([tracker]));
+        // No message this window: the last mean stays; a new stage joins in pipeline order.
+        assert_eq!(l.take(), json!([tracker]));
+        let mut t = Trace::default();
+        t.stamp(Stage::GuidanceSend, 1_000 + 5_000_000);
+        l.add(&t, 1_000, &[Stage::GuidanceSend]);
+        let guidance = json!({"stage": "guidance.send", "ms": 5.0, "n": 1});
+        assert_eq!(l.take(), json!([tracker, guidance]));
     }
 
     #[test]
