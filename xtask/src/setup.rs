@@ -21,8 +21,9 @@ use crate::target_dir;
 ///
 /// `systemd` and `iproute2`: deploy/systemd-test.sh boots systemd in private namespaces and
 /// brings up their loopback. `chromium`: the operator console's browser test
-/// (tests/tests/console.rs, driven by playwright-core from [`browser_tests`]).
-pub const DEBIAN_PACKAGES: &[&str] = &["python3-venv", "systemd", "iproute2", "chromium"];
+/// (tests/tests/console.rs, driven by playwright-core from [`browser_tests`]). `tmux`: the
+/// terminal `skyweave top` is tested in (tests/tests/top.rs).
+pub const DEBIAN_PACKAGES: &[&str] = &["python3-venv", "systemd", "iproute2", "chromium", "tmux"];
 
 /// ONNX Runtime version, matching ort's `api-31` feature in the workspace.
 pub const ORT_VERSION: &str = "1.31.1";

@@ -60,11 +60,12 @@ enum Bar {
     Missing(String),
 }
 
-/// Writes the figure to `path`: for one drone and for four, the paper's step and ours
-/// (`one`, `four`: our breakdowns where measured).
+/// Writes the figure to `path`: for one drone, the paper's step (34 ms, no split given) and
+/// ours; for several, the paper's four-drone step with its split and ours (`several`: of
+/// whichever count was measured, named on its bar).
 pub fn write_png(
     one: Option<&Breakdown>,
-    four: Option<&Breakdown>,
+    several: Option<&Breakdown>,
     path: &Path,
 ) -> Result<(), PlotError> {
     fonts()?;
@@ -72,7 +73,7 @@ pub fn write_png(
     let mut buf = vec![0u8; w as usize * h as usize * 3];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        draw(&root, one, four).map_err(|e| PlotError::Draw(e.to_string()))?;
+        draw(&root, one, several).map_err(|e| PlotError::Draw(e.to_string()))?;
         root.present().map_err(|e| PlotError::Draw(e.to_string()))?;
     }
     let img = image::RgbImage::from_raw(w, h, buf)
@@ -88,7 +89,7 @@ type DrawResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::Er
 fn draw<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
     one: Option<&Breakdown>,
-    four: Option<&Breakdown>,
+    several: Option<&Breakdown>,
 ) -> DrawResult<DB> {
     root.fill(&WHITE)?;
     let (top, rest) = root.split_vertically(40);
@@ -98,34 +99,34 @@ fn draw<DB: DrawingBackend>(
         (FONT, 17),
     ))?;
     let (panels, legend) = rest.split_vertically(rest.dim_in_pixel().1 as i32 - 70);
-    let ours = |b: Option<&Breakdown>, n: usize| match b {
+    let ours = |b: Option<&Breakdown>, n: &str| match b {
         Some(b) => Bar::Split(format!("skyweave, {} drone(s)", b.drones), values(b)),
-        None => Bar::Missing(format!("skyweave, {n} drone(s): not measured")),
+        None => Bar::Missing(format!("skyweave, {n}: not measured")),
     };
     let one_bars = [
         Bar::Total("paper, 1 drone (no split given)".into(), PAPER_ONE_DRONE_MS),
-        ours(one, 1),
+        ours(one, "1 drone"),
     ];
     let four_bars = [
         Bar::Split("paper, 4 drones".into(), values(&Breakdown::paper_four())),
-        ours(four, 4),
+        ours(several, "several drones"),
     ];
-    let ymax = one_bars
-        .iter()
-        .chain(&four_bars)
-        .map(|b| match b {
-            Bar::Split(_, v) => v.iter().sum(),
-            Bar::Total(_, t) => *t,
-            Bar::Missing(_) => 0.0,
-        })
-        .fold(10.0f64, f64::max)
-        * 1.15;
+    let ymax = |bars: &[Bar; 2]| {
+        bars.iter()
+            .map(|b| match b {
+                Bar::Split(_, v) => v.iter().sum(),
+                Bar::Total(_, t) => *t,
+                Bar::Missing(_) => 0.0,
+            })
+            .fold(10.0f64, f64::max)
+            * 1.2
+    };
     let cols = panels.split_evenly((1, 2));
     for (area, (title, bars)) in cols
         .iter()
-        .zip([("one drone", &one_bars), ("four drones", &four_bars)])
+        .zip([("one drone", &one_bars), ("several drones", &four_bars)])
     {
-        panel(area, title, bars, ymax)?;
+        panel(area, title, bars, ymax(bars))?;
     }
     let area = &legend;
     let mut x = 20i32;
@@ -162,7 +163,7 @@ fn panel<DB: DrawingBackend>(
         .draw()?;
     for (i, bar) in bars.iter().enumerate() {
         let (x0, x1) = (i as f64 + 0.2, i as f64 + 0.8);
-        let label_at = (i as f64 + 0.05, ymax * 0.97);
+        let label_at = (i as f64 * 0.5 + 0.05, ymax * (0.97 - 0.05 * i as f64));
         match bar {
             Bar::Split(label, v) => {
                 let mut y = 0.0;

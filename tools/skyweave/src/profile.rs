@@ -263,15 +263,14 @@ pub fn run(args: ProfileArgs, config: &DeploymentConfig) -> Result<()> {
         println!("wrote {} ({n} trace events)", path.display());
         let path = dir.join("breakdown.png");
         let ours = summary.breakdown;
-        let (mut one, mut four) = (None, None);
+        let (mut one, mut several) = (None, None);
         for b in ours.iter().chain(beside.iter()) {
             match b.drones {
                 1 => one = one.or(Some(*b)),
-                4 => four = four.or(Some(*b)),
-                _ => {}
+                _ => several = several.or(Some(*b)),
             }
         }
-        skyweave_cli::breakdown_plot::write_png(one.as_ref(), four.as_ref(), &path)
+        skyweave_cli::breakdown_plot::write_png(one.as_ref(), several.as_ref(), &path)
             .with_context(|| format!("cannot write {}", path.display()))?;
         println!(
             "wrote {} and {}",

@@ -279,7 +279,7 @@ pub const HEALTH_SPANS: [(&str, &str, &str, &str); 3] = [
 ];
 
 /// Health counters that count lost frames or messages, with where and why.
-pub const DROP_COUNTERS: [(&str, &str, &str); 9] = [
+pub const DROP_COUNTERS: [(&str, &str, &str); 6] = [
     (
         "detector",
         "frames_stale",
@@ -301,29 +301,14 @@ pub const DROP_COUNTERS: [(&str, &str, &str); 9] = [
         "frames a subscriber did not take in time (consumer pacing)",
     ),
     (
-        "tracker",
-        "messages_gap",
-        "detections that never reached a tracker (sequence gaps)",
-    ),
-    (
-        "localizer",
-        "messages_gap",
-        "tracks that never reached a localizer (sequence gaps)",
-    ),
-    (
-        "guidance",
-        "messages_gap",
-        "tracks that never reached guidance (sequence gaps)",
-    ),
-    (
         "global-tracker",
         "step_timeouts",
         "global steps fused without a late drone (step_timeout_ms passed)",
     ),
     (
         "global-tracker",
-        "messages_gap",
-        "targets that never reached the global tracker (sequence gaps)",
+        "targets_skipped",
+        "targets the global tracker refused or could not use",
     ),
 ];
 
@@ -398,6 +383,32 @@ impl Carrier {
     }
 }
 
+/// Frames this close to the newest capture are still on their way (no loss counted).
+pub const IN_FLIGHT_NS: u64 = 2_000_000_000;
+
+/// The hops a frame can be lost on after the detector: the topic of the next stage, the
+/// stamp the frame has, the stamp it lacks.
+const HOP_LOSSES: [(Carrier, Stage, Stage, &str); 3] = [
+    (
+        Carrier::Tracks,
+        Stage::DetectorSend,
+        Stage::TrackerSend,
+        "detections with no tracks message",
+    ),
+    (
+        Carrier::Targets,
+        Stage::TrackerSend,
+        Stage::LocalizerSend,
+        "tracks with no targets message",
+    ),
+    (
+        Carrier::Command,
+        Stage::TrackerSend,
+        Stage::GuidanceSend,
+        "tracks with no command message",
+    ),
+];
+
 /// Frames a profile keeps joined (the newest; older ones are forgotten).
 pub const MAX_FRAMES: usize = 100_000;
 /// Global steps a profile keeps.
@@ -427,7 +438,13 @@ impl Profile {
     pub fn add(&mut self, carrier: Carrier, drone: u32, seq: u64, trace: &Trace) {
         let key = (carrier, drone);
         *self.received.entry(key).or_default() += 1;
-        if let Some(&last) = self.last_seq.get(&key)
+        // A message of no frame (guidance's hold command before any tracks) joins nothing.
+        if trace.get(Stage::Capture).is_none() {
+            return;
+        }
+        // Gaps are counted where frames enter the chain: a gap further down repeats it.
+        if matches!(carrier, Carrier::Frame | Carrier::Detections)
+            && let Some(&last) = self.last_seq.get(&key)
             && seq > last + 1
         {
             *self.gaps.entry(key).or_default() += seq - last - 1;
@@ -536,6 +553,49 @@ impl Profile {
         step.trace.get(Stage::GlobalRecv)?.checked_sub(first)
     }
 
+    /// Frames that reached a stage and not the next one (as the profiler saw them), per drone
+    /// and hop: only where the next stage's topic was seen at all, and not for the frames of
+    /// the last [`IN_FLIGHT_NS`] (still on their way).
+    pub fn hop_losses(&self) -> Vec<Drop> {
+        let newest = self
+            .frames()
+            .filter_map(|f| f.trace.get(Stage::Capture))
+            .max()
+            .unwrap_or(0);
+        let mut out = Vec::new();
+        for (carrier, from, to, why) in HOP_LOSSES {
+            let drones: Vec<u32> = self
+                .received
+                .keys()
+                .filter(|(c, _)| *c == carrier)
+                .map(|&(_, d)| d)
+                .collect();
+            for d in drones {
+                let n = self
+                    .frames()
+                    .filter(|f| f.drone == d)
+                    .filter(|f| {
+                        f.trace
+                            .get(Stage::Capture)
+                            .is_some_and(|c| c + IN_FLIGHT_NS <= newest)
+                    })
+                    .filter(|f| f.trace.get(from).is_some() && f.trace.get(to).is_none())
+                    .count();
+                out.push(Drop {
+                    where_: format!(
+                        "drone/{d}/{} ({} .. {})",
+                        carrier.name(),
+                        from.name(),
+                        to.name()
+                    ),
+                    why: why.into(),
+                    count: n as u64,
+                });
+            }
+        }
+        out
+    }
+
     /// The summary over `seconds` of profiling.
     pub fn summary(&self, seconds: f64, drones: usize) -> Summary {
         let secs = seconds.max(1e-9);
@@ -604,6 +664,7 @@ impl Profile {
                 count: n,
             });
         }
+        drops.extend(self.hop_losses());
         for ((unit, counter), (first, last)) in &self.health_counters {
             let why = DROP_COUNTERS
                 .iter()
@@ -955,17 +1016,22 @@ mod tests {
         trk.stamp(Stage::TrackerRecv, 144 * MS);
         trk.stamp(Stage::TrackerSend, 150 * MS);
         p.add(Carrier::Tracks, 1, 7, &trk);
-        // Only the guidance stamps on a message of the same frame.
+        // Only the capture and guidance stamps on a message of the same frame.
         p.add(
             Carrier::Command,
             1,
             7,
             &trace(&[
+                (Stage::Capture, 100 * MS),
                 (Stage::GuidanceRecv, 151 * MS),
                 (Stage::GuidanceSend, 152 * MS),
             ]),
         );
         p.add(Carrier::Detections, 1, 10, &det);
+        // A frame 3 s later: frame 10 is no longer in flight, and reached no tracker.
+        let mut late = det;
+        late.stamp(Stage::Capture, 3100 * MS);
+        p.add(Carrier::Detections, 1, 11, &late);
         let f = p.frame(1, 7).expect("joined");
         let by_key = |k: &str| SPANS.iter().find(|s| s.key == k).and_then(|s| f.span_ns(s));
         assert_eq!(by_key("detector.wait"), Some(8 * MS));
@@ -983,6 +1049,17 @@ mod tests {
             .find(|d| d.where_ == "drone/1/detections")
             .expect("gap");
         assert_eq!(gap.count, 2, "seq 8 and 9 never came");
+        let lost: Vec<(&str, u64)> = s
+            .drops
+            .iter()
+            .filter(|d| d.where_.starts_with("drone/1/tracks"))
+            .map(|d| (d.where_.as_str(), d.count))
+            .collect();
+        assert_eq!(
+            lost,
+            vec![("drone/1/tracks (detector.send .. tracker.send)", 1)],
+            "frame 10 (frame 11 is still in flight)"
+        );
         let trk = s
             .stages
             .iter()
@@ -1046,11 +1123,8 @@ mod tests {
         let s = p.summary(2.0, 4);
         let stale = s.drops.iter().find(|d| d.where_ == "detector.frames_stale");
         assert_eq!(stale.map(|d| d.count), Some(12));
-        assert!(
-            s.drops
-                .iter()
-                .any(|d| d.where_ == "tracker-3.messages_gap" && d.count == 0)
-        );
+        // A relay's input gaps repeat the frames the detector skipped: not counted again.
+        assert!(!s.drops.iter().any(|d| d.where_.starts_with("tracker-3")));
         let apply = s
             .stages
             .iter()

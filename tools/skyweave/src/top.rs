@@ -2,10 +2,9 @@
 //! (ratatui on crossterm). It reads the fabric, never the supervisor: each unit's health
 //! topic (state, pid, restarts, counters) and the data topics (rates, stage latency, the
 //! global tracker's live count), plus /proc for CPU and RSS, so it shows a fabric under
-//! `skyweave up` and under systemd alike. `q`, Esc or Ctrl-C quits.
+//! `skyweave up` and under systemd alike. `q`, Esc or Ctrl-C quits (keys are looked at on the
+//! loop's 100 ms tick; the loop itself wakes on the fabric's events).
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
@@ -127,6 +126,23 @@ impl HealthWatch {
             }
         }
     }
+}
+
+/// Whether `q`, Esc or Ctrl-C is among the keys pressed since the last look (read at the
+/// loop's tick, without waiting).
+fn quit_pressed() -> bool {
+    while let Ok(true) = event::poll(Duration::ZERO) {
+        let Ok(event::Event::Key(k)) = event::read() else {
+            continue;
+        };
+        if k.kind == KeyEventKind::Press
+            && (matches!(k.code, KeyCode::Char('q') | KeyCode::Esc)
+                || (k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL)))
+        {
+            return true;
+        }
+    }
+    false
 }
 
 fn ticks_per_s() -> f64 {
@@ -254,25 +270,6 @@ pub fn run(args: TopArgs, config: &DeploymentConfig) -> Result<()> {
         receivers: Vec::new(),
         last_scan: None,
     };
-    // Keys are read on a thread of their own (crossterm blocks); the loop checks the flag at
-    // its tick.
-    let quit = Arc::new(AtomicBool::new(false));
-    {
-        let quit = quit.clone();
-        std::thread::spawn(move || {
-            while let Ok(e) = event::read() {
-                if let event::Event::Key(k) = e
-                    && k.kind == KeyEventKind::Press
-                    && (matches!(k.code, KeyCode::Char('q') | KeyCode::Esc)
-                        || (k.code == KeyCode::Char('c')
-                            && k.modifiers.contains(KeyModifiers::CONTROL)))
-                {
-                    quit.store(true, Ordering::Relaxed);
-                    return;
-                }
-            }
-        });
-    }
     let mut terminal = ratatui::try_init().context("cannot set up the terminal")?;
     let (every, duration, started) = (args.every, args.duration, Instant::now());
     let ticks = ticks_per_s();
@@ -282,8 +279,7 @@ pub fn run(args: TopArgs, config: &DeploymentConfig) -> Result<()> {
         match event {
             Event::Input(i) => inputs[i].drain(&mut view),
             Event::Tick => {
-                if quit.load(Ordering::Relaxed) || duration.is_some_and(|d| started.elapsed() >= d)
-                {
+                if quit_pressed() || duration.is_some_and(|d| started.elapsed() >= d) {
                     return Flow::Stop;
                 }
                 if last_draw.is_none_or(|t| t.elapsed() >= every) {
