@@ -564,6 +564,28 @@ fn seconds(d: Duration) -> String {
 }
 
 /// The demo, step by step: build, run the fabric for `duration`, show what it did.
+/// Prints the profiler's table (what it printed) and where its trace and figure are.
+fn print_profile(
+    ended: std::io::Result<ExitStatus>,
+    table: &std::path::Path,
+    dir: &std::path::Path,
+) {
+    let text = std::fs::read_to_string(table).unwrap_or_default();
+    match ended {
+        Ok(s) if s.success() => {
+            println!("\n== per-stage latency (skyweave profile, every stage from one trace stamp to another) ==");
+            print!("{text}");
+            println!(
+                "trace (ui.perfetto.dev, chrome://tracing): {}\nbreakdown beside the paper's: {}",
+                dir.join("trace.json").display(),
+                dir.join("breakdown.png").display()
+            );
+        }
+        Ok(s) => println!("\nthe profiler failed ({s}); it printed:\n{text}"),
+        Err(e) => println!("\nthe profiler did not run: {e}"),
+    }
+}
+
 fn demo(duration: Duration) -> Result<()> {
     setup::setup()?;
 
@@ -608,6 +630,28 @@ fn demo(duration: Duration) -> Result<()> {
     .arg(&out_dir)
     .stdout(std::process::Stdio::null());
     let mut snap = snap.spawn().context("cannot start the snapshot probe")?;
+    // The profiler joins every message's trace stamps: its per-stage table ends the demo,
+    // its Chrome trace and breakdown PNG stay in target/demo/profile/.
+    let profile_dir = out_dir.join("profile");
+    let profile_txt = out_dir.join("profile.txt");
+    let mut prof = command(skyweave.clone());
+    prof.args(["profile", "--config", "configs/default.toml", "--name", "demo-profile"])
+        .args(["--for", &format!("{}s", secs - 2.0), "--out"])
+        .arg(&profile_dir)
+        .stdout(std::fs::File::create(&profile_txt).with_context(|| {
+            format!("cannot write {}", profile_txt.display())
+        })?);
+    let mut prof = prof.spawn().context("cannot start the profiler")?;
+    // The run is recorded for `skyweave replay` and `skyweave export` (messages only: the
+    // default deployment's frame_subscribers are all taken).
+    let recording = out_dir.join("run.mcap");
+    let mut rec = command(skyweave.clone());
+    rec.args(["record", "--frames", "none", "--name", "demo-recorder"])
+        .args(["--for", &seconds(duration)])
+        .arg("--out")
+        .arg(&recording)
+        .stdout(std::process::Stdio::null());
+    let mut rec = rec.spawn().context("cannot start the recorder")?;
 
     let mut c = command(skyweave);
     c.args([
@@ -620,6 +664,8 @@ fn demo(duration: Duration) -> Result<()> {
     .arg(&summary);
     let up = run_cmd(c);
     let _ = snap.wait();
+    let profiled = prof.wait();
+    let recorded = rec.wait();
     up?;
 
     let text = std::fs::read_to_string(&summary).with_context(|| {
@@ -633,6 +679,10 @@ fn demo(duration: Duration) -> Result<()> {
         .filter_map(|e| e.ok())
         .map(|e| e.path())
         .filter(|p| p.extension().is_some_and(|x| x == "png"))
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("mosaic-"))
+        })
         .collect();
     mosaics.sort();
     println!(
@@ -643,6 +693,14 @@ fn demo(duration: Duration) -> Result<()> {
         println!("  {}", m.display());
     }
     println!("summary: {}", summary.display());
+    if recorded.is_ok_and(|s| s.success()) {
+        let (r, sw) = (recording.display(), "target/release/skyweave");
+        println!(
+            "recording: {r}\n  replay the detections into a running fabric: {sw} replay {r} --topics 'drone/*/detections'"
+        );
+        println!("  open it in Foxglove: {sw} export {r} --foxglove target/demo/run-foxglove.mcap");
+    }
+    print_profile(profiled, &profile_txt, &profile_dir);
     Ok(())
 }
 

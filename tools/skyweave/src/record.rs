@@ -291,7 +291,23 @@ pub fn run(args: RecordArgs, config: &DeploymentConfig) -> Result<()> {
 
     let mut rt = ServiceRuntime::join(&args.name, config).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut inputs: Vec<Box<dyn Input>> = Vec::new();
+    // A topic whose receiver cannot be opened (every subscriber place of a full service is
+    // taken) is named and left out; the others are recorded.
+    let mut left_out = Vec::new();
     for &topic in &topics {
+        let channel = inputs.len() as u16 + 1;
+        let input = match topic.visit(Open {
+            rt: &rt,
+            policy: args.frames,
+            channel,
+        }) {
+            Ok(i) => i,
+            Err(e) => {
+                tracing::warn!("{topic}: not recorded: {e:#}");
+                left_out.push(topic.to_string());
+                continue;
+            }
+        };
         let (schema, layout) = schema_of(topic)
             .with_context(|| format!("{topic}: no wire codec for its payload type"))?;
         let schema_id = writer.add_schema(schema, SCHEMA_ENCODING, layout.as_bytes())?;
@@ -299,13 +315,20 @@ pub fn run(args: RecordArgs, config: &DeploymentConfig) -> Result<()> {
         if let Some(d) = topic.drone() {
             meta.insert("drone".into(), d.to_string());
         }
-        let channel = writer.add_channel(schema_id, &topic.to_string(), MESSAGE_ENCODING, &meta)?;
-        inputs.push(topic.visit(Open {
-            rt: &rt,
-            policy: args.frames,
+        writer.add_channel_with_id(
             channel,
-        })?);
+            schema_id,
+            &topic.to_string(),
+            MESSAGE_ENCODING,
+            &meta,
+        )?;
+        inputs.push(input);
     }
+    anyhow::ensure!(
+        !inputs.is_empty(),
+        "no topic could be subscribed to (left out: {})",
+        left_out.join(", ")
+    );
     let mut out = Out {
         writer,
         buf: Vec::with_capacity(1 << 20),
@@ -383,11 +406,17 @@ pub fn run(args: RecordArgs, config: &DeploymentConfig) -> Result<()> {
         out.messages,
         out.frames,
         out.frames_skipped,
-        topics.len(),
+        inputs.len(),
         started.elapsed().as_secs_f64(),
         args.out.display(),
         size as f64 / (1024.0 * 1024.0),
     );
+    if !left_out.is_empty() {
+        println!(
+            "not recorded (no subscriber place): {}",
+            left_out.join(", ")
+        );
+    }
     Ok(())
 }
 
