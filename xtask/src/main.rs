@@ -573,7 +573,9 @@ fn print_profile(
     let text = std::fs::read_to_string(table).unwrap_or_default();
     match ended {
         Ok(s) if s.success() => {
-            println!("\n== per-stage latency (skyweave profile, every stage from one trace stamp to another) ==");
+            println!(
+                "\n== per-stage latency (skyweave profile, every stage from one trace stamp to another) =="
+            );
             print!("{text}");
             println!(
                 "trace (ui.perfetto.dev, chrome://tracing): {}\nbreakdown beside the paper's: {}",
@@ -635,12 +637,19 @@ fn demo(duration: Duration) -> Result<()> {
     let profile_dir = out_dir.join("profile");
     let profile_txt = out_dir.join("profile.txt");
     let mut prof = command(skyweave.clone());
-    prof.args(["profile", "--config", "configs/default.toml", "--name", "demo-profile"])
-        .args(["--for", &format!("{}s", secs - 2.0), "--out"])
-        .arg(&profile_dir)
-        .stdout(std::fs::File::create(&profile_txt).with_context(|| {
-            format!("cannot write {}", profile_txt.display())
-        })?);
+    prof.args([
+        "profile",
+        "--config",
+        "configs/default.toml",
+        "--name",
+        "demo-profile",
+    ])
+    .args(["--for", &format!("{}s", secs - 2.0), "--out"])
+    .arg(&profile_dir)
+    .stdout(
+        std::fs::File::create(&profile_txt)
+            .with_context(|| format!("cannot write {}", profile_txt.display()))?,
+    );
     let mut prof = prof.spawn().context("cannot start the profiler")?;
     // The run is recorded for `skyweave replay` and `skyweave export` (messages only: the
     // default deployment's frame_subscribers are all taken).

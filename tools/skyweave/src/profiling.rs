@@ -764,7 +764,8 @@ pub struct Breakdown {
     /// Everything else of capture -> global tracks: hops, the batching wait, decode + NMS,
     /// capture -> ingest publish.
     pub other_ms: f64,
-    /// Mean capture -> global tracks (the step's newest capture .. global.send).
+    /// Mean capture -> global tracks (the step's newest capture .. global.send); capture ->
+    /// tracks where no global tracker runs.
     pub step_ms: f64,
 }
 
@@ -825,14 +826,22 @@ impl Breakdown {
             .filter_map(|s| s.trace.span_ns(Stage::Capture, Stage::GlobalSend))
             .map(|n| n as f64 / 1e6)
             .collect();
+        // A fabric without a global tracker (one drone, say): the step ends at the tracks.
+        let e2e = if e2e.is_empty() {
+            p.frames()
+                .filter_map(|f| f.trace.span_ns(Stage::Capture, Stage::TrackerSend))
+                .map(|n| n as f64 / 1e6)
+                .collect()
+        } else {
+            e2e
+        };
         if e2e.is_empty() {
             return None;
         }
         let step_ms = e2e.iter().sum::<f64>() / e2e.len() as f64;
-        // The global tracker's own work: its step time counter is not in the trace; its
-        // recv..send includes waiting for drones, so the work share is taken from the step's
-        // last targets in (global.recv is the first) — approximated by recv..send less the
-        // spread of the drones' localizer.send within the step.
+        // The global tracker's own work: its recv..send includes waiting for the step's
+        // other drones (global.recv is the first one's arrival), so the spread of the drones'
+        // localizer.send within the step is taken off it.
         let global: Vec<f64> = steps
             .iter()
             .filter_map(|s| {
