@@ -213,11 +213,17 @@ pub fn run(args: ProfileArgs, config: &DeploymentConfig) -> Result<()> {
     }
     let mut rt = ServiceRuntime::new(&args.name, config)?;
     let mut inputs: Vec<Box<dyn Input>> = Vec::new();
+    // A topic whose service is full (every subscriber place taken) is named and left out;
+    // the stamps of its stages still come on the topics after it.
+    let mut left_out = Vec::new();
     for (t, carrier, drone) in topics(config, args.frames) {
-        inputs.push(
-            t.visit(Open(&rt, carrier, drone))
-                .with_context(|| format!("cannot subscribe to {t}"))?,
-        );
+        match t.visit(Open(&rt, carrier, drone)) {
+            Ok(input) => inputs.push(input),
+            Err(e) => {
+                eprintln!("profile: cannot subscribe to {t}, left out: {e:#}");
+                left_out.push(t.to_string());
+            }
+        }
     }
     inputs.push(Box::new(GlobalInput(
         rt.fabric().receiver(topic::global_tracks())?,
@@ -251,6 +257,12 @@ pub fn run(args: ProfileArgs, config: &DeploymentConfig) -> Result<()> {
     let mut summary = profile.summary(wall, config.drones.len());
     summary.profiler_cpu_percent = Some(100.0 * cpu / wall.max(1e-9));
     print!("{}", summary.table());
+    if !left_out.is_empty() {
+        println!(
+            "not subscribed (their services are full): {}",
+            left_out.join(", ")
+        );
+    }
     if let Some(dir) = &args.out {
         let path = dir.join("summary.json");
         let json = serde_json::to_string_pretty(&summary)?;

@@ -250,10 +250,10 @@ pub fn run(args: TopArgs, config: &DeploymentConfig) -> Result<()> {
             TopicId::Targets(d),
             TopicId::Command(d),
         ] {
-            inputs.push(
-                t.visit(Open(&rt))
-                    .with_context(|| format!("cannot subscribe to {t}"))?,
-            );
+            // A full service (every subscriber place taken) is left out (its rates read 0).
+            if let Ok(input) = t.visit(Open(&rt)) {
+                inputs.push(input);
+            }
         }
     }
     inputs.push(Box::new(GlobalInput(
