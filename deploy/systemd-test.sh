@@ -59,7 +59,10 @@ KILLS=(
     "guidance skyweave-guidance@3.service guidance-3 drone/3/command"
     "global-tracker skyweave-global-tracker.service global-tracker global/tracks"
 )
-UNITS=(skyweave-ingest.service skyweave-detector.service skyweave-global-tracker.service)
+# Every unit of skyweave.target: the six kinds above (per drone for three of them) and the
+# operator console (checked active, left alone by the kills, stopped cleanly; not killed: it
+# publishes only an operator's selections).
+UNITS=(skyweave-ingest.service skyweave-detector.service skyweave-global-tracker.service skyweave-console.service)
 for d in "${DRONES[@]}"; do
     UNITS+=("skyweave-tracker@$d.service" "skyweave-localizer@$d.service" "skyweave-guidance@$d.service")
 done
@@ -80,7 +83,7 @@ pass() { echo "systemd-test: ok: $*"; }
 for t in unshare nsenter setpriv ip timeout flock mktemp; do
     command -v "$t" >/dev/null || die "'$t' not found; fix: apt-get install util-linux iproute2 coreutils"
 done
-for b in skyweave skyweave-ingest skyweave-detector skyweave-tracker skyweave-localizer skyweave-guidance skyweave-global-tracker; do
+for b in skyweave skyweave-ingest skyweave-detector skyweave-tracker skyweave-localizer skyweave-guidance skyweave-global-tracker skyweave-console; do
     [[ -x $BIN_DIR/$b ]] || die "no $BIN_DIR/$b; fix: cargo build --workspace --bins"
 done
 [[ -e $ORT_LIB ]] || die "no ONNX Runtime at $ORT_LIB; fix: cargo xtask setup"
@@ -352,7 +355,7 @@ run_systemd() {
     local status
     status=$(as_sw "$SW" status --config "$ETC_CONFIG" 2>&1) || fail "skyweave status failed: $status"
     local n_health
-    n_health=$(grep -cE '^  (ingest|detector|global-tracker|tracker-[0-9]+|localizer-[0-9]+|guidance-[0-9]+) +pid [0-9]+ +up' <<<"$status" || true)
+    n_health=$(grep -cE '^  (ingest|detector|global-tracker|console|tracker-[0-9]+|localizer-[0-9]+|guidance-[0-9]+) +pid [0-9]+ +up' <<<"$status" || true)
     if ((n_health == ${#UNITS[@]})); then
         pass "skyweave status: ${#UNITS[@]} services with a heartbeat"
     else
@@ -405,7 +408,11 @@ check_watchdog() {
     after=$(nrestarts)
     local changed
     changed=$(changed_restarts "$before" "$after" | tr '\n' ' ')
-    if ns journalctl --no-pager -q -u "$unit" --since=-90s 2>/dev/null | grep -q 'Watchdog timeout'; then
+    # (The journal read whole before grep: `grep -q` would end the pipe early, and pipefail
+    # would count journalctl's SIGPIPE.)
+    local journal
+    journal=$(ns journalctl --no-pager -q -u "$unit" --since=-90s 2>&1 || true)
+    if grep -q 'Watchdog timeout' <<<"$journal" && grep -q "Failed with result 'watchdog'" <<<"$journal"; then
         if [[ $changed = "$unit+1 " ]]; then
             pass "watchdog ($wd): the SIGSTOPped detector was killed and restarted, back after $ms ms"
             ROWS+=("detector-hung $unit $ms $(start_to_ready "$unit")")
@@ -413,7 +420,7 @@ check_watchdog() {
             fail "watchdog: NRestarts changed: ${changed:-none}"
         fi
     else
-        fail "watchdog: no 'Watchdog timeout' in the detector's journal:"$'\n'"$(journal_of "$unit" 10)"
+        fail "watchdog: no 'Watchdog timeout' and result 'watchdog' in the detector's journal:"$'\n'"$(journal_of "$unit" 10)"
     fi
 }
 
@@ -441,7 +448,9 @@ check_model_swap() {
     else
         fail "model swap: other units restarted: $changed"
     fi
-    if ns journalctl --no-pager -q -u "$unit" --since=-90s 2>/dev/null | grep 'detector model ready' | tail -1 | grep -q "$new"; then
+    local loaded
+    loaded=$(ns journalctl --no-pager -q -u "$unit" --since=-90s 2>&1 | grep 'detector model ready' | tail -1 || true)
+    if [[ $loaded = *"model=$new "* ]]; then
         pass "model swap: the detector runs $new after systemctl restart, back after $ms ms"
         ROWS+=("detector-new-model $unit $ms $(start_to_ready "$unit")")
     else
@@ -536,16 +545,19 @@ run_up() {
     local log=/tmp/up.log
     ns sh -c "cd '$REPO' && ORT_DYLIB_PATH='$ORT_LIB' exec '$BIN_DIR/skyweave' up '$CONFIG' >$log 2>&1" &
     local up=$!
+    # The config's [[service]]s (no console: it is the systemd target's).
+    local n_up
+    n_up=$(grep -c '^\[\[service\]\]' "$CONFIG")
     disown "$up"
     local deadline=$((SECONDS + 90)) ready=0
     while ((SECONDS < deadline)); do
         ready=$(ns grep -c 'ready after' "$log" 2>/dev/null || true)
-        ((ready >= ${#UNITS[@]})) && break
+        ((ready >= $n_up)) && break
         kill -0 "$up" 2>/dev/null || die "skyweave up ended: $(ns cat $log)"
         sleep 0.5
     done
-    ((ready >= ${#UNITS[@]})) || die "skyweave up: $ready of ${#UNITS[@]} ready after 90 s: $(ns tail -20 $log)"
-    pass "skyweave up: ${#UNITS[@]} services ready"
+    ((ready >= $n_up)) || die "skyweave up: $ready of $n_up ready after 90 s: $(ns tail -20 $log)"
+    pass "skyweave up: $n_up services ready"
     local round k kind name topic pid lines ms start
     for ((round = 1; round <= ROUNDS; round++)); do
         start=$SECONDS
@@ -580,10 +592,10 @@ run_up() {
     timeout 30 tail --pid="$up" -f /dev/null || fail "skyweave up still running 30 s after SIGTERM"
     local stopped
     stopped=$(ns grep -c 'stopped unit=.* exit=Code(0)' "$log" || true)
-    if ((stopped == ${#UNITS[@]})); then
-        pass "skyweave up stopped on SIGTERM: ${#UNITS[@]} services exited 0"
+    if ((stopped == $n_up)); then
+        pass "skyweave up stopped on SIGTERM: $n_up services exited 0"
     else
-        fail "skyweave up stopped $stopped of ${#UNITS[@]} services with exit 0:"$'\n'"$(ns tail -20 "$log")"
+        fail "skyweave up stopped $stopped of $n_up services with exit 0:"$'\n'"$(ns tail -20 "$log")"
     fi
     check_left
 }
