@@ -581,6 +581,22 @@ run_up() {
             sleep $((start + 11 - SECONDS))
         fi
     done
+    # A SIGSTOPped detector is killed by up's watchdog (no WATCHDOG=1 for watchdog_sec).
+    pid=$(up_pid detector) || fail "no process for the detector"
+    if [[ -n $pid ]] && lines=$(ns "$BIN_DIR/skyweave" flow --config "$CONFIG" --timeout 60s drone/0/detections \
+        -- kill -STOP "$pid" 2>"$WORK/flow.err" | grep '^flow '); then
+        ms=$(back_ms "$lines" drone/0/detections)
+        if ns grep -q "watchdog: no WATCHDOG=1 .* unit=detector" "$log"; then
+            pass "up's watchdog killed the SIGSTOPped detector (pid $pid), back after $ms ms"
+            ROWS+=("detector-hung detector $ms $(ns grep -h 'ready after .* unit=detector$' "$log" | tail -1 \
+                | sed -E 's/.*ready after ([0-9]+) ms.*/\1/')")
+        else
+            fail "detector back after SIGSTOP, but no watchdog line in up's log"
+        fi
+    else
+        fail "the SIGSTOPped detector did not come back within 60 s: $(cat "$WORK/flow.err")"
+    fi
+
     # The detector's start-to-READY=1 (its model load and ports) at its latest start.
     READY_MS=$(ns grep -h 'ready after' "$log" | grep 'unit=detector' | tail -1 \
         | sed -E 's/.*ready after ([0-9]+) ms.*/\1/' || true)
@@ -607,8 +623,9 @@ up_pid() {
         ingest | detector | global-tracker) args="--config $CONFIG" ;;
         *) args="--config $CONFIG --drone ${1##*-}" ;;
     esac
+    # (Any directory: `skyweave up` runs the programs beside its own resolved binary.)
     local prog=skyweave-${1%-[0-9]*}
-    ns pgrep -xf "$BIN_DIR/$prog $args"
+    ns pgrep -xf "[^ ]*/$prog $args"
 }
 
 # ---- the table
