@@ -30,6 +30,8 @@ sleep 5
 CPID=$(grep -o 'started unit=console pid=[0-9]*' "$TMP/up.log" | tail -1 | grep -o '[0-9]*$')
 TICK=$(getconf CLK_TCK)
 cpu() { awk '{print $14 + $15}' "/proc/$CPID/stat"; }
+# Every chromium process's CPU (the watching page runs on the same machine here).
+browser_cpu() { cat /proc/[0-9]*/stat 2>/dev/null | awk '$2 ~ /^\(chrom/ {t += $14 + $15} END {print t + 0}'; }
 rss() { awk '/VmRSS/ {print $2}' "/proc/$CPID/status"; }
 probe() {
     "$BIN/skyweave" probe --config "$TMP/m.toml" --name "probe-$1" --for "${SECS}s" --every "${SECS}s" \
@@ -37,11 +39,11 @@ probe() {
         drone/1/frame drone/1/tracks drone/1/command global/tracks 2>/dev/null | sed -n '/-- totals --/,$p' 
 }
 half() {
-    local c0 c1
-    c0=$(cpu)
+    local c0 c1 b0 b1
+    c0=$(cpu) b0=$(browser_cpu)
     probe "$1" >"$TMP/probe-$1.txt"
-    c1=$(cpu)
-    echo "== $1: load average $(cut -d' ' -f1-3 /proc/loadavg), console CPU $(python3 -c "print(round(($c1-$c0)/$TICK/$SECS*100,1))") % of one core, VmRSS $(rss) kB"
+    c1=$(cpu) b1=$(browser_cpu)
+    echo "== $1: load average $(cut -d' ' -f1-3 /proc/loadavg), console CPU $(python3 -c "print(round(($c1-$c0)/$TICK/$SECS*100,1))") % of one core, VmRSS $(rss) kB; chromium CPU $(python3 -c "print(round(($b1-$b0)/$TICK/$SECS*100,1))") % of one core"
     cat "$TMP/probe-$1.txt"
 }
 half no-watcher
@@ -55,9 +57,25 @@ const page = ctx.pages()[0];
 await page.goto(process.env.CONSOLE_URL);
 await new Promise((r) => setTimeout(r, 3000));
 const f = () => page.evaluate(() => Object.fromEntries(skyweave.drones.map((d) => [d, skyweave.feeds[d].frames])));
-const a = await f();
-await new Promise((r) => setTimeout(r, Number(process.env.SECS) * 1000));
+const a = await f(), t0 = Date.now();
+// Every 5 s a click on a confirmed box that its drone does not follow (click to command).
+while (Date.now() - t0 < Number(process.env.SECS) * 1000 - 5000) {
+  await new Promise((r) => setTimeout(r, 5000));
+  const t = await page.evaluate(() => {
+    for (const d of skyweave.drones) {
+      const f = skyweave.feeds[d], fol = f.cmd ? f.cmd.target : 0;
+      const k = (skyweave.drawn[d] || []).find((k) => k.s === "confirmed" && k.id !== fol);
+      if (!k) continue;
+      const c = document.querySelector(`#feed-${d} canvas`), r = c.getBoundingClientRect();
+      return { x: r.left + ((k.b[0] + k.b[2]) / 2) * r.width / c.width, y: r.top + ((k.b[1] + k.b[3]) / 2) * r.height / c.height };
+    }
+    return null;
+  });
+  if (t) await page.mouse.click(t.x, t.y);
+}
+await new Promise((r) => setTimeout(r, Math.max(0, Number(process.env.SECS) * 1000 - (Date.now() - t0))));
 const b = await f();
+console.log("click to command, ms: " + JSON.stringify(await page.evaluate(() => skyweave.switches.map((s) => s.ms))));
 console.log("previews per second per drone: " + JSON.stringify(Object.fromEntries(Object.keys(a).map((d) => [d, Math.round((b[d] - a[d]) / Number(process.env.SECS) * 10) / 10]))));
 await ctx.close();
 JS
@@ -68,4 +86,3 @@ sleep 3
 half watched
 wait $WATCH
 cat "$TMP/watch.txt"
-grep -o 'click to command.*' "$TMP/up.log" || true

@@ -96,6 +96,11 @@ pub fn tracks_json(t: &Tracks, ground_z: f64) -> Value {
         .tracks
         .iter()
         .filter(|k| k.bbox.is_finite())
+        // Coasting tracks (not seen this frame) are left out, except the followed one: the
+        // page does not draw them, and they are most of a busy tracker's list.
+        .filter(|k| {
+            TrackState::from_wire(k.state) != Some(TrackState::Lost) || k.id == t.follow.followed_id
+        })
         .map(|k| {
             json!({
                 "id": k.id,
@@ -645,13 +650,24 @@ mod tests {
             bbox: BoxPx::new(f32::NAN, 0.0, 1.0, 1.0),
             ..Default::default()
         });
+        for (id, state) in [(6, TrackState::Lost), (4, TrackState::Lost)] {
+            t.tracks.push(Track {
+                id,
+                bbox: BoxPx::new(1.0, 1.0, 5.0, 9.0),
+                state: state as u32,
+                ..Default::default()
+            });
+        }
         let v = tracks_json(&t, 0.0);
         assert_eq!(v["drone"], 3);
-        assert_eq!(
-            v["tracks"].as_array().map(Vec::len),
-            Some(1),
-            "the NaN box is left out"
-        );
+        // The NaN box and the coasting 6 are left out; the followed 4, coasting, stays.
+        let ids: Vec<_> = v["tracks"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|k| k["id"].clone())
+            .collect();
+        assert_eq!(ids, vec![json!(4), json!(4)], "{v}");
         assert_eq!(v["tracks"][0]["b"], json!([10.0, 20.0, 30.5, 80.3]));
         assert_eq!(v["follow"]["followed"], 4);
         assert_eq!(v["follow"]["status"], "following");
