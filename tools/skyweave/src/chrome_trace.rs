@@ -61,6 +61,11 @@ fn us(ns: u64) -> f64 {
     ns as f64 / 1e3
 }
 
+/// The middle of a slice, where a flow point binds to it (the slice enclosing its time).
+fn mid(a: u64, b: u64) -> f64 {
+    (us(a) + us(b.max(a))) / 2.0
+}
+
 /// Pids of the units: the real ones where health told them, else made up (from 1 000 000 up,
 /// above any real pid).
 struct Pids<'a> {
@@ -139,7 +144,7 @@ pub fn write(profile: &Profile, max_frames: usize, out: impl Write) -> std::io::
             });
         }
         for k in joined {
-            ends.insert(k, (us(recv), pid, t));
+            ends.insert(k, (mid(recv, sent), pid, t));
         }
     }
     for f in frames {
@@ -178,7 +183,7 @@ pub fn write(profile: &Profile, max_frames: usize, out: impl Write) -> std::io::
                 bp: None,
                 args: serde_json::json!({ "drone": f.drone, "seq": f.seq }),
             });
-            points.push((us(a), pid, t));
+            points.push((mid(a, b), pid, t));
         }
         if let Some(&end) = ends.get(&(f.drone, f.seq)) {
             points.push(end);
@@ -300,6 +305,18 @@ mod tests {
         // One flow point per slice of the frame and one at its global step (the targets hop
         // belongs to the step, not to one frame).
         assert_eq!(flow.len(), slices.len() - 1, "{flow:?} {slices:?}");
+        // Every flow point lies inside a slice of its own thread (what it binds to).
+        for f in ev.iter().filter(|e| e["cat"] == "frame") {
+            let t = f["ts"].as_f64().expect("flow ts");
+            assert!(
+                ev.iter().any(|x| x["ph"] == "X"
+                    && x["pid"] == f["pid"]
+                    && x["tid"] == f["tid"]
+                    && x["ts"].as_f64() <= Some(t)
+                    && x["ts"].as_f64().zip(x["dur"].as_f64()).map(|(a, d)| a + d) >= Some(t)),
+                "flow point {f} binds to no slice"
+            );
+        }
         let tracker = ev
             .iter()
             .find(|e| e["name"] == "tracker" && e["ph"] == "X")
