@@ -603,7 +603,7 @@ run_up() {
 
     # SIGTERM to `skyweave up` stops every service cleanly and leaves nothing behind.
     local sup
-    sup=$(ns pgrep -xf "$BIN_DIR/skyweave up $CONFIG") || die "no skyweave up process"
+    sup=$(ns pgrep -xf "$BIN_DIR/skyweave up $CONFIG") || die "skyweave up is not running:"$'\n'"$(ns tail -25 "$log")"
     ns kill -TERM "$sup"
     timeout 30 tail --pid="$up" -f /dev/null || fail "skyweave up still running 30 s after SIGTERM"
     local stopped
