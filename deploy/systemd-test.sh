@@ -543,7 +543,9 @@ check_left() {
 run_up() {
     boot
     local log=/tmp/up.log
-    ns sh -c "cd '$REPO' && ORT_DYLIB_PATH='$ORT_LIB' exec '$BIN_DIR/skyweave' up '$CONFIG' >$log 2>&1" &
+    # Bounded by the whole run, not by ns's 90 s (its timeout would stop `skyweave up`).
+    timeout $((180 + 40 * ROUNDS)) nsenter -t "$NS_PID" -p -m -n -r -w \
+        sh -c "cd '$REPO' && ORT_DYLIB_PATH='$ORT_LIB' exec '$BIN_DIR/skyweave' up '$CONFIG' >$log 2>&1" &
     local up=$!
     # The config's [[service]]s (no console: it is the systemd target's).
     local n_up
