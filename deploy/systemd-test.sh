@@ -194,11 +194,12 @@ boot() {
     [[ $(cat "/proc/$NS_PID/comm" 2>/dev/null) = "$comm" ]] || boot_failed
     [[ $MODE = up ]] && return 0
     local state rc=0
-    # Until systemd has opened its socket, systemctl cannot connect: try again, bounded.
-    for ((i = 0; i < 100; i++)); do
+    # Until systemd has made /run/systemd/system ("offline") and opened its socket ("Failed to
+    # connect"), systemctl cannot ask it: try again, bounded.
+    for ((i = 0; i < 150; i++)); do
         rc=0
         state=$(ns systemctl is-system-running --wait 2>&1) || rc=$?
-        [[ $state = *"Failed to connect"* ]] || break
+        [[ $state = offline || $state = *"Failed to connect"* ]] || break
         sleep 0.1
     done
     # "degraded": a unit of the host's own set failed in the namespace (udev, ...): not ours.
