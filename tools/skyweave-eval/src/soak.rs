@@ -184,17 +184,18 @@ pub struct Report {
     pub all_hold: bool,
 }
 
-/// Counter names that count something lost, refused or late.
+/// Counter names that count something lost, refused or late (not `targets_skipped`: the
+/// global tracker leaves out tentative tracks by design).
 fn is_drop(name: &str) -> bool {
     [
-        "stale", "gap", "missed", "timeout", "drop", "invalid", "overflow", "failed", "skipped",
-        "died",
+        "stale", "gap", "missed", "timeout", "drop", "invalid", "overflow", "failed", "died",
     ]
     .iter()
     .any(|k| name.contains(k))
 }
 
-/// How far each loss counter rose between the first and last health of each unit.
+/// How far each loss counter rose between the first and last health of each unit; the
+/// counters that did not rise are left out.
 pub fn drops(series: &Series) -> BTreeMap<String, BTreeMap<String, u64>> {
     let mut out = BTreeMap::new();
     for (unit, last) in &series.counters_last {
@@ -206,6 +207,7 @@ pub fn drops(series: &Series) -> BTreeMap<String, BTreeMap<String, u64>> {
                 let before = first.and_then(|f| f.get(name)).copied().unwrap_or(0);
                 (name.clone(), v.saturating_sub(before))
             })
+            .filter(|(_, rise)| *rise > 0)
             .collect();
         if !rows.is_empty() {
             out.insert(unit.clone(), rows);
@@ -452,8 +454,12 @@ impl Report {
         );
         let _ = writeln!(
             s,
-            "drops per stage (rise of each loss counter during the run):"
+            "drops per stage (loss counters that rose during the run; a stage's sequence gaps \
+             repeat what a stage before it dropped):"
         );
+        if self.drops.is_empty() {
+            let _ = writeln!(s, "  none");
+        }
         for (unit, rows) in &self.drops {
             let parts: Vec<String> = rows.iter().map(|(k, v)| format!("{k} {v}")).collect();
             let _ = writeln!(s, "  {unit:<16} {}", parts.join(", "));
@@ -541,7 +547,7 @@ pub struct SoakFigure<'a> {
     pub latency_target_ms: f64,
 }
 
-const PALETTE: [[u8; 3]; 8] = [
+const PALETTE: [[u8; 3]; 10] = [
     [31, 119, 180],
     [255, 127, 14],
     [44, 160, 44],
@@ -550,6 +556,8 @@ const PALETTE: [[u8; 3]; 8] = [
     [140, 86, 75],
     [227, 119, 194],
     [127, 127, 127],
+    [188, 189, 34],
+    [23, 190, 207],
 ];
 
 impl SoakFigure<'_> {
@@ -789,6 +797,7 @@ mod tests {
                 [
                     ("frames_stale".to_string(), 12),
                     ("frames_in".to_string(), 900),
+                    ("frames_invalid".to_string(), 0),
                 ]
                 .into_iter()
                 .collect(),
@@ -811,6 +820,8 @@ mod tests {
         assert_eq!(r.drone_rate_hz, vec![(0, 30.0, 30.0), (1, 30.0, 30.0)]);
         assert_eq!(r.drops["detector"]["frames_stale"], 7);
         assert!(!r.drops["detector"].contains_key("frames_in"));
+        // A loss counter that did not rise is left out.
+        assert!(!r.drops["detector"].contains_key("frames_invalid"));
         assert_eq!(r.slowest_stage, None);
         assert!(r.text().contains("5 of 5 targets hold"), "{}", r.text());
     }
