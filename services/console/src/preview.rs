@@ -6,7 +6,7 @@
 //! through a channel of one slot: a frame that finds the slot taken is dropped and counted,
 //! never queued. The encoder is `jpeg-encoder`: pure Rust (nothing to install on a ground
 //! PC, no C library to keep patched), maintained, with AVX2 colour conversion and DCT when
-//! the CPU has it; at a 320 px preview it needs about a millisecond (see the README).
+//! the CPU has it. Its time is counted in the health counters (`preview_encode_us`).
 
 use fast_image_resize as fir;
 
