@@ -595,26 +595,20 @@ impl Ground {
         let texel = 2.0 * half / size as f64;
         let lit = |a: Rgb| pack(light.shade(a, [0.0, 0.0, 1.0]));
         let (x0, y1) = (-half, half);
-        let mut texels = vec![0u32; size * size];
         let edge = 0.1 * half;
-        for (j, row) in texels.chunks_exact_mut(size).enumerate() {
+        let texels = texture(size, |i, j| {
             let y = y1 - (j as f64 + 0.5) * texel;
-            for (i, t) in row.iter_mut().enumerate() {
-                let x = x0 + (i as f64 + 0.5) * texel;
-                let to_edge = (half - x.abs()).min(half - y.abs());
-                let fade = (to_edge / edge).clamp(0.0, 1.0) as f32;
-                *t = lit(layout.albedo(x, y, fade));
-            }
-        }
-        let mut plain = vec![0u32; PLAIN_SIZE * PLAIN_SIZE];
-        for (j, row) in plain.chunks_exact_mut(PLAIN_SIZE).enumerate() {
-            for (i, t) in row.iter_mut().enumerate() {
-                // sample a tile far outside the area so it has no features
-                let x = 10_000.0 + i as f64 * PLAIN_TEXEL_M;
-                let y = 10_000.0 - j as f64 * PLAIN_TEXEL_M;
-                *t = lit(layout.base(x, y));
-            }
-        }
+            let x = x0 + (i as f64 + 0.5) * texel;
+            let to_edge = (half - x.abs()).min(half - y.abs());
+            let fade = (to_edge / edge).clamp(0.0, 1.0) as f32;
+            lit(layout.albedo(x, y, fade))
+        });
+        let plain = texture(PLAIN_SIZE, |i, j| {
+            // sample a tile far outside the area so it has no features
+            let x = 10_000.0 + i as f64 * PLAIN_TEXEL_M;
+            let y = 10_000.0 - j as f64 * PLAIN_TEXEL_M;
+            lit(layout.base(x, y))
+        });
         Self {
             area: MipChain::from_level0(size, texels, texel),
             x0,
@@ -624,9 +618,43 @@ impl Ground {
     }
 }
 
+/// A `size` x `size` texture of `texel(column, row)`, its rows split over the machine's
+/// cores (at most 4): every texel depends on its coordinates alone, so the texture is the
+/// same however it is split. This is most of a simulated ingest's start, so of its restart.
+fn texture(size: usize, texel: impl Fn(usize, usize) -> u32 + Sync) -> Vec<u32> {
+    let mut out = vec![0u32; size * size];
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(4));
+    let rows_each = size.div_ceil(threads).max(1);
+    let fill = |first_row: usize, chunk: &mut [u32]| {
+        for (k, row) in chunk.chunks_exact_mut(size).enumerate() {
+            for (i, t) in row.iter_mut().enumerate() {
+                *t = texel(i, first_row + k);
+            }
+        }
+    };
+    std::thread::scope(|s| {
+        for (n, chunk) in out.chunks_mut(rows_each * size).enumerate() {
+            let fill = &fill;
+            s.spawn(move || fill(n * rows_each, chunk));
+        }
+    });
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_texture_is_the_same_however_its_rows_are_split() {
+        let f = |i: usize, j: usize| (i * 7919 + j * 104_729) as u32;
+        let t = texture(37, f);
+        for j in 0..37 {
+            for i in 0..37 {
+                assert_eq!(t[j * 37 + i], f(i, j));
+            }
+        }
+    }
 
     #[test]
     fn styles_and_seeds_give_different_ground() {
