@@ -98,6 +98,8 @@ trait Output {
 
 struct FrameOutput {
     tx: FrameSender,
+    /// The largest frame the fabric's camera of this drone takes.
+    max_bytes: usize,
 }
 
 impl Output for FrameOutput {
@@ -108,6 +110,13 @@ impl Output for FrameOutput {
         };
         if let Err(e) = h.validate(px.len()) {
             return Ok(Sent::Invalid(e.to_string()));
+        }
+        if px.len() > self.max_bytes {
+            return Ok(Sent::Invalid(format!(
+                "a frame of {} bytes is larger than this fabric's camera takes ({} bytes)",
+                px.len(),
+                self.max_bytes
+            )));
         }
         self.tx.publish(px.len(), |hdr, out| {
             *hdr = h;
@@ -232,6 +241,7 @@ impl TopicVisitor for Open<'_> {
             .unwrap_or_else(|| self.cfg.camera.frame_bytes());
         Ok(Box::new(FrameOutput {
             tx: self.rt.fabric().frame_sender(topic, bytes)?,
+            max_bytes: bytes,
         }))
     }
 
