@@ -240,7 +240,7 @@ pub fn run(args: ProfileArgs, config: &DeploymentConfig) -> Result<()> {
     };
     let (started, cpu0) = (Instant::now(), cpu_seconds());
     let duration = args.duration;
-    rt.run(&listeners, Some(Duration::from_millis(250)), |event, rt| {
+    rt.run(&listeners, Some(Duration::from_millis(500)), |event, rt| {
         match event {
             Event::Input(i) => inputs[i].drain(&mut profile),
             Event::Tick => {

@@ -279,7 +279,7 @@ pub const HEALTH_SPANS: [(&str, &str, &str, &str); 3] = [
 ];
 
 /// Health counters that count lost frames or messages, with where and why.
-pub const DROP_COUNTERS: [(&str, &str, &str); 6] = [
+pub const DROP_COUNTERS: [(&str, &str, &str); 5] = [
     (
         "detector",
         "frames_stale",
@@ -304,11 +304,6 @@ pub const DROP_COUNTERS: [(&str, &str, &str); 6] = [
         "global-tracker",
         "step_timeouts",
         "global steps fused without a late drone (step_timeout_ms passed)",
-    ),
-    (
-        "global-tracker",
-        "targets_skipped",
-        "targets the global tracker refused or could not use",
     ),
 ];
 
