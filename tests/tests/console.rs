@@ -32,13 +32,21 @@ fn free_port(ip: &str) -> u16 {
 /// and no probe.
 fn fabric_config(dir: &Path, listen: &str) -> PathBuf {
     let text = std::fs::read_to_string(repo().join(DEFAULT)).expect("default config");
-    let (tta, console) = ("flip_tta = true", "listen = \"127.0.0.1:8080\"");
+    let console = "listen = \"127.0.0.1:8080\"";
     assert!(
-        text.contains(tta) && text.contains(console),
-        "default.toml changed"
+        text.contains(console),
+        "default.toml's [console] listen moved"
     );
+    // Whatever default.toml says of flip TTA (a comment may follow the value): off.
+    let tta = text
+        .lines()
+        .find(|l| l.starts_with("flip_tta = "))
+        .and_then(|l| l.split('#').next())
+        .expect("default.toml sets detector.flip_tta")
+        .trim()
+        .to_string();
     let mut text = text
-        .replace(tta, "flip_tta = false")
+        .replace(&tta, "flip_tta = false")
         .replace(console, &format!("listen = \"{listen}\""));
     let probe = text
         .find("[[service]]\nname = \"probe\"")
