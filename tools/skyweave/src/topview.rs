@@ -26,10 +26,13 @@ const SAMPLES: usize = 512;
 const DROP_WORDS: [&str; 8] = [
     "stale", "gap", "dropped", "timeout", "invalid", "skipped", "failed", "overflow",
 ];
+/// Counters with such a word that count no loss: the global tracker's targets of tentative
+/// tracks, left out by design (`confirmed_only`).
+const NOT_DROPS: [&str; 1] = ["targets_skipped"];
 
 /// Whether a counter counts losses (its name has one of [`DROP_WORDS`]).
 pub fn is_drop_counter(name: &str) -> bool {
-    DROP_WORDS.iter().any(|w| name.contains(w))
+    DROP_WORDS.iter().any(|w| name.contains(w)) && !NOT_DROPS.contains(&name)
 }
 
 /// Where a unit's figures come from: its input and output topics, its own stage.
@@ -430,5 +433,6 @@ mod tests {
         assert_eq!(role("ingest", &drones).out_counter, Some("frames_sent"));
         assert_eq!(role("console", &drones).stage, None);
         assert!(is_drop_counter("frames_stale") && !is_drop_counter("frames_in"));
+        assert!(is_drop_counter("frames_skipped") && !is_drop_counter("targets_skipped"));
     }
 }
