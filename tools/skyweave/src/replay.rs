@@ -14,7 +14,7 @@
 //! the log and skipped; the rest goes on.
 
 use std::any::Any;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashSet};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -143,10 +143,16 @@ enum Answer {
 }
 
 impl Answer {
-    fn open(rt: &ServiceRuntime, id: TopicId) -> Result<Self> {
+    /// The answer to wait for after a message on `id`; none where the answering topic is
+    /// itself replayed (its messages come from the recording, not from a consumer).
+    fn open(rt: &ServiceRuntime, id: TopicId, replayed: &HashSet<TopicId>) -> Result<Self> {
         Ok(match id {
-            TopicId::Detections(d) => Self::Tracks(rt.fabric().receiver(topic::tracks(d))?),
-            TopicId::Tracks(d) => Self::Targets(rt.fabric().receiver(topic::targets(d))?),
+            TopicId::Detections(d) if !replayed.contains(&TopicId::Tracks(d)) => {
+                Self::Tracks(rt.fabric().receiver(topic::tracks(d))?)
+            }
+            TopicId::Tracks(d) if !replayed.contains(&TopicId::Targets(d)) => {
+                Self::Targets(rt.fabric().receiver(topic::targets(d))?)
+            }
             _ => Self::None,
         })
     }
@@ -213,6 +219,8 @@ struct Open<'a> {
     rt: &'a ServiceRuntime,
     cfg: &'a DeploymentConfig,
     max: bool,
+    /// Every topic this replay publishes.
+    replayed: &'a HashSet<TopicId>,
 }
 
 impl Open<'_> {
@@ -223,7 +231,7 @@ impl Open<'_> {
 
     fn answer(&self, id: TopicId) -> Result<Answer> {
         if self.max {
-            Answer::open(self.rt, id)
+            Answer::open(self.rt, id, self.replayed)
         } else {
             Ok(Answer::None)
         }
@@ -315,7 +323,7 @@ pub fn run(args: ReplayArgs, config: &DeploymentConfig) -> Result<()> {
     let filter = args.topics.clone().unwrap_or_else(TopicFilter::all);
     let mut rt = ServiceRuntime::join(&args.name, config).map_err(|e| anyhow::anyhow!("{e}"))?;
     let max = args.speed == Speed::Max;
-    let mut channels: BTreeMap<u16, Channel> = BTreeMap::new();
+    let mut chosen = Vec::new();
     for (id, ch) in channels_of(&rec)? {
         if !filter.matches(&ch.topic) {
             continue;
@@ -328,10 +336,16 @@ pub fn run(args: ReplayArgs, config: &DeploymentConfig) -> Result<()> {
             continue;
         };
         check_schema(&file, &ch, topic)?;
+        chosen.push((id, topic));
+    }
+    let replayed: HashSet<TopicId> = chosen.iter().map(|(_, t)| *t).collect();
+    let mut channels: BTreeMap<u16, Channel> = BTreeMap::new();
+    for (id, topic) in chosen {
         let output = topic.visit(Open {
             rt: &rt,
             cfg: config,
             max,
+            replayed: &replayed,
         })?;
         channels.insert(
             id,
@@ -354,11 +368,16 @@ pub fn run(args: ReplayArgs, config: &DeploymentConfig) -> Result<()> {
             return Ok(());
         }
     }
-    for c in channels.values().filter(|c| c.output.subscribers() == 0) {
+    let lonely: Vec<String> = channels
+        .values()
+        .filter(|c| c.output.subscribers() == 0)
+        .map(|c| c.topic.to_string())
+        .collect();
+    if !lonely.is_empty() {
         tracing::warn!(
-            "{}: no subscriber after {:?}; replayed anyway",
-            c.topic,
-            args.wait
+            "no subscriber after {:?} on {}; replayed anyway",
+            args.wait,
+            lonely.join(", ")
         );
     }
     println!(
