@@ -66,9 +66,11 @@ impl StreamStats {
     }
 }
 
-/// Samples kept per stream; beyond it the newest overwrite the oldest (a long-running probe
-/// reports its recent past without growing).
-pub const MAX_SAMPLES: usize = 1 << 17;
+/// Samples kept per stream: its percentiles are of the newest 4096 (2.3 min of a 30 Hz
+/// topic); beyond it the newest overwrite the oldest, so a long-running probe reports its
+/// recent past in at most 32 KiB per series. (At 1 << 17 the default deployment's probe grew
+/// by 8.6 MiB over a ten-minute soak, still filling its buffers.)
+pub const MAX_SAMPLES: usize = 1 << 12;
 
 fn push_bounded(v: &mut Vec<f64>, x: f64, n: u64) {
     if v.len() < MAX_SAMPLES {
