@@ -3,8 +3,8 @@
 
 pub mod breakdown_plot;
 pub mod check;
-pub mod export;
 pub mod chrome_trace;
+pub mod export;
 pub mod notify;
 pub mod policy;
 pub mod profiling;

@@ -12,13 +12,13 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use crate::status::HealthWatch;
 use anyhow::{Context, Result};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 use ipc_types::ports::{FrameReceiver, Receiver};
 use ipc_types::{
-    DeploymentConfig, Frame, GlobalTracks, Health, Message, Topic, TopicId, TopicVisitor, Traced,
-    topic,
+    DeploymentConfig, Frame, GlobalTracks, Message, Topic, TopicId, TopicVisitor, Traced, topic,
 };
 use runtime::{Event, Flow, ServiceRuntime};
 use skyweave_cli::profiling::{Breakdown, Carrier, GlobalStep, Profile};
@@ -132,42 +132,6 @@ impl TopicVisitor for Open<'_> {
     }
 }
 
-/// Every unit's health, rescanned for new units now and then.
-struct HealthWatch {
-    receivers: Vec<(String, Receiver<Health>)>,
-    last_scan: Option<Instant>,
-}
-
-impl HealthWatch {
-    const RESCAN: Duration = Duration::from_secs(5);
-
-    fn poll(&mut self, rt: &ServiceRuntime, p: &mut Profile) {
-        if self.last_scan.is_none_or(|t| t.elapsed() >= Self::RESCAN) {
-            self.last_scan = Some(Instant::now());
-            if let Ok(units) = crate::status::health_services() {
-                for u in units {
-                    if u == rt.name() || self.receivers.iter().any(|(n, _)| *n == u) {
-                        continue;
-                    }
-                    if let Ok(r) = rt.fabric().health_receiver(&u) {
-                        self.receivers.push((u, r));
-                    }
-                }
-            }
-        }
-        for (unit, r) in &self.receivers {
-            while let Ok(Some(s)) = r.receive() {
-                let h = s.payload();
-                p.add_health(
-                    unit,
-                    h.pid,
-                    h.counters.iter().map(|c| (c.name.as_str(), c.value)),
-                );
-            }
-        }
-    }
-}
-
 /// The topics a profile subscribes to: each drone's traced topics, then global/tracks.
 fn topics(config: &DeploymentConfig, frames: bool) -> Vec<(TopicId, Carrier, u32)> {
     let mut out = Vec::new();
@@ -234,17 +198,20 @@ pub fn run(args: ProfileArgs, config: &DeploymentConfig) -> Result<()> {
         .map(|(i, input)| (i, input.listener()))
         .collect();
     let mut profile = Profile::default();
-    let mut health = HealthWatch {
-        receivers: Vec::new(),
-        last_scan: None,
-    };
+    let mut health = HealthWatch::new(Duration::from_secs(5), Some(rt.name()));
     let (started, cpu0) = (Instant::now(), cpu_seconds());
     let duration = args.duration;
     rt.run(&listeners, Some(Duration::from_millis(500)), |event, rt| {
         match event {
             Event::Input(i) => inputs[i].drain(&mut profile),
             Event::Tick => {
-                health.poll(rt, &mut profile);
+                health.poll(rt.fabric(), |unit, h| {
+                    profile.add_health(
+                        unit,
+                        h.pid,
+                        h.counters.iter().map(|c| (c.name.as_str(), c.value)),
+                    )
+                });
                 if duration.is_some_and(|d| started.elapsed() >= d) {
                     return Flow::Stop;
                 }

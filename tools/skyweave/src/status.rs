@@ -127,3 +127,49 @@ pub fn run(cfg: &DeploymentConfig) -> Result<()> {
     }
     Ok(())
 }
+
+/// Every unit's health topic, the fabric's services listed again every `rescan` (units come
+/// and go), each drained on every poll: what `skyweave top` and `skyweave profile` read.
+pub struct HealthWatch {
+    rescan: Duration,
+    /// A unit not to watch (the watcher's own).
+    skip: Option<String>,
+    receivers: Vec<(String, ipc_types::ports::Receiver<Health>)>,
+    last_scan: Option<Instant>,
+}
+
+impl HealthWatch {
+    pub fn new(rescan: Duration, skip: Option<&str>) -> Self {
+        Self {
+            rescan,
+            skip: skip.map(str::to_string),
+            receivers: Vec::new(),
+            last_scan: None,
+        }
+    }
+
+    /// Opens the health topics of units seen for the first time (when `rescan` has passed),
+    /// then hands every heartbeat that arrived to `each(unit, health)`.
+    pub fn poll(&mut self, fabric: &Fabric, mut each: impl FnMut(&str, &Health)) {
+        if self.last_scan.is_none_or(|t| t.elapsed() >= self.rescan) {
+            self.last_scan = Some(Instant::now());
+            if let Ok(units) = health_services() {
+                for u in units {
+                    if self.skip.as_deref() == Some(u.as_str())
+                        || self.receivers.iter().any(|(n, _)| *n == u)
+                    {
+                        continue;
+                    }
+                    if let Ok(r) = fabric.health_receiver(&u) {
+                        self.receivers.push((u, r));
+                    }
+                }
+            }
+        }
+        for (unit, r) in &self.receivers {
+            while let Ok(Some(s)) = r.receive() {
+                each(unit, s.payload());
+            }
+        }
+    }
+}

@@ -7,12 +7,13 @@
 
 use std::time::{Duration, Instant};
 
+use crate::status::HealthWatch;
 use anyhow::{Context, Result};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 use ipc_types::ports::Receiver;
 use ipc_types::{
-    DeploymentConfig, Frame, GlobalTracks, Health, Message, Topic, TopicId, TopicVisitor, Traced,
+    DeploymentConfig, Frame, GlobalTracks, Message, Topic, TopicId, TopicVisitor, Traced,
     monotonic_ns, topic,
 };
 use ratatui::crossterm::event::{self, KeyCode, KeyEventKind, KeyModifiers};
@@ -86,45 +87,6 @@ impl TopicVisitor for Open<'_> {
     }
     fn plain<T: Message>(self, topic: Topic<T>) -> Self::Output {
         anyhow::bail!("{topic} carries no trace")
-    }
-}
-
-/// The health topics of every unit, rescanned for new ones now and then.
-struct HealthWatch {
-    receivers: Vec<(String, Receiver<Health>)>,
-    last_scan: Option<Instant>,
-}
-
-impl HealthWatch {
-    fn poll(&mut self, rt: &ServiceRuntime, view: &mut TopView) {
-        if self
-            .last_scan
-            .is_none_or(|t| t.elapsed() >= Duration::from_secs(2))
-        {
-            self.last_scan = Some(Instant::now());
-            if let Ok(units) = crate::status::health_services() {
-                for u in units {
-                    if self.receivers.iter().any(|(n, _)| *n == u) {
-                        continue;
-                    }
-                    if let Ok(r) = rt.fabric().health_receiver(&u) {
-                        self.receivers.push((u, r));
-                    }
-                }
-            }
-        }
-        for (unit, r) in &self.receivers {
-            while let Ok(Some(s)) = r.receive() {
-                let h = s.payload();
-                view.on_health(
-                    unit,
-                    h.pid,
-                    h.started_ns,
-                    h.counters.iter().map(|c| (c.name.as_str(), c.value)),
-                    monotonic_ns(),
-                );
-            }
-        }
     }
 }
 
@@ -266,10 +228,7 @@ pub fn run(args: TopArgs, config: &DeploymentConfig) -> Result<()> {
         .collect();
     let mut view = TopView::new(drones, config.fabric.health_interval_ms * 1_000_000);
     view.hide.push(name);
-    let mut health = HealthWatch {
-        receivers: Vec::new(),
-        last_scan: None,
-    };
+    let mut health = HealthWatch::new(Duration::from_secs(2), None);
     let mut terminal = ratatui::try_init().context("cannot set up the terminal")?;
     let (every, duration, started) = (args.every, args.duration, Instant::now());
     let ticks = ticks_per_s();
@@ -283,7 +242,15 @@ pub fn run(args: TopArgs, config: &DeploymentConfig) -> Result<()> {
                     return Flow::Stop;
                 }
                 if last_draw.is_none_or(|t| t.elapsed() >= every) {
-                    health.poll(rt, &mut view);
+                    health.poll(rt.fabric(), |unit, h| {
+                        view.on_health(
+                            unit,
+                            h.pid,
+                            h.started_ns,
+                            h.counters.iter().map(|c| (c.name.as_str(), c.value)),
+                            monotonic_ns(),
+                        )
+                    });
                     view.refresh(monotonic_ns(), ticks, read_proc);
                     // The runtime's readiness line went to the screen before the first draw.
                     let first = last_draw.is_none();
