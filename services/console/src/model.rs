@@ -326,8 +326,12 @@ struct Unit {
     /// Local monotonic ns when the last heartbeat arrived.
     heard_ns: u64,
     restarts: u32,
-    /// Counter sums at the previous report: (in, out, drops, at ns).
+    /// Counter sums of the heartbeat the rates were last taken from: (in, out, drops, its
+    /// `now_ns`).
     prev: Option<(u64, u64, u64, u64)>,
+    /// Rates between the last two heartbeats: (in, out, drops) per s. A report that finds
+    /// no new heartbeat shows these again (reports come faster than heartbeats).
+    rates: (f64, f64, f64),
 }
 
 /// Each watched service's health: up or down by heartbeat age, restarts (a new pid or start
@@ -351,6 +355,7 @@ impl HealthBoard {
                             heard_ns: 0,
                             restarts: 0,
                             prev: None,
+                            rates: (0.0, 0.0, 0.0),
                         },
                     )
                 })
@@ -369,12 +374,13 @@ impl HealthBoard {
         {
             u.restarts += 1;
             u.prev = None;
+            u.rates = (0.0, 0.0, 0.0);
         }
         u.last = Some(*h);
         u.heard_ns = now_ns;
     }
 
-    /// The strip as the page shows it, with rates since the previous report.
+    /// The strip as the page shows it, with the rates between its last two heartbeats.
     pub fn report(&mut self, now_ns: u64) -> Value {
         let down_after = self.down_after_ns;
         let services: Vec<Value> = self
@@ -399,15 +405,21 @@ impl HealthBoard {
                 let rate = |a: u64, b: u64, dt: u64| {
                     ((a.saturating_sub(b)) as f64 / (dt as f64 / 1e9) * 10.0).round() / 10.0
                 };
-                let (rin, rout, rdrop) = match u.prev {
-                    Some((pin, pout, pdrop, at)) if now_ns > at => (
-                        rate(cin, pin, now_ns - at),
-                        rate(cout, pout, now_ns - at),
-                        rate(drops, pdrop, now_ns - at),
-                    ),
-                    _ => (0.0, 0.0, 0.0),
-                };
-                u.prev = Some((cin, cout, drops, now_ns));
+                // Rates between heartbeats, by the heartbeats' own clock.
+                let at = h.now_ns;
+                match u.prev {
+                    Some((pin, pout, pdrop, p_at)) if at > p_at => {
+                        u.rates = (
+                            rate(cin, pin, at - p_at),
+                            rate(cout, pout, at - p_at),
+                            rate(drops, pdrop, at - p_at),
+                        );
+                        u.prev = Some((cin, cout, drops, at));
+                    }
+                    Some(_) => {}
+                    None => u.prev = Some((cin, cout, drops, at)),
+                }
+                let (rin, rout, rdrop) = u.rates;
                 let up = now_ns.saturating_sub(u.heard_ns) <= down_after;
                 json!({
                     "name": name,
@@ -596,6 +608,9 @@ mod tests {
         assert_eq!(r["services"][0]["out_per_s"], 30.0);
         assert_eq!(r["services"][0]["drops"], 2);
         assert_eq!(r["services"][0]["restarts"], 0);
+        // A report before the next heartbeat shows the same rates, not 0/s.
+        let r = b.report(3 * s + s / 4);
+        assert_eq!(r["services"][0]["in_per_s"], 30.0);
         // Silent for 2 s: down. Then a new pid: one restart, up again.
         assert_eq!(b.report(5 * s)["services"][0]["up"], false);
         b.heard(0, &health(11, 6 * s, 6 * s, 3, 0), 6 * s);
