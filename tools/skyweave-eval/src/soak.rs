@@ -15,16 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::plot::{DrawError, FONT, Figure, PlotError, draw_legend, rgb, write_png};
 
-/// Nearest-rank percentile of `samples`, `p` in [0, 100]; `None` when there are none.
-pub fn percentile(samples: &[f64], p: f64) -> Option<f64> {
-    if samples.is_empty() {
-        return None;
-    }
-    let mut v = samples.to_vec();
-    v.sort_by(|a, b| a.total_cmp(b));
-    let rank = ((p / 100.0) * v.len() as f64).ceil() as usize;
-    Some(v[rank.clamp(1, v.len()) - 1])
-}
+pub use algorithms::stats::percentile;
 
 /// p50, p99 and the largest of a set of samples, and how many there were.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]

@@ -80,16 +80,7 @@ fn push_bounded(v: &mut Vec<f64>, x: f64, n: u64) {
     }
 }
 
-/// Nearest-rank percentile, `p` in [0, 100].
-pub fn percentile(samples: &[f64], p: f64) -> Option<f64> {
-    if samples.is_empty() {
-        return None;
-    }
-    let mut v = samples.to_vec();
-    v.sort_by(|a, b| a.total_cmp(b));
-    let rank = ((p / 100.0) * v.len() as f64).ceil() as usize;
-    Some(v[rank.clamp(1, v.len()) - 1])
-}
+pub use algorithms::stats::percentile;
 
 #[cfg(test)]
 mod tests {
