@@ -226,8 +226,12 @@ fn live_config(dir: &Path) -> String {
     let head = head
         .replace("rate_hz = 30.0", "rate_hz = 10.0")
         .replace("flip_tta = true", "flip_tta = false")
-        .replace("intra_threads = 2", "intra_threads = 1");
+        .replace("intra_threads = 2", "intra_threads = 1")
+        // The replay paces itself to the tracker and the localizer; the global tracker and
+        // the recorder behind them must not drop a step while the two cores are busy.
+        .replace("message_buffer = 4", "message_buffer = 32");
     assert!(head.contains("rate_hz = 10.0") && head.contains("flip_tta = false"));
+    assert!(head.contains("message_buffer = 32"));
     let text = format!(
         "{head}\n[[drone]]\nid = 0\nstart = [15.0, 15.0, 15.0]\nyaw_deg = -135.0\n\
          path = {{ kind = \"orbit\", center = [0.0, 0.0], radius = 21.2, speed = 1.5, look_at_center = true }}\n"
@@ -347,7 +351,18 @@ fn replayed_detections_give_new_trackers_the_live_run_s_tracks_and_export_opens_
     for (k, live_tracks) in &a.tracks {
         assert_eq!(live_tracks, &b.tracks[k], "tracks of (drone, seq) {k:?}");
     }
-    assert_eq!(a.global, b.global, "the same global tracks at every step");
+    let first_differing = a
+        .global
+        .iter()
+        .zip(&b.global)
+        .find(|(x, y)| x != y)
+        .map(|(x, y)| format!("live {x:?} / replayed {y:?}"));
+    assert!(
+        a.global == b.global,
+        "the same global tracks at every step: {} live steps, {} replayed; first differing: {first_differing:?}",
+        a.global.len(),
+        b.global.len()
+    );
 
     // The live recording for Foxglove.
     let fox = dir.path().join("foxglove.mcap");

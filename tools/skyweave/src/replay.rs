@@ -3,9 +3,10 @@
 //!
 //! - `--speed 1.0` (the default) keeps the recorded pace, `--speed N` is N times faster,
 //!   `--speed max` sends each message as soon as its consumers have taken the one before:
-//!   a frame once every receiver acknowledged it, detections once the tracker published
-//!   that frame's tracks, tracks once the localizer published its targets (for at most
-//!   `--answer-timeout`); other topics go as fast as they are read.
+//!   a frame once every receiver acknowledged it, detections once the tracker and then the
+//!   localizer published that frame's tracks and targets, tracks once the localizer
+//!   published its targets (for at most `--answer-timeout` in all); other topics go as fast
+//!   as they are read.
 //! - `--topics GLOB,...` replays only those topics (`drone/*/detections`: the live
 //!   trackers, localizers and global tracker run on the recorded detections).
 //!
@@ -135,35 +136,46 @@ impl Output for FrameOutput {
     }
 }
 
-/// Where the consumers of a topic answer: the next stage's output for the same frame.
-enum Answer {
-    None,
+/// One stage that answers a replayed message: its output for the same frame.
+enum Stage {
     Tracks(Receiver<Tracks>),
     Targets(Receiver<Targets>),
 }
 
+/// Where the consumers of a topic answer: each later stage's output for the same frame,
+/// down to the localizer, so that a stage downstream of the first is not outrun (its buffer
+/// would drop the oldest messages, and the global tracker would fuse fewer steps).
+struct Answer(Vec<Stage>);
+
 impl Answer {
-    /// The answer to wait for after a message on `id`; none where the answering topic is
+    /// The answers to wait for after a message on `id`, up to the first stage whose topic is
     /// itself replayed (its messages come from the recording, not from a consumer).
     fn open(rt: &ServiceRuntime, id: TopicId, replayed: &HashSet<TopicId>) -> Result<Self> {
-        Ok(match id {
-            TopicId::Detections(d) if !replayed.contains(&TopicId::Tracks(d)) => {
-                Self::Tracks(rt.fabric().receiver(topic::tracks(d))?)
+        let mut stages = Vec::new();
+        if let TopicId::Detections(d) = id {
+            if replayed.contains(&TopicId::Tracks(d)) {
+                return Ok(Self(stages));
             }
-            TopicId::Tracks(d) if !replayed.contains(&TopicId::Targets(d)) => {
-                Self::Targets(rt.fabric().receiver(topic::targets(d))?)
-            }
-            _ => Self::None,
-        })
+            stages.push(Stage::Tracks(rt.fabric().receiver(topic::tracks(d))?));
+        }
+        if let TopicId::Detections(d) | TopicId::Tracks(d) = id
+            && !replayed.contains(&TopicId::Targets(d))
+        {
+            stages.push(Stage::Targets(rt.fabric().receiver(topic::targets(d))?));
+        }
+        Ok(Self(stages))
     }
 
-    /// Waits until an answer for `seq` comes, or `timeout`.
+    fn none() -> Self {
+        Self(Vec::new())
+    }
+
+    /// Waits until every stage with a publisher answered `seq`, within `timeout` in all.
     fn wait(&self, seq: u64, timeout: Duration) -> bool {
-        fn wait_on<T: Message + Traced>(rx: &Receiver<T>, seq: u64, timeout: Duration) -> bool {
+        fn wait_on<T: Message + Traced>(rx: &Receiver<T>, seq: u64, deadline: Instant) -> bool {
             if rx.publishers() == 0 {
                 return true;
             }
-            let deadline = Instant::now() + timeout;
             loop {
                 while let Ok(Some(s)) = rx.receive() {
                     if s.payload().seq() >= seq {
@@ -177,11 +189,11 @@ impl Answer {
                 let _ = rx.listener().timed_wait(|_| {}, left);
             }
         }
-        match self {
-            Self::None => true,
-            Self::Tracks(rx) => wait_on(rx, seq, timeout),
-            Self::Targets(rx) => wait_on(rx, seq, timeout),
-        }
+        let deadline = Instant::now() + timeout;
+        self.0.iter().all(|stage| match stage {
+            Stage::Tracks(rx) => wait_on(rx, seq, deadline),
+            Stage::Targets(rx) => wait_on(rx, seq, deadline),
+        })
     }
 }
 
@@ -233,7 +245,7 @@ impl Open<'_> {
         if self.max {
             Answer::open(self.rt, id, self.replayed)
         } else {
-            Ok(Answer::None)
+            Ok(Answer::none())
         }
     }
 }
@@ -266,7 +278,7 @@ impl TopicVisitor for Open<'_> {
         Ok(Box::new(MessageOutput::<T> {
             tx: self.rt.fabric().sender(topic)?,
             codec: Self::codec::<T>(topic.id())?,
-            answer: Answer::None,
+            answer: Answer::none(),
             seq_of: |_| None,
         }))
     }
