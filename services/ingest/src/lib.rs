@@ -6,4 +6,4 @@ pub mod images;
 pub mod modes;
 pub mod settings;
 
-pub use settings::{IngestConfig, Pacing, SourceKind};
+pub use settings::{IngestConfig, Pacing, RtspTransport, SourceKind, VideoStream, VideoTime};

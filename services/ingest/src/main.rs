@@ -57,6 +57,7 @@ fn main() -> ExitCode {
         match settings.source {
             SourceKind::Sim => serve::sim(path, &cfg, &world, &settings, &mut rt),
             SourceKind::Images => serve::images(path, &cfg, &settings, &mut rt),
+            SourceKind::Video => Err(Error::cannot_start("source = \"video\": not built yet")),
         }
     })
 }

@@ -13,6 +13,8 @@ pub enum SourceKind {
     #[default]
     Sim,
     Images,
+    /// Live video per drone (`[[ingest.video]]`): RTP/H.264 on UDP, RTSP, or a file.
+    Video,
 }
 
 /// How fast ingest publishes.
@@ -49,7 +51,74 @@ pub struct IngestConfig {
     /// Images source: a `drone/{d}/pose` from the autopilot (MAVLink bridge) received at
     /// most this long ago replaces the pose CSV's in a frame's origin; older or missing,
     /// the frame keeps the CSV pose and is counted as `pose_stale`, ms.
+    ///
+    /// Video source: a frame with no `drone/{d}/pose` within this long of its capture
+    /// time (either side) is published flagged "no pose", ms.
     pub pose_max_age_ms: u64,
+    /// Video source: no data from a stream for this long = the stream is lost; its
+    /// pipeline is rebuilt with back-off, ms.
+    pub stream_timeout_ms: u64,
+    /// Video source: one entry per drone.
+    pub video: Vec<VideoStream>,
+}
+
+/// Where a video stream's capture times come from.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum VideoTime {
+    /// The stream's own clock: RTP timestamps (RTCP sender reports where the sender gives
+    /// them) mapped to CLOCK_MONOTONIC; a file's frame times from its first frame.
+    #[default]
+    Rtp,
+    /// The time the frame arrived, minus `arrival_offset_ms`.
+    Arrival,
+}
+
+/// RTSP's lower transport.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum RtspTransport {
+    #[default]
+    Tcp,
+    Udp,
+}
+
+/// One drone's video: `[[ingest.video]]`.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct VideoStream {
+    pub drone: u32,
+    /// `udp://HOST:PORT` (RTP H.264), `rtsp://...`, or a file path (mp4, mkv, h264).
+    #[serde(default)]
+    pub uri: String,
+    /// RTP payload type of a `udp://` stream.
+    #[serde(default = "default_payload_type")]
+    pub payload_type: u32,
+    /// RTP clock rate of a `udp://` stream, Hz.
+    #[serde(default = "default_clock_rate")]
+    pub clock_rate: u32,
+    #[serde(default)]
+    pub rtsp_transport: RtspTransport,
+    /// A file starts again at its end.
+    #[serde(default, rename = "loop")]
+    pub loop_file: bool,
+    #[serde(default)]
+    pub time: VideoTime,
+    /// `time = "arrival"`: how long before its arrival a frame was captured, ms.
+    #[serde(default)]
+    pub arrival_offset_ms: u64,
+    /// Escape hatch: a gst-launch description producing the encoded or raw stream in
+    /// place of the one built from `uri` (decoding, conversion and the sink are added).
+    #[serde(default)]
+    pub pipeline: Option<String>,
+}
+
+fn default_payload_type() -> u32 {
+    96
+}
+
+fn default_clock_rate() -> u32 {
+    90_000
 }
 
 impl Default for IngestConfig {
@@ -64,6 +133,8 @@ impl Default for IngestConfig {
             images_drone: 0,
             images_loop: false,
             pose_max_age_ms: 500,
+            stream_timeout_ms: 2000,
+            video: Vec::new(),
         }
     }
 }
@@ -84,6 +155,9 @@ impl Section for IngestConfig {
                 format!("no [[drone]] has id {}", self.images_drone),
             ));
         }
+        if self.source == SourceKind::Video {
+            self.validate_video(cfg)?;
+        }
         in_range(
             "consumer_timeout_ms",
             self.consumer_timeout_ms as f64,
@@ -100,6 +174,46 @@ impl Section for IngestConfig {
 }
 
 impl IngestConfig {
+    fn validate_video(&self, cfg: &DeploymentConfig) -> Result<(), (String, String)> {
+        if self.video.is_empty() {
+            return Err((
+                "video".into(),
+                "source = \"video\" needs at least one [[ingest.video]]".into(),
+            ));
+        }
+        in_range(
+            "stream_timeout_ms",
+            self.stream_timeout_ms as f64,
+            50.0,
+            600_000.0,
+        )?;
+        for (i, v) in self.video.iter().enumerate() {
+            let key = |k: &str| format!("video[{i}].{k}");
+            if cfg.drone(v.drone).is_none() {
+                return Err((key("drone"), format!("no [[drone]] has id {}", v.drone)));
+            }
+            if self.video[..i].iter().any(|o| o.drone == v.drone) {
+                return Err((key("drone"), format!("drone {} has two streams", v.drone)));
+            }
+            if v.uri.trim().is_empty() && v.pipeline.is_none() {
+                return Err((key("uri"), "needs a uri (or a pipeline)".into()));
+            }
+            if !(96..=127).contains(&v.payload_type) {
+                return Err((
+                    key("payload_type"),
+                    format!(
+                        "{} is not a dynamic RTP payload type (96-127)",
+                        v.payload_type
+                    ),
+                ));
+            }
+            if v.clock_rate == 0 {
+                return Err((key("clock_rate"), "must be > 0".into()));
+            }
+        }
+        Ok(())
+    }
+
     /// The loop's tick: a frame period in real time; in consumer pacing, paced by the
     /// consumers' acknowledgements, the tick only keeps the loop turning.
     pub fn tick(&self, rate_hz: f64) -> std::time::Duration {
@@ -137,5 +251,45 @@ mod tests {
         assert_eq!(e.key, "ingest.pose_max_age_ms", "{e}");
         let e = read("[ingest]\nsorce = \"sim\"\n").unwrap_err();
         assert!(e.to_string().starts_with("t.toml:5:"), "{e}");
+    }
+
+    #[test]
+    fn the_video_source_reads_the_agreed_keys_and_checks_them() {
+        let v = read(
+            "[ingest]\nsource = \"video\"\npose_max_age_ms = 200\nstream_timeout_ms = 2000\n\
+             [[ingest.video]]\ndrone = 0\nuri = \"udp://127.0.0.1:5600\"\npayload_type = 97\n\
+             clock_rate = 90000\nrtsp_transport = \"udp\"\nloop = true\ntime = \"arrival\"\n\
+             arrival_offset_ms = 40\npipeline = \"videotestsrc\"\n",
+        )
+        .expect("the agreed keys");
+        assert_eq!(
+            (v.source, v.pose_max_age_ms, v.stream_timeout_ms),
+            (SourceKind::Video, 200, 2000)
+        );
+        let s = &v.video[0];
+        assert_eq!(
+            (s.drone, s.uri.as_str(), s.payload_type),
+            (0, "udp://127.0.0.1:5600", 97)
+        );
+        assert_eq!(
+            (s.rtsp_transport, s.loop_file, s.time),
+            (RtspTransport::Udp, true, VideoTime::Arrival)
+        );
+        assert_eq!(
+            (s.arrival_offset_ms, s.pipeline.as_deref()),
+            (40, Some("videotestsrc"))
+        );
+        let e = read("[ingest]\nsource = \"video\"\n").unwrap_err();
+        assert_eq!(e.key, "ingest.video", "{e}");
+        let e =
+            read("[ingest]\nsource = \"video\"\n[[ingest.video]]\ndrone = 4\nuri = \"a.mp4\"\n")
+                .unwrap_err();
+        assert_eq!(e.key, "ingest.video[0].drone", "{e}");
+        let e = read("[ingest]\nsource = \"video\"\n[[ingest.video]]\ndrone = 0\nuri = \"a.mp4\"\npayload_type = 7\n")
+            .unwrap_err();
+        assert_eq!(e.key, "ingest.video[0].payload_type", "{e}");
+        let e = read("[ingest]\nsource = \"video\"\n[[ingest.video]]\ndrone = 0\nuri = \"a.mp4\"\nport = 5\n")
+            .unwrap_err();
+        assert!(e.to_string().contains("port"), "{e}");
     }
 }
