@@ -5,9 +5,10 @@
 use ipc_types::{
     CameraInfo, Contributor, GlobalTrack, GlobalTracks, MAX_CONTRIBUTORS, Pose, Target, TrackState,
 };
-use nalgebra::{Matrix2, Point3, Vector2};
+use nalgebra::{Matrix2, Vector2};
 
 use crate::algorithm1::{self, Scratch, Selection, WorldDetection};
+use crate::evidence::{self, Evidence, EvidenceReport};
 use crate::settings::{GlobalConfig, GlobalFusion};
 use crate::world_sort::{Measurement, UpdateReport, WorldSort};
 
@@ -33,6 +34,8 @@ pub struct StepReport {
     /// tracks feed other global tracks).
     pub restored: usize,
     pub sort: UpdateReport,
+    /// What multi-view evidence held back (with `multi_view_evidence`).
+    pub evidence: EvidenceReport,
     /// Confirmed objects (the count).
     pub count: usize,
 }
@@ -61,6 +64,10 @@ pub struct Fusion {
     time_ns: u64,
     /// Absorbed detections restored as objects of their own in the last step.
     restored: usize,
+    /// Multi-view evidence, with `multi_view_evidence`.
+    evidence: Option<Evidence>,
+    /// Cameras of the last step with their drones, for the evidence.
+    drone_views: Vec<evidence::View>,
 }
 
 impl Fusion {
@@ -81,7 +88,14 @@ impl Fusion {
             step: 0,
             time_ns: 0,
             restored: 0,
+            evidence: s.multi_view_evidence.then(|| Evidence::new(s, ground_z)),
+            drone_views: Vec::new(),
         }
+    }
+
+    /// The multi-view evidence, when `multi_view_evidence` is on.
+    pub fn evidence(&self) -> Option<&Evidence> {
+        self.evidence.as_ref()
     }
 
     pub fn settings(&self) -> &GlobalConfig {
@@ -114,12 +128,14 @@ impl Fusion {
         self.time_ns = time_ns;
         self.dets.clear();
         self.views.clear();
+        self.drone_views.clear();
         self.drones_mask = 0;
         for inp in inputs {
             if inp.drone < 32 {
                 self.drones_mask |= 1 << inp.drone;
             }
             self.views.push((inp.pose, inp.camera));
+            self.drone_views.push((inp.drone, inp.pose, inp.camera));
             let camera = [inp.pose.x, inp.pose.y, inp.pose.z];
             for t in inp.targets {
                 rep.detections += 1;
@@ -152,6 +168,9 @@ impl Fusion {
         let (views, margin, gz) = (&self.views, self.s.view_margin_px, self.ground_z);
         let sees = |x: f64, y: f64| sees_any(views, margin, gz, x, y);
         rep.sort = self.sort.update(dt, &self.meas, sees);
+        if let Some(e) = &mut self.evidence {
+            rep.evidence = e.apply(&mut self.sort, dt, &self.drone_views);
+        }
         rep.count = self.sort.count();
         rep
     }
@@ -309,16 +328,9 @@ fn information(d: &WorldDetection) -> (Matrix2<f64>, Vector2<f64>) {
 /// Whether any of the cameras sees the ground point `(x, y)` at least `margin` pixels
 /// inside its image.
 pub fn sees_any(views: &[(Pose, CameraInfo)], margin: f64, ground_z: f64, x: f64, y: f64) -> bool {
-    let p = Point3::new(x, y, ground_z);
-    views.iter().any(|(pose, cam)| match cam.project(pose, &p) {
-        Some((u, v, _)) => {
-            u >= margin
-                && v >= margin
-                && u <= cam.width as f64 - margin
-                && v <= cam.height as f64 - margin
-        }
-        None => false,
-    })
+    views
+        .iter()
+        .any(|(pose, cam)| evidence::sees(pose, cam, margin, ground_z, x, y))
 }
 
 #[cfg(test)]

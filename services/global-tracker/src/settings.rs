@@ -89,6 +89,17 @@ pub struct GlobalConfig {
     /// Margin inside the image border within which a camera counts as seeing a point,
     /// pixels.
     pub view_margin_px: f64,
+    /// Multi-view evidence ([`crate::evidence`]): an object inside several cameras'
+    /// footprints but reported by one of them only, and still, is held back from the count.
+    pub multi_view_evidence: bool,
+    /// ... once it was so for this long, s.
+    pub evidence_after_s: f64,
+    /// ... unless it went this far from where it was first seen (walked), m.
+    pub evidence_move_m: f64,
+    /// ... no faster than this on average (faster is a jump, not a walk), m/s.
+    pub evidence_max_speed_mps: f64,
+    /// A track born where a held-back one stood within this long is held back at once, s.
+    pub evidence_memory_s: f64,
 }
 
 impl Default for GlobalConfig {
@@ -113,6 +124,11 @@ impl Default for GlobalConfig {
             held_gate_mps: 1.5,
             hold_max_s: 30.0,
             view_margin_px: 10.0,
+            multi_view_evidence: false,
+            evidence_after_s: 2.0,
+            evidence_move_m: 1.5,
+            evidence_max_speed_mps: 3.0,
+            evidence_memory_s: 30.0,
         }
     }
 }
@@ -162,7 +178,16 @@ impl Section for GlobalConfig {
         )?;
         in_range("view_margin_px", self.view_margin_px, 0.0, 1000.0)?;
         in_range("held_gate_mps", self.held_gate_mps, 0.0, 100.0)?;
-        in_range("hold_max_s", self.hold_max_s, 0.0, 86_400.0)
+        in_range("hold_max_s", self.hold_max_s, 0.0, 86_400.0)?;
+        in_range("evidence_after_s", self.evidence_after_s, 0.0, 86_400.0)?;
+        in_range("evidence_move_m", self.evidence_move_m, 0.0, 1000.0)?;
+        in_range(
+            "evidence_max_speed_mps",
+            self.evidence_max_speed_mps,
+            0.01,
+            1000.0,
+        )?;
+        in_range("evidence_memory_s", self.evidence_memory_s, 0.0, 86_400.0)
     }
 }
 

@@ -434,6 +434,21 @@ impl WorldSort {
         self.count = self.tracks.iter().filter(|t| t.counted).count();
     }
 
+    /// Leaves the counted tracks for which `out` holds out of the count (the count of
+    /// the last update falls by as many); returns how many. Used by
+    /// [`crate::evidence::Evidence`] after the update.
+    pub fn leave_out_of_count(&mut self, out: impl Fn(&WorldTrack) -> bool) -> usize {
+        let mut n = 0;
+        for t in self.tracks.iter_mut().filter(|t| t.counted) {
+            if out(t) {
+                t.counted = false;
+                n += 1;
+            }
+        }
+        self.count -= n;
+        n
+    }
+
     /// A coasting track right beside a matched one is taken for its duplicate (the same
     /// object, now tracked under another id): not counted.
     fn uncount_duplicates(&mut self) {

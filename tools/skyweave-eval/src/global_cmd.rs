@@ -55,6 +55,7 @@ fn variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
     paper.keep_ids_by_drone_tracks = false;
     paper.hold_out_of_view = false;
     paper.restore_by_drone_tracks = false;
+    paper.multi_view_evidence = false;
     let with = |name: &str, f: &dyn Fn(&mut GlobalConfig)| {
         let mut s = paper;
         f(&mut s);
@@ -72,6 +73,13 @@ fn variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
             s.keep_ids_by_drone_tracks = true;
             s.fusion = GlobalFusion::Covariance;
             s.hold_out_of_view = true;
+        }),
+        with("+evidence", &|s| s.multi_view_evidence = true),
+        with("+ids+cov+hold+evid", &|s| {
+            s.keep_ids_by_drone_tracks = true;
+            s.fusion = GlobalFusion::Covariance;
+            s.hold_out_of_view = true;
+            s.multi_view_evidence = true;
         }),
         with("+ids+restore+cov+hold", &|s| {
             s.keep_ids_by_drone_tracks = true;
