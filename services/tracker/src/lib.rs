@@ -2,6 +2,7 @@
 //! the benchmarks share it:
 //! - [`sort`]: SORT exactly as the reference `sort.py`, the paper's settings, ByteTrack-style
 //!   association ([`Tracker::update`] once per frame);
+//! - [`deepsort`]: Deep SORT (appearance cascade, Mahalanobis gate), the `deepsort` preset;
 //! - [`follow`]: the paper's re-acquisition of the followed target ([`Follower`]);
 //! - [`file_mode`]: a MOTChallenge detections file tracked into a tracks file
 //!   ([`file_mode::track_file`]);
@@ -10,6 +11,7 @@
 //!
 //! The assignment solver, SORT's box filter and MOTChallenge files are in `algorithms`.
 
+pub mod deepsort;
 pub mod file_mode;
 pub mod follow;
 pub mod service;

@@ -22,7 +22,8 @@ struct Cli {
     /// confirmed track) or none.
     #[arg(long, default_value = "first")]
     follow: FollowMode,
-    /// Parameter set: sort (reference SORT), paper (max_age 60, min_hits 7), byte.
+    /// Parameter set: sort (reference SORT), paper (max_age 60, min_hits 7), byte,
+    /// deepsort (appearance from the embeddings topic, or --embeddings in file mode).
     /// Default: paper in service mode (as the paper ran it), sort in file mode.
     #[arg(long)]
     preset: Option<Preset>,

@@ -7,6 +7,8 @@ use algorithms::kalman::{BoxF64, BoxFilter, box_from_px, box_to_px};
 use ipc_types::geometry::BoxPx;
 use ipc_types::messages::{Detection, MAX_TRACKS, Track, TrackState, Tracks};
 
+use crate::deepsort::{DeepSort, DeepSortConfig, StepStats};
+
 /// How detections are associated with tracks.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Association {
@@ -21,6 +23,13 @@ pub enum Association {
         high: f32,
         low: f32,
         low_iou_threshold: f64,
+    },
+    /// Deep SORT ([`crate::deepsort`]): appearance cascade, then IoU. Its `n_init` is
+    /// `min_hits`, its `max_iou_distance` is `1 - iou_threshold`.
+    DeepSort {
+        max_cosine_distance: f64,
+        /// Embeddings kept per track (`None`: all).
+        nn_budget: Option<usize>,
     },
 }
 
@@ -50,6 +59,9 @@ pub enum Preset {
     Paper,
     /// ByteTrack association: high >= 0.6, low >= 0.1, second round IoU 0.5, max_age 30.
     Byte,
+    /// Deep SORT: max_age 30, n_init 3, max IoU distance 0.7, max cosine distance 0.2,
+    /// budget 100 (the paper's per-drone tracker; needs embeddings).
+    DeepSort,
 }
 
 impl Preset {
@@ -78,14 +90,31 @@ impl Preset {
                 },
                 min_confidence: 0.0,
             },
+            Preset::DeepSort => {
+                let d = DeepSortConfig::default();
+                TrackerConfig {
+                    max_age: d.max_age,
+                    min_hits: d.n_init,
+                    iou_threshold: 1.0 - d.max_iou_distance,
+                    association: Association::DeepSort {
+                        max_cosine_distance: d.max_cosine_distance,
+                        nn_budget: d.nn_budget,
+                    },
+                    min_confidence: 0.0,
+                }
+            }
         }
     }
+
+    /// Every preset.
+    pub const ALL: [Preset; 4] = [Preset::Sort, Preset::Paper, Preset::Byte, Preset::DeepSort];
 
     pub fn name(self) -> &'static str {
         match self {
             Preset::Sort => "sort",
             Preset::Paper => "paper",
             Preset::Byte => "byte",
+            Preset::DeepSort => "deepsort",
         }
     }
 }
@@ -97,7 +126,10 @@ impl std::str::FromStr for Preset {
             "sort" => Ok(Preset::Sort),
             "paper" => Ok(Preset::Paper),
             "byte" => Ok(Preset::Byte),
-            _ => Err(format!("unknown preset {s:?} (sort, paper, byte)")),
+            "deepsort" => Ok(Preset::DeepSort),
+            _ => Err(format!(
+                "unknown preset {s:?} (sort, paper, byte, deepsort)"
+            )),
         }
     }
 }
@@ -233,6 +265,9 @@ pub struct Tracker {
     live: Vec<Track>,
     // scratch
     det_buf: Vec<Detection>,
+    /// The Deep SORT engine when `config.association` is [`Association::DeepSort`].
+    deep: Option<DeepSort>,
+    deep_stats: StepStats,
 }
 
 impl Tracker {
@@ -245,7 +280,76 @@ impl Tracker {
             reported: Vec::new(),
             live: Vec::new(),
             det_buf: Vec::new(),
+            deep: match config.association {
+                Association::DeepSort {
+                    max_cosine_distance,
+                    nn_budget,
+                } => Some(DeepSort::new(DeepSortConfig {
+                    max_age: config.max_age,
+                    n_init: config.min_hits,
+                    max_iou_distance: 1.0 - config.iou_threshold,
+                    max_cosine_distance,
+                    nn_budget,
+                })),
+                _ => None,
+            },
+            deep_stats: StepStats::default(),
         }
+    }
+
+    /// The Deep SORT engine, when this is the `deepsort` preset.
+    pub fn deep_sort(&self) -> Option<&DeepSort> {
+        self.deep.as_ref()
+    }
+
+    /// What the last Deep SORT step did without embeddings (zero for the other presets).
+    pub fn deep_stats(&self) -> StepStats {
+        self.deep_stats
+    }
+
+    /// Like [`Tracker::update_steps`] with each detection's appearance embedding
+    /// (`embeddings[i]` for `detections[i]`; shorter or empty: the rest without). Only the
+    /// Deep SORT preset uses them; the others ignore them.
+    ///
+    /// Deep SORT reports what nwojke's `deep_sort_app.py` writes: confirmed tracks matched
+    /// this frame or missed one frame (`time_since_update <= 1`), oldest first.
+    pub fn update_with_embeddings(
+        &mut self,
+        detections: &[Detection],
+        embeddings: &[Option<&[f32]>],
+        steps: u32,
+        dt_s: f64,
+    ) -> &[Track] {
+        let Some(deep) = self.deep.as_mut() else {
+            return self.update_steps(detections, steps, dt_s);
+        };
+        let steps = steps.max(1);
+        let dt_s = dt_s / steps as f64;
+        self.frame_count += 1;
+        let min_confidence = self.config.min_confidence;
+        if min_confidence > 0.0 {
+            let mut dets = Vec::with_capacity(detections.len());
+            let mut embs = Vec::with_capacity(detections.len());
+            for (i, d) in detections.iter().enumerate() {
+                if d.score >= min_confidence {
+                    dets.push(*d);
+                    embs.push(embeddings.get(i).copied().flatten());
+                }
+            }
+            self.deep_stats = deep.update(&dets, &embs, steps);
+        } else {
+            self.deep_stats = deep.update(detections, embeddings, steps);
+        }
+        self.reported.clear();
+        self.live.clear();
+        for t in deep.tracks() {
+            let track = DeepSort::to_track(t, dt_s);
+            if t.confirmed && t.time_since_update <= 1 {
+                self.reported.push(track);
+            }
+            self.live.push(track);
+        }
+        &self.reported
     }
 
     pub fn from_preset(preset: Preset) -> Self {
@@ -284,6 +388,9 @@ impl Tracker {
     /// update; velocities are reported as per-frame motion over `dt_s / steps`.
     /// `steps == 0` is taken as 1.
     pub fn update_steps(&mut self, detections: &[Detection], steps: u32, dt_s: f64) -> &[Track] {
+        if self.deep.is_some() {
+            return self.update_with_embeddings(detections, &[], steps, dt_s);
+        }
         let steps = steps.max(1);
         let dt_s = dt_s / steps as f64;
         self.frame_count += 1;
@@ -320,6 +427,8 @@ impl Tracker {
                 }
                 a.unmatched_detections
             }
+            // Handled by `update_with_embeddings` before this point.
+            Association::DeepSort { .. } => Vec::new(),
             Association::Byte {
                 high,
                 low,
