@@ -33,6 +33,16 @@ pub enum Rejected {
     },
     #[error("{what} message with a non-finite pose, skipped")]
     InvalidPose { what: &'static str },
+    /// The frame had no autopilot pose near its capture time ([`Origin::no_pose`]).
+    #[error(
+        "{what} of drone {drone} frame {seq}, which had no pose within ingest.pose_max_age_ms \
+         of its capture, refused (never placed with a stale pose)"
+    )]
+    NoPose {
+        what: &'static str,
+        drone: u32,
+        seq: u64,
+    },
     #[error(
         "{what} message whose camera is not valid ({width}x{height}, intrinsics or mount), skipped"
     )]
@@ -73,6 +83,7 @@ impl Rejected {
             Rejected::OutOfOrder { .. } => "out_of_order",
             Rejected::NotNewer { .. } => "not_newer",
             Rejected::InvalidPose { .. } => "invalid_pose",
+            Rejected::NoPose { .. } => "no_pose",
             Rejected::InvalidCamera { .. } => "invalid_camera",
             Rejected::InvalidFollowStatus { .. } => "invalid_follow_status",
             Rejected::InvalidBox { .. } => "invalid_box",
@@ -94,6 +105,19 @@ pub fn drone(what: &'static str, origin: &Origin, want: u32) -> Result<(), Rejec
             got: origin.drone,
             want,
         })
+    }
+}
+
+/// The origin's frame had a pose: one flagged "no pose" by ingest is refused.
+pub fn has_pose(what: &'static str, origin: &Origin) -> Result<(), Rejected> {
+    if origin.no_pose() {
+        Err(Rejected::NoPose {
+            what,
+            drone: origin.drone,
+            seq: origin.seq,
+        })
+    } else {
+        Ok(())
     }
 }
 
@@ -191,6 +215,21 @@ mod tests {
         assert_eq!(pose("tracks", &p), Ok(()));
         p.x = f64::NAN;
         assert_eq!(pose("tracks", &p).unwrap_err().kind(), "invalid_pose");
+        let mut o = Origin {
+            drone: 3,
+            seq: 9,
+            ..Origin::default()
+        };
+        assert_eq!(has_pose("tracks", &o), Ok(()));
+        o.set_no_pose(true);
+        let e = has_pose("tracks", &o).unwrap_err();
+        assert_eq!(e.kind(), "no_pose");
+        assert!(
+            e.to_string().starts_with("tracks of drone 3 frame 9,"),
+            "{e}"
+        );
+        o.set_no_pose(false);
+        assert_eq!((has_pose("tracks", &o), o._reserved), (Ok(()), 0));
     }
 
     #[test]

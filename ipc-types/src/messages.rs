@@ -166,11 +166,36 @@ impl Trace {
 #[repr(C)]
 pub struct Origin {
     pub drone: u32,
+    /// Flag bits, [`origin_flags`] (named when it was reserved, so every literal that zeroes
+    /// it, "no flags", stays as it is).
     pub _reserved: u32,
     pub seq: u64,
     pub capture_ns: u64,
     pub pose: Pose,
     pub camera: CameraInfo,
+}
+
+/// Bits of [`Origin`]'s flag word.
+pub mod origin_flags {
+    /// The frame had no autopilot pose near its capture time (`ingest.pose_max_age_ms`):
+    /// its `pose` is not where the drone was, and nothing may be placed in the world with it.
+    pub const NO_POSE: u32 = 1;
+}
+
+impl Origin {
+    /// Whether the frame this comes from had no pose ([`origin_flags::NO_POSE`]).
+    pub fn no_pose(&self) -> bool {
+        self._reserved & origin_flags::NO_POSE != 0
+    }
+
+    /// Sets or clears [`origin_flags::NO_POSE`].
+    pub fn set_no_pose(&mut self, no_pose: bool) {
+        if no_pose {
+            self._reserved |= origin_flags::NO_POSE;
+        } else {
+            self._reserved &= !origin_flags::NO_POSE;
+        }
+    }
 }
 
 /// User header of a `drone/{d}/frame` sample; the pixels are the `[u8]` payload.

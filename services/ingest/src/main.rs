@@ -1,7 +1,9 @@
-//! `skyweave-ingest`: publishes every drone's frames (simulated or from an image folder) and,
+//! `skyweave-ingest`: publishes every drone's frames (simulated, from an image folder, or live
+//! video through GStreamer) and,
 //! in simulation, the ground truth; applies guidance commands to the simulated drones.
 
 mod serve;
+mod wake;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -16,7 +18,7 @@ use sim::dataset::export_dataset;
 #[derive(Parser)]
 #[command(
     name = "skyweave-ingest",
-    about = "skyweave frame source: simulator or image folder"
+    about = "skyweave frame source: simulator, image folder or live video"
 )]
 struct Args {
     #[command(flatten)]
@@ -57,7 +59,7 @@ fn main() -> ExitCode {
         match settings.source {
             SourceKind::Sim => serve::sim(path, &cfg, &world, &settings, &mut rt),
             SourceKind::Images => serve::images(path, &cfg, &settings, &mut rt),
-            SourceKind::Video => Err(Error::cannot_start("source = \"video\": not built yet")),
+            SourceKind::Video => serve::video(path, &cfg, &settings, &mut rt),
         }
     })
 }

@@ -4,9 +4,12 @@ use std::path::Path;
 
 use ingest::images::ImageFolder;
 use ingest::modes::{self, LivePose};
+use ingest::pose_interp::PoseHistory;
+use ingest::video::{self, Decoded, VideoSource};
 use ingest::{IngestConfig, Pacing};
-use ipc_types::messages::Origin;
-use ipc_types::{DeploymentConfig, monotonic_ns, topic};
+use ipc_types::messages::{Origin, Stage};
+use ipc_types::ports::FrameSender;
+use ipc_types::{CameraInfo, DeploymentConfig, monotonic_ns, topic};
 use runtime::frames::{publish_frame, wait_for_consumers};
 use runtime::{Error, Event, Flow, ServiceRuntime};
 use sim::{SimConfig, Simulator};
@@ -142,6 +145,169 @@ pub fn images(
         end_of_step(rt, &senders, settings, &mut sent, settings.max_steps)
     })?;
     Ok(())
+}
+
+/// What wakes the video source's loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum VideoInput {
+    /// A pipeline has a frame or a bus message.
+    Wake,
+    /// Stream `i`'s drone has a new pose.
+    Pose(usize),
+}
+
+/// Live video, a GStreamer pipeline per `[[ingest.video]]`: each decoded frame published as
+/// its drone's, with the pose interpolated at its capture time (or flagged "no pose").
+pub fn video(
+    path: &Path,
+    cfg: &DeploymentConfig,
+    settings: &IngestConfig,
+    rt: &mut ServiceRuntime,
+) -> Result<(), Error> {
+    video::init().map_err(|e| Error::cannot_start(format!("{}: {e}", path.display())))?;
+    let mut cameras: Vec<CameraInfo> = Vec::new();
+    for s in &settings.video {
+        let d = cfg.drone(s.drone).ok_or_else(|| {
+            Error::cannot_start(format!(
+                "{}: ingest.video: no drone {}",
+                path.display(),
+                s.drone
+            ))
+        })?;
+        cameras.push(cfg.camera_of(d).info());
+    }
+    let senders = settings
+        .video
+        .iter()
+        .zip(&cameras)
+        .map(|(s, c)| {
+            rt.frame_sender(
+                topic::frame(s.drone),
+                c.width as usize * c.height as usize * 3,
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let poses = settings
+        .video
+        .iter()
+        .map(|s| rt.receiver(topic::pose(s.drone)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let wake = crate::wake::open(rt)?;
+    modes::register(&mut rt.counters);
+    rt.counters
+        .register_all(&["pose_interpolated", "no_pose", "pose_refused"]);
+    let sizes: Vec<_> = cameras.iter().map(|c| (c.width, c.height)).collect();
+    let mut source = VideoSource::start(
+        &settings.video,
+        &sizes,
+        settings.stream_timeout_ms,
+        wake.waker.clone(),
+        monotonic_ns(),
+        &mut rt.counters,
+    )
+    .map_err(|e| Error::cannot_start(format!("{}: {e}", path.display())))?;
+    drop(wake.waker);
+    let mut histories: Vec<_> = settings
+        .video
+        .iter()
+        .map(|s| PoseHistory::new(s.drone))
+        .collect();
+    let mut seqs = vec![0u64; senders.len()];
+    let max_age_ns = settings.pose_max_age_ms * 1_000_000;
+    let mut inputs = vec![(VideoInput::Wake, &wake.listener)];
+    inputs.extend(
+        poses
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (VideoInput::Pose(i), p.listener())),
+    );
+    let tick = source.tick();
+    let take_poses = |histories: &mut [PoseHistory], rt: &mut ServiceRuntime| {
+        for (h, rx) in histories.iter_mut().zip(&poses) {
+            while let Ok(Some(s)) = rx.receive() {
+                if let Err(e) = h.offer(s.payload()) {
+                    rt.counters.problem("pose_refused", e);
+                }
+            }
+        }
+    };
+    rt.run(&inputs, Some(tick), |event, rt| {
+        take_poses(&mut histories, rt);
+        if let Event::Input(VideoInput::Pose(_)) = event {
+            return Flow::Continue;
+        }
+        let now = monotonic_ns();
+        source.service(now, &mut rt.counters);
+        for i in 0..senders.len() {
+            while let Some(frame) = source.next(i, monotonic_ns(), &mut rt.counters) {
+                seqs[i] += 1;
+                let origin = Origin {
+                    drone: settings.video[i].drone,
+                    seq: seqs[i],
+                    camera: cameras[i],
+                    ..Origin::default()
+                };
+                publish_video(&senders[i], rt, origin, &frame, &histories[i], max_age_ns);
+            }
+        }
+        if source.all_ended() {
+            tracing::info!("every video stream has ended");
+            return Flow::Stop;
+        }
+        Flow::Continue
+    })?;
+    Ok(())
+}
+
+/// Publishes one decoded frame: capture time from the stream, the pose at that time from
+/// `poses` (none within `max_age_ns`: flagged "no pose", counted as `no_pose`), the pixels
+/// copied from the appsink's buffer into the loaned frame.
+fn publish_video(
+    tx: &FrameSender,
+    rt: &mut ServiceRuntime,
+    mut origin: Origin,
+    frame: &Decoded,
+    poses: &PoseHistory,
+    max_age_ns: u64,
+) {
+    let (w, h) = (origin.camera.width, origin.camera.height);
+    origin.capture_ns = frame.capture_ns;
+    match poses.at(frame.capture_ns, max_age_ns) {
+        Some(p) => {
+            origin.pose = p;
+            rt.counters.add_to("pose_interpolated", 1);
+        }
+        None => {
+            origin.set_no_pose(true);
+            rt.counters.add_to("no_pose", 1);
+        }
+    }
+    let mut failed = None;
+    let r = tx.publish_if(w as usize * h as usize * 3, |hdr, px| {
+        match frame.write_into(px, (w, h)) {
+            Ok(()) => {
+                hdr.set_rgb8(origin, w, h);
+                hdr.trace.stamp(Stage::Capture, frame.capture_ns);
+                hdr.trace.stamp(Stage::IngestSend, monotonic_ns());
+                true
+            }
+            Err(e) => {
+                failed = Some(e);
+                false
+            }
+        }
+    });
+    if let Some(e) = failed {
+        rt.counters.problem(
+            "frames_unwritable",
+            format_args!("drone {}: {e}", origin.drone),
+        );
+    }
+    match r {
+        Ok(Some(_)) => rt.counters.add_to("frames_sent", 1),
+        Ok(None) => {}
+        Err(e) => rt.counters.problem("frames_send_failed", e),
+    }
 }
 
 /// Counts the step, waits for the consumers in consumer pacing, and stops after

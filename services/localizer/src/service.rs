@@ -53,6 +53,7 @@ impl Processed {
             "rejected_horizon",
             "rejected_grazing",
             "overflow",
+            "no_pose",
         ]);
     }
 
@@ -100,6 +101,8 @@ impl Localizer {
     pub fn process(&self, tracks: &Tracks, out: &mut Targets) -> Result<Processed, Rejected> {
         let o = &tracks.origin;
         checks::drone("tracks", o, self.drone)?;
+        // A frame without the autopilot's pose near its capture: never placed with a stale one.
+        checks::has_pose("tracks", o)?;
         checks::list("tracks", tracks.tracks.is_corrupt())?;
         checks::camera("tracks", &o.camera)?;
         checks::pose("tracks", &o.pose)?;
@@ -260,6 +263,26 @@ mod tests {
             loc.process(&m, &mut out),
             Err(Rejected::InvalidCamera { .. })
         ));
+        // A frame ingest flagged "no pose" (its pose finite, but not the drone's): refused.
+        let mut m = tracks();
+        m.origin.set_no_pose(true);
+        assert_eq!(
+            loc.process(&m, &mut out),
+            Err(Rejected::NoPose {
+                what: "tracks",
+                drone: 1,
+                seq: 42
+            })
+        );
+        assert_eq!(
+            Rejected::NoPose {
+                what: "tracks",
+                drone: 1,
+                seq: 42
+            }
+            .kind(),
+            "no_pose"
+        );
         let mut m = tracks();
         m.origin.pose.yaw = f64::INFINITY;
         assert_eq!(

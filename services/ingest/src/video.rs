@@ -1,0 +1,878 @@
+//! The `video` source: one GStreamer pipeline per drone (RTP/H.264 on UDP, RTSP, a file, or a
+//! pipeline string), decoded to RGB at the camera's size into an appsink; its frames with
+//! their capture times, and the streams' faults (loss, reconnection with back-off, errors, the
+//! end of a file). No IPC here: the binary publishes the frames, and passes a waker that the
+//! pipelines call from their own threads when a frame or a bus message is there.
+//!
+//! Decoding: the H.264 decoder is chosen once by rank among the hardware ones and
+//! `avdec_h264`, each tried before it is used. Conversion and scaling to the camera size
+//! happen in the pipeline (`videoconvert ! videoscale ! video/x-raw,format=RGB,...`); the
+//! appsink's mapped buffer is then copied once, row by row, into the loaned frame.
+//!
+//! Time: with `time = "rtp"` a frame's capture time is its buffer time in the pipeline,
+//! `base_time + running_time(PTS)`, on GStreamer's system clock set to CLOCK_MONOTONIC. For
+//! RTP the jitter buffer derives PTS from the RTP timestamps (skew-corrected against arrival;
+//! an RTSP session's RTCP sender reports go through rtspsrc's rtpbin); for a file, from the
+//! file's frame times as it plays in real time. With `time = "arrival"`, or when a buffer has
+//! no usable time, it is the time the frame reached the appsink minus `arrival_offset_ms`.
+
+use std::net::SocketAddr;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use gstreamer as gst;
+use gstreamer::prelude::*;
+use gstreamer_app as gst_app;
+use gstreamer_video as gst_video;
+use ipc_types::health::Counters;
+
+use crate::settings::{RtspTransport, VideoStream, VideoTime};
+
+/// H.264 decoders tried, hardware first; the order among those present is by rank.
+pub const DECODERS: [&str; 5] = [
+    "vah264dec",
+    "vaapih264dec",
+    "nvh264dec",
+    "v4l2h264dec",
+    "avdec_h264",
+];
+
+/// First wait before a stream is built again, ms; doubled up to [`BACKOFF_MAX_MS`].
+pub const BACKOFF_START_MS: u64 = 250;
+pub const BACKOFF_MAX_MS: u64 = 5000;
+/// A buffer time further than this from now is not believed (a sender's clock, a bad
+/// timestamp): the frame takes its arrival time instead (`capture_time_fallback`).
+const PLAUSIBLE_NS: u64 = 10_000_000_000;
+
+#[derive(Debug, thiserror::Error)]
+pub enum VideoError {
+    #[error("GStreamer: {0}")]
+    Init(String),
+    #[error("no H.264 decoder ({}): install gstreamer1.0-libav", DECODERS.join(", "))]
+    NoDecoder,
+    #[error("drone {drone}: {uri:?}: {detail}")]
+    Stream {
+        drone: u32,
+        uri: String,
+        detail: String,
+    },
+    #[error("frame of {got_w}x{got_h} (stride {stride}) does not fit the {w}x{h} camera")]
+    FrameSize {
+        got_w: u32,
+        got_h: u32,
+        stride: usize,
+        w: u32,
+        h: u32,
+    },
+    #[error("frame buffer: {0}")]
+    Buffer(String),
+}
+
+/// Starts GStreamer and sets its system clock to CLOCK_MONOTONIC (the fabric's clock).
+pub fn init() -> Result<(), VideoError> {
+    gst::init().map_err(|e| VideoError::Init(e.to_string()))?;
+    let clock = gst::SystemClock::obtain();
+    clock.set_property("clock-type", gst::ClockType::Monotonic);
+    Ok(())
+}
+
+/// The H.264 decoder to use: among [`DECODERS`] present, the highest rank that opens
+/// (a hardware decoder without its device fails to reach READY and is passed over).
+pub fn pick_decoder() -> Result<&'static str, VideoError> {
+    let mut present: Vec<(gst::Rank, &'static str)> = DECODERS
+        .iter()
+        .filter_map(|&n| gst::ElementFactory::find(n).map(|f| (f.rank(), n)))
+        .collect();
+    // Highest rank first; the list's order (hardware first) among equals.
+    present.sort_by(|a, b| b.0.cmp(&a.0));
+    for (_, name) in present {
+        let Ok(e) = gst::ElementFactory::make(name).build() else {
+            continue;
+        };
+        let ok = e.set_state(gst::State::Ready).is_ok();
+        let _ = e.set_state(gst::State::Null);
+        if ok {
+            return Ok(name);
+        }
+        tracing::info!("H.264 decoder {name} present but does not open; trying the next");
+    }
+    Err(VideoError::NoDecoder)
+}
+
+/// What a stream's `uri` names.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Source {
+    /// RTP H.264 arriving on this UDP address.
+    Udp(SocketAddr),
+    Rtsp(String),
+    File(std::path::PathBuf),
+    /// The `pipeline =` escape hatch.
+    Pipeline(String),
+}
+
+impl Source {
+    pub fn of(s: &VideoStream) -> Result<Self, String> {
+        if let Some(p) = &s.pipeline {
+            return Ok(Source::Pipeline(p.clone()));
+        }
+        let uri = s.uri.trim();
+        if let Some(addr) = uri.strip_prefix("udp://") {
+            let addr = addr.trim_end_matches('/');
+            return addr
+                .parse()
+                .map(Source::Udp)
+                .map_err(|e| format!("not udp://HOST:PORT with a numeric host ({e})"));
+        }
+        if uri.starts_with("rtsp://") || uri.starts_with("rtsps://") {
+            return Ok(Source::Rtsp(uri.to_string()));
+        }
+        if let Some((scheme, _)) = uri.split_once("://")
+            && scheme != "file"
+        {
+            return Err(format!(
+                "unknown scheme {scheme}:// (udp://, rtsp://, a file, or pipeline =)"
+            ));
+        }
+        Ok(Source::File(uri.trim_start_matches("file://").into()))
+    }
+
+    pub fn is_file(&self) -> bool {
+        matches!(self, Source::File(_))
+    }
+}
+
+/// Quotes a value for a gst-launch description.
+fn quoted(s: &str) -> String {
+    format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\""))
+}
+
+/// The gst-launch description of a stream: its source up to encoded H.264, `decoder`, then
+/// conversion to RGB `w` x `h` into the appsink `sink`.
+pub fn describe(s: &VideoStream, source: &Source, decoder: &str, (w, h): (u32, u32)) -> String {
+    let tail = format!(
+        "videoconvert ! videoscale ! video/x-raw,format=RGB,width={w},height={h} ! \
+         appsink name=sink"
+    );
+    let decode = format!("h264parse ! {decoder} name=decoder ! {tail}");
+    match source {
+        Source::Udp(addr) => format!(
+            "udpsrc name=src address={} port={} caps=\"application/x-rtp,media=video,\
+             encoding-name=H264,payload={},clock-rate={}\" ! rtpjitterbuffer latency=50 ! \
+             rtph264depay ! {decode}",
+            addr.ip(),
+            addr.port(),
+            s.payload_type,
+            s.clock_rate
+        ),
+        Source::Rtsp(uri) => format!(
+            "rtspsrc name=src location={} latency=50 protocols={} ! rtph264depay ! {decode}",
+            quoted(uri),
+            match s.rtsp_transport {
+                RtspTransport::Tcp => "tcp",
+                RtspTransport::Udp => "udp",
+            }
+        ),
+        Source::File(path) => {
+            let ext = path
+                .extension()
+                .and_then(|e| e.to_str())
+                .map(str::to_ascii_lowercase);
+            let loc = quoted(&path.to_string_lossy());
+            match ext.as_deref() {
+                Some("mp4" | "mov" | "m4v" | "3gp") => {
+                    format!("filesrc location={loc} ! qtdemux name=demux demux.video_0 ! {decode}")
+                }
+                Some("mkv" | "webm") => format!(
+                    "filesrc location={loc} ! matroskademux name=demux demux.video_0 ! {decode}"
+                ),
+                _ => format!("filesrc location={loc} ! {decode}"),
+            }
+        }
+        // Anything decodable: decodebin picks the decoder.
+        Source::Pipeline(p) => format!("{p} ! decodebin name=decoder ! {tail}"),
+    }
+}
+
+/// Where a stream is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum State {
+    /// Built and playing, no frame yet since `since`.
+    Starting { since: u64 },
+    /// Frames are coming.
+    Running,
+    /// Torn down after a fault; built again at `until`.
+    Waiting { until: u64 },
+    /// A file's end (or a file that cannot be read): nothing more comes.
+    Ended,
+}
+
+/// Counted from the pipeline's own threads.
+#[derive(Debug, Default)]
+struct Shared {
+    rtp_invalid: AtomicU64,
+}
+
+/// Calls the binary's waker (from GStreamer's threads).
+pub type Waker = Arc<dyn Fn() + Send + Sync>;
+
+/// A decoded frame from a stream's appsink, with its capture time.
+pub struct Decoded {
+    sample: gst::Sample,
+    pub capture_ns: u64,
+    /// Where `capture_ns` came from.
+    pub time: VideoTime,
+}
+
+impl Decoded {
+    /// Copies the RGB rows into `px` (tightly packed `w * 3` bytes a row): the one copy from
+    /// the appsink's mapped buffer into the shared-memory frame.
+    pub fn write_into(&self, px: &mut [u8], (w, h): (u32, u32)) -> Result<(), VideoError> {
+        let caps = self
+            .sample
+            .caps()
+            .ok_or_else(|| VideoError::Buffer("sample without caps".into()))?;
+        let info = gst_video::VideoInfo::from_caps(caps)
+            .map_err(|e| VideoError::Buffer(format!("caps {caps}: {e}")))?;
+        let stride = usize::try_from(info.stride()[0]).unwrap_or(0);
+        let row = w as usize * 3;
+        if info.width() != w || info.height() != h || stride < row || px.len() < row * h as usize {
+            return Err(VideoError::FrameSize {
+                got_w: info.width(),
+                got_h: info.height(),
+                stride,
+                w,
+                h,
+            });
+        }
+        let buffer = self
+            .sample
+            .buffer()
+            .ok_or_else(|| VideoError::Buffer("sample without a buffer".into()))?;
+        let map = buffer
+            .map_readable()
+            .map_err(|e| VideoError::Buffer(e.to_string()))?;
+        let offset = info.offset()[0];
+        let data = map.as_slice();
+        let need = offset + stride * (h as usize - 1) + row;
+        if data.len() < need {
+            return Err(VideoError::Buffer(format!(
+                "{} bytes, {need} needed for {w}x{h}",
+                data.len()
+            )));
+        }
+        if stride == row {
+            px[..row * h as usize].copy_from_slice(&data[offset..offset + row * h as usize]);
+        } else {
+            for (y, out) in px.chunks_exact_mut(row).take(h as usize).enumerate() {
+                let at = offset + y * stride;
+                out.copy_from_slice(&data[at..at + row]);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One drone's stream.
+pub struct Stream {
+    pub cfg: VideoStream,
+    pub source: Result<Source, String>,
+    pub size: (u32, u32),
+    pub decoder: &'static str,
+    pub state: State,
+    pipeline: Option<(gst::Pipeline, gst_app::AppSink)>,
+    shared: Arc<Shared>,
+    rtp_invalid_seen: u64,
+    last_frame_ns: u64,
+    /// When the stream was lost (its last frame), until the next frame comes.
+    lost_at: Option<u64>,
+    backoff_ms: u64,
+    /// A file's end came on the bus; its last frames may still be in the appsink.
+    ending: bool,
+    /// The last error logged (a repeat while backing off is only counted).
+    last_error: Option<String>,
+    pub frames: u64,
+    /// Per-drone counters, named once: frames, up, and the decoder and time source.
+    names: StreamNames,
+}
+
+struct StreamNames {
+    frames: &'static str,
+    up: &'static str,
+}
+
+/// A name made once per stream for the process's life (a few per drone).
+fn leak(s: String) -> &'static str {
+    Box::leak(s.into_boxed_str())
+}
+
+impl Stream {
+    pub fn uri(&self) -> &str {
+        self.cfg.pipeline.as_deref().unwrap_or(&self.cfg.uri)
+    }
+
+    fn fault(&self, what: impl std::fmt::Display) -> VideoError {
+        VideoError::Stream {
+            drone: self.cfg.drone,
+            uri: self.uri().to_string(),
+            detail: what.to_string(),
+        }
+    }
+
+    /// Builds and plays the pipeline; a failure is counted (`stream_open_failed`), logged
+    /// naming the drone and URI, and retried after the back-off unless the stream can never
+    /// work (a URI that is not one, a pipeline string that does not parse).
+    fn start(&mut self, now: u64, wake: &Waker, c: &mut Counters) {
+        let source = match &self.source {
+            Ok(s) => s.clone(),
+            Err(e) => {
+                let e = self.fault(e);
+                tracing::error!("{e}: this stream is not started");
+                c.add_to("stream_open_failed", 1);
+                self.state = State::Ended;
+                return;
+            }
+        };
+        if let Source::File(p) = &source
+            && !Path::new(p).is_file()
+        {
+            let e = self.fault("no such file");
+            tracing::error!("{e}");
+            c.add_to("stream_open_failed", 1);
+            self.state = State::Ended;
+            return;
+        }
+        let desc = describe(&self.cfg, &source, self.decoder, self.size);
+        tracing::debug!(drone = self.cfg.drone, "pipeline: {desc}");
+        match self.build(&desc, &source, wake) {
+            Ok(p) => {
+                if let Err(e) = p.0.set_state(gst::State::Playing) {
+                    let e = self.fault(format!("cannot play: {e}"));
+                    tracing::error!("{e}");
+                    let _ = p.0.set_state(gst::State::Null);
+                    c.add_to("stream_open_failed", 1);
+                    self.wait(now, c);
+                    return;
+                }
+                self.pipeline = Some(p);
+                self.ending = false;
+                self.state = State::Starting { since: now };
+            }
+            Err(e) => {
+                tracing::error!("{e}: this stream is not started");
+                c.add_to("stream_open_failed", 1);
+                self.state = State::Ended;
+            }
+        }
+    }
+
+    fn build(
+        &self,
+        desc: &str,
+        source: &Source,
+        wake: &Waker,
+    ) -> Result<(gst::Pipeline, gst_app::AppSink), VideoError> {
+        let element = gst::parse::launch(desc).map_err(|e| self.fault(e))?;
+        let pipeline = element
+            .downcast::<gst::Pipeline>()
+            .map_err(|_| self.fault("not a pipeline"))?;
+        pipeline.use_clock(Some(&gst::SystemClock::obtain()));
+        let sink = pipeline
+            .by_name("sink")
+            .and_then(|e| e.downcast::<gst_app::AppSink>().ok())
+            .ok_or_else(|| self.fault("no appsink"))?;
+        let file = source.is_file();
+        // A file is read at its own pace, losing nothing; live streams keep the newest.
+        sink.set_sync(file);
+        sink.set_max_buffers(if file { 4 } else { 2 });
+        sink.set_drop(!file);
+        let w = wake.clone();
+        sink.set_callbacks(
+            gst_app::AppSinkCallbacks::builder()
+                .new_sample(move |_| {
+                    w();
+                    Ok(gst::FlowSuccess::Ok)
+                })
+                .build(),
+        );
+        if let Some(bus) = pipeline.bus() {
+            let w = wake.clone();
+            bus.set_sync_handler(move |_, msg| match msg.view() {
+                gst::MessageView::Error(_)
+                | gst::MessageView::Warning(_)
+                | gst::MessageView::Eos(_) => {
+                    w();
+                    gst::BusSyncReply::Pass
+                }
+                _ => gst::BusSyncReply::Drop,
+            });
+        }
+        if let (Source::Udp(_), Some(src)) = (source, pipeline.by_name("src")) {
+            self.check_rtp(&src)?;
+        }
+        Ok((pipeline, sink))
+    }
+
+    /// Counts and drops what arrives on the UDP port that is not RTP of the configured
+    /// payload type (`rtp_invalid`), before the depayloader sees it.
+    fn check_rtp(&self, src: &gst::Element) -> Result<(), VideoError> {
+        let pad = src
+            .static_pad("src")
+            .ok_or_else(|| self.fault("udpsrc without a src pad"))?;
+        let shared = self.shared.clone();
+        let pt = self.cfg.payload_type;
+        pad.add_probe(gst::PadProbeType::BUFFER, move |_, info| {
+            let ok = info.buffer().is_some_and(|b| rtp_ok(b, pt));
+            if ok {
+                gst::PadProbeReturn::Ok
+            } else {
+                shared.rtp_invalid.fetch_add(1, Ordering::Relaxed);
+                gst::PadProbeReturn::Drop
+            }
+        });
+        Ok(())
+    }
+
+    /// Tears the pipeline down and waits out the back-off before building it again.
+    fn wait(&mut self, now: u64, c: &mut Counters) {
+        self.stop();
+        self.state = State::Waiting {
+            until: now + self.backoff_ms * 1_000_000,
+        };
+        self.backoff_ms = (self.backoff_ms * 2).min(BACKOFF_MAX_MS);
+        c.set_to(self.names.up, 0);
+    }
+
+    fn stop(&mut self) {
+        if let Some((p, _)) = self.pipeline.take() {
+            let _ = p.set_state(gst::State::Null);
+        }
+    }
+
+    /// The capture time of `sample`, as configured and available.
+    fn capture(&self, sample: &gst::Sample, now: u64, c: &mut Counters) -> (u64, VideoTime) {
+        let arrival = now.saturating_sub(self.cfg.arrival_offset_ms * 1_000_000);
+        if self.cfg.time == VideoTime::Arrival {
+            return (arrival, VideoTime::Arrival);
+        }
+        let stream = (|| {
+            let (p, _) = self.pipeline.as_ref()?;
+            let pts = sample.buffer()?.pts()?;
+            let seg = sample.segment()?.downcast_ref::<gst::ClockTime>()?;
+            let running = seg.to_running_time(pts)?;
+            Some((p.base_time()? + running).nseconds())
+        })();
+        match stream {
+            Some(t) if t.abs_diff(now) < PLAUSIBLE_NS => (t, VideoTime::Rtp),
+            _ => {
+                c.add_to("capture_time_fallback", 1);
+                (arrival, VideoTime::Arrival)
+            }
+        }
+    }
+}
+
+/// Whether `b` is an RTP packet of payload type `pt` (a well-formed header, its padding and
+/// extension within the packet).
+fn rtp_ok(b: &gst::BufferRef, pt: u32) -> bool {
+    let Ok(map) = b.map_readable() else {
+        return false;
+    };
+    let d = map.as_slice();
+    if d.len() < 12 || d[0] >> 6 != 2 || u32::from(d[1] & 0x7f) != pt {
+        return false;
+    }
+    let csrc = usize::from(d[0] & 0x0f);
+    let mut header = 12 + 4 * csrc;
+    if d[0] & 0x10 != 0 {
+        let Some(ext) = d.get(header + 2..header + 4) else {
+            return false;
+        };
+        header += 4 + 4 * usize::from(u16::from_be_bytes([ext[0], ext[1]]));
+    }
+    let padding = if d[0] & 0x20 != 0 {
+        d.last().map_or(0, |&p| usize::from(p))
+    } else {
+        0
+    };
+    header + padding < d.len()
+}
+
+/// Every drone's stream, and what they did.
+pub struct VideoSource {
+    pub streams: Vec<Stream>,
+    wake: Waker,
+    timeout_ns: u64,
+}
+
+/// Health counters of the video source, registered at 0 in this order.
+pub const COUNTERS: [&str; 12] = [
+    "video_frames",
+    "streams_up",
+    "streams_lost",
+    "stream_reconnects",
+    "stream_gaps",
+    "stream_gap_ms",
+    "stream_errors",
+    "stream_warnings",
+    "stream_open_failed",
+    "rtp_invalid",
+    "frames_unwritable",
+    "file_loops",
+];
+
+impl VideoSource {
+    /// One stream per `[[ingest.video]]`, each at its camera size (`sizes`, by index),
+    /// started at once: a stream that cannot start is counted and logged, the others run.
+    pub fn start(
+        streams: &[VideoStream],
+        sizes: &[(u32, u32)],
+        stream_timeout_ms: u64,
+        wake: Waker,
+        now: u64,
+        c: &mut Counters,
+    ) -> Result<Self, VideoError> {
+        c.register_all(&COUNTERS);
+        let decoder = pick_decoder()?;
+        tracing::info!("H.264 decoder: {decoder}");
+        let mut out = Self {
+            streams: Vec::with_capacity(streams.len()),
+            wake,
+            timeout_ns: stream_timeout_ms * 1_000_000,
+        };
+        for (s, &size) in streams.iter().zip(sizes) {
+            let d = s.drone;
+            let source = Source::of(s);
+            let dec = match source {
+                Ok(Source::Pipeline(_)) => "decodebin",
+                _ => decoder,
+            };
+            // Which decoder ran and where the capture times come from, per drone.
+            c.set_to(leak(format!("d{d}_dec_{dec}")), 1);
+            let time = match s.time {
+                VideoTime::Rtp => "rtp",
+                VideoTime::Arrival => "arrival",
+            };
+            c.set_to(leak(format!("d{d}_time_{time}")), 1);
+            let names = StreamNames {
+                frames: leak(format!("d{d}_frames")),
+                up: leak(format!("d{d}_up")),
+            };
+            c.register(names.frames);
+            c.register(names.up);
+            let mut stream = Stream {
+                cfg: s.clone(),
+                source,
+                size,
+                decoder: dec,
+                state: State::Ended,
+                pipeline: None,
+                shared: Arc::default(),
+                rtp_invalid_seen: 0,
+                last_frame_ns: now,
+                lost_at: None,
+                backoff_ms: BACKOFF_START_MS,
+                ending: false,
+                last_error: None,
+                frames: 0,
+                names,
+            };
+            tracing::info!(
+                drone = d,
+                uri = stream.uri(),
+                decoder = dec,
+                time,
+                "video stream"
+            );
+            stream.start(now, &out.wake, c);
+            out.streams.push(stream);
+        }
+        Ok(out)
+    }
+
+    /// How often [`VideoSource::service`] must run to notice a lost stream in time.
+    pub fn tick(&self) -> std::time::Duration {
+        std::time::Duration::from_nanos((self.timeout_ns / 4).clamp(10_000_000, 250_000_000))
+    }
+
+    /// Whether every stream has ended (files without `loop`, or streams that cannot start).
+    pub fn all_ended(&self) -> bool {
+        self.streams.iter().all(|s| s.state == State::Ended)
+    }
+
+    /// The streams' bus messages (errors, warnings, a file's end), lost streams, and
+    /// rebuilding after the back-off.
+    pub fn service(&mut self, now: u64, c: &mut Counters) {
+        for s in &mut self.streams {
+            let bus = s.pipeline.as_ref().and_then(|(p, _)| p.bus());
+            while let Some(msg) = bus.as_ref().and_then(|b| b.pop()) {
+                Self::on_message(s, &msg, now, c);
+            }
+            let invalid = s.shared.rtp_invalid.load(Ordering::Relaxed);
+            if invalid > s.rtp_invalid_seen {
+                let e = s.fault(format!(
+                    "{} packets that are not RTP payload type {} dropped",
+                    invalid - s.rtp_invalid_seen,
+                    s.cfg.payload_type
+                ));
+                c.add_to("rtp_invalid", invalid - s.rtp_invalid_seen);
+                if s.rtp_invalid_seen == 0 {
+                    tracing::warn!("{e} (further ones are counted as rtp_invalid)");
+                }
+                s.rtp_invalid_seen = invalid;
+            }
+            if s.ending && s.pipeline.as_ref().is_some_and(|(_, sink)| sink.is_eos()) {
+                s.ending = false;
+                Self::file_ended(s, c);
+            }
+            // A file has no timeouts: it ends with its end, or an error.
+            let live = !s.source.as_ref().is_ok_and(Source::is_file);
+            match s.state {
+                State::Running if live && now.saturating_sub(s.last_frame_ns) > self.timeout_ns => {
+                    tracing::warn!(
+                        "{}: no frame for {} ms: stream lost, reconnecting",
+                        s.fault("lost"),
+                        (now - s.last_frame_ns) / 1_000_000
+                    );
+                    c.add_to("streams_lost", 1);
+                    s.lost_at = Some(s.last_frame_ns);
+                    s.wait(now, c);
+                }
+                State::Starting { since }
+                    if live && now.saturating_sub(since) > self.timeout_ns =>
+                {
+                    tracing::debug!(drone = s.cfg.drone, "no frame yet: building again");
+                    s.wait(now, c);
+                }
+                State::Waiting { until } if now >= until => {
+                    c.add_to("stream_reconnects", 1);
+                    s.start(now, &self.wake, c);
+                }
+                _ => {}
+            }
+        }
+        let up = self
+            .streams
+            .iter()
+            .filter(|s| s.state == State::Running)
+            .count();
+        c.set_to("streams_up", up as u64);
+    }
+
+    /// A file's end: from the start again with `loop`, else the stream is over.
+    fn file_ended(s: &mut Stream, c: &mut Counters) {
+        if s.cfg.loop_file {
+            let r = s.pipeline.as_ref().map(|(p, _)| {
+                p.seek_simple(
+                    gst::SeekFlags::FLUSH | gst::SeekFlags::KEY_UNIT,
+                    gst::ClockTime::ZERO,
+                )
+            });
+            match r {
+                Some(Ok(())) => {
+                    c.add_to("file_loops", 1);
+                    return;
+                }
+                Some(Err(e)) => {
+                    c.add_to("stream_errors", 1);
+                    tracing::error!("{}", s.fault(format!("cannot loop: {e}")));
+                }
+                None => {}
+            }
+        } else {
+            tracing::info!(
+                "{}",
+                s.fault(format!("end of file after {} frames", s.frames))
+            );
+        }
+        s.stop();
+        s.state = State::Ended;
+        c.set_to(s.names.up, 0);
+    }
+
+    fn on_message(s: &mut Stream, msg: &gst::Message, now: u64, c: &mut Counters) {
+        match msg.view() {
+            gst::MessageView::Error(e) => {
+                let from = msg.src().map(|o| o.name().to_string()).unwrap_or_default();
+                // The debug text's last line says why (e.g. "Failed to connect.").
+                let why = e
+                    .debug()
+                    .and_then(|d| d.lines().last().map(str::to_string))
+                    .map(|d| format!(" ({d})"))
+                    .unwrap_or_default();
+                let err = s.fault(format!("{from}: {}{why}", e.error()));
+                c.add_to("stream_errors", 1);
+                let text = err.to_string();
+                let repeat = s.last_error.as_deref() == Some(text.as_str());
+                s.last_error = Some(text);
+                if s.source.as_ref().is_ok_and(Source::is_file) {
+                    tracing::error!("{err}; the file is not read further");
+                    s.stop();
+                    s.state = State::Ended;
+                    c.set_to(s.names.up, 0);
+                } else {
+                    if repeat {
+                        tracing::debug!("{err}; building it again in {} ms", s.backoff_ms);
+                    } else {
+                        tracing::error!(
+                            "{err}; building it again in {} ms, backing off to {} s \
+                             (the same error again is counted in stream_errors, not logged)",
+                            s.backoff_ms,
+                            BACKOFF_MAX_MS / 1000
+                        );
+                    }
+                    if s.state == State::Running {
+                        c.add_to("streams_lost", 1);
+                        s.lost_at = Some(s.last_frame_ns);
+                    }
+                    s.wait(now, c);
+                }
+            }
+            gst::MessageView::Warning(w) => {
+                c.add_to("stream_warnings", 1);
+                tracing::warn!("{}", s.fault(w.error()));
+            }
+            gst::MessageView::Eos(_) => {
+                if s.source.as_ref().is_ok_and(Source::is_file) {
+                    // Its last frames may still wait in the appsink: ended once they are taken.
+                    s.ending = true;
+                } else {
+                    tracing::warn!("{}", s.fault("the sender ended the stream: reconnecting"));
+                    c.add_to("streams_lost", 1);
+                    s.lost_at = Some(s.last_frame_ns);
+                    s.wait(now, c);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// The next decoded frame of stream `i`, if one is waiting.
+    pub fn next(&mut self, i: usize, now: u64, c: &mut Counters) -> Option<Decoded> {
+        let s = self.streams.get_mut(i)?;
+        let sample = s
+            .pipeline
+            .as_ref()?
+            .1
+            .try_pull_sample(gst::ClockTime::ZERO)?;
+        if let Some(lost) = s.lost_at.take() {
+            let gap = now.saturating_sub(lost) / 1_000_000;
+            c.add_to("stream_gaps", 1);
+            c.set_to("stream_gap_ms", gap);
+            tracing::info!("{}", s.fault(format!("stream back after a {gap} ms gap")));
+        }
+        if s.state != State::Running {
+            s.state = State::Running;
+            s.backoff_ms = BACKOFF_START_MS;
+            s.last_error = None;
+            c.set_to(s.names.up, 1);
+        }
+        s.last_frame_ns = now;
+        s.frames += 1;
+        c.add_to(s.names.frames, 1);
+        c.add_to("video_frames", 1);
+        let (capture_ns, time) = s.capture(&sample, now, c);
+        Some(Decoded {
+            sample,
+            capture_ns,
+            time,
+        })
+    }
+}
+
+impl Drop for VideoSource {
+    fn drop(&mut self) {
+        for s in &mut self.streams {
+            s.stop();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stream(uri: &str) -> VideoStream {
+        VideoStream {
+            drone: 1,
+            uri: uri.into(),
+            payload_type: 96,
+            clock_rate: 90_000,
+            rtsp_transport: RtspTransport::Tcp,
+            loop_file: false,
+            time: VideoTime::Rtp,
+            arrival_offset_ms: 0,
+            pipeline: None,
+        }
+    }
+
+    #[test]
+    fn uris_name_their_source() {
+        let s = |u| Source::of(&stream(u));
+        assert_eq!(
+            s("udp://0.0.0.0:5600"),
+            Ok(Source::Udp("0.0.0.0:5600".parse().unwrap()))
+        );
+        assert!(s("udp://localhost").is_err());
+        assert_eq!(
+            s("rtsp://10.0.0.2:8554/cam"),
+            Ok(Source::Rtsp("rtsp://10.0.0.2:8554/cam".into()))
+        );
+        assert_eq!(s("/data/f.mp4"), Ok(Source::File("/data/f.mp4".into())));
+        assert_eq!(
+            s("file:///data/f.mkv"),
+            Ok(Source::File("/data/f.mkv".into()))
+        );
+        assert!(
+            s("http://x/y")
+                .unwrap_err()
+                .contains("unknown scheme http://")
+        );
+        let mut p = stream("");
+        p.pipeline = Some("videotestsrc".into());
+        assert_eq!(Source::of(&p), Ok(Source::Pipeline("videotestsrc".into())));
+    }
+
+    #[test]
+    fn descriptions_carry_the_stream_settings() {
+        let mut s = stream("udp://127.0.0.1:5602");
+        s.payload_type = 100;
+        let src = Source::of(&s).unwrap();
+        let d = describe(&s, &src, "avdec_h264", (640, 360));
+        assert!(d.contains("port=5602") && d.contains("payload=100"), "{d}");
+        assert!(d.contains("avdec_h264 name=decoder"), "{d}");
+        assert!(
+            d.ends_with("format=RGB,width=640,height=360 ! appsink name=sink"),
+            "{d}"
+        );
+        let mut r = stream("rtsp://h/x");
+        r.rtsp_transport = RtspTransport::Udp;
+        let d = describe(&r, &Source::of(&r).unwrap(), "avdec_h264", (64, 48));
+        assert!(d.contains("protocols=udp"), "{d}");
+        let f = stream("/a b/\"c\".mp4");
+        let d = describe(&f, &Source::of(&f).unwrap(), "avdec_h264", (64, 48));
+        assert!(d.contains(r#"location="/a b/\"c\".mp4" ! qtdemux"#), "{d}");
+    }
+
+    #[test]
+    fn rtp_headers_are_checked() {
+        let packet = |bytes: &[u8]| gst::Buffer::from_slice(bytes.to_vec());
+        gst::init().unwrap();
+        let mut ok = vec![0x80, 96, 0, 1, 0, 0, 0, 0, 0, 0, 0, 1];
+        ok.extend_from_slice(&[0x65, 1, 2, 3]);
+        assert!(rtp_ok(&packet(&ok), 96));
+        assert!(!rtp_ok(&packet(&ok), 97), "another payload type");
+        assert!(!rtp_ok(&packet(&ok[..11]), 96), "shorter than a header");
+        let mut v1 = ok.clone();
+        v1[0] = 0x40;
+        assert!(!rtp_ok(&packet(&v1), 96), "version 1");
+        let mut csrc = ok.clone();
+        csrc[0] = 0x8f;
+        assert!(!rtp_ok(&packet(&csrc), 96), "15 CSRCs in 16 bytes");
+        let mut pad = ok.clone();
+        pad[0] = 0xa0;
+        *pad.last_mut().unwrap() = 200;
+        assert!(!rtp_ok(&packet(&pad), 96), "padding longer than the packet");
+        assert!(!rtp_ok(&packet(b"garbage garbage garbage"), 96));
+    }
+}
