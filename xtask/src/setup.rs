@@ -6,6 +6,9 @@
 //!   says one is missing.
 //! - The MAVLink bridge test's Python environment, `target/venv-mavlink` with
 //!   `tests/mavlink/requirements.txt` (pymavlink), remade when the requirements change.
+//! - The ultralytics peer's Python environment, `target/venv-ultralytics`, made by
+//!   `tools/peer-ultralytics/setup.sh` (about 5 GB: torch and its CUDA libraries), remade
+//!   when its requirements change.
 
 use std::fs;
 use std::io::Read;
@@ -93,6 +96,7 @@ pub fn setup() -> Result<()> {
         }
     }
     mavlink_venv()?;
+    ultralytics_venv()?;
     browser_tests()
 }
 
@@ -200,6 +204,49 @@ fn mavlink_venv() -> Result<()> {
         "check network access to PyPI",
     )?;
     fs::write(&stamp, &want).with_context(|| format!("cannot write {}", stamp.display()))?;
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// The ultralytics peer's Python environment (issue 17)
+
+/// The virtualenv with ultralytics and torch that `tests/tests/ultralytics_export.rs` and
+/// `tools/peer-ultralytics/train.py` run in.
+pub fn ultralytics_venv_dir() -> PathBuf {
+    target_dir().join("venv-ultralytics")
+}
+
+/// Runs `tools/peer-ultralytics/setup.sh` (the pinned requirements, torch without triton)
+/// unless the venv's stamp, written last by it, holds the repository's requirements.
+fn ultralytics_venv() -> Result<()> {
+    let venv = ultralytics_venv_dir();
+    let dir = crate::root().join("tools/peer-ultralytics");
+    let mut want = Vec::new();
+    for f in ["requirements.txt", "requirements-torch-libs.txt"] {
+        let p = dir.join(f);
+        want.extend(fs::read(&p).with_context(|| format!("cannot read {}", p.display()))?);
+    }
+    // setup.sh writes the two files' text as `$(cat ...)` gives it: without the last newlines.
+    while want.last() == Some(&b'\n') {
+        want.pop();
+    }
+    let stamp = venv.join("requirements.installed.txt");
+    if venv.join("bin/python").is_file() && fs::read(&stamp).is_ok_and(|have| have == want) {
+        return Ok(());
+    }
+    let status = Command::new("bash")
+        .arg(dir.join("setup.sh"))
+        .env("VENV", &venv)
+        .stdout(Stdio::null())
+        .status()
+        .context("cannot run bash tools/peer-ultralytics/setup.sh")?;
+    if !status.success() {
+        bail!(
+            "tools/peer-ultralytics/setup.sh failed ({status}; its error is above)\n  \
+             fix: check network access to PyPI and about 5 GB free under {}",
+            venv.display()
+        );
+    }
     Ok(())
 }
 
