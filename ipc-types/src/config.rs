@@ -106,6 +106,7 @@ impl FabricConfig {
             .map(|&b| Self::samples(self.frame_subscribers, self.frame_buffer, 0, 1) * b as u64)
             .sum();
         let per_drone = per_msg(size_of::<crate::Detections>())
+            + per_msg(size_of::<crate::Embeddings>())
             + per_msg(size_of::<crate::Tracks>())
             + per_msg(size_of::<crate::Targets>())
             + per_msg(size_of::<crate::GuidanceCommand>())
@@ -704,6 +705,20 @@ mod tests {
         }
         let e = DeploymentConfig::parse(&text, "t.toml").unwrap_err();
         assert_eq!(e.key, "fabric.shm_budget_mib", "{e}");
+    }
+
+    #[test]
+    fn four_drones_with_embeddings_fit_the_default_budget() {
+        // The embeddings topic (issue 16) is in the estimate: four default drones fit 64 MiB
+        // with it, and with a fifth frame subscriber (the embedder as its own service).
+        let mut c = DeploymentConfig::parse(MINIMAL, "t.toml").unwrap();
+        let four = c.fabric.shm_estimate(&[640 * 360 * 3; 4]);
+        let emb = FabricConfig::samples(6, 4, 0, 2) * size_of::<crate::Embeddings>() as u64;
+        assert!(four < 64 << 20, "{four}");
+        assert!(emb > 0 && 4 * emb < 8 << 20, "{emb}");
+        c.fabric.frame_subscribers = 5;
+        let five = c.fabric.shm_estimate(&[640 * 360 * 3; 4]);
+        assert!(five > four && five < 64 << 20, "{five}");
     }
 
     #[test]

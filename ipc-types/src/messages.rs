@@ -30,6 +30,11 @@ pub const MAX_TRUTH_BOXES: usize = 128;
 pub const MAX_COUNTERS: usize = 256;
 /// Trace stamps per message, one per [`Stage`] (room for a few more).
 pub const MAX_STAGES: usize = 20;
+/// Floats of one re-identification embedding (the bundled `models/reid-*.onnx` gives 128).
+pub const EMBEDDING_DIM: usize = 128;
+/// Embeddings one `drone/{d}/embeddings` message carries: the first this many detections of
+/// the frame (a step's cap on crops is at most this per drone).
+pub const MAX_EMBEDDINGS: usize = 64;
 
 /// Pixel layout of a frame payload.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -81,10 +86,14 @@ pub enum Stage {
     /// Runtime's `run`, summed over the batch's runs); from here to
     /// [`Stage::DetectorInferDone`] is decoding, NMS and mapping boxes back to the drones.
     DetectorModelDone = 16,
+    /// The embedder took the frame's detections: cropping from the frame begins.
+    EmbedderRecv = 17,
+    /// The frame's embeddings are published (crops, the batched re-id model, normalising).
+    EmbedderSend = 18,
 }
 
 impl Stage {
-    pub const ALL: [Stage; 17] = [
+    pub const ALL: [Stage; 19] = [
         Stage::Capture,
         Stage::IngestSend,
         Stage::DetectorRecv,
@@ -102,6 +111,10 @@ impl Stage {
         Stage::GlobalRecv,
         Stage::GlobalSend,
         Stage::SimApply,
+        // After the detector's send, beside the tracker (listed last so that the earlier
+        // stages keep their places in this list).
+        Stage::EmbedderRecv,
+        Stage::EmbedderSend,
     ];
 
     pub fn name(self) -> &'static str {
@@ -123,6 +136,8 @@ impl Stage {
             Stage::DetectorBatch => "detector.batch",
             Stage::DetectorPreprocessed => "detector.preprocessed",
             Stage::DetectorModelDone => "detector.model",
+            Stage::EmbedderRecv => "embedder.recv",
+            Stage::EmbedderSend => "embedder.send",
         }
     }
 }
@@ -293,6 +308,61 @@ pub struct Detections {
     pub origin: Origin,
     pub trace: Trace,
     pub detections: FixedList<Detection, MAX_DETECTIONS>,
+}
+
+/// One L2-normalised appearance embedding (unit length), or all zeros for a detection whose
+/// crop was left out by the cap.
+#[derive(Debug, Clone, Copy, PartialEq, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct Embedding {
+    pub v: [f32; EMBEDDING_DIM],
+}
+
+impl Default for Embedding {
+    fn default() -> Self {
+        Self::zeroed()
+    }
+}
+
+impl Embedding {
+    /// Whether the detection has an embedding (a left-out crop's is all zeros).
+    pub fn is_present(&self) -> bool {
+        self.v.iter().any(|&x| x != 0.0)
+    }
+
+    /// Cosine similarity of two unit embeddings (their dot product).
+    pub fn dot(&self, other: &Embedding) -> f32 {
+        self.v.iter().zip(&other.v).map(|(a, b)| a * b).sum()
+    }
+}
+
+/// `drone/{d}/embeddings`: the appearance of each detection of one frame, keyed by the same
+/// [`Origin`] (drone, seq, capture time) as the frame's [`Detections`]. `embeddings[i]` belongs
+/// to `detections[i]` of that message, in its order. A detection without an embedding (its
+/// crop left out by the per-step cap, or beyond [`MAX_EMBEDDINGS`]) has an all-zero entry when
+/// `i < embeddings.len()`, or none at all past it; `left_out` counts both, so
+/// `detections == present + left_out`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct Embeddings {
+    pub origin: Origin,
+    pub trace: Trace,
+    /// Detections of the frame (the length of the matching [`Detections`] list).
+    pub detections: u32,
+    /// Detections of the frame whose crop was not embedded (the cap on crops per step).
+    pub left_out: u32,
+    /// Crops of the whole step (every drone) in the model's batch this frame was in.
+    pub step_crops: u32,
+    /// Time the step's embedding took (crops, model, normalising), microseconds.
+    pub step_us: u32,
+    pub embeddings: FixedList<Embedding, MAX_EMBEDDINGS>,
+}
+
+impl Embeddings {
+    /// The embedding of detection `i`, if it has one.
+    pub fn of(&self, i: usize) -> Option<&Embedding> {
+        self.embeddings.as_slice().get(i).filter(|e| e.is_present())
+    }
 }
 
 /// Life stage of a track.
@@ -649,6 +719,7 @@ macro_rules! messages {
 }
 messages!(
     Detections,
+    Embeddings,
     Tracks,
     Targets,
     GlobalTracks,
@@ -690,6 +761,7 @@ macro_rules! traced_by_origin {
 traced_by_origin!(FrameHeader);
 traced_by_origin!(GuidanceCommand);
 traced_by_origin!(Detections, detections);
+traced_by_origin!(Embeddings, embeddings);
 traced_by_origin!(Tracks, tracks);
 traced_by_origin!(Targets, targets);
 
@@ -766,6 +838,7 @@ mod tests {
     fn messages_fit_comfortably_in_shared_memory() {
         // Sizes matter for /dev/shm budgeting (see config::FabricConfig).
         assert!(std::mem::size_of::<Detections>() < 16 * 1024);
+        assert!(std::mem::size_of::<Embeddings>() < 40 * 1024);
         assert!(std::mem::size_of::<SimTruth>() < 128 * 1024);
         assert!(std::mem::size_of::<GlobalTracks>() < 128 * 1024);
     }

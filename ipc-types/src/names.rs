@@ -12,7 +12,7 @@ use std::fmt;
 use std::marker::PhantomData;
 
 use crate::messages::{
-    Detections, DronePose, Frame, GlobalTracks, GuidanceCommand, Message, SimTruth,
+    Detections, DronePose, Embeddings, Frame, GlobalTracks, GuidanceCommand, Message, SimTruth,
     TargetSelection, Targets, Traced, Tracks,
 };
 
@@ -23,6 +23,8 @@ pub const PREFIX: &str = "skyweave";
 pub enum TopicId {
     Frame(u32),
     Detections(u32),
+    /// Appearance embeddings of each detection (the embedder).
+    Embeddings(u32),
     Tracks(u32),
     Targets(u32),
     Command(u32),
@@ -95,6 +97,11 @@ pub mod topic {
     pub const fn detections(d: u32) -> Topic<Detections> {
         Topic::new(TopicId::Detections(d))
     }
+    /// One re-identification embedding per detection of drone `d`'s frame, keyed by the
+    /// detections' origin.
+    pub const fn embeddings(d: u32) -> Topic<Embeddings> {
+        Topic::new(TopicId::Embeddings(d))
+    }
     pub const fn tracks(d: u32) -> Topic<Tracks> {
         Topic::new(TopicId::Tracks(d))
     }
@@ -147,6 +154,7 @@ impl TopicId {
         Some(match kind {
             "frame" => TopicId::Frame(d),
             "detections" => TopicId::Detections(d),
+            "embeddings" => TopicId::Embeddings(d),
             "tracks" => TopicId::Tracks(d),
             "targets" => TopicId::Targets(d),
             "command" => TopicId::Command(d),
@@ -160,6 +168,7 @@ impl TopicId {
         match *self {
             TopicId::Frame(d)
             | TopicId::Detections(d)
+            | TopicId::Embeddings(d)
             | TopicId::Tracks(d)
             | TopicId::Targets(d)
             | TopicId::Command(d)
@@ -175,6 +184,7 @@ impl TopicId {
         match self {
             TopicId::Frame(d) => v.frame(topic::frame(d)),
             TopicId::Detections(d) => v.traced(topic::detections(d)),
+            TopicId::Embeddings(d) => v.traced(topic::embeddings(d)),
             TopicId::Tracks(d) => v.traced(topic::tracks(d)),
             TopicId::Targets(d) => v.traced(topic::targets(d)),
             TopicId::Command(d) => v.traced(topic::command(d)),
@@ -191,6 +201,7 @@ impl fmt::Display for TopicId {
         match self {
             TopicId::Frame(d) => write!(f, "{PREFIX}/drone/{d}/frame"),
             TopicId::Detections(d) => write!(f, "{PREFIX}/drone/{d}/detections"),
+            TopicId::Embeddings(d) => write!(f, "{PREFIX}/drone/{d}/embeddings"),
             TopicId::Tracks(d) => write!(f, "{PREFIX}/drone/{d}/tracks"),
             TopicId::Targets(d) => write!(f, "{PREFIX}/drone/{d}/targets"),
             TopicId::Command(d) => write!(f, "{PREFIX}/drone/{d}/command"),
@@ -221,6 +232,7 @@ mod tests {
         for t in [
             TopicId::Frame(3),
             TopicId::Detections(0),
+            TopicId::Embeddings(6),
             TopicId::Tracks(1),
             TopicId::Targets(2),
             TopicId::Command(15),

@@ -179,6 +179,7 @@ fn short_name(topic: &TopicId) -> String {
     match topic {
         TopicId::Frame(d) => format!("d{d}.frame"),
         TopicId::Detections(d) => format!("d{d}.det"),
+        TopicId::Embeddings(d) => format!("d{d}.emb"),
         TopicId::Tracks(d) => format!("d{d}.trk"),
         TopicId::Targets(d) => format!("d{d}.tgt"),
         TopicId::Command(d) => format!("d{d}.cmd"),

@@ -30,8 +30,9 @@ use ipc_types::fixed::FixedList;
 use ipc_types::geometry::BoxPx;
 use ipc_types::{
     ActorTruth, Contributor, DeploymentConfig, Detection, Detections, DronePose, DroneTruth,
-    FollowState, FrameHeader, GlobalTrack, GlobalTracks, GuidanceCommand, Origin, SimTruth, Target,
-    TargetSelection, Targets, TopicId, Trace, Track, Tracks, TruthBox,
+    EMBEDDING_DIM, Embedding, Embeddings, FollowState, FrameHeader, GlobalTrack, GlobalTracks,
+    GuidanceCommand, Origin, SimTruth, Target, TargetSelection, Targets, TopicId, Trace, Track,
+    Tracks, TruthBox,
 };
 
 /// The message encoding of every skyweave channel.
@@ -224,6 +225,18 @@ wire_struct!(Detection {
     score: f32,
     class_id: u32
 });
+wire_struct!(Embedding {
+    v: [f32; EMBEDDING_DIM]
+});
+wire_struct!(Embeddings {
+    origin: Origin,
+    trace: Trace,
+    detections: u32,
+    left_out: u32,
+    step_crops: u32,
+    step_us: u32,
+    embeddings: FixedList<Embedding, MAX_EMBEDDINGS>,
+});
 wire_struct!(Detections {
     origin: Origin,
     trace: Trace,
@@ -365,8 +378,8 @@ wire_struct!(SimTruth {
 });
 
 use ipc_types::messages::{
-    MAX_ACTORS, MAX_CONTRIBUTORS, MAX_DETECTIONS, MAX_DRONES, MAX_GLOBAL_TRACKS, MAX_STAGES,
-    MAX_TARGETS, MAX_TRACKS, MAX_TRUTH_BOXES,
+    MAX_ACTORS, MAX_CONTRIBUTORS, MAX_DETECTIONS, MAX_DRONES, MAX_EMBEDDINGS, MAX_GLOBAL_TRACKS,
+    MAX_STAGES, MAX_TARGETS, MAX_TRACKS, MAX_TRUTH_BOXES,
 };
 
 fn config() -> bincode::config::Configuration {
@@ -510,6 +523,7 @@ macro_rules! codecs {
 }
 codecs!(
     Detections,
+    Embeddings,
     Tracks,
     Targets,
     GlobalTracks,
