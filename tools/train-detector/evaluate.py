@@ -13,7 +13,9 @@ TP, FP, FN, precision, recall and F1 are at the operating threshold --conf (0.25
 service default), as is fp_background: boxes that touch no person (IoU < 0.1 with every
 label), and how many of them lie in one place (within 4 px of one centre) over all images.
 Inference time: median (and p90) of onnxruntime `run` on an 832 input after warm-up, over
-all evaluated images.
+all evaluated images. Device: onnxruntime's CUDA execution provider when the installed
+onnxruntime has it and a GPU answers (onnxruntime-gpu), else the CPU (--device to force
+one); the JSON names the provider the times are from.
 
 --mode batch evaluates the service's batch mode instead: each mosaic is cut back into its
 four 640x360 drone frames, each letterboxed alone to 832 (832x468, twice the mosaic's scale)
@@ -83,6 +85,8 @@ def main():
                     help="also AP by label height in 832-input px, bands split at these values "
                          "(COCO-style: labels and unmatched predictions outside a band are ignored there)")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                    help="auto: onnxruntime's CUDA provider when it has one, else the CPU")
     ap.add_argument("--json", default=None)
     ap.add_argument("--mode", choices=["mosaic", "batch"], default="mosaic")
     ap.add_argument("--flip-tta", action="store_true",
@@ -99,7 +103,14 @@ def main():
     so = ort.SessionOptions()
     so.intra_op_num_threads = a.threads
     so.inter_op_num_threads = 1
-    s = ort.InferenceSession(a.model, so, providers=["CPUExecutionProvider"])
+    cuda = "CUDAExecutionProvider" in ort.get_available_providers()
+    if a.device == "cuda" and not cuda:
+        sys.exit(f"error: --device cuda: onnxruntime {ort.__version__} has no CUDA execution provider "
+                 "(install onnxruntime-gpu)")
+    providers = (["CUDAExecutionProvider"] if cuda and a.device != "cpu" else []) + ["CPUExecutionProvider"]
+    s = ort.InferenceSession(a.model, so, providers=providers)
+    provider = s.get_providers()[0]
+    print(f"device: {provider}", file=sys.stderr, flush=True)
     name = s.get_inputs()[0].name
     files = mosaic_files(a.data, a.split)
     assert files, f"no mosaics under {a.data}/{a.split}"
@@ -171,7 +182,7 @@ def main():
         infer_ms_median=1000 * float(np.median(times)), infer_ms_p90=1000 * float(np.percentile(times, 90)),
         infer_ms_is="per four-drone step (4 runs)" if a.mode == "batch" else
         ("per mosaic, plain and mirrored run" if a.flip_tta else "per 832 mosaic run"),
-        threads=a.threads, onnxruntime=ort.__version__, cpu=platform.processor() or platform.machine(),
+        threads=a.threads, provider=provider, onnxruntime=ort.__version__, cpu=platform.processor() or platform.machine(),
         cpus=os.cpu_count(),
     )
     res["ap_by_label_height"] = [

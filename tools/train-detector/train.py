@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Trains the bundled one-class person detector on CPU.
+"""Trains the bundled one-class person detector, on CUDA when torch sees a GPU, else on the CPU
+(--device to force one).
 
     .venv-train/bin/python tools/train-detector/train.py --data target/train-data \
         --out target/train-run --minutes 35
@@ -78,8 +79,8 @@ def assign(gts, H, W, stride):
             if c not in seen:
                 seen.add(c)
                 keep.append(k)
-        keep = torch.tensor(keep, dtype=torch.long)
-        bi.append(torch.full((len(keep),), b, dtype=torch.long))
+        keep = torch.tensor(keep, dtype=torch.long, device=cells.device)
+        bi.append(torch.full((len(keep),), b, dtype=torch.long, device=cells.device))
         ci.append(cells[keep])
         gb.append(g[owner[keep]])
     if not bi:
@@ -168,15 +169,25 @@ class Sampler:
         return x.contiguous(memory_format=torch.channels_last), gs
 
 
+def pick_device(want):
+    """`auto`: CUDA device 0 when torch sees one, else the CPU."""
+    if want == "auto":
+        want = "cuda" if torch.cuda.is_available() else "cpu"
+    if want.startswith("cuda") and not torch.cuda.is_available():
+        sys.exit(f"error: --device {want}: torch {torch.__version__} sees no CUDA device")
+    return torch.device(want)
+
+
 @torch.no_grad()
 def evaluate_torch(net, imgs, boxes, index, ids, conf=0.001):
     net.eval()
+    dev = next(net.parameters()).device
     scores, tps, ngt = [], [], 0
     for i in ids:
         x = torch.from_numpy(full_input(np.asarray(imgs[i]))).permute(2, 0, 1)[None].float().div_(255.0)
-        x = x.contiguous(memory_format=torch.channels_last)
+        x = x.to(dev).contiguous(memory_format=torch.channels_last)
         bx, lg = decode_raw(net(x), net.stride)
-        out = torch.cat([bx, lg.sigmoid()[:, None]], 1)[0].numpy()
+        out = torch.cat([bx, lg.sigmoid()[:, None]], 1)[0].cpu().numpy()
         s, tp, n = match(postprocess(out, conf=conf), boxes[index[i]:index[i + 1]])
         scores.append(s); tps.append(tp); ngt += n
     s, tp = np.concatenate(scores), np.concatenate(tps)
@@ -237,7 +248,8 @@ def main():
     ap.add_argument("--val-scenes", type=int, default=6, help="validation: the last N training scenes")
     ap.add_argument("--val-scene-ids", default=None,
                     help="validation scenes instead, e.g. 994-999,1594-1599 (the last of each ground mix)")
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    ap.add_argument("--device", default="auto", help="auto (CUDA when present, else cpu), cpu, cuda, cuda:N")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--head-stride", type=int, default=4, choices=[4, 8])
@@ -253,6 +265,9 @@ def main():
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
+    dev = pick_device(a.device)
+    print(f"device: {dev}" + (f" ({torch.cuda.get_device_name(dev)})" if dev.type == "cuda" else
+                              f" ({a.threads} threads)"), flush=True)
     rng = np.random.default_rng(a.seed)
     os.makedirs(a.out, exist_ok=True)
 
@@ -286,7 +301,7 @@ def main():
             widen_checked(src, net, calib, a.seed)
             print(f"widened {ow} + {oc} -> {widths} + {c_p2} (Net2WiderNet)", flush=True)
     if a.init_ckpt and not a.resume:
-        ck = torch.load(a.init_ckpt, weights_only=False)
+        ck = torch.load(a.init_ckpt, map_location="cpu", weights_only=False)
         src = ckpt_net(ck)
         src.load_state_dict(ck["ema"])
         shapes = {k: v.shape for k, v in net.state_dict().items()}
@@ -297,13 +312,13 @@ def main():
             widen_checked(src, net, calib, a.seed)
             print("widened the checkpoint (Net2WiderNet)", flush=True)
         print(f"fine-tuning from {a.init_ckpt}", flush=True)
-    net = net.to(memory_format=torch.channels_last)
+    net = net.to(dev, memory_format=torch.channels_last)
     ema = EMA(net)
     opt = torch.optim.AdamW(net.parameters(), lr=a.lr, weight_decay=5e-4)
     start_epoch, best = 0, -1.0
     last = os.path.join(a.out, "last.pt")
     if a.resume and os.path.exists(last):
-        ck = torch.load(last, weights_only=False)
+        ck = torch.load(last, map_location=dev, weights_only=False)
         net.load_state_dict(ck["model"]); ema.m.load_state_dict(ck["ema"]); opt.load_state_dict(ck["opt"])
         start_epoch, best, ema.n = ck["epoch"] + 1, ck["best"], ck["ema_n"]
     budget = a.minutes * 60.0
@@ -335,6 +350,8 @@ def main():
             for g in opt.param_groups:
                 g["lr"] = lr
             x, gs = sampler.batch(perm[k * a.batch:(k + 1) * a.batch])
+            if dev.type != "cpu":
+                x, gs = x.to(dev, non_blocking=True), [g.to(dev, non_blocking=True) for g in gs]
             loss, lc, lb, npos = loss_fn(net(x), gs, net.stride)
             opt.zero_grad(set_to_none=True)
             loss.backward()
