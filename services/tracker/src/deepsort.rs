@@ -208,7 +208,7 @@ impl DsTrack {
             return false;
         }
         let norm = self.emb_sum.iter().map(|x| x * x).sum::<f32>().sqrt();
-        if !(norm > 0.0) {
+        if norm.is_nan() || norm <= 0.0 {
             return false;
         }
         for (o, s) in out.iter_mut().zip(&self.emb_sum) {
@@ -346,7 +346,7 @@ impl DeepSort {
         let mut dets: Vec<(&Detection, Option<&[f32]>)> = Vec::with_capacity(detections.len());
         for (i, d) in detections.iter().enumerate() {
             let [_, _, w, h] = ltwh(d);
-            if !d.bbox.is_valid() || !(w > 0.0 && h > 0.0) {
+            if !(d.bbox.is_valid() && w > 0.0 && h > 0.0) {
                 continue;
             }
             let e = usable(embeddings.get(i).copied().flatten());

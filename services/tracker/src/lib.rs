@@ -2,6 +2,7 @@
 //! the benchmarks share it:
 //! - [`sort`]: SORT exactly as the reference `sort.py`, the paper's settings, ByteTrack-style
 //!   association ([`Tracker::update`] once per frame);
+//! - [`appearance`]: each frame's detections joined with its embeddings message;
 //! - [`deepsort`]: Deep SORT (appearance cascade, Mahalanobis gate), the `deepsort` preset;
 //! - [`follow`]: the paper's re-acquisition of the followed target ([`Follower`]);
 //! - [`file_mode`]: a MOTChallenge detections file tracked into a tracks file
@@ -11,6 +12,7 @@
 //!
 //! The assignment solver, SORT's box filter and MOTChallenge files are in `algorithms`.
 
+pub mod appearance;
 pub mod deepsort;
 pub mod file_mode;
 pub mod follow;

@@ -3,10 +3,12 @@
 //! File mode: `--mot DET_TXT --out TRACKS_TXT` over MOTChallenge text.
 
 use std::process::ExitCode;
+use std::time::Duration;
 
 use clap::Parser;
 use ipc_types::{Stage, topic};
 use runtime::{Error, Event, Flow, ServiceArgs, ServiceRuntime, drain, relay};
+use tracker::appearance::{EmbeddingJoin, Missing, Ready};
 use tracker::file_mode::{self, FileArgs};
 use tracker::{DroneTracker, FollowMode, Preset, ServiceSettings};
 
@@ -27,6 +29,10 @@ struct Cli {
     /// Default: paper in service mode (as the paper ran it), sort in file mode.
     #[arg(long)]
     preset: Option<Preset>,
+    /// Service mode, deepsort: how long a frame's detections wait for its embeddings
+    /// before it is tracked without them (motion and IoU only, counted).
+    #[arg(long, value_name = "MS", default_value_t = 100)]
+    embeddings_wait_ms: u64,
     #[command(flatten)]
     file: FileArgs,
 }
@@ -35,6 +41,7 @@ struct Cli {
 enum Input {
     Detections,
     Select,
+    Embeddings,
 }
 
 fn main() -> ExitCode {
@@ -53,6 +60,9 @@ fn main() -> ExitCode {
 fn serve(cli: &Cli, drone: u32) -> Result<(), Error> {
     let (cfg, drone_cfg, mut rt) = runtime::start_drone("tracker", drone, &cli.service)?;
     let preset = cli.preset.unwrap_or(Preset::Paper);
+    if preset == Preset::DeepSort {
+        return serve_deepsort(cli, drone);
+    }
     let mut core = DroneTracker::new(ServiceSettings::for_drone(
         &cfg, &drone_cfg, preset, cli.follow,
     ));
@@ -78,4 +88,105 @@ fn serve(cli: &Cli, drone: u32) -> Result<(), Error> {
         Flow::Continue
     })?;
     Ok(())
+}
+
+/// The `deepsort` preset: detections wait for their frame's embeddings
+/// ([`EmbeddingJoin`]), then go through the tracker as in [`serve`].
+fn serve_deepsort(cli: &Cli, drone: u32) -> Result<(), Error> {
+    let (cfg, drone_cfg, mut rt) = runtime::start_drone("tracker", drone, &cli.service)?;
+    let mut core = DroneTracker::new(ServiceSettings::for_drone(
+        &cfg,
+        &drone_cfg,
+        Preset::DeepSort,
+        cli.follow,
+    ));
+    let tx = rt.sender(topic::tracks(drone))?;
+    let det = rt.receiver(topic::detections(drone))?;
+    let emb = rt.receiver(topic::embeddings(drone))?;
+    let sel = rt.receiver(topic::select(drone))?;
+    rt.counters.register("selections");
+    let wait = Duration::from_millis(cli.embeddings_wait_ms.max(1));
+    let mut join = EmbeddingJoin::new(wait.as_nanos() as u64);
+    tracing::info!(
+        preset = "deepsort",
+        follow = ?cli.follow,
+        embeddings_wait_ms = cli.embeddings_wait_ms,
+        "{} + {} -> {}",
+        det.name(),
+        emb.name(),
+        tx.name()
+    );
+    let inputs = [
+        (Input::Detections, det.listener()),
+        (Input::Embeddings, emb.listener()),
+        (Input::Select, sel.listener()),
+    ];
+    for c in [
+        "messages_in",
+        "tracks_out",
+        "frames_with_embeddings",
+        "frames_without_embeddings",
+    ] {
+        rt.counters.register(c);
+    }
+    rt.run(&inputs, Some(wait / 4), |_: Event<Input>, rt| {
+        drain(&sel, rt, "selections", |s| core.select(s));
+        drain(&det, rt, "messages_in", |d| {
+            join.push_detections(ipc_types::monotonic_ns(), d);
+            Ok(())
+        });
+        drain(&emb, rt, "embeddings_in", |e| {
+            join.push_embeddings(e);
+            Ok(())
+        });
+        while let Some(ready) = join.pop_ready(ipc_types::monotonic_ns()) {
+            track_one(&mut core, &tx, rt, ready);
+        }
+        Flow::Continue
+    })?;
+    Ok(())
+}
+
+fn track_one(
+    core: &mut DroneTracker,
+    tx: &ipc_types::ports::Sender<ipc_types::messages::Tracks>,
+    rt: &mut ServiceRuntime,
+    ready: Ready,
+) {
+    match &ready.embeddings {
+        Ok(_) => rt.counters.add_to("frames_with_embeddings", 1),
+        Err(why) => {
+            rt.counters.add_to("frames_without_embeddings", 1);
+            if *why == Missing::Overflow {
+                rt.counters.problem(
+                    "embeddings_overflow",
+                    "frames waited for embeddings beyond the queue; tracked without",
+                );
+            }
+        }
+    }
+    let mut out = match tx.loan() {
+        Ok(o) => o,
+        Err(e) => {
+            rt.counters.problem("send_failed", e);
+            return;
+        }
+    };
+    let msg = out.payload_mut();
+    let emb = ready.embeddings.as_deref().ok();
+    let p = match core.process_with(&ready.detections, emb, msg) {
+        Ok(p) => p,
+        Err(r) => {
+            rt.counters.problem(r.kind(), r);
+            return;
+        }
+    };
+    msg.trace.stamp(Stage::TrackerRecv, ready.received_ns);
+    msg.trace
+        .stamp(Stage::TrackerSend, ipc_types::monotonic_ns());
+    match tx.send(out) {
+        Ok(_) => rt.counters.add_to("tracks_out", 1),
+        Err(e) => rt.counters.problem("send_failed", e),
+    }
+    p.count(&mut rt.counters);
 }

@@ -31,12 +31,20 @@
 //!   lost for good. A selected track that is lost stays lost until the operator chooses.
 //!   Selections stamped before this tracker started are ignored: they name track ids of a
 //!   former tracker process, which mean other objects (or nothing) in this one.
+//! - **Appearance** (the `deepsort` preset). [`DroneTracker::process_with`] takes the
+//!   frame's `embeddings` message (joined by [`crate::appearance::EmbeddingJoin`]);
+//!   `embeddings[i]` belongs to `detections[i]` of the message, before any box is dropped.
+//!   A message of another drone or frame, or a corrupt one, is not used (the frame is
+//!   tracked without). Detections without an embedding are counted
+//!   (`detections_without_embedding`), and the ones the motion-only fallback kept on an
+//!   older track (`fallback_matches`).
 
 pub use ipc_types::Rejected;
 use ipc_types::checks;
 use ipc_types::health::Counters;
 use ipc_types::messages::{
-    Detection, Detections, FollowStatus, MAX_TRACKS, TargetSelection, Track, TrackState, Tracks,
+    Detection, Detections, Embeddings, FollowStatus, MAX_TRACKS, TargetSelection, Track,
+    TrackState, Tracks,
 };
 
 use crate::follow::{Follower, FollowerConfig};
@@ -92,6 +100,12 @@ pub struct Processed {
     pub stream_restarted: bool,
     /// The capture time did not advance although the sequence number did.
     pub capture_time_stuck: bool,
+    /// Deep SORT: detections of the frame without an embedding.
+    pub without_embedding: usize,
+    /// Deep SORT: of those, matched by the motion-only fallback.
+    pub fallback_matches: usize,
+    /// An embeddings message given with the frame was not of this frame (not used).
+    pub embeddings_mismatch: bool,
 }
 
 impl ServiceSettings {
@@ -120,6 +134,21 @@ impl Processed {
     pub fn count(&self, c: &mut Counters) {
         c.add_to("frames_gap", self.gap);
         c.add_to("overflow", self.overflow as u64);
+        if self.without_embedding > 0 {
+            c.add_to(
+                "detections_without_embedding",
+                self.without_embedding as u64,
+            );
+        }
+        if self.fallback_matches > 0 {
+            c.add_to("fallback_matches", self.fallback_matches as u64);
+        }
+        if self.embeddings_mismatch {
+            c.problem(
+                "embeddings_mismatch",
+                "an embeddings message of another frame or drone, or corrupt: not used",
+            );
+        }
         if self.invalid_boxes > 0 {
             c.problem(
                 "invalid_box",
@@ -223,6 +252,17 @@ impl DroneTracker {
     /// into `out` (origin and trace copied from `det`; the caller stamps its stages).
     /// On `Err` nothing changed and `out` must not be sent.
     pub fn process(&mut self, det: &Detections, out: &mut Tracks) -> Result<Processed, Rejected> {
+        self.process_with(det, None, out)
+    }
+
+    /// [`DroneTracker::process`] with the frame's appearance embeddings (used by the
+    /// `deepsort` preset, ignored by the others).
+    pub fn process_with(
+        &mut self,
+        det: &Detections,
+        embeddings: Option<&Embeddings>,
+        out: &mut Tracks,
+    ) -> Result<Processed, Rejected> {
         let origin = &det.origin;
         checks::drone("detections", origin, self.settings.drone)?;
         checks::list("detections", det.detections.is_corrupt())?;
@@ -261,15 +301,31 @@ impl DroneTracker {
         } else {
             (self.settings.frame_w, self.settings.frame_h)
         };
+        let embeddings = embeddings.filter(|e| {
+            let ok = e.origin.drone == origin.drone
+                && e.origin.seq == origin.seq
+                && e.origin.capture_ns == origin.capture_ns
+                && !e.embeddings.is_corrupt();
+            p.embeddings_mismatch = !ok;
+            ok
+        });
         self.kept.clear();
-        for d in det.detections.iter() {
+        let mut embs: Vec<Option<&[f32]>> = Vec::new();
+        for (i, d) in det.detections.iter().enumerate() {
             match checks::bbox("detections", &d.bbox, w, h) {
-                Ok(()) => self.kept.push(*d),
+                Ok(()) => {
+                    self.kept.push(*d);
+                    embs.push(embeddings.and_then(|e| e.of(i)).map(|e| &e.v[..]));
+                }
                 Err(Rejected::BoxOutsideFrame { .. }) => p.outside_frame += 1,
                 Err(_) => p.invalid_boxes += 1,
             }
         }
-        self.tracker.update_steps(&self.kept, steps, dt_s);
+        self.tracker
+            .update_with_embeddings(&self.kept, &embs, steps, dt_s);
+        let stats = self.tracker.deep_stats();
+        p.without_embedding = stats.without_embedding;
+        p.fallback_matches = stats.fallback_matches;
         let live = self.tracker.live();
 
         if self.settings.follow == FollowMode::First

@@ -1,0 +1,188 @@
+//! Joining each frame's `detections` with its `embeddings` (the embedder's companion
+//! topic, keyed by the same (drone, seq)), free of IPC.
+//!
+//! The embedder publishes a frame's embeddings after it took the frame's detections, so
+//! they come later than the detections. The `deepsort` tracker therefore holds each
+//! detections message until one of these, and [`EmbeddingJoin::pop_ready`] hands it out:
+//! - its embeddings came (same seq): tracked with appearance;
+//! - embeddings of a *later* frame came: this frame's will not (the embedder skipped it);
+//! - it waited longer than `wait_ns` (no embedder running, or it is slow): without;
+//! - more than [`EmbeddingJoin::MAX_PENDING`] frames are held: the oldest goes without.
+//!
+//! A frame tracked without embeddings falls back to motion and IoU (see
+//! [`crate::deepsort`]) and is counted by the caller. Frames leave in the order they came.
+
+use std::collections::VecDeque;
+
+use ipc_types::messages::{Detections, Embeddings};
+
+/// Why a frame left without embeddings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Missing {
+    /// A later frame's embeddings came first.
+    Skipped,
+    /// Waited `wait_ns`.
+    Timeout,
+    /// Too many frames held.
+    Overflow,
+}
+
+/// The frames held for their embeddings and the embeddings not yet used.
+#[derive(Debug)]
+pub struct EmbeddingJoin {
+    wait_ns: u64,
+    /// `(received at, detections)`, oldest first.
+    pending: VecDeque<(u64, Box<Detections>)>,
+    /// Embeddings not yet joined, oldest first.
+    embeddings: VecDeque<Box<Embeddings>>,
+    /// The newest seq whose embeddings came.
+    newest_embedded: Option<u64>,
+}
+
+/// One frame ready to track.
+#[derive(Debug)]
+pub struct Ready {
+    /// When its detections were received (`CLOCK_MONOTONIC` ns).
+    pub received_ns: u64,
+    pub detections: Box<Detections>,
+    /// Its embeddings, or why there are none.
+    pub embeddings: Result<Box<Embeddings>, Missing>,
+}
+
+impl EmbeddingJoin {
+    /// Frames held at most.
+    pub const MAX_PENDING: usize = 8;
+
+    pub fn new(wait_ns: u64) -> Self {
+        Self {
+            wait_ns,
+            pending: VecDeque::new(),
+            embeddings: VecDeque::new(),
+            newest_embedded: None,
+        }
+    }
+
+    /// Frames held now.
+    pub fn pending(&self) -> usize {
+        self.pending.len()
+    }
+
+    pub fn push_detections(&mut self, now_ns: u64, d: &Detections) {
+        self.pending.push_back((now_ns, Box::new(*d)));
+    }
+
+    pub fn push_embeddings(&mut self, e: &Embeddings) {
+        let seq = e.origin.seq;
+        self.newest_embedded = Some(self.newest_embedded.map_or(seq, |n| n.max(seq)));
+        self.embeddings.push_back(Box::new(*e));
+        while self.embeddings.len() > 2 * Self::MAX_PENDING {
+            self.embeddings.pop_front();
+        }
+    }
+
+    /// The oldest held frame, if it can go now.
+    pub fn pop_ready(&mut self, now_ns: u64) -> Option<Ready> {
+        let (received_ns, head_seq, head_capture) = {
+            let (t, d) = self.pending.front()?;
+            (*t, d.origin.seq, d.origin.capture_ns)
+        };
+        let found = self
+            .embeddings
+            .iter()
+            .position(|e| e.origin.seq == head_seq && e.origin.capture_ns == head_capture);
+        let embeddings = if let Some(i) = found {
+            // Embeddings of older frames are of no use any more.
+            let e = self.embeddings.remove(i)?;
+            self.embeddings.retain(|x| x.origin.seq > head_seq);
+            Ok(e)
+        } else if self.newest_embedded.is_some_and(|n| n > head_seq) {
+            Err(Missing::Skipped)
+        } else if now_ns.saturating_sub(received_ns) >= self.wait_ns {
+            Err(Missing::Timeout)
+        } else if self.pending.len() > Self::MAX_PENDING {
+            Err(Missing::Overflow)
+        } else {
+            return None;
+        };
+        let (_, detections) = self.pending.pop_front()?;
+        Some(Ready {
+            received_ns,
+            detections,
+            embeddings,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn det(seq: u64) -> Detections {
+        let mut d = Detections::default();
+        d.origin.seq = seq;
+        d.origin.capture_ns = 1000 + seq;
+        d
+    }
+
+    fn emb(seq: u64) -> Embeddings {
+        let mut e = Embeddings::default();
+        e.origin.seq = seq;
+        e.origin.capture_ns = 1000 + seq;
+        e
+    }
+
+    #[test]
+    fn a_frame_waits_for_its_embeddings() {
+        let mut j = EmbeddingJoin::new(100);
+        j.push_detections(0, &det(1));
+        assert!(j.pop_ready(10).is_none());
+        j.push_embeddings(&emb(1));
+        let r = j.pop_ready(20).unwrap();
+        assert_eq!(r.detections.origin.seq, 1);
+        assert_eq!(r.embeddings.unwrap().origin.seq, 1);
+        assert!(j.pop_ready(20).is_none());
+    }
+
+    #[test]
+    fn embeddings_that_came_first_are_kept() {
+        let mut j = EmbeddingJoin::new(100);
+        j.push_embeddings(&emb(1));
+        j.push_detections(0, &det(1));
+        assert!(j.pop_ready(0).unwrap().embeddings.is_ok());
+    }
+
+    #[test]
+    fn a_skipped_frame_goes_without_when_a_later_one_is_embedded() {
+        let mut j = EmbeddingJoin::new(100);
+        j.push_detections(0, &det(1));
+        j.push_detections(1, &det(2));
+        j.push_embeddings(&emb(2));
+        let a = j.pop_ready(2).unwrap();
+        assert_eq!(
+            (a.detections.origin.seq, a.embeddings.err()),
+            (1, Some(Missing::Skipped))
+        );
+        let b = j.pop_ready(2).unwrap();
+        assert_eq!(b.detections.origin.seq, 2);
+        assert!(b.embeddings.is_ok());
+    }
+
+    #[test]
+    fn without_an_embedder_frames_go_after_the_wait() {
+        let mut j = EmbeddingJoin::new(100);
+        j.push_detections(0, &det(1));
+        assert!(j.pop_ready(99).is_none());
+        assert_eq!(
+            j.pop_ready(100).unwrap().embeddings.err(),
+            Some(Missing::Timeout)
+        );
+        for s in 0..=EmbeddingJoin::MAX_PENDING as u64 {
+            j.push_detections(200, &det(10 + s));
+        }
+        assert_eq!(
+            j.pop_ready(201).unwrap().embeddings.err(),
+            Some(Missing::Overflow)
+        );
+        assert!(j.pop_ready(201).is_none());
+    }
+}
