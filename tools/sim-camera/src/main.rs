@@ -147,5 +147,11 @@ fn run(
             Flow::Continue
         }
     })?;
+    // The run's totals, on stdout beside the readiness line (what a test or a script reads).
+    println!(
+        "{} done: {}",
+        rt.name(),
+        runtime::notify::status_line(&rt.counters)
+    );
     Ok(())
 }
