@@ -9,6 +9,12 @@
 #   STEPS=300 NOISE=heavy tools/sim-mot-table.sh
 #   DETS=detector tools/sim-mot-table.sh   # the bundled detector's boxes
 #   SCENARIOS="configs/default.toml" PRESETS="sort byte" tools/sim-mot-table.sh
+#   PRESETS="sort paper byte deepsort" tools/sim-mot-table.sh
+#
+# deepsort's appearance: until a re-id model embeds the rendered crops here, each drone's
+# detections get the synthetic identity embeddings of tools/reference/make_deepsort_embeddings.py
+# (the best-IoU truth box's identity vector plus seeded noise, one in ten "hard", false
+# positives random; target/venv-deepsort from tools/reference/setup-deepsort-venv.sh).
 #
 # Writes target/sim-mot/<noise>/<scenario>/{drone*/gt,det, tracks-<preset>/, eval-<preset>.txt}
 # and prints a markdown table; every row sums the four drones (py-motmetrics' OVERALL).
@@ -45,10 +51,20 @@ for cfg in $SCENARIOS; do
     for preset in $PRESETS; do
         trk=$dir/tracks-$preset
         mkdir -p "$trk"
+        if [ "$preset" = deepsort ]; then
+            tools/reference/setup-deepsort-venv.sh >&2
+            mkdir -p "$dir/embeddings"
+            seqs=$(cd "$dir" && ls -d drone*/ | tr -d /)
+            # shellcheck disable=SC2086
+            target/venv-deepsort/bin/python tools/reference/make_deepsort_embeddings.py \
+                "$dir" "$dir/embeddings" $seqs >&2
+        fi
         for seq in "$dir"/drone*/; do
             d=$(basename "$seq")
+            emb=()
+            [ "$preset" = deepsort ] && emb=(--embeddings "$dir/embeddings/$d.txt")
             RUST_LOG=warn "$BIN/skyweave-tracker" --mot "$seq/det/det.txt" \
-                --out "$trk/$d.txt" --preset "$preset"
+                --out "$trk/$d.txt" --preset "$preset" "${emb[@]}"
         done
         "$BIN/skyweave-eval" mot "$dir" "$trk" | tee "$dir/eval-$preset.txt" >&2
         # Columns: name IDF1 IDP IDR Rcll Prcn GT MT PT ML FP FN IDs FM MOTA MOTP MOTP% MOTAL
