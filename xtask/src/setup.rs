@@ -25,8 +25,26 @@ use crate::target_dir;
 /// `systemd` and `iproute2`: deploy/systemd-test.sh boots systemd in private namespaces and
 /// brings up their loopback. `chromium`: the operator console's browser test
 /// (tests/tests/console.rs, driven by playwright-core from [`browser_tests`]). `tmux`: the
-/// terminal `skyweave top` is tested in (tests/tests/top.rs).
-pub const DEBIAN_PACKAGES: &[&str] = &["python3-venv", "systemd", "iproute2", "chromium", "tmux"];
+/// terminal `skyweave top` is tested in (tests/tests/top.rs). GStreamer (the `-dev` packages
+/// to build against, the plugins, libav's decoder, the RTSP server and `gst-launch-1.0`):
+/// ingest's `video` source and its tests (tests/tests/video_ingest.rs).
+pub const DEBIAN_PACKAGES: &[&str] = &[
+    "python3-venv",
+    "systemd",
+    "iproute2",
+    "chromium",
+    "tmux",
+    "libgstreamer1.0-dev",
+    "libgstreamer-plugins-base1.0-dev",
+    "gstreamer1.0-plugins-base",
+    "gstreamer1.0-plugins-good",
+    "gstreamer1.0-plugins-bad",
+    "gstreamer1.0-plugins-ugly",
+    "gstreamer1.0-libav",
+    "libgstrtspserver-1.0-dev",
+    "gstreamer1.0-rtsp",
+    "gstreamer1.0-tools",
+];
 
 /// ONNX Runtime version, matching ort's `api-31` feature in the workspace.
 pub const ORT_VERSION: &str = "1.31.1";

@@ -45,8 +45,11 @@ fn push<T>(q: &mut VecDeque<(u64, T)>, t: u64, v: T) {
     q.push_back((t, v));
 }
 
+/// A timed sample.
+type Sample<T> = (u64, T);
+
 /// The samples at or before `t` and at or after `t` (either may be missing).
-fn around<T>(q: &VecDeque<(u64, T)>, t: u64) -> (Option<&(u64, T)>, Option<&(u64, T)>) {
+fn around<T>(q: &VecDeque<Sample<T>>, t: u64) -> (Option<&Sample<T>>, Option<&Sample<T>>) {
     let i = q.partition_point(|(s, _)| *s <= t);
     let before = i.checked_sub(1).and_then(|j| q.get(j));
     let after = match before {

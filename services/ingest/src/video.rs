@@ -85,7 +85,7 @@ pub fn pick_decoder() -> Result<&'static str, VideoError> {
         .filter_map(|&n| gst::ElementFactory::find(n).map(|f| (f.rank(), n)))
         .collect();
     // Highest rank first; the list's order (hardware first) among equals.
-    present.sort_by(|a, b| b.0.cmp(&a.0));
+    present.sort_by_key(|&(rank, _)| std::cmp::Reverse(rank));
     for (_, name) in present {
         let Ok(e) = gst::ElementFactory::make(name).build() else {
             continue;
@@ -463,6 +463,12 @@ impl Stream {
             Some((p.base_time()? + running).nseconds())
         })();
         match stream {
+            // A live stream's jitter buffer may put a frame's time a little after its arrival
+            // (skew estimation): a frame cannot be captured after it is here.
+            Some(t) if t > now && t - now < PLAUSIBLE_NS => {
+                c.add_to("capture_time_clamped", 1);
+                (now, VideoTime::Rtp)
+            }
             Some(t) if t.abs_diff(now) < PLAUSIBLE_NS => (t, VideoTime::Rtp),
             _ => {
                 c.add_to("capture_time_fallback", 1);
@@ -506,7 +512,7 @@ pub struct VideoSource {
 }
 
 /// Health counters of the video source, registered at 0 in this order.
-pub const COUNTERS: [&str; 12] = [
+pub const COUNTERS: [&str; 14] = [
     "video_frames",
     "streams_up",
     "streams_lost",
@@ -519,6 +525,8 @@ pub const COUNTERS: [&str; 12] = [
     "rtp_invalid",
     "frames_unwritable",
     "file_loops",
+    "capture_time_fallback",
+    "capture_time_clamped",
 ];
 
 impl VideoSource {
