@@ -335,6 +335,11 @@ fn rtp_on_udp_survives_a_sender_killed_and_restarted_and_detections_resume() {
     let back = health_where(&mut listen, "the stream back", |l| {
         health_counter(l, "stream_gaps") == Some(1) && health_counter(l, "d0_up") == Some(1)
     });
+    eprintln!(
+        "sender killed: loss seen by the listener after {noticed:?}; gap {} ms, {} reconnects",
+        counter(&back, "stream_gap_ms"),
+        counter(&back, "stream_reconnects")
+    );
     assert!(counter(&back, "stream_gap_ms") >= 800, "{back}");
     assert!(counter(&back, "stream_reconnects") >= 1, "{back}");
     assert!(counter(&back, "d0_frames") > frames_then, "{back}");
