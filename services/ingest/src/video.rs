@@ -291,6 +291,8 @@ pub struct Stream {
     ending: bool,
     /// The last error logged (a repeat while backing off is only counted).
     last_error: Option<String>,
+    /// How far this pipeline's stream times run after arrival at most (see `capture`), ns.
+    ahead_ns: u64,
     pub frames: u64,
     /// Per-drone counters, named once: frames, up, and the decoder and time source.
     names: StreamNames,
@@ -356,6 +358,7 @@ impl Stream {
                 }
                 self.pipeline = Some(p);
                 self.ending = false;
+                self.ahead_ns = 0;
                 self.state = State::Starting { since: now };
             }
             Err(e) => {
@@ -450,7 +453,7 @@ impl Stream {
     }
 
     /// The capture time of `sample`, as configured and available.
-    fn capture(&self, sample: &gst::Sample, now: u64, c: &mut Counters) -> (u64, VideoTime) {
+    fn capture(&mut self, sample: &gst::Sample, now: u64, c: &mut Counters) -> (u64, VideoTime) {
         let arrival = now.saturating_sub(self.cfg.arrival_offset_ms * 1_000_000);
         if self.cfg.time == VideoTime::Arrival {
             return (arrival, VideoTime::Arrival);
@@ -463,13 +466,19 @@ impl Stream {
             Some((p.base_time()? + running).nseconds())
         })();
         match stream {
-            // A live stream's jitter buffer may put a frame's time a little after its arrival
-            // (skew estimation): a frame cannot be captured after it is here.
-            Some(t) if t > now && t - now < PLAUSIBLE_NS => {
-                c.add_to("capture_time_clamped", 1);
-                (now, VideoTime::Rtp)
+            Some(t) if t.abs_diff(now) < PLAUSIBLE_NS => {
+                // The jitter buffer anchors the RTP clock on its first packet's arrival, which
+                // may have come late (a key frame): a frame timed after its own arrival shows
+                // by how much, and every later time of this pipeline is moved back by the
+                // most seen, keeping the stream's spacing (`capture_time_clamped` counts it).
+                let t = t.saturating_sub(self.ahead_ns);
+                if t > now {
+                    self.ahead_ns += t - now;
+                    c.add_to("capture_time_clamped", 1);
+                    return (now, VideoTime::Rtp);
+                }
+                (t, VideoTime::Rtp)
             }
-            Some(t) if t.abs_diff(now) < PLAUSIBLE_NS => (t, VideoTime::Rtp),
             _ => {
                 c.add_to("capture_time_fallback", 1);
                 (arrival, VideoTime::Arrival)
@@ -582,6 +591,7 @@ impl VideoSource {
                 backoff_ms: BACKOFF_START_MS,
                 ending: false,
                 last_error: None,
+                ahead_ns: 0,
                 frames: 0,
                 names,
             };
