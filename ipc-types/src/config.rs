@@ -29,6 +29,9 @@ pub struct DeploymentConfig {
     /// `[detector]`: the detector crate's section (`detector::DetectorConfig`).
     #[serde(default, rename = "detector")]
     _detector: serde::de::IgnoredAny,
+    /// `[embedder]`: the embedder crate's section (`embedder::EmbedderConfig`).
+    #[serde(default, rename = "embedder")]
+    _embedder: serde::de::IgnoredAny,
     /// `[localizer]`: the localizer crate's section (`localizer::Settings`).
     #[serde(default, rename = "localizer")]
     _localizer: serde::de::IgnoredAny,

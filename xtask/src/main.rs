@@ -498,6 +498,13 @@ fn print_demo_summary(text: &str) -> Result<()> {
         det["frames_stale"],
         det["infer_us"]
     );
+    // [embedder] enabled: the re-id embeddings of every detection (issue 16), in the detector.
+    if !det["embed_us"].is_null() {
+        println!(
+            "embedder: {} embeddings out, {} crops left out by the cap, last step {} crops in {} us",
+            det["embeddings_out"], det["crops_left_out"], det["embed_crops"], det["embed_us"]
+        );
+    }
     println!(
         "per drone, as the probe received them (hop = publisher's send -> probe woken; age = capture -> probe):"
     );

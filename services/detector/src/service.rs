@@ -166,6 +166,10 @@ pub struct Detector<F> {
     batch: BatchStamps,
     done_ns: u64,
     tick: Duration,
+    /// Whether the last batch's frames are kept past its model run (for the embedder, which
+    /// crops the detections from the same samples), until [`Detector::release_frames`].
+    keep_frames: bool,
+    kept: Vec<Option<Held<F>>>,
 }
 
 /// What the detector runs: `4 drones, layout Yolov8 { classes: 1 }, input 832x832, 1 image(s)`.
@@ -219,7 +223,30 @@ impl<F> Detector<F> {
             batch: BatchStamps::default(),
             done_ns: 0,
             tick: tick(batch_timeout_ms),
+            keep_frames: false,
+            kept: Vec::new(),
         }
+    }
+
+    /// Keeps each batch's frames (shared-memory samples) past its model run instead of giving
+    /// them back once they are in the model input, so the embedder reads the detections'
+    /// crops from the very frames they were found in; [`Detector::release_frames`] gives them
+    /// back.
+    pub fn keep_frames(&mut self, on: bool) {
+        self.keep_frames = on;
+    }
+
+    /// Slot `slot`'s frame of the last batch, while kept ([`Detector::keep_frames`]).
+    pub fn kept_frame(&self, slot: usize) -> Option<(&FrameHeader, &F)> {
+        self.kept
+            .get(slot)
+            .and_then(Option::as_ref)
+            .map(|h| (&h.header, &h.frame))
+    }
+
+    /// Gives the kept frames back to their publishers.
+    pub fn release_frames(&mut self) {
+        self.kept.clear();
     }
 
     pub fn slots(&self) -> &[Slot] {
@@ -390,8 +417,15 @@ impl<F> Detector<F> {
             }
             self.written.push(written);
         }
-        // Every frame is in the tensor: give the samples back to their publishers.
-        drop(batch);
+        // Every frame is in the tensor: give the samples back to their publishers (or keep
+        // them for the embedder until it has cut its crops).
+        self.kept.clear();
+        if self.keep_frames {
+            self.kept
+                .extend(batch.into_iter().map(|p| p.map(|p| p.item)));
+        } else {
+            drop(batch);
+        }
     }
 }
 
