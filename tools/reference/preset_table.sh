@@ -14,10 +14,13 @@ for s in $seqs; do
     mkdir -p "$work/gt/$s/gt"
     cp "$root/$s/gt/gt.txt" "$work/gt/$s/gt/gt.txt"
 done
-for p in sort paper byte; do
+for p in ${PRESETS:-sort paper byte deepsort}; do
     mkdir -p "$work/$p"
     for s in $seqs; do
-        target/release/skyweave-tracker --mot "$root/$s/det/det.txt" --out "$work/$p/$s.txt" --preset "$p" 2>/dev/null
+        # deepsort: the parity fixtures' synthetic embeddings (tests/data/deepsort-embeddings)
+        emb=()
+        [ "$p" = deepsort ] && emb=(--embeddings "tests/data/deepsort-embeddings/$s.txt")
+        target/release/skyweave-tracker --mot "$root/$s/det/det.txt" --out "$work/$p/$s.txt" --preset "$p" "${emb[@]}" 2>/dev/null
     done
     echo "== preset $p"
     target/release/skyweave-eval mot "$work/gt" "$work/$p"
