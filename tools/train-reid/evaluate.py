@@ -20,14 +20,14 @@ import common  # noqa: E402
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--crops", required=True)
-    ap.add_argument("--subset", choices=["all", "fifth"], default="all",
-                    help="fifth: the held-out scenes whose index is a multiple of 5")
+    ap.add_argument("--subset", choices=["all", "fifth", "tenth"], default="all",
+                    help="fifth / tenth: the held-out scenes whose index is a multiple of 5 / 10")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("models", nargs="+")
     a = ap.parse_args()
     te = common.load(os.path.join(a.crops, "test.npz"))
-    if a.subset == "fifth":
-        keep = te["scenes"] % 5 == 0
+    if a.subset != "all":
+        keep = te["scenes"] % (5 if a.subset == "fifth" else 10) == 0
         te = {k: v[keep] for k, v in te.items()}
     for m in a.models:
         t0 = time.monotonic()
