@@ -107,6 +107,16 @@ impl GlobalRun {
         share(&self.frames, |f| f.estimated == f.truth)
     }
 
+    /// Share of steps whose estimated count is above the number of actors in the area.
+    pub fn count_share_over(&self) -> f64 {
+        share(&self.frames, |f| f.estimated > f.truth)
+    }
+
+    /// Share of steps whose estimated count is below the number of actors in the area.
+    pub fn count_share_under(&self) -> f64 {
+        share(&self.frames, |f| f.estimated < f.truth)
+    }
+
     /// Share of steps whose estimated count equals the actors seen by some camera.
     pub fn count_share_seen(&self) -> f64 {
         share(&self.frames, |f| f.estimated == f.seen)

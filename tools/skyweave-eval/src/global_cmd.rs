@@ -81,6 +81,17 @@ fn variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
             s.hold_out_of_view = true;
             s.multi_view_evidence = true;
         }),
+        with("+confirmed+evid", &|s| {
+            s.count = GlobalCount::Confirmed;
+            s.multi_view_evidence = true;
+        }),
+        with("+ids+cov+hold+conf+evid", &|s| {
+            s.keep_ids_by_drone_tracks = true;
+            s.fusion = GlobalFusion::Covariance;
+            s.hold_out_of_view = true;
+            s.count = GlobalCount::Confirmed;
+            s.multi_view_evidence = true;
+        }),
         with("+ids+restore+cov+hold", &|s| {
             s.keep_ids_by_drone_tracks = true;
             s.restore_by_drone_tracks = true;
@@ -101,9 +112,11 @@ fn variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
 fn row(r: &GlobalRun) {
     let m = r.metrics();
     println!(
-        "{:<18} {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>5} {:>6} {:>6}",
+        "{:<24} {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>7.1} {:>5} {:>6} {:>6}",
         r.name,
         100.0 * r.count_share(),
+        100.0 * r.count_share_over(),
+        100.0 * r.count_share_under(),
         100.0 * r.count_share_seen(),
         100.0 * m.mota,
         100.0 * m.idf1,
@@ -166,14 +179,15 @@ pub fn run(a: &GlobalArgs) -> anyhow::Result<()> {
         mean(|f| f.all_cameras),
     );
     println!(
-        "{:<18} {:>7} {:>7} {:>7} {:>7} {:>5} {:>6} {:>6}",
-        "settings", "count%", "seen%", "MOTA%", "IDF1%", "IDSW", "FP", "FN"
+        "{:<24} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>5} {:>6} {:>6}",
+        "settings", "count%", "over%", "under%", "seen%", "MOTA%", "IDF1%", "IDSW", "FP", "FN"
     );
     for r in &runs {
         row(r);
     }
     println!(
-        "count%: steps whose count equals the actors in the area; seen%: equals the actors \
+        "count%: steps whose count equals the actors in the area (over%, under%: above, below \
+         it); seen%: equals the actors \
          seen by some camera; MOTA, IDF1, IDSW, FP, FN in world coordinates, pairs within {} m",
         a.match_m
     );

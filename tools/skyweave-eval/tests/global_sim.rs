@@ -63,3 +63,30 @@ fn localized_truth_boxes_are_tracked_within_a_metre() {
     assert!(m.mota > 0.9, "MOTA {}", m.mota);
     assert!(runs[0].count_share() > 0.8, "{}", runs[0].count_share());
 }
+
+/// Multi-view evidence (`[global] multi_view_evidence`) holds back one camera's still
+/// object inside other cameras' footprints; the actors of this scene, some hidden from all
+/// cameras but one by its trees for a while, walk: none of them may be held back. Fed the
+/// exact positions, the count stays right in every step; fed the localized truth boxes, it
+/// counts as well as without the option.
+#[test]
+fn multi_view_evidence_holds_back_no_real_person() {
+    let cfg = scenario();
+    let plain: global_tracker::GlobalConfig = cfg.section().unwrap();
+    let evid = global_tracker::GlobalConfig {
+        multi_view_evidence: true,
+        ..plain
+    };
+    let variants = [("paper".to_string(), plain), ("evidence".to_string(), evid)];
+    let truth = run_sim(&cfg, &options(InputMode::Truth), &variants, None).unwrap();
+    assert_eq!(truth[1].count_share(), 1.0);
+    assert_eq!(truth[1].mot.false_positives + truth[1].mot.misses, 0);
+    let boxes = run_sim(&cfg, &options(InputMode::Boxes), &variants, None).unwrap();
+    assert!(
+        boxes[1].count_share() >= boxes[0].count_share(),
+        "{} < {}",
+        boxes[1].count_share(),
+        boxes[0].count_share()
+    );
+    assert!(boxes[1].mot.misses <= boxes[0].mot.misses);
+}
