@@ -1,12 +1,15 @@
 //! The bundled (or any configured) detector as a box source for in-process evaluations:
 //! renders every simulated drone's frame, runs them through [`detector::Pipeline`] exactly
 //! as the service does (same plan, preprocessing, model, decoding, per-drone mapping), and
-//! hands back each drone's detections.
+//! hands back each drone's detections. With [`DetectorBoxes::with_h264`] each frame goes
+//! through H.264 first (x264enc zerolatency at a bitrate, then avdec_h264, in process: what
+//! `skyweave-sim-camera` sends and a receiving ingest decodes).
 
 use detector::{DetectorConfig, FrameView, Model, Pipeline};
 use ipc_types::Detection;
 use ipc_types::config::DeploymentConfig;
 use sim::Simulator;
+use sim_camera::codec::{EncoderSettings, Roundtrip};
 
 use crate::localize::FrameDetector;
 
@@ -19,6 +22,12 @@ pub enum DetectorBoxesError {
     Model(#[from] detector::ModelError),
     #[error("detector: the config has {config} drones, the simulator {sim}")]
     Drones { config: usize, sim: usize },
+    #[error("H.264 at {kbps} kbit/s")]
+    H264 {
+        kbps: u32,
+        #[source]
+        source: sim_camera::codec::CodecError,
+    },
 }
 
 /// The `[detector]` of a deployment over its simulated drones.
@@ -27,6 +36,8 @@ pub struct DetectorBoxes {
     frames: Vec<Vec<u8>>,
     sizes: Vec<(u32, u32)>,
     out: Vec<Vec<Detection>>,
+    /// One H.264 roundtrip a drone, with [`with_h264`](Self::with_h264).
+    h264: Vec<Roundtrip>,
 }
 
 impl DetectorBoxes {
@@ -53,7 +64,24 @@ impl DetectorBoxes {
             frames,
             sizes,
             out: Vec::new(),
+            h264: Vec::new(),
         })
+    }
+
+    /// Passes every frame through H.264 at `kbps` kbit/s (a stream per drone, frames at
+    /// `rate_hz`, a key frame every 30) before the detector sees it.
+    pub fn with_h264(mut self, kbps: u32, rate_hz: f64) -> Result<Self, DetectorBoxesError> {
+        let settings = EncoderSettings {
+            bitrate_kbps: kbps,
+            ..EncoderSettings::default()
+        };
+        self.h264 = self
+            .sizes
+            .iter()
+            .map(|&(w, h)| Roundtrip::new(w, h, rate_hz, &settings))
+            .collect::<Result<_, _>>()
+            .map_err(|source| DetectorBoxesError::H264 { kbps, source })?;
+        Ok(self)
     }
 }
 
@@ -70,6 +98,10 @@ impl FrameDetector for DetectorBoxes {
             let stride = w as usize * 3;
             sim.render_into(i, &mut self.frames[i], stride)
                 .map_err(|e| format!("drone index {i}: render: {e}"))?;
+            if let Some(rt) = self.h264.get_mut(i) {
+                rt.process(&mut self.frames[i])
+                    .map_err(|e| format!("drone index {i}: H.264: {e}"))?;
+            }
             let view = FrameView {
                 width: w,
                 height: h,

@@ -3,7 +3,8 @@
 //! and COCO ground truth and predictions for it. [`localize`]: localization error against
 //! simulator truth (stats, the paper's bins, histogram). [`global`]: the global tracker over a
 //! scenario and the paper's count figure. [`plot`]: writing figures as PNG or SVG. [`soak`]:
-//! the soak's series, its targets and its figure.
+//! the soak's series, its targets and its figure. [`sim_detect`]: the detector on the
+//! simulator's frames (raw or after H.264) against their truth boxes.
 
 pub mod det_files;
 pub mod detect;
@@ -12,4 +13,5 @@ pub mod global;
 pub mod localize;
 pub mod mot;
 pub mod plot;
+pub mod sim_detect;
 pub mod soak;

@@ -50,11 +50,19 @@ enum Command {
     /// matched greedily by descending score, each ground-truth box at most once, per class;
     /// counts are at `--conf`, AP over every prediction, in all-point (VOC2010+) and COCO
     /// 101-point interpolation. Malformed lines are reported and skipped.
+    ///
+    /// With `--sim` instead: the config's `[detector]` on the simulator's own frames, in
+    /// process, against their truth boxes (labelled as the dataset export labels them); with
+    /// `--h264-bitrate` the frames go through H.264 first, as from `skyweave-sim-camera`.
     Detect {
-        labels: PathBuf,
-        predictions: PathBuf,
+        #[arg(required_unless_present = "sim")]
+        labels: Option<PathBuf>,
+        #[arg(required_unless_present = "sim")]
+        predictions: Option<PathBuf>,
         #[command(flatten)]
         opts: DetectOptions,
+        #[command(flatten)]
+        sim: SimDetectArgs,
     },
     /// Localization error over a simulated run, in process: each drone's truth boxes
     /// become a tracks message, the localizer library places them on the ground, each
@@ -96,7 +104,11 @@ fn main() -> ExitCode {
             labels,
             predictions,
             opts,
-        } => run_detect(&labels, &predictions, &opts),
+            sim,
+        } => match (labels, predictions) {
+            (Some(l), Some(p)) if !sim.sim => run_detect(&l, &p, &opts),
+            _ => run_sim_detect(&sim, &opts),
+        },
         Command::Localize(a) => run_localize(a),
     };
     match r {
@@ -214,24 +226,102 @@ fn print_row(name: &str, c: &MotCounts) {
     );
 }
 
-fn run_detect(labels: &Path, predictions: &Path, opts: &DetectOptions) -> anyhow::Result<()> {
+/// `skyweave-eval detect --sim`: the detector on simulated frames, raw or after H.264.
+#[derive(Debug, Args)]
+struct SimDetectArgs {
+    /// Score the config's `[detector]` on simulated frames instead of LABELS/PREDICTIONS.
+    #[arg(long, conflicts_with_all = ["labels", "predictions"])]
+    sim: bool,
+    /// Deployment config of `--sim`: drones, cameras, scene and `[detector]`.
+    #[arg(long, default_value = "configs/default.toml", requires = "sim")]
+    config: PathBuf,
+    /// Simulated steps (one frame per drone each).
+    #[arg(long, default_value_t = 150, requires = "sim")]
+    steps: u64,
+    /// Seconds per step (default: 1 / fabric.rate_hz).
+    #[arg(long, requires = "sim")]
+    dt: Option<f64>,
+    /// Pass every frame through H.264 at this bitrate first (x264enc zerolatency, a stream
+    /// per drone at fabric.rate_hz, then avdec_h264), kbit/s.
+    #[arg(long, value_name = "KBPS", requires = "sim", value_parser = clap::value_parser!(u32).range(10..=200_000))]
+    h264_bitrate: Option<u32>,
+    /// The detector's score threshold for the run (AP is taken over every prediction).
+    #[arg(long, default_value_t = 0.001, requires = "sim")]
+    min_score: f32,
+}
+
+fn check_detect_options(opts: &DetectOptions) -> anyhow::Result<()> {
     if !(0.0..=1.0).contains(&opts.iou) {
         bail!("--iou {} is outside [0, 1]", opts.iou);
     }
     if !opts.conf.is_finite() {
         bail!("--conf {} is not a number", opts.conf);
     }
+    Ok(())
+}
+
+fn run_sim_detect(a: &SimDetectArgs, opts: &DetectOptions) -> anyhow::Result<()> {
+    use skyweave_eval::detector_boxes::DetectorBoxes;
+    check_detect_options(opts)?;
+    if !(0.0..=1.0).contains(&a.min_score) {
+        bail!("--min-score {} is outside [0, 1]", a.min_score);
+    }
+    let cfg = ipc_types::DeploymentConfig::load(&a.config)?;
+    let dt_s = a.dt.unwrap_or(1.0 / cfg.fabric.rate_hz);
+    if !(dt_s > 0.0 && dt_s.is_finite()) {
+        bail!("--dt {dt_s} must be a positive number of seconds");
+    }
+    let mut d = cfg.section::<detector::DetectorConfig>()?;
+    d.conf_threshold = a.min_score;
+    let mut boxes = DetectorBoxes::new(&cfg, &d).with_context(|| {
+        format!(
+            "{}: [detector] model {} (run `cargo xtask setup` if ONNX Runtime is missing)",
+            a.config.display(),
+            d.model.display()
+        )
+    })?;
+    if let Some(kbps) = a.h264_bitrate {
+        boxes = boxes.with_h264(kbps, cfg.fabric.rate_hz)?;
+    }
+    let r = skyweave_eval::sim_detect::run(&cfg, a.steps, dt_s, &mut boxes)?;
+    println!(
+        "{}: {} steps of {dt_s:.4} s, frames {}",
+        a.config.display(),
+        a.steps,
+        match a.h264_bitrate {
+            Some(k) => format!("after H.264 at {k} kbit/s (x264enc zerolatency, avdec_h264)"),
+            None => "as rendered (no compression)".into(),
+        }
+    );
+    let names = std::collections::BTreeMap::from([(0u32, "person".to_string())]);
+    print_detect_report(r.images, &r.gt, &r.preds, &names, opts);
+    Ok(())
+}
+
+fn run_detect(labels: &Path, predictions: &Path, opts: &DetectOptions) -> anyhow::Result<()> {
+    check_detect_options(opts)?;
     let gt = read_ground_truth(labels)?;
     let preds = read_predictions(predictions, &gt)?;
     for m in gt.malformed.iter().chain(&preds.malformed) {
         eprintln!("skyweave-eval: {m} (skipped)");
     }
-    let r = detect::evaluate(&gt.boxes, &preds.boxes, opts);
+    print_detect_report(gt.images, &gt.boxes, &preds.boxes, &gt.class_names, opts);
+    Ok(())
+}
+
+fn print_detect_report(
+    images: usize,
+    gt: &[skyweave_eval::detect::GtBox],
+    preds: &[skyweave_eval::detect::PredBox],
+    class_names: &std::collections::BTreeMap<u32, String>,
+    opts: &DetectOptions,
+) {
+    let r = detect::evaluate(gt, preds, opts);
     println!(
         "{} images, {} ground-truth boxes, {} predictions; IoU >= {}, counts at score >= {}, AP over all predictions",
-        gt.images,
-        gt.boxes.len(),
-        preds.boxes.len(),
+        images,
+        gt.len(),
+        preds.len(),
         opts.iou,
         opts.conf
     );
@@ -250,7 +340,7 @@ fn run_detect(labels: &Path, predictions: &Path, opts: &DetectOptions) -> anyhow
         format!("AP{ap}-101")
     );
     for (c, m) in &r.per_class {
-        let name = match gt.class_names.get(c) {
+        let name = match class_names.get(c) {
             Some(n) => format!("{c} {n}"),
             None => c.to_string(),
         };
@@ -267,7 +357,6 @@ fn run_detect(labels: &Path, predictions: &Path, opts: &DetectOptions) -> anyhow
         "all: counts summed over classes; AP the mean over the {} class(es) with ground truth",
         r.ap_classes
     );
-    Ok(())
 }
 
 fn print_detect_row(name: &str, m: &DetectMetrics) {
@@ -337,6 +426,11 @@ struct LocalizeArgs {
     /// with this preset: sort, paper, byte) and localize the confirmed tracks' boxes.
     #[arg(long, requires = "detector", value_name = "PRESET")]
     track: Option<String>,
+    /// With `--detector`: pass every frame through H.264 at this bitrate before the
+    /// detector (x264enc zerolatency, a stream per drone at fabric.rate_hz, then
+    /// avdec_h264), kbit/s.
+    #[arg(long, requires = "detector", value_name = "KBPS", value_parser = clap::value_parser!(u32).range(10..=200_000))]
+    h264_bitrate: Option<u32>,
 }
 
 fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
@@ -406,13 +500,22 @@ fn run_localize(a: LocalizeArgs) -> anyhow::Result<()> {
         };
         let mut boxes = if a.detector {
             let d = cfg.section::<detector::DetectorConfig>()?;
-            Some(DetectorBoxes::new(&cfg, &d).with_context(|| {
+            let b = DetectorBoxes::new(&cfg, &d).with_context(|| {
                 format!(
                     "{}: [detector] model {} (run `cargo xtask setup` if ONNX Runtime is missing)",
                     a.config.display(),
                     d.model.display()
                 )
-            })?)
+            })?;
+            Some(match a.h264_bitrate {
+                Some(kbps) => {
+                    println!(
+                        "frames after H.264 at {kbps} kbit/s (x264enc zerolatency, avdec_h264)"
+                    );
+                    b.with_h264(kbps, cfg.fabric.rate_hz)?
+                }
+                None => b,
+            })
         } else {
             None
         };
