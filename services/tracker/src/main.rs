@@ -125,7 +125,7 @@ fn serve_deepsort(cli: &Cli, drone: u32) -> Result<(), Error> {
         "messages_in",
         "tracks_out",
         "frames_with_embeddings",
-        "frames_without_embeddings",
+        "frames_no_embeddings",
     ] {
         rt.counters.register(c);
     }
@@ -156,7 +156,7 @@ fn track_one(
     match &ready.embeddings {
         Ok(_) => rt.counters.add_to("frames_with_embeddings", 1),
         Err(why) => {
-            rt.counters.add_to("frames_without_embeddings", 1);
+            rt.counters.add_to("frames_no_embeddings", 1);
             if *why == Missing::Overflow {
                 rt.counters.problem(
                     "embeddings_overflow",

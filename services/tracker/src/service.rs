@@ -36,7 +36,7 @@
 //!   `embeddings[i]` belongs to `detections[i]` of the message, before any box is dropped.
 //!   A message of another drone or frame, or a corrupt one, is not used (the frame is
 //!   tracked without). Detections without an embedding are counted
-//!   (`detections_without_embedding`), and the ones the motion-only fallback kept on an
+//!   (`dets_no_embedding`), and the ones the motion-only fallback kept on an
 //!   older track (`fallback_matches`).
 
 pub use ipc_types::Rejected;
@@ -135,10 +135,7 @@ impl Processed {
         c.add_to("frames_gap", self.gap);
         c.add_to("overflow", self.overflow as u64);
         if self.without_embedding > 0 {
-            c.add_to(
-                "detections_without_embedding",
-                self.without_embedding as u64,
-            );
+            c.add_to("dets_no_embedding", self.without_embedding as u64);
         }
         if self.fallback_matches > 0 {
             c.add_to("fallback_matches", self.fallback_matches as u64);
