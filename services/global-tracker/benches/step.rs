@@ -73,6 +73,13 @@ fn bench_size(c: &mut Criterion, drones: usize, actors: usize) {
     for (label, g) in [
         ("paper", GlobalConfig::default()),
         (
+            "evidence",
+            GlobalConfig {
+                multi_view_evidence: true,
+                ..GlobalConfig::default()
+            },
+        ),
+        (
             "all-options",
             GlobalConfig {
                 gating: GlobalGating::Mahalanobis,
