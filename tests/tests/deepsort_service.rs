@@ -12,8 +12,11 @@ use skyweave_tests::proc::Namespace;
 
 const T: Duration = Duration::from_secs(30);
 
-/// `(seq, [(id, state letter, hits)])` of one `tracks ...` line.
-fn parse(line: &str) -> Option<(u64, Vec<(u64, char, u32)>)> {
+/// `(id, state letter, hits)` of one track.
+type TrackRow = (u64, char, u32);
+
+/// `(seq, tracks)` of one `tracks ...` line.
+fn parse(line: &str) -> Option<(u64, Vec<TrackRow>)> {
     let f = parse_line(line);
     if f.kind != "tracks" {
         return None;
