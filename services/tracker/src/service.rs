@@ -571,6 +571,47 @@ mod tests {
     }
 
     #[test]
+    fn deepsort_follows_and_switches_selection_as_the_other_presets() {
+        let mut t = DroneTracker::new(ServiceSettings {
+            preset: Preset::DeepSort,
+            ..settings()
+        });
+        assert_eq!(t.follower().state().status, FollowStatus::Idle as u32);
+        let mut out = Tracks::default();
+        let mut emb = Embeddings::default();
+        for seq in 1..=6 {
+            let f = frame(seq);
+            emb.origin = f.origin;
+            emb.detections = 2;
+            emb.embeddings.clear();
+            for k in 0..2 {
+                let mut e = ipc_types::messages::Embedding::default();
+                e.v[k] = 1.0;
+                emb.embeddings.push(e);
+            }
+            let p = t.process_with(&f, Some(&emb), &mut out).unwrap();
+            assert_eq!(p.without_embedding, 0);
+            assert!(!p.embeddings_mismatch);
+            // Confirmed at n_init 3, then the first confirmed track is followed.
+            let want = if seq < 3 { 0 } else { 1 };
+            assert_eq!(out.follow.followed_id, want, "frame {seq}");
+        }
+        let sel = TargetSelection {
+            drone: 1,
+            _reserved: 0,
+            track_id: 2,
+            time_ns: 5_000,
+        };
+        t.select(&sel).unwrap();
+        // Embeddings of another frame are not used: counted, tracked by motion.
+        let p = t.process_with(&frame(7), Some(&emb), &mut out).unwrap();
+        assert!(p.embeddings_mismatch);
+        assert_eq!(p.without_embedding, 2);
+        assert_eq!(out.follow.followed_id, 2);
+        assert_eq!(out.follow.status, FollowStatus::Following as u32);
+    }
+
+    #[test]
     fn follow_none_follows_nobody_until_selected() {
         let mut t = DroneTracker::new(ServiceSettings {
             follow: FollowMode::None,
