@@ -18,7 +18,8 @@ fn tracker(ns: &Namespace, name: &str) -> Proc {
         name,
         "skyweave-tracker",
         &config(FABRIC),
-        &["--drone", "0"],
+        // The paper's parameters (min_hits 7) are what these tests count on.
+        &["--drone", "0", "--preset", "paper"],
     )
 }
 

@@ -26,7 +26,8 @@ struct Cli {
     follow: FollowMode,
     /// Parameter set: sort (reference SORT), paper (max_age 60, min_hits 7), byte,
     /// deepsort (appearance from the embeddings topic, or --embeddings in file mode).
-    /// Default: paper in service mode (as the paper ran it), sort in file mode.
+    /// Default: byte in service mode (it wins on the bundled detector's boxes: README,
+    /// "Per-drone preset"), sort in file mode.
     #[arg(long)]
     preset: Option<Preset>,
     /// Service mode, deepsort: how long a frame's detections wait for its embeddings
@@ -59,7 +60,7 @@ fn main() -> ExitCode {
 
 fn serve(cli: &Cli, drone: u32) -> Result<(), Error> {
     let (cfg, drone_cfg, mut rt) = runtime::start_drone("tracker", drone, &cli.service)?;
-    let preset = cli.preset.unwrap_or(Preset::Paper);
+    let preset = cli.preset.unwrap_or(Preset::Byte);
     if preset == Preset::DeepSort {
         return serve_deepsort(cli, drone);
     }
