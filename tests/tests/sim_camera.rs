@@ -142,7 +142,14 @@ fn the_sim_cameras_rtp_gives_frames_of_the_right_size_and_count_with_poses() {
     let dir = tempfile::tempdir().expect("tempdir");
     let cfg = config(dir.path());
     let ns = Namespace::new();
-    let (port0, raw) = (free_port(), UdpSocket::bind("127.0.0.1:0").expect("bind"));
+    // Each drone's RTCP goes to its port + 1: neither port is the other's + 1.
+    let (port0, raw) = loop {
+        let (p, raw) = (free_port(), UdpSocket::bind("127.0.0.1:0").expect("bind"));
+        let q = raw.local_addr().expect("address").port();
+        if q.abs_diff(p) > 1 {
+            break (p, raw);
+        }
+    };
     let port1 = raw.local_addr().expect("address").port();
 
     let got = Arc::new(Mutex::new(Received::default()));

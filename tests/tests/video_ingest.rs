@@ -476,3 +476,99 @@ fn a_truncated_file_garbage_on_udp_and_an_unreachable_rtsp_uri_are_counted_and_a
         "{text}"
     );
 }
+
+/// A free UDP port on loopback whose next port is free too (RTP, RTCP): bound together
+/// and released.
+fn free_udp_pair() -> u16 {
+    loop {
+        let a = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        let p = a.local_addr().expect("addr").port();
+        if p < u16::MAX && UdpSocket::bind(("127.0.0.1", p + 1)).is_ok() {
+            return p;
+        }
+    }
+}
+
+/// The sim camera's RTCP sender reports (to the RTP port + 1, ingest's default
+/// `rtcp_port`) time drone 0's frames: health says `d0_time_rtcp=1`, and every frame's
+/// capture time is within 1 ms of the capture time the sender printed for it. The RTCP
+/// mapping is exact to one 90 kHz tick (11 us) plus the two processes' readings of
+/// CLOCK_REALTIME - CLOCK_MONOTONIC (each the tightest of three back-to-back reads, a few
+/// us), which differ only if the wall clock is stepped during the test; no delay of the
+/// machine enters it, so a loaded machine cannot make it flake. The jitter buffer's own
+/// mapping, which this replaces, is late by the first packet's capture-to-arrival delay
+/// (render, encode, send: milliseconds here).
+#[test]
+fn rtcp_sender_reports_give_the_frames_the_senders_capture_times() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let ns = Namespace::new();
+    let port = free_udp_pair();
+    let config = write_config(
+        dir.path(),
+        "stream_timeout_ms = 2000",
+        &[(0, format!("uri = \"udp://127.0.0.1:{port}\""))],
+    );
+    let log = dir.path().join("ingest.log");
+    let mut listen = frame_listen(&ns, &config);
+    let _ingest = ingest(&ns, &config, &log);
+    let ports = port.to_string();
+    let mut cam = spawn_service(
+        &ns,
+        "sim-camera",
+        "skyweave-sim-camera",
+        &config,
+        &[
+            "--ports",
+            &ports,
+            "--max-steps",
+            "120",
+            "--bitrate-kbps",
+            "300",
+            "--print-captures",
+        ],
+    );
+    cam.expect_ready("sim-camera", T);
+    let l = health_where(&mut listen, "frames timed by the sender's reports", |l| {
+        health_counter(l, "d0_time_rtcp") == Some(1)
+    });
+    assert_eq!(counter(&l, "d0_time_rtp"), 0, "{l}");
+    let frames = frames_of(&mut listen, 0, 30, T);
+    let done = cam.expect_line("with the run's totals", T, |l| {
+        l.starts_with("sim-camera done: ")
+    });
+    assert!(cam.wait(T).success(), "sim-camera ended badly");
+    let reports = done
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("reports_sent=")?.parse::<u64>().ok());
+    assert!(reports.is_some_and(|n| n >= 2), "{done}");
+    let truth: Vec<u64> = cam
+        .seen
+        .iter()
+        .filter_map(|l| l.strip_prefix("capture drone=0 ns=")?.parse().ok())
+        .collect();
+    assert!(truth.len() >= 100, "the sender's captures: {}", truth.len());
+    let mut worst = 0;
+    for f in &frames {
+        let err = truth
+            .iter()
+            .map(|&t| t.abs_diff(f.cap))
+            .min()
+            .expect("captures");
+        assert!(
+            err < 1_000_000,
+            "frame {} timed {} ns off the nearest capture the sender printed",
+            f.seq,
+            err
+        );
+        worst = worst.max(err);
+    }
+    assert!(
+        frames.windows(2).all(|w| w[0].cap < w[1].cap),
+        "capture times increase"
+    );
+    eprintln!(
+        "{} frames timed by RTCP: at most {:.3} ms from the sender's capture times",
+        frames.len(),
+        worst as f64 / 1e6
+    );
+}

@@ -97,6 +97,10 @@ pub struct VideoStream {
     /// RTP clock rate of a `udp://` stream, Hz.
     #[serde(default = "default_clock_rate")]
     pub clock_rate: u32,
+    /// RTCP port of a `udp://` stream (the sender's reports, which time its frames on the
+    /// sender's clock when they come): unset = the RTP port + 1, 0 = none.
+    #[serde(default)]
+    pub rtcp_port: Option<u16>,
     #[serde(default)]
     pub rtsp_transport: RtspTransport,
     /// A file starts again at its end.
@@ -210,6 +214,22 @@ impl IngestConfig {
             if v.clock_rate == 0 {
                 return Err((key("clock_rate"), "must be > 0".into()));
             }
+            if let Some(p) = v.rtcp_port.filter(|&p| p != 0) {
+                let rtp = v.uri.trim().strip_prefix("udp://").map(|a| {
+                    a.trim_end_matches('/')
+                        .rsplit_once(':')
+                        .and_then(|(_, port)| port.parse::<u16>().ok())
+                });
+                match rtp {
+                    None => {
+                        return Err((key("rtcp_port"), "only a udp:// stream has one".into()));
+                    }
+                    Some(Some(rtp)) if rtp == p => {
+                        return Err((key("rtcp_port"), format!("{p} is the RTP port")));
+                    }
+                    _ => {}
+                }
+            }
         }
         Ok(())
     }
@@ -288,6 +308,23 @@ mod tests {
         let e = read("[ingest]\nsource = \"video\"\n[[ingest.video]]\ndrone = 0\nuri = \"a.mp4\"\npayload_type = 7\n")
             .unwrap_err();
         assert_eq!(e.key, "ingest.video[0].payload_type", "{e}");
+        assert_eq!(s.rtcp_port, None, "unset: the RTP port + 1");
+        let video = |extra: &str| {
+            read(&format!(
+                "[ingest]\nsource = \"video\"\n[[ingest.video]]\ndrone = 0\n{extra}\n"
+            ))
+        };
+        let v = video("uri = \"udp://127.0.0.1:5600\"\nrtcp_port = 6000").expect("rtcp_port");
+        assert_eq!(v.video[0].rtcp_port, Some(6000));
+        let v = video("uri = \"udp://127.0.0.1:5600\"\nrtcp_port = 0").expect("no RTCP");
+        assert_eq!(v.video[0].rtcp_port, Some(0));
+        let e = video("uri = \"udp://127.0.0.1:5600\"\nrtcp_port = 5600").unwrap_err();
+        assert_eq!(e.key, "ingest.video[0].rtcp_port", "{e}");
+        assert!(e.to_string().contains("RTP port"), "{e}");
+        let e = video("uri = \"a.mp4\"\nrtcp_port = 5601").unwrap_err();
+        assert_eq!(e.key, "ingest.video[0].rtcp_port", "{e}");
+        let e = video("uri = \"udp://127.0.0.1:5600\"\nrtcp_port = 70000").unwrap_err();
+        assert!(e.to_string().contains("rtcp_port"), "{e}");
         let e = read("[ingest]\nsource = \"video\"\n[[ingest.video]]\ndrone = 0\nuri = \"a.mp4\"\nport = 5\n")
             .unwrap_err();
         assert!(e.to_string().contains("port"), "{e}");

@@ -9,7 +9,13 @@
 //! happen in the pipeline (`videoconvert ! videoscale ! video/x-raw,format=RGB,...`); the
 //! appsink's mapped buffer is then copied once, row by row, into the loaned frame.
 //!
-//! Time: with `time = "rtp"` a frame's capture time is its buffer time in the pipeline,
+//! Time: with `time = "rtp"`, once the sender's RTCP sender reports arrive (a `udp://`
+//! stream's `rtcp_port`, an RTSP session's RTCP), a frame's capture time is the sender's
+//! clock at its RTP timestamp: the jitter buffer maps RTP to the report's NTP time
+//! (`add-reference-timestamp-meta`, a `timestamp/x-ntp` meta on each buffer), taken as
+//! CLOCK_REALTIME (NTP's epoch, 1900) and moved onto CLOCK_MONOTONIC by this host's offset
+//! between the two (`dN_time_rtcp=1`). Until a report comes, or with none,
+//! it is its buffer time in the pipeline (`dN_time_rtp=1`),
 //! `base_time + running_time(PTS)`, on GStreamer's system clock set to CLOCK_MONOTONIC. For
 //! RTP the jitter buffer derives PTS from the RTP timestamps (skew-corrected against arrival;
 //! an RTSP session's RTCP sender reports go through rtspsrc's rtpbin); for a file, from the
@@ -28,6 +34,54 @@ use gstreamer_video as gst_video;
 use ipc_types::health::Counters;
 
 use crate::settings::{RtspTransport, VideoStream, VideoTime};
+
+/// Seconds from the NTP epoch (1900) to the Unix epoch (1970).
+pub const NTP_UNIX_OFFSET_S: u64 = 2_208_988_800;
+
+/// Where a frame's capture time came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TimeSource {
+    /// The sender's clock, through its RTCP sender reports.
+    Rtcp,
+    /// The jitter buffer's (or a file's) stream time on this pipeline's clock.
+    Rtp,
+    /// Arrival minus `arrival_offset_ms`.
+    Arrival,
+}
+
+/// CLOCK_REALTIME minus CLOCK_MONOTONIC on this host now, ns: the realtime read between
+/// two monotonic reads, against their midpoint, the tightest of three tries (a thread
+/// preempted between the reads would skew a single one).
+pub fn realtime_minus_monotonic() -> Option<i128> {
+    (0..3)
+        .filter_map(|_| {
+            let a = ipc_types::monotonic_ns();
+            let real = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .ok()?
+                .as_nanos();
+            let b = ipc_types::monotonic_ns();
+            Some((b - a, real as i128 - i128::from(a + (b - a) / 2)))
+        })
+        .min_by_key(|&(spread, _)| spread)
+        .map(|(_, off)| off)
+}
+
+/// The CLOCK_MONOTONIC time of an NTP time (ns since 1900, CLOCK_REALTIME's clock), given
+/// CLOCK_REALTIME - CLOCK_MONOTONIC.
+pub fn monotonic_from_ntp(ntp_ns: u64, real_minus_mono: i128) -> Option<u64> {
+    let unix = i128::from(ntp_ns) - i128::from(NTP_UNIX_OFFSET_S) * 1_000_000_000;
+    u64::try_from(unix - real_minus_mono).ok()
+}
+
+/// The RTCP port of a `udp://` stream: `rtcp_port`, unset = the RTP port + 1, 0 = none.
+pub fn rtcp_port(s: &VideoStream, rtp: u16) -> Option<u16> {
+    match s.rtcp_port {
+        Some(0) => None,
+        Some(p) => Some(p),
+        None => rtp.checked_add(1),
+    }
+}
 
 /// H.264 decoders tried, hardware first; the order among those present is by rank.
 pub const DECODERS: [&str; 5] = [
@@ -156,17 +210,28 @@ pub fn describe(s: &VideoStream, source: &Source, decoder: &str, (w, h): (u32, u
     );
     let decode = format!("h264parse ! {decoder} name=decoder ! {tail}");
     match source {
-        Source::Udp(addr) => format!(
-            "udpsrc name=src address={} port={} caps=\"application/x-rtp,media=video,\
-             encoding-name=H264,payload={},clock-rate={}\" ! rtpjitterbuffer latency=50 ! \
-             rtph264depay ! {decode}",
-            addr.ip(),
-            addr.port(),
-            s.payload_type,
-            s.clock_rate
-        ),
+        Source::Udp(addr) => {
+            // The sender's reports into the jitter buffer, which then stamps each buffer
+            // with the NTP time of its RTP timestamp.
+            let rtcp = rtcp_port(s, addr.port()).map_or(String::new(), |p| {
+                format!(
+                    " udpsrc name=rtcp address={} port={p} caps=application/x-rtcp ! jb.sink_rtcp",
+                    addr.ip()
+                )
+            });
+            format!(
+                "udpsrc name=src address={} port={} caps=\"application/x-rtp,media=video,\
+                 encoding-name=H264,payload={},clock-rate={}\" ! rtpjitterbuffer name=jb \
+                 latency=50 add-reference-timestamp-meta=true ! rtph264depay ! {decode}{rtcp}",
+                addr.ip(),
+                addr.port(),
+                s.payload_type,
+                s.clock_rate
+            )
+        }
         Source::Rtsp(uri) => format!(
-            "rtspsrc name=src location={} latency=50 protocols={} ! rtph264depay ! {decode}",
+            "rtspsrc name=src location={} latency=50 protocols={} \
+             add-reference-timestamp-meta=true ! rtph264depay ! {decode}",
             quoted(uri),
             match s.rtsp_transport {
                 RtspTransport::Tcp => "tcp",
@@ -221,7 +286,7 @@ pub struct Decoded {
     sample: gst::Sample,
     pub capture_ns: u64,
     /// Where `capture_ns` came from.
-    pub time: VideoTime,
+    pub time: TimeSource,
 }
 
 impl Decoded {
@@ -301,6 +366,10 @@ pub struct Stream {
 struct StreamNames {
     frames: &'static str,
     up: &'static str,
+    time_rtp: &'static str,
+    time_rtcp: &'static str,
+    /// The time source health states now.
+    time_now: Option<TimeSource>,
 }
 
 /// A name made once per stream for the process's life (a few per drone).
@@ -453,11 +522,37 @@ impl Stream {
     }
 
     /// The capture time of `sample`, as configured and available.
-    fn capture(&mut self, sample: &gst::Sample, now: u64, c: &mut Counters) -> (u64, VideoTime) {
+    fn capture(&mut self, sample: &gst::Sample, now: u64, c: &mut Counters) -> (u64, TimeSource) {
         let arrival = now.saturating_sub(self.cfg.arrival_offset_ms * 1_000_000);
         if self.cfg.time == VideoTime::Arrival {
-            return (arrival, VideoTime::Arrival);
+            return (arrival, TimeSource::Arrival);
         }
+        // The sender's clock, once its reports came: the jitter buffer's NTP meta.
+        let ntp = sample.buffer().and_then(|b| {
+            b.iter_meta::<gst::ReferenceTimestampMeta>()
+                .find(|m| {
+                    m.reference()
+                        .structure(0)
+                        .is_some_and(|s| s.name() == "timestamp/x-ntp")
+                })
+                .map(|m| m.timestamp().nseconds())
+        });
+        if let Some(t) = ntp
+            .zip(realtime_minus_monotonic())
+            .and_then(|(ntp, off)| monotonic_from_ntp(ntp, off))
+        {
+            if t.abs_diff(now) < PLAUSIBLE_NS {
+                self.set_time_source(TimeSource::Rtcp, c);
+                if t > now {
+                    // A sender's clock ahead of this host's: never after the arrival.
+                    c.add_to("capture_time_clamped", 1);
+                    return (now, TimeSource::Rtcp);
+                }
+                return (t, TimeSource::Rtcp);
+            }
+            c.add_to("capture_time_rtcp_implausible", 1);
+        }
+        self.set_time_source(TimeSource::Rtp, c);
         let stream = (|| {
             let (p, _) = self.pipeline.as_ref()?;
             let pts = sample.buffer()?.pts()?;
@@ -475,15 +570,27 @@ impl Stream {
                 if t > now {
                     self.ahead_ns += t - now;
                     c.add_to("capture_time_clamped", 1);
-                    return (now, VideoTime::Rtp);
+                    return (now, TimeSource::Rtp);
                 }
-                (t, VideoTime::Rtp)
+                (t, TimeSource::Rtp)
             }
             _ => {
                 c.add_to("capture_time_fallback", 1);
-                (arrival, VideoTime::Arrival)
+                (arrival, TimeSource::Arrival)
             }
         }
+    }
+
+    /// States per drone whether the sender's reports (`dN_time_rtcp`) or the stream's own
+    /// mapping (`dN_time_rtp`) time its frames now.
+    fn set_time_source(&mut self, t: TimeSource, c: &mut Counters) {
+        if self.names.time_now == Some(t) {
+            return;
+        }
+        self.names.time_now = Some(t);
+        let rtcp = u64::from(t == TimeSource::Rtcp);
+        c.set_to(self.names.time_rtcp, rtcp);
+        c.set_to(self.names.time_rtp, 1 - rtcp);
     }
 }
 
@@ -521,7 +628,7 @@ pub struct VideoSource {
 }
 
 /// Health counters of the video source, registered at 0 in this order.
-pub const COUNTERS: [&str; 14] = [
+pub const COUNTERS: [&str; 15] = [
     "video_frames",
     "streams_up",
     "streams_lost",
@@ -536,6 +643,7 @@ pub const COUNTERS: [&str; 14] = [
     "file_loops",
     "capture_time_fallback",
     "capture_time_clamped",
+    "capture_time_rtcp_implausible",
 ];
 
 impl VideoSource {
@@ -566,15 +674,21 @@ impl VideoSource {
             };
             // Which decoder ran and where the capture times come from, per drone.
             c.set_to(leak(format!("d{d}_dec_{dec}")), 1);
-            let time = match s.time {
-                VideoTime::Rtp => "rtp",
-                VideoTime::Arrival => "arrival",
-            };
-            c.set_to(leak(format!("d{d}_time_{time}")), 1);
             let names = StreamNames {
                 frames: leak(format!("d{d}_frames")),
                 up: leak(format!("d{d}_up")),
+                time_rtp: leak(format!("d{d}_time_rtp")),
+                time_rtcp: leak(format!("d{d}_time_rtcp")),
+                time_now: None,
             };
+            match s.time {
+                // The stream's own mapping until the sender's reports time a frame.
+                VideoTime::Rtp => {
+                    c.set_to(names.time_rtp, 1);
+                    c.set_to(names.time_rtcp, 0);
+                }
+                VideoTime::Arrival => c.set_to(leak(format!("d{d}_time_arrival")), 1),
+            }
             c.register(names.frames);
             c.register(names.up);
             let mut stream = Stream {
@@ -599,7 +713,7 @@ impl VideoSource {
                 drone = d,
                 uri = stream.uri(),
                 decoder = dec,
-                time,
+                time = ?s.time,
                 "video stream"
             );
             stream.start(now, &out.wake, c);
@@ -816,6 +930,7 @@ mod tests {
             uri: uri.into(),
             payload_type: 96,
             clock_rate: 90_000,
+            rtcp_port: None,
             rtsp_transport: RtspTransport::Tcp,
             loop_file: false,
             time: VideoTime::Rtp,
@@ -860,8 +975,23 @@ mod tests {
         assert!(d.contains("port=5602") && d.contains("payload=100"), "{d}");
         assert!(d.contains("avdec_h264 name=decoder"), "{d}");
         assert!(
-            d.ends_with("format=RGB,width=640,height=360 ! appsink name=sink"),
+            d.contains("format=RGB,width=640,height=360 ! appsink name=sink"),
             "{d}"
+        );
+        assert!(
+            d.ends_with(
+                "udpsrc name=rtcp address=127.0.0.1 port=5603 caps=application/x-rtcp ! jb.sink_rtcp"
+            ),
+            "RTCP on the RTP port + 1 by default: {d}"
+        );
+        s.rtcp_port = Some(7000);
+        let d = describe(&s, &src, "avdec_h264", (640, 360));
+        assert!(d.contains("port=7000 caps=application/x-rtcp"), "{d}");
+        s.rtcp_port = Some(0);
+        let d = describe(&s, &src, "avdec_h264", (640, 360));
+        assert!(
+            !d.contains("rtcp") && d.ends_with("appsink name=sink"),
+            "rtcp_port = 0: none: {d}"
         );
         let mut r = stream("rtsp://h/x");
         r.rtsp_transport = RtspTransport::Udp;
@@ -870,6 +1000,23 @@ mod tests {
         let f = stream("/a b/\"c\".mp4");
         let d = describe(&f, &Source::of(&f).unwrap(), "avdec_h264", (64, 48));
         assert!(d.contains(r#"location="/a b/\"c\".mp4" ! qtdemux"#), "{d}");
+    }
+
+    #[test]
+    fn ntp_times_map_onto_the_monotonic_clock() {
+        let s = 1_000_000_000u64;
+        // NTP 1970-01-01 + 100 s, realtime 90 s ahead of monotonic: monotonic 10 s.
+        let ntp = (NTP_UNIX_OFFSET_S + 100) * s;
+        assert_eq!(monotonic_from_ntp(ntp, 90 * s as i128), Some(10 * s));
+        assert_eq!(
+            monotonic_from_ntp(ntp, 101 * s as i128),
+            None,
+            "before boot"
+        );
+        let now = 5 * s;
+        let off = realtime_minus_monotonic().expect("after 1970");
+        let back = monotonic_from_ntp((off + i128::from(now)) as u64 + NTP_UNIX_OFFSET_S * s, off);
+        assert_eq!(back, Some(now));
     }
 
     #[test]

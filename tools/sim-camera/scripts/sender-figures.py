@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 # Sender CPU and capture->packet latency of skyweave-sim-camera (release), 4 drones at 30 Hz.
 import socket, struct, subprocess, sys, time, os, threading, statistics
-ports=[5600,5601,5602,5603]; dur=float(sys.argv[1]) if len(sys.argv)>1 else 20
+ports=[5600,5602,5604,5606]  # RTP; the sender reports go to each + 1; dur=float(sys.argv[1]) if len(sys.argv)>1 else 20
 socks=[]
 for p in ports:
     s=socket.socket(socket.AF_INET,socket.SOCK_DGRAM); s.bind(("127.0.0.1",p)); s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4<<20); s.settimeout(0.2); socks.append(s)

@@ -35,6 +35,8 @@ pub enum CodecError {
     },
     #[error("pushing a buffer: {0}")]
     Push(String),
+    #[error("RTCP socket to {to}: {error}")]
+    Rtcp { to: String, error: String },
     #[error("no output within {PULL_TIMEOUT:?}{0}")]
     Timeout(String),
     #[error("decoded frame of {got} bytes, expected {want} for {w}x{h} RGB")]

@@ -45,6 +45,8 @@ pub enum DestinationError {
     Count { given: usize, drones: usize },
     #[error("--ports: port {0} is given twice")]
     Twice(u16),
+    #[error("--ports: port {0} is another drone's RTCP port (its RTP port + 1)")]
+    RtcpPort(u16),
     #[error("--host must be a loopback or local address, not empty")]
     Host,
 }
@@ -68,6 +70,9 @@ pub fn destinations(
         if ports[..i].contains(p) {
             return Err(DestinationError::Twice(*p));
         }
+        if ports.iter().any(|&q| q.checked_add(1) == Some(*p)) {
+            return Err(DestinationError::RtcpPort(*p));
+        }
     }
     Ok(ports
         .iter()
@@ -84,8 +89,12 @@ mod tests {
 
     #[test]
     fn destinations_one_a_drone_and_distinct() {
-        let d = destinations("127.0.0.1", &[5600, 5601], 2).expect("two");
-        assert_eq!(d[1].port, 5601);
+        let d = destinations("127.0.0.1", &[5600, 5602], 2).expect("two");
+        assert_eq!(d[1].port, 5602);
+        assert_eq!(
+            destinations("127.0.0.1", &[5600, 5601], 2),
+            Err(DestinationError::RtcpPort(5601))
+        );
         assert_eq!(
             destinations("127.0.0.1", &[5600], 2),
             Err(DestinationError::Count {

@@ -22,8 +22,8 @@ struct Args {
     /// Where the streams go.
     #[arg(long, default_value = "127.0.0.1")]
     host: String,
-    /// One UDP port a drone, in [[drone]] order.
-    #[arg(long, value_delimiter = ',', default_value = "5600,5601,5602,5603")]
+    /// One UDP port a drone, in [[drone]] order (RTP; its sender reports go to each + 1).
+    #[arg(long, value_delimiter = ',', default_value = "5600,5602,5604,5606")]
     ports: Vec<u16>,
     /// x264enc's target bitrate per stream, kbit/s.
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u32).range(50..=100_000))]
@@ -34,6 +34,10 @@ struct Args {
     /// Stop after this many steps (0 = run until stopped).
     #[arg(long, default_value_t = 0)]
     max_steps: u64,
+    /// Print each frame's capture time (`capture drone=D ns=CLOCK_MONOTONIC`) on stdout: the
+    /// truth a receiver's capture times are checked against.
+    #[arg(long)]
+    print_captures: bool,
 }
 
 fn main() -> ExitCode {
@@ -52,24 +56,30 @@ fn main() -> ExitCode {
             ..EncoderSettings::default()
         };
         let rate = cfg.fabric.rate_hz;
-        let streams = (0..sim.drone_count())
+        let mut streams = (0..sim.drone_count())
             .zip(to)
             .map(|(i, d)| {
                 let c = sim.camera(i);
-                RtpSender::new((c.width, c.height), rate, &settings, d)
+                RtpSender::new((c.width, c.height), rate, &settings, d, i)
                     .map_err(|e| Error::cannot_start(format!("drone {}: {e}", sim.drone_id(i))))
             })
             .collect::<Result<Vec<_>, _>>()?;
-        run(&cfg, &mut sim, &streams, &mut rt, args.max_steps)
+        run(
+            &cfg,
+            &mut sim,
+            &mut streams,
+            &mut rt,
+            (args.max_steps, args.print_captures),
+        )
     })
 }
 
 fn run(
     cfg: &DeploymentConfig,
     sim: &mut Simulator,
-    streams: &[RtpSender],
+    streams: &mut [RtpSender],
     rt: &mut ServiceRuntime,
-    max_steps: u64,
+    (max_steps, print_captures): (u64, bool),
 ) -> Result<(), Error> {
     let ids: Vec<u32> = (0..sim.drone_count()).map(|i| sim.drone_id(i)).collect();
     let poses = ids
@@ -104,7 +114,7 @@ fn run(
         }
         sim.step(dt);
         let started = monotonic_ns();
-        for (i, stream) in streams.iter().enumerate() {
+        for (i, stream) in streams.iter_mut().enumerate() {
             let capture = monotonic_ns();
             let pose = sim_camera::drone_pose(sim, i, capture);
             match poses[i].publish(|p| *p = pose) {
@@ -113,7 +123,12 @@ fn run(
             }
             let w = sim.camera(i).width as usize;
             match stream.send(capture, |px| sim.render_into(i, px, w * 3)) {
-                Ok(Ok(Sent::Queued)) => rt.counters.add_to("frames_sent", 1),
+                Ok(Ok(Sent::Queued)) => {
+                    rt.counters.add_to("frames_sent", 1);
+                    if print_captures {
+                        println!("capture drone={} ns={capture}", ids[i]);
+                    }
+                }
                 Ok(Ok(Sent::EncoderBehind)) => rt.counters.add_to("encoder_behind", 1),
                 Ok(Err(e)) => rt
                     .counters
@@ -121,6 +136,14 @@ fn run(
                 Err(e) => rt
                     .counters
                     .problem("stream_problems", format!("drone {}: {e}", ids[i])),
+            }
+            // The sender report maps this frame's RTP time to its capture time.
+            match stream.report(capture) {
+                Ok(true) => rt.counters.add_to("reports_sent", 1),
+                Ok(false) => {}
+                Err(e) => rt
+                    .counters
+                    .problem("report_send_failed", format!("drone {}: {e}", ids[i])),
             }
             for p in stream.problems() {
                 rt.counters
