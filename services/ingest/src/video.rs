@@ -550,7 +550,7 @@ impl Stream {
                 }
                 return (t, TimeSource::Rtcp);
             }
-            c.add_to("capture_time_rtcp_implausible", 1);
+            c.add_to("capture_time_rtcp_bad", 1);
         }
         self.set_time_source(TimeSource::Rtp, c);
         let stream = (|| {
@@ -643,7 +643,7 @@ pub const COUNTERS: [&str; 15] = [
     "file_loops",
     "capture_time_fallback",
     "capture_time_clamped",
-    "capture_time_rtcp_implausible",
+    "capture_time_rtcp_bad",
 ];
 
 impl VideoSource {
