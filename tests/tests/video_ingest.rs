@@ -357,7 +357,7 @@ fn rtp_on_udp_survives_a_sender_killed_and_restarted_and_detections_resume() {
 }
 
 #[test]
-fn an_rtsp_server_on_loopback_is_read_over_tcp_and_udp() {
+fn an_rtsp_server_on_loopback_is_read_over_tcp_and_udp_and_timed_by_its_sender_reports() {
     let server = RtspServer::start();
     let dir = tempfile::tempdir().expect("tempdir");
     let uri = format!("rtsp://127.0.0.1:{}/cam", server.port);
@@ -386,6 +386,16 @@ fn an_rtsp_server_on_loopback_is_read_over_tcp_and_udp() {
     });
     assert_eq!(counter(&l, "streams_up"), 2, "{l}");
     assert_eq!(counter(&l, "stream_errors"), 0, "{}", log_text(&log));
+    // gst-rtsp-server sends RTCP sender reports (its wall clock as NTP, every few seconds):
+    // once they come, both sessions' frames are timed by them.
+    let l = health_where(&mut listen, "both streams timed by RTCP", |l| {
+        health_counter(l, "d0_time_rtcp") == Some(1) && health_counter(l, "d1_time_rtcp") == Some(1)
+    });
+    assert_eq!(
+        (counter(&l, "d0_time_rtp"), counter(&l, "d1_time_rtp")),
+        (0, 0),
+        "{l}"
+    );
 }
 
 #[test]
