@@ -1,13 +1,19 @@
 //! The `video` source: one GStreamer pipeline per drone (RTP/H.264 on UDP, RTSP, a file, or a
-//! pipeline string), decoded to RGB at the camera's size into an appsink; its frames with
+//! pipeline string), decoded and scaled to the camera's size into an appsink, converted to RGB
+//! in the loaned frame; its frames with
 //! their capture times, and the streams' faults (loss, reconnection with back-off, errors, the
 //! end of a file). No IPC here: the binary publishes the frames, and passes a waker that the
 //! pipelines call from their own threads when a frame or a bus message is there.
 //!
 //! Decoding: the H.264 decoder is chosen once by rank among the hardware ones and
-//! `avdec_h264`, each tried before it is used. Conversion and scaling to the camera size
-//! happen in the pipeline (`videoconvert ! videoscale ! video/x-raw,format=RGB,...`); the
-//! appsink's mapped buffer is then copied once, row by row, into the loaned frame.
+//! `avdec_h264`, each tried before it is used. Scaling to the camera size happens in the
+//! pipeline, in the decoder's own YUV (`videoconvert ! videoscale !
+//! video/x-raw,format={I420,NV12,Y42B,Y444}`: H.264's 8-bit 4:2:0, a hardware decoder's NV12,
+//! High 4:2:2 / 4:4:4). videoconvert is a passthrough for those (the decoder's buffer goes on
+//! untouched) and converts only what they are not (10-bit High 4:4:4, as videotestsrc into
+//! x264enc makes, or a pipeline string's raw video) into one of them; ingest then converts the appsink's mapped buffer (planes and strides from its
+//! video meta, or the caps) straight into the loaned frame's RGB with `yuvutils-rs`, by the
+//! matrix and range the caps' colorimetry states: the one pass over the frame.
 //!
 //! Time: with `time = "rtp"`, once the sender's RTCP sender reports arrive (a `udp://`
 //! stream's `rtcp_port`, an RTSP session's RTCP), a frame's capture time is the sender's
@@ -32,6 +38,9 @@ use gstreamer::prelude::*;
 use gstreamer_app as gst_app;
 use gstreamer_video as gst_video;
 use ipc_types::health::Counters;
+use yuvutils_rs::{
+    YuvBiPlanarImage, YuvConversionMode, YuvPlanarImage, YuvRange, YuvStandardMatrix,
+};
 
 use crate::settings::{RtspTransport, VideoStream, VideoTime};
 
@@ -202,10 +211,12 @@ fn quoted(s: &str) -> String {
 }
 
 /// The gst-launch description of a stream: its source up to encoded H.264, `decoder`, then
-/// conversion to RGB `w` x `h` into the appsink `sink`.
+/// scaling to `w` x `h` in the decoder's 8-bit YUV (I420, NV12, Y42B, Y444) into the appsink
+/// `sink`.
 pub fn describe(s: &VideoStream, source: &Source, decoder: &str, (w, h): (u32, u32)) -> String {
     let tail = format!(
-        "videoconvert ! videoscale ! video/x-raw,format=RGB,width={w},height={h} ! \
+        "videoconvert ! videoscale ! \
+         video/x-raw,format=(string){{I420,NV12,Y42B,Y444}},width={w},height={h} ! \
          appsink name=sink"
     );
     let decode = format!("h264parse ! {decoder} name=decoder ! {tail}");
@@ -290,8 +301,9 @@ pub struct Decoded {
 }
 
 impl Decoded {
-    /// Copies the RGB rows into `px` (tightly packed `w * 3` bytes a row): the one copy from
-    /// the appsink's mapped buffer into the shared-memory frame.
+    /// Converts the decoded YUV (I420, NV12, Y42B or Y444) into `px` (RGB, tightly packed `w * 3` bytes a
+    /// row), straight from the appsink's mapped buffer into the shared-memory frame: the one
+    /// pass over the frame, the colour conversion.
     pub fn write_into(&self, px: &mut [u8], (w, h): (u32, u32)) -> Result<(), VideoError> {
         let caps = self
             .sample
@@ -299,42 +311,146 @@ impl Decoded {
             .ok_or_else(|| VideoError::Buffer("sample without caps".into()))?;
         let info = gst_video::VideoInfo::from_caps(caps)
             .map_err(|e| VideoError::Buffer(format!("caps {caps}: {e}")))?;
-        let stride = usize::try_from(info.stride()[0]).unwrap_or(0);
-        let row = w as usize * 3;
-        if info.width() != w || info.height() != h || stride < row || px.len() < row * h as usize {
-            return Err(VideoError::FrameSize {
-                got_w: info.width(),
-                got_h: info.height(),
-                stride,
-                w,
-                h,
-            });
-        }
         let buffer = self
             .sample
             .buffer()
             .ok_or_else(|| VideoError::Buffer("sample without a buffer".into()))?;
+        // The planes' layout: the buffer's video meta where the decoder set one, else the caps'.
+        let (offsets, strides): (Vec<usize>, Vec<i32>) = match buffer.meta::<gst_video::VideoMeta>()
+        {
+            Some(m) => (m.offset().to_vec(), m.stride().to_vec()),
+            None => (info.offset().to_vec(), info.stride().to_vec()),
+        };
         let map = buffer
             .map_readable()
             .map_err(|e| VideoError::Buffer(e.to_string()))?;
-        let offset = info.offset()[0];
-        let data = map.as_slice();
-        let need = offset + stride * (h as usize - 1) + row;
-        if data.len() < need {
-            return Err(VideoError::Buffer(format!(
-                "{} bytes, {need} needed for {w}x{h}",
-                data.len()
-            )));
-        }
-        if stride == row {
-            px[..row * h as usize].copy_from_slice(&data[offset..offset + row * h as usize]);
-        } else {
-            for (y, out) in px.chunks_exact_mut(row).take(h as usize).enumerate() {
-                let at = offset + y * stride;
-                out.copy_from_slice(&data[at..at + row]);
+        let yuv = Yuv {
+            format: info.format(),
+            size: (info.width(), info.height()),
+            offsets: &offsets,
+            strides: &strides,
+            colorimetry: info.colorimetry(),
+        };
+        yuv.to_rgb(map.as_slice(), px, (w, h))
+    }
+}
+
+/// A decoded YUV frame's layout in a mapped buffer: its format, size, planes and colorimetry.
+struct Yuv<'a> {
+    format: gst_video::VideoFormat,
+    size: (u32, u32),
+    offsets: &'a [usize],
+    strides: &'a [i32],
+    colorimetry: gst_video::VideoColorimetry,
+}
+
+impl Yuv<'_> {
+    /// Converts `data` into `px` (RGB, `w * 3` bytes a row) by the colorimetry's matrix and
+    /// range, after checking the size and that every plane lies inside `data`.
+    fn to_rgb(&self, data: &[u8], px: &mut [u8], (w, h): (u32, u32)) -> Result<(), VideoError> {
+        use gst_video::VideoFormat;
+        // Planes, and the chroma's width and height.
+        let (planes, (cw, ch)) = match self.format {
+            VideoFormat::I420 => (3, (w.div_ceil(2), h.div_ceil(2))),
+            VideoFormat::Nv12 => (2, (w.div_ceil(2), h.div_ceil(2))),
+            VideoFormat::Y42b => (3, (w.div_ceil(2), h)),
+            VideoFormat::Y444 => (3, (w, h)),
+            f => {
+                return Err(VideoError::Buffer(format!(
+                    "format {f:?}: only I420, NV12, Y42B and Y444 are converted"
+                )));
             }
+        };
+        let (cw, ch) = (cw as usize, ch as usize);
+        let stride = |i: usize| {
+            self.strides
+                .get(i)
+                .and_then(|&s| usize::try_from(s).ok())
+                .unwrap_or(0)
+        };
+        let row = w as usize * 3;
+        // Bytes a row of each plane needs: luma, then chroma (planar: U, V; NV12: UV pairs).
+        let need_row = |i: usize| match (i, planes) {
+            (0, _) => w as usize,
+            (_, 2) => 2 * cw,
+            _ => cw,
+        };
+        if self.size != (w, h)
+            || self.offsets.len() < planes
+            || (0..planes).any(|i| stride(i) < need_row(i))
+            || px.len() < row * h as usize
+        {
+            return Err(VideoError::FrameSize {
+                got_w: self.size.0,
+                got_h: self.size.1,
+                stride: stride(0),
+                w,
+                h,
+            });
         }
-        Ok(())
+        let plane = |i: usize| -> Result<&[u8], VideoError> {
+            let rows = if i == 0 { h as usize } else { ch };
+            // Whole rows, the last one's padding too: yuvutils-rs walks a plane by whole
+            // strides and would leave out a last row short of one (GStreamer's frame sizes
+            // always include it).
+            let need = self.offsets[i] + stride(i) * rows;
+            data.get(self.offsets[i]..need).ok_or_else(|| {
+                VideoError::Buffer(format!(
+                    "{} bytes, {need} needed for plane {i} of {w}x{h}",
+                    data.len()
+                ))
+            })
+        };
+        let range = match self.colorimetry.range() {
+            gst_video::VideoColorRange::Range0_255 => YuvRange::Full,
+            _ => YuvRange::Limited,
+        };
+        let matrix = match self.colorimetry.matrix() {
+            gst_video::VideoColorMatrix::Bt709 => YuvStandardMatrix::Bt709,
+            gst_video::VideoColorMatrix::Bt2020 => YuvStandardMatrix::Bt2020,
+            gst_video::VideoColorMatrix::Smpte240m => YuvStandardMatrix::Smpte240,
+            gst_video::VideoColorMatrix::Bt601 => YuvStandardMatrix::Bt601,
+            // Unstated: GStreamer's default, BT.601 up to SD, BT.709 above.
+            _ if h > 576 => YuvStandardMatrix::Bt709,
+            _ => YuvStandardMatrix::Bt601,
+        };
+        let out = &mut px[..row * h as usize];
+        let res = if planes == 3 {
+            let img = YuvPlanarImage {
+                y_plane: plane(0)?,
+                y_stride: stride(0) as u32,
+                u_plane: plane(1)?,
+                u_stride: stride(1) as u32,
+                v_plane: plane(2)?,
+                v_stride: stride(2) as u32,
+                width: w,
+                height: h,
+            };
+            let convert = match self.format {
+                VideoFormat::Y444 => yuvutils_rs::yuv444_to_rgb,
+                VideoFormat::Y42b => yuvutils_rs::yuv422_to_rgb,
+                _ => yuvutils_rs::yuv420_to_rgb,
+            };
+            convert(&img, out, row as u32, range, matrix)
+        } else {
+            let img = YuvBiPlanarImage {
+                y_plane: plane(0)?,
+                y_stride: stride(0) as u32,
+                uv_plane: plane(1)?,
+                uv_stride: stride(1) as u32,
+                width: w,
+                height: h,
+            };
+            yuvutils_rs::yuv_nv12_to_rgb(
+                &img,
+                out,
+                row as u32,
+                range,
+                matrix,
+                YuvConversionMode::default(),
+            )
+        };
+        res.map_err(|e| VideoError::Buffer(format!("{:?} {w}x{h} to RGB: {e}", self.format)))
     }
 }
 
@@ -923,6 +1039,7 @@ impl Drop for VideoSource {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::str::FromStr;
 
     fn stream(uri: &str) -> VideoStream {
         VideoStream {
@@ -966,6 +1083,127 @@ mod tests {
         assert_eq!(Source::of(&p), Ok(Source::Pipeline("videotestsrc".into())));
     }
 
+    /// RGB of 8-bit YUV by the matrix (`kr`, `kb`) and range, from their definitions.
+    fn rgb_of((y, u, v): (u8, u8, u8), (kr, kb): (f64, f64), full: bool) -> [f64; 3] {
+        let (y, u, v) = (f64::from(y), f64::from(u) - 128.0, f64::from(v) - 128.0);
+        let (yn, pb, pr) = if full {
+            (y / 255.0, u / 255.0, v / 255.0)
+        } else {
+            ((y - 16.0) / 219.0, u / 224.0, v / 224.0)
+        };
+        let r = yn + 2.0 * (1.0 - kr) * pr;
+        let b = yn + 2.0 * (1.0 - kb) * pb;
+        let g = (yn - kr * r - kb * b) / (1.0 - kr - kb);
+        [r, g, b].map(|c| (c * 255.0).clamp(0.0, 255.0))
+    }
+
+    /// A hand-made I420 buffer, 6x4 with padded rows (stride 8 luma, 4 chroma) and a gap
+    /// before each plane, through `write_into` as a sample with those caps.
+    fn convert_i420(yuv: (u8, u8, u8), colorimetry: &str) -> Vec<u8> {
+        init().unwrap();
+        let (w, h) = (6u32, 4u32);
+        let (ys, cs) = (8usize, 4usize);
+        let offsets = [16usize, 16 + ys * 4 + 8, 16 + ys * 4 + 8 + cs * 2 + 8];
+        let mut data = vec![0u8; offsets[2] + cs * 2 + 4];
+        for (i, (stride, rows, value)) in [(ys, 4, yuv.0), (cs, 2, yuv.1), (cs, 2, yuv.2)]
+            .into_iter()
+            .enumerate()
+        {
+            let width = if i == 0 { 6 } else { 3 };
+            for r in 0..rows {
+                let at = offsets[i] + r * stride;
+                data[at..at + width].fill(value);
+            }
+        }
+        let mut buffer = gst::Buffer::from_mut_slice(data);
+        gst_video::VideoMeta::add_full(
+            buffer.get_mut().unwrap(),
+            gst_video::VideoFrameFlags::empty(),
+            gst_video::VideoFormat::I420,
+            w,
+            h,
+            &offsets,
+            &[ys as i32, cs as i32, cs as i32],
+        )
+        .unwrap();
+        let caps: gst::Caps =
+            format!("video/x-raw,format=I420,width={w},height={h},colorimetry={colorimetry}")
+                .parse()
+                .unwrap();
+        let sample = gst::Sample::builder().buffer(&buffer).caps(&caps).build();
+        let frame = Decoded {
+            sample,
+            capture_ns: 0,
+            time: TimeSource::Arrival,
+        };
+        let mut px = vec![0u8; (w * h * 3) as usize];
+        frame.write_into(&mut px, (w, h)).unwrap();
+        px
+    }
+
+    #[test]
+    fn i420_converts_to_the_rgb_its_matrix_gives() {
+        let cases = [
+            // (Y, U, V), caps colorimetry, (Kr, Kb), full range
+            ((110, 90, 190), "bt601", (0.299, 0.114), false),
+            ((110, 90, 190), "bt709", (0.2126, 0.0722), false),
+            ((81, 90, 240), "bt601", (0.299, 0.114), false),
+            ((120, 100, 160), "1:4:0:0", (0.299, 0.114), true),
+        ];
+        for (yuv, colorimetry, k, full) in cases {
+            let want = rgb_of(yuv, k, full);
+            let px = convert_i420(yuv, colorimetry);
+            for (i, p) in px.chunks_exact(3).enumerate() {
+                for c in 0..3 {
+                    assert!(
+                        (f64::from(p[c]) - want[c]).abs() <= 2.0,
+                        "{yuv:?} {colorimetry}: pixel {i} is {p:?}, the matrix gives {want:?}"
+                    );
+                }
+            }
+        }
+        // The matrices differ by more than the tolerance here, so the caps' one is used.
+        let (a, b) = (
+            rgb_of((110, 90, 190), (0.299, 0.114), false),
+            rgb_of((110, 90, 190), (0.2126, 0.0722), false),
+        );
+        assert!(
+            (a[0] - b[0]).abs() > 8.0 && (a[1] - b[1]).abs() > 8.0,
+            "{a:?} {b:?}"
+        );
+    }
+
+    #[test]
+    fn a_frame_of_the_wrong_size_or_format_is_refused() {
+        init().unwrap();
+        let y = [0u8; 64];
+        let yuv = Yuv {
+            format: gst_video::VideoFormat::I420,
+            size: (6, 4),
+            offsets: &[0, 24, 30],
+            strides: &[6, 3, 3],
+            colorimetry: gst_video::VideoColorimetry::from_str("bt601").unwrap(),
+        };
+        let mut px = vec![0u8; 6 * 4 * 3];
+        assert!(yuv.to_rgb(&y, &mut px, (6, 4)).is_ok());
+        assert!(matches!(
+            yuv.to_rgb(&y, &mut px, (8, 4)),
+            Err(VideoError::FrameSize { .. })
+        ));
+        assert!(matches!(
+            yuv.to_rgb(&y[..35], &mut px, (6, 4)),
+            Err(VideoError::Buffer(_))
+        ));
+        let rgb = Yuv {
+            format: gst_video::VideoFormat::Rgb,
+            ..yuv
+        };
+        assert!(matches!(
+            rgb.to_rgb(&y, &mut px, (6, 4)),
+            Err(VideoError::Buffer(_))
+        ));
+    }
+
     #[test]
     fn descriptions_carry_the_stream_settings() {
         let mut s = stream("udp://127.0.0.1:5602");
@@ -975,7 +1213,11 @@ mod tests {
         assert!(d.contains("port=5602") && d.contains("payload=100"), "{d}");
         assert!(d.contains("avdec_h264 name=decoder"), "{d}");
         assert!(
-            d.contains("format=RGB,width=640,height=360 ! appsink name=sink"),
+            d.contains(
+                "videoconvert ! videoscale ! \
+                 video/x-raw,format=(string){I420,NV12,Y42B,Y444},width=640,height=360 ! \
+                 appsink name=sink"
+            ) && !d.contains("RGB"),
             "{d}"
         );
         assert!(
