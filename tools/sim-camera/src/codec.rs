@@ -159,6 +159,16 @@ impl AppPipeline {
             .ok_or_else(|| CodecError::Timeout(bus_errors(&self.pipeline)))
     }
 
+    /// Pushes a copy of `data` at `pts_ns` and pulls what comes out for it.
+    pub fn through(&self, data: &[u8], pts_ns: u64) -> Result<gst::Sample, CodecError> {
+        let buffer = filled_buffer(data.len(), pts_ns, |b| {
+            b.copy_from_slice(data);
+            Ok::<_, CodecError>(())
+        })??;
+        self.push(buffer)?;
+        self.pull()
+    }
+
     /// The error and warning messages waiting on the bus, as one line (empty if none).
     pub fn pending_problems(&self) -> Vec<String> {
         let Some(bus) = self.pipeline.bus() else {
@@ -302,12 +312,7 @@ impl H264Encoder {
         check_size(rgb.len(), w, h)?;
         let pts = self.n * self.frame_ns;
         self.n += 1;
-        let buffer = filled_buffer(rgb.len(), pts, |b| {
-            b.copy_from_slice(rgb);
-            Ok::<_, CodecError>(())
-        })??;
-        self.p.push(buffer)?;
-        let sample = self.p.pull()?;
+        let sample = self.p.through(rgb, pts)?;
         let buffer = sample
             .buffer()
             .ok_or_else(|| CodecError::Buffer("sample without a buffer".into()))?;
@@ -344,13 +349,8 @@ impl H264Decoder {
     pub fn decode(&mut self, au: &[u8], out: &mut [u8]) -> Result<(), CodecError> {
         let (w, h) = self.size;
         check_size(out.len(), w, h)?;
-        let buffer = filled_buffer(au.len(), self.n * 33_333_333, |b| {
-            b.copy_from_slice(au);
-            Ok::<_, CodecError>(())
-        })??;
+        let sample = self.p.through(au, self.n * 33_333_333)?;
         self.n += 1;
-        self.p.push(buffer)?;
-        let sample = self.p.pull()?;
         copy_rgb(&sample, w, h, out)
     }
 }
@@ -386,12 +386,7 @@ impl Roundtrip {
         check_size(rgb.len(), w, h)?;
         let pts = self.n * self.frame_ns;
         self.n += 1;
-        let buffer = filled_buffer(rgb.len(), pts, |b| {
-            b.copy_from_slice(rgb);
-            Ok::<_, CodecError>(())
-        })??;
-        self.p.push(buffer)?;
-        let sample = self.p.pull()?;
+        let sample = self.p.through(rgb, pts)?;
         copy_rgb(&sample, w, h, rgb)
     }
 }
