@@ -8,7 +8,10 @@
 //!   `tests/mavlink/requirements.txt` (pymavlink), remade when the requirements change.
 //! - The ultralytics peer's Python environment, `target/venv-ultralytics`, made by
 //!   `tools/peer-ultralytics/setup.sh` (about 5 GB: torch and its CUDA libraries), remade
-//!   when its requirements change.
+//!   when its requirements change. It is kept in the user's cache (`$SKYWEAVE_CACHE_DIR`, else
+//!   `$XDG_CACHE_HOME/skyweave`, else `~/.cache/skyweave`) and `target/venv-ultralytics` is a
+//!   link to it, so a fresh clone of the same machine (CI's) reuses it instead of unpacking
+//!   5 GB again (10 minutes from pip's cache).
 
 use std::fs;
 use std::io::Read;
@@ -229,15 +232,29 @@ fn mavlink_venv() -> Result<()> {
 // The ultralytics peer's Python environment (issue 17)
 
 /// The virtualenv with ultralytics and torch that `tests/tests/ultralytics_export.rs` and
-/// `tools/peer-ultralytics/train.py` run in.
+/// `tools/peer-ultralytics/train.py` run in: a link to [`ultralytics_venv_store`].
 pub fn ultralytics_venv_dir() -> PathBuf {
     target_dir().join("venv-ultralytics")
 }
 
+/// Where the peer's venv really is: in the user's cache, shared by every checkout of the
+/// machine, so that a clean clone (CI's) does not unpack 5 GB again.
+fn ultralytics_venv_store() -> PathBuf {
+    let env_dir = |name: &str| std::env::var_os(name).filter(|v| !v.is_empty()).map(PathBuf::from);
+    if let Some(dir) = env_dir("SKYWEAVE_CACHE_DIR") {
+        return dir.join("venv-ultralytics");
+    }
+    match env_dir("XDG_CACHE_HOME").or_else(|| env_dir("HOME").map(|h| h.join(".cache"))) {
+        Some(cache) => cache.join("skyweave/venv-ultralytics"),
+        None => target_dir().join("venv-ultralytics-store"),
+    }
+}
+
 /// Runs `tools/peer-ultralytics/setup.sh` (the pinned requirements, torch without triton)
-/// unless the venv's stamp, written last by it, holds the repository's requirements.
+/// into the store unless its stamp, written last by it, holds the repository's
+/// requirements; then points `target/venv-ultralytics` at the store.
 fn ultralytics_venv() -> Result<()> {
-    let venv = ultralytics_venv_dir();
+    let store = ultralytics_venv_store();
     let dir = crate::root().join("tools/peer-ultralytics");
     let mut want = Vec::new();
     for f in ["requirements.txt", "requirements-torch-libs.txt"] {
@@ -248,24 +265,43 @@ fn ultralytics_venv() -> Result<()> {
     while want.last() == Some(&b'\n') {
         want.pop();
     }
-    let stamp = venv.join("requirements.installed.txt");
-    if venv.join("bin/python").is_file() && fs::read(&stamp).is_ok_and(|have| have == want) {
+    let stamp = store.join("requirements.installed.txt");
+    if !(store.join("bin/python").is_file() && fs::read(&stamp).is_ok_and(|have| have == want)) {
+        if let Some(parent) = store.parent() {
+            fs::create_dir_all(parent)
+                .with_context(|| format!("cannot create {}", parent.display()))?;
+        }
+        let status = Command::new("bash")
+            .arg(dir.join("setup.sh"))
+            .env("VENV", &store)
+            .stdout(Stdio::null())
+            .status()
+            .context("cannot run bash tools/peer-ultralytics/setup.sh")?;
+        if !status.success() {
+            bail!(
+                "tools/peer-ultralytics/setup.sh failed ({status}; its error is above)\n  \
+                 fix: check network access to PyPI and about 5 GB free under {}",
+                store.display()
+            );
+        }
+    }
+    link_to(&ultralytics_venv_dir(), &store)
+}
+
+/// Makes `link` a symbolic link to `to`, replacing what was there (an older venv made in
+/// place, a link elsewhere).
+fn link_to(link: &Path, to: &Path) -> Result<()> {
+    if fs::read_link(link).is_ok_and(|have| have == to) {
         return Ok(());
     }
-    let status = Command::new("bash")
-        .arg(dir.join("setup.sh"))
-        .env("VENV", &venv)
-        .stdout(Stdio::null())
-        .status()
-        .context("cannot run bash tools/peer-ultralytics/setup.sh")?;
-    if !status.success() {
-        bail!(
-            "tools/peer-ultralytics/setup.sh failed ({status}; its error is above)\n  \
-             fix: check network access to PyPI and about 5 GB free under {}",
-            venv.display()
-        );
+    match fs::symlink_metadata(link) {
+        Ok(m) if m.is_dir() => fs::remove_dir_all(link),
+        Ok(_) => fs::remove_file(link),
+        Err(_) => Ok(()),
     }
-    Ok(())
+    .with_context(|| format!("cannot remove {}", link.display()))?;
+    std::os::unix::fs::symlink(to, link)
+        .with_context(|| format!("cannot link {} to {}", link.display(), to.display()))
 }
 
 // ---------------------------------------------------------------------------------------
