@@ -3,16 +3,19 @@
 //! ([`model`]), decoded ([`decode`]), optionally fused with the mirrored view ([`flip`]) and
 //! mapped back per drone ([`pipeline`]), when a batch goes out ([`batch`]), and all of it as
 //! the service runs it, frame checks and counters included ([`service`]); all of it set by
-//! the `[detector]` section of the config ([`settings`]). `main.rs` is the service shell
-//! around it: its ports and its handler.
+//! the `[detector]` section of the config ([`settings`]); the re-id embedder on its own
+//! thread beside it ([`embed`]). The process shell: [`serve`] (frame intake, publishing, the
+//! embedder's end of the loop) and `main.rs` (its ports and its handler).
 
 pub mod batch;
 pub mod decode;
+pub mod embed;
 pub mod flip;
 pub mod model;
 pub mod pipeline;
 pub mod plan;
 pub mod preprocess;
+pub mod serve;
 pub mod service;
 pub mod settings;
 

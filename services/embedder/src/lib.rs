@@ -34,6 +34,9 @@ pub struct EmbedderConfig {
     pub intra_threads: usize,
     /// Boxes smaller than this (pixels, width or height) are not cropped (left out).
     pub min_box_px: f32,
+    /// Nice value (0..19) of the embedder's thread in the detector's process: the re-id model
+    /// runs there, behind the detector's own loop on a busy machine (0 = the detector's own).
+    pub nice: i32,
 }
 
 impl Default for EmbedderConfig {
@@ -44,6 +47,7 @@ impl Default for EmbedderConfig {
             max_crops_per_step: 128,
             intra_threads: 1,
             min_box_px: 2.0,
+            nice: 10,
         }
     }
 }
@@ -57,7 +61,8 @@ impl Section for EmbedderConfig {
         }
         in_range_usize("max_crops_per_step", self.max_crops_per_step, 1, 4096)?;
         in_range_usize("intra_threads", self.intra_threads, 0, 256)?;
-        in_range("min_box_px", self.min_box_px as f64, 1.0, 1000.0)
+        in_range("min_box_px", self.min_box_px as f64, 1.0, 1000.0)?;
+        in_range("nice", self.nice as f64, 0.0, 19.0)
     }
 }
 
@@ -127,11 +132,45 @@ pub struct StepReport {
     pub total_us: u64,
 }
 
-/// The opened re-id model with its reusable buffers.
-pub struct Embedder {
-    session: Session,
-    input_name: String,
-    path: PathBuf,
+/// The crops of one step cut into the model's input ([`Cropper::crop_step`]), ready for
+/// [`ReidModel::embed`]. It owns its pixels (the crops, resized: never a frame), so it may go
+/// to another thread while the frames go back to their publishers.
+#[derive(Debug, Clone, Default)]
+pub struct StepCrops {
+    /// Planar RGB in 0..1, one model input per crop.
+    input: Vec<f32>,
+    /// (frame, detection) of each crop of `input`, in order.
+    items: Vec<(usize, usize)>,
+    /// Per frame, its detections' entries (all `None` yet) and those already left out.
+    frames: Vec<FrameEmbeddings>,
+    crop_us: u64,
+}
+
+impl StepCrops {
+    /// Crops in the model's batch.
+    pub fn crops(&self) -> usize {
+        self.items.len()
+    }
+
+    /// Frames of the step.
+    pub fn frames(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// Detections of the step left out so far (cap, size, outside the frame).
+    pub fn left_out(&self) -> usize {
+        self.frames.iter().map(|f| f.left_out as usize).sum()
+    }
+
+    /// Cutting the crops, microseconds.
+    pub fn crop_us(&self) -> u64 {
+        self.crop_us
+    }
+}
+
+/// Cuts every detection of a step from its frame into the model's input: the cap, the
+/// smallest box, and the reusable resize buffers. Needs no model (its size comes from one).
+pub struct Cropper {
     /// Model input height and width.
     pub input_h: u32,
     pub input_w: u32,
@@ -139,107 +178,41 @@ pub struct Embedder {
     min_box: f32,
     resizer: fir::Resizer,
     scratch: Vec<u8>,
-    input: Vec<f32>,
     lut: [f32; 256],
 }
 
-impl std::fmt::Debug for Embedder {
+impl std::fmt::Debug for Cropper {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "Embedder({}, input {}x{}, cap {})",
-            self.path.display(),
-            self.input_w,
-            self.input_h,
-            self.cap
+            "Cropper(input {}x{}, cap {})",
+            self.input_w, self.input_h, self.cap
         )
     }
 }
 
-impl Embedder {
-    /// Opens `cfg.model` on the ONNX Runtime environment `env` (the detector's,
-    /// `detector::model::environment`), checks its input and output shapes and runs it once
-    /// (warm-up).
-    pub fn open(cfg: &EmbedderConfig, env: &Environment) -> Result<Self, EmbedderError> {
-        let path = cfg.model.clone();
-        if !path.is_file() {
-            return Err(EmbedderError::Missing { path });
-        }
-        let load = |e: String| EmbedderError::Load {
-            path: path.clone(),
-            detail: e,
-        };
-        let mut b = Session::builder(env).map_err(|e| load(e.to_string()))?;
-        if cfg.intra_threads > 0 {
-            b = b
-                .with_intra_threads(cfg.intra_threads)
-                .map_err(|e| load(e.to_string()))?;
-        }
-        let session = b.commit_from_file(&path).map_err(|e| load(e.to_string()))?;
-        let unsupported = |d: String| EmbedderError::Unsupported {
-            path: path.clone(),
-            detail: d,
-        };
-        let input = session
-            .inputs()
-            .first()
-            .ok_or_else(|| unsupported("it has no input".into()))?;
-        let shape: Vec<i64> = input
-            .dtype()
-            .tensor_shape()
-            .map(|s| s.to_vec())
-            .ok_or_else(|| unsupported("its input is not a tensor".into()))?;
-        let [_, 3, h, w] = shape[..] else {
-            return Err(unsupported(format!(
-                "input shape {shape:?}, [N, 3, H, W] is needed"
-            )));
-        };
-        if h <= 0 || w <= 0 {
-            return Err(unsupported(format!(
-                "input height and width must be fixed, the model has {shape:?}"
-            )));
-        }
-        let mut e = Self {
-            input_name: input.name().to_string(),
-            session,
-            path,
-            input_h: h as u32,
-            input_w: w as u32,
+impl Cropper {
+    /// Crops of `input_w` x `input_h` with the cap and smallest box of `cfg`.
+    pub fn new(cfg: &EmbedderConfig, input_w: u32, input_h: u32) -> Self {
+        Self {
+            input_h,
+            input_w,
             cap: cfg.max_crops_per_step,
             min_box: cfg.min_box_px,
             resizer: fir::Resizer::new(),
-            scratch: vec![0; (h * w * 3) as usize],
-            input: Vec::new(),
+            scratch: vec![0; (input_h * input_w * 3) as usize],
             lut: std::array::from_fn(|i| i as f32 / 255.0),
-        };
-        let per = 3 * e.input_h as usize * e.input_w as usize;
-        e.input = vec![0.5; 2 * per];
-        let out = e.run(2)?;
-        if out.len() != 2 * EMBEDDING_DIM {
-            return Err(EmbedderError::Unsupported {
-                path: e.path.clone(),
-                detail: format!(
-                    "it gives {} values for 2 crops, {} per crop are needed",
-                    out.len(),
-                    EMBEDDING_DIM
-                ),
-            });
         }
-        Ok(e)
     }
 
-    pub fn path(&self) -> &std::path::Path {
-        &self.path
+    fn per_crop(&self) -> usize {
+        3 * self.input_h as usize * self.input_w as usize
     }
 
-    /// Embeds every detection of `frames` (one step) in one batch: crops taken in turns
-    /// across the frames (each frame's first detection, then each one's second, ...), so a cap
-    /// leaves out the last detections of the busiest frames. Returns one [`FrameEmbeddings`]
-    /// per frame, in order.
-    pub fn embed_step(
-        &mut self,
-        frames: &[StepFrame<'_>],
-    ) -> Result<(Vec<FrameEmbeddings>, StepReport), EmbedderError> {
+    /// Cuts every detection of `frames` (one step): crops taken in turns across the frames
+    /// (each frame's first detection, then each one's second, ...), so a cap leaves out the
+    /// last detections of the busiest frames.
+    pub fn crop_step(&mut self, frames: &[StepFrame<'_>]) -> Result<StepCrops, EmbedderError> {
         let t0 = Instant::now();
         let mut out: Vec<FrameEmbeddings> = frames
             .iter()
@@ -266,66 +239,35 @@ impl Embedder {
                 }
             }
         }
-        let per = 3 * self.input_h as usize * self.input_w as usize;
-        self.input.clear();
-        self.input.resize(order.len() * per, 0.0);
+        let per = self.per_crop();
+        let mut input = vec![0.0; order.len() * per];
         let mut written = Vec::with_capacity(order.len());
-        for (k, &(fi, di)) in order.iter().enumerate() {
+        for &(fi, di) in &order {
             let f = &frames[fi];
-            match self.crop_into(&f.frame, &f.detections[di], k * per) {
-                Ok(true) => written.push((fi, di)),
-                Ok(false) => out[fi].left_out += 1,
-                Err(e) => return Err(e),
+            let at = written.len() * per;
+            // A box with no pixels inside the frame is left out; the next crop takes its place.
+            if self.crop_into(&f.frame, &f.detections[di], &mut input[at..at + per])? {
+                written.push((fi, di));
+            } else {
+                out[fi].left_out += 1;
             }
         }
-        // Crops that could not be cut (a box wholly outside the frame) leave gaps: compact.
-        if written.len() != order.len() {
-            let mut w = 0;
-            for (k, item) in order.iter().enumerate() {
-                if written.get(w) == Some(item) {
-                    if w != k {
-                        self.input.copy_within(k * per..(k + 1) * per, w * per);
-                    }
-                    w += 1;
-                }
-            }
-            self.input.truncate(written.len() * per);
-        }
-        let t1 = Instant::now();
-        let n = written.len();
-        if n > 0 {
-            let values = self.run(n)?;
-            for (k, &(fi, di)) in written.iter().enumerate() {
-                let mut v = [0f32; EMBEDDING_DIM];
-                v.copy_from_slice(&values[k * EMBEDDING_DIM..(k + 1) * EMBEDDING_DIM]);
-                if normalise(&mut v) {
-                    out[fi].embeddings[di] = Some(v);
-                } else {
-                    out[fi].left_out += 1;
-                }
-            }
-        }
-        let t2 = Instant::now();
-        let left_out = out.iter().map(|f| f.left_out as usize).sum();
-        Ok((
-            out,
-            StepReport {
-                crops: n,
-                left_out,
-                crop_us: (t1 - t0).as_micros() as u64,
-                model_us: (t2 - t1).as_micros() as u64,
-                total_us: t0.elapsed().as_micros() as u64,
-            },
-        ))
+        input.truncate(written.len() * per);
+        Ok(StepCrops {
+            input,
+            items: written,
+            frames: out,
+            crop_us: t0.elapsed().as_micros() as u64,
+        })
     }
 
-    /// Resizes detection `d`'s box of `f` into the input at `offset` (planar RGB in 0..1).
-    /// `false` when the box has no pixels inside the frame.
+    /// Resizes detection `d`'s box of `f` into `out` (planar RGB in 0..1). `false` when the
+    /// box has no pixels inside the frame.
     fn crop_into(
         &mut self,
         f: &FrameRef<'_>,
         d: &Detection,
-        offset: usize,
+        out: &mut [f32],
     ) -> Result<bool, EmbedderError> {
         let bad = |detail: String| EmbedderError::Frame {
             width: f.width,
@@ -367,19 +309,155 @@ impl Embedder {
             .resize(&src, &mut dst, &opts)
             .map_err(|e| bad(e.to_string()))?;
         let plane = (w * h) as usize;
-        let out = &mut self.input[offset..offset + 3 * plane];
+        let (r, rest) = out.split_at_mut(plane);
+        let (g, b) = rest.split_at_mut(plane);
         for (p, px) in self.scratch.chunks_exact(3).enumerate() {
-            out[p] = self.lut[px[0] as usize];
-            out[plane + p] = self.lut[px[1] as usize];
-            out[2 * plane + p] = self.lut[px[2] as usize];
+            r[p] = self.lut[px[0] as usize];
+            g[p] = self.lut[px[1] as usize];
+            b[p] = self.lut[px[2] as usize];
         }
         Ok(true)
     }
+}
 
-    /// Runs the first `n` crops of the input; the output values, `n x EMBEDDING_DIM`.
-    fn run(&mut self, n: usize) -> Result<Vec<f32>, EmbedderError> {
+/// The opened re-id model (an ONNX Runtime session: it may run on another thread than the
+/// one that cut the crops).
+pub struct ReidModel {
+    session: Session,
+    input_name: String,
+    path: PathBuf,
+    /// Model input height and width.
+    pub input_h: u32,
+    pub input_w: u32,
+}
+
+impl std::fmt::Debug for ReidModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "ReidModel({}, input {}x{})",
+            self.path.display(),
+            self.input_w,
+            self.input_h
+        )
+    }
+}
+
+impl ReidModel {
+    /// Opens `cfg.model` on the ONNX Runtime environment `env` (the detector's,
+    /// `detector::model::environment`), checks its input and output shapes and runs it once
+    /// (warm-up). Its intra-op threads (when `cfg.intra_threads` > 1) are made here, with the
+    /// calling thread's scheduling priority.
+    pub fn open(cfg: &EmbedderConfig, env: &Environment) -> Result<Self, EmbedderError> {
+        let path = cfg.model.clone();
+        if !path.is_file() {
+            return Err(EmbedderError::Missing { path });
+        }
+        let load = |e: String| EmbedderError::Load {
+            path: path.clone(),
+            detail: e,
+        };
+        let mut b = Session::builder(env).map_err(|e| load(e.to_string()))?;
+        if cfg.intra_threads > 0 {
+            b = b
+                .with_intra_threads(cfg.intra_threads)
+                .map_err(|e| load(e.to_string()))?;
+        }
+        let session = b.commit_from_file(&path).map_err(|e| load(e.to_string()))?;
+        let unsupported = |d: String| EmbedderError::Unsupported {
+            path: path.clone(),
+            detail: d,
+        };
+        let input = session
+            .inputs()
+            .first()
+            .ok_or_else(|| unsupported("it has no input".into()))?;
+        let shape: Vec<i64> = input
+            .dtype()
+            .tensor_shape()
+            .map(|s| s.to_vec())
+            .ok_or_else(|| unsupported("its input is not a tensor".into()))?;
+        let [_, 3, h, w] = shape[..] else {
+            return Err(unsupported(format!(
+                "input shape {shape:?}, [N, 3, H, W] is needed"
+            )));
+        };
+        if h <= 0 || w <= 0 {
+            return Err(unsupported(format!(
+                "input height and width must be fixed, the model has {shape:?}"
+            )));
+        }
+        let mut m = Self {
+            input_name: input.name().to_string(),
+            session,
+            path,
+            input_h: h as u32,
+            input_w: w as u32,
+        };
+        let warm = vec![0.5; 2 * 3 * (h * w) as usize];
+        let out = m.run(&warm, 2)?;
+        if out.len() != 2 * EMBEDDING_DIM {
+            return Err(EmbedderError::Unsupported {
+                path: m.path.clone(),
+                detail: format!(
+                    "it gives {} values for 2 crops, {} per crop are needed",
+                    out.len(),
+                    EMBEDDING_DIM
+                ),
+            });
+        }
+        Ok(m)
+    }
+
+    pub fn path(&self) -> &std::path::Path {
+        &self.path
+    }
+
+    /// Runs the step's crops in one batch and L2-normalises each output: one
+    /// [`FrameEmbeddings`] per frame of the step, in order, and what the step cost (its
+    /// cropping included).
+    pub fn embed(
+        &mut self,
+        crops: StepCrops,
+    ) -> Result<(Vec<FrameEmbeddings>, StepReport), EmbedderError> {
+        let t1 = Instant::now();
+        let StepCrops {
+            input,
+            items,
+            mut frames,
+            crop_us,
+        } = crops;
+        let n = items.len();
+        if n > 0 {
+            let values = self.run(&input, n)?;
+            for (k, &(fi, di)) in items.iter().enumerate() {
+                let mut v = [0f32; EMBEDDING_DIM];
+                v.copy_from_slice(&values[k * EMBEDDING_DIM..(k + 1) * EMBEDDING_DIM]);
+                if normalise(&mut v) {
+                    frames[fi].embeddings[di] = Some(v);
+                } else {
+                    frames[fi].left_out += 1;
+                }
+            }
+        }
+        let model_us = t1.elapsed().as_micros() as u64;
+        let left_out = frames.iter().map(|f| f.left_out as usize).sum();
+        Ok((
+            frames,
+            StepReport {
+                crops: n,
+                left_out,
+                crop_us,
+                model_us,
+                total_us: crop_us + model_us,
+            },
+        ))
+    }
+
+    /// Runs the first `n` crops of `input`; the output values, `n x EMBEDDING_DIM`.
+    fn run(&mut self, input: &[f32], n: usize) -> Result<Vec<f32>, EmbedderError> {
         let (h, w) = (self.input_h as usize, self.input_w as usize);
-        let tensor = TensorRef::from_array_view(([n, 3, h, w], &self.input[..n * 3 * h * w]))
+        let tensor = TensorRef::from_array_view(([n, 3, h, w], &input[..n * 3 * h * w]))
             .map_err(|e| EmbedderError::Run(e.to_string()))?;
         let outputs = self
             .session
@@ -394,6 +472,53 @@ impl Embedder {
             )));
         }
         Ok(values.to_vec())
+    }
+}
+
+/// The re-id model with its cropper: a step's crops and their embeddings in one call, on one
+/// thread ([`Embedder::into_parts`] gives the two halves to two threads).
+pub struct Embedder {
+    pub cropper: Cropper,
+    pub model: ReidModel,
+}
+
+impl std::fmt::Debug for Embedder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "Embedder({}, input {}x{}, cap {})",
+            self.model.path.display(),
+            self.cropper.input_w,
+            self.cropper.input_h,
+            self.cropper.cap
+        )
+    }
+}
+
+impl Embedder {
+    /// Opens the model ([`ReidModel::open`]) and a cropper of its input size.
+    pub fn open(cfg: &EmbedderConfig, env: &Environment) -> Result<Self, EmbedderError> {
+        let model = ReidModel::open(cfg, env)?;
+        let cropper = Cropper::new(cfg, model.input_w, model.input_h);
+        Ok(Self { cropper, model })
+    }
+
+    pub fn path(&self) -> &std::path::Path {
+        self.model.path()
+    }
+
+    pub fn into_parts(self) -> (Cropper, ReidModel) {
+        (self.cropper, self.model)
+    }
+
+    /// Embeds every detection of `frames` (one step) in one batch ([`Cropper::crop_step`],
+    /// then [`ReidModel::embed`]). Returns one [`FrameEmbeddings`] per frame, in order.
+    pub fn embed_step(
+        &mut self,
+        frames: &[StepFrame<'_>],
+    ) -> Result<(Vec<FrameEmbeddings>, StepReport), EmbedderError> {
+        let crops = self.cropper.crop_step(frames)?;
+        self.model.embed(crops)
     }
 }
 
