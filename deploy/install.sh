@@ -74,8 +74,10 @@ fi
 # One per service unit; a per-drone unit is a template named skyweave-<svc>@.service.
 SERVICES=(ingest detector global-tracker console)
 PER_DRONE=(tracker localizer guidance)
-# Installed when built, never required.
-TOOLS=(skyweave skyweave-eval skyweave-mavlink)
+# Installed when built, never required. skyweave-gateway's unit is installed but not wanted
+# by skyweave.target: a site of a multi-site station enables it (`systemctl enable
+# skyweave-gateway.service`) once its [gateway] section and certificates are in place.
+TOOLS=(skyweave skyweave-eval skyweave-mavlink skyweave-gateway)
 # Per-drone units installed but not enabled: an operator enables them for the drones that
 # need them (`systemctl enable skyweave-mavlink@3.service`), and re-installs keep the links.
 OPT_IN_PER_DRONE=(mavlink)

@@ -21,12 +21,14 @@ SERVICES=(ingest detector global-tracker console)
 PER_DRONE=(tracker localizer guidance)
 # Per-drone units install.sh installs without enabling them.
 OPT_IN_PER_DRONE=(mavlink)
+# Units install.sh installs without enabling them (a multi-site station's gateway).
+OPT_IN=(gateway)
 DRONES=(1 2 7)
 
 # Stand-ins for a release build: executables, an ELF-looking ORT library, a config.
 fixtures() {
     mkdir -p "$TMP/bin" "$TMP/ort"
-    for s in "${SERVICES[@]}" "${PER_DRONE[@]}" "${OPT_IN_PER_DRONE[@]}"; do
+    for s in "${SERVICES[@]}" "${PER_DRONE[@]}" "${OPT_IN_PER_DRONE[@]}" "${OPT_IN[@]}"; do
         printf '#!/bin/sh\nexit 0\n' >"$TMP/bin/skyweave-$s"
         chmod 755 "$TMP/bin/skyweave-$s"
     done
@@ -115,6 +117,13 @@ test_install() {
 
     [[ -x $root/opt/skyweave/bin/skyweave-mavlink ]] || fail "skyweave-mavlink not installed"
     [[ ! -e $wants/skyweave-mavlink@1.service ]] || fail "the MAVLink bridge was enabled unasked"
+    for s in "${OPT_IN[@]}"; do
+        [[ -x $root/opt/skyweave/bin/skyweave-$s ]] || fail "skyweave-$s not installed"
+        [[ -f $root/etc/systemd/system/skyweave-$s.service ]] || fail "skyweave-$s.service not installed"
+        [[ ! -e $wants/skyweave-$s.service ]] || fail "skyweave-$s.service was enabled unasked"
+        ! grep -q "skyweave-$s.service" "$REPO/deploy/systemd/skyweave.target" \
+            || fail "skyweave.target wants skyweave-$s.service"
+    done
     # An operator's `systemctl enable skyweave-mavlink@1.service` survives a re-install.
     ln -s /etc/systemd/system/skyweave-mavlink@.service "$wants/skyweave-mavlink@1.service"
 

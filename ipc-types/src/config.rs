@@ -44,6 +44,9 @@ pub struct DeploymentConfig {
     /// `[console]`: the operator console's section (`skyweave_console::ConsoleConfig`).
     #[serde(default, rename = "console")]
     _console: serde::de::IgnoredAny,
+    /// `[gateway]`: the gateway's section (`gateway::GatewayConfig`).
+    #[serde(default, rename = "gateway")]
+    _gateway: serde::de::IgnoredAny,
     /// Processes `skyweave up` starts, in order.
     #[serde(default, rename = "service")]
     pub services: Vec<ServiceConfig>,
@@ -111,6 +114,7 @@ impl FabricConfig {
         let per_drone = per_msg(size_of::<crate::Detections>())
             + per_msg(size_of::<crate::Embeddings>())
             + per_msg(size_of::<crate::Tracks>())
+            + per_msg(size_of::<crate::TrackEmbeddings>())
             + per_msg(size_of::<crate::Targets>())
             + per_msg(size_of::<crate::GuidanceCommand>())
             + Self::samples(self.message_subscribers, 2, 1, 2)

@@ -15,6 +15,7 @@ pub mod names;
 pub mod ports;
 pub mod section;
 pub mod shm;
+pub mod wire;
 
 pub use camera::{CameraInfo, CameraMount, Pose};
 pub use checks::Rejected;

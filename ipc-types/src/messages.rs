@@ -35,6 +35,8 @@ pub const EMBEDDING_DIM: usize = 128;
 /// Embeddings one `drone/{d}/embeddings` message carries: the first this many detections of
 /// the frame (a step's cap on crops is at most this per drone).
 pub const MAX_EMBEDDINGS: usize = 64;
+/// Per-drone tracks whose appearance one `drone/{d}/track_embeddings` message carries.
+pub const MAX_TRACK_EMBEDDINGS: usize = 64;
 
 /// Pixel layout of a frame payload.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -362,6 +364,84 @@ impl Embeddings {
     /// The embedding of detection `i`, if it has one.
     pub fn of(&self, i: usize) -> Option<&Embedding> {
         self.embeddings.as_slice().get(i).filter(|e| e.is_present())
+    }
+}
+
+/// One per-drone track's appearance: the running mean of the embeddings of the detections it
+/// matched, L2-normalised, each component quantised to `i8` (`round(127 x)`): 136 bytes, not
+/// the 520 of `f32`, so that the companion topic costs little of `fabric.shm_budget_mib`. The
+/// cosine of two of them is within about 0.005 of the `f32` one (a unit test checks it).
+#[derive(Debug, Clone, Copy, PartialEq, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct TrackEmbedding {
+    /// The per-drone track id (as in `drone/{d}/tracks` and `targets`).
+    pub track_id: u64,
+    pub q: [i8; EMBEDDING_DIM],
+}
+
+impl Default for TrackEmbedding {
+    fn default() -> Self {
+        Self::zeroed()
+    }
+}
+
+impl TrackEmbedding {
+    /// Quantises the unit vector `v` (of [`EMBEDDING_DIM`] floats; `None` if it has not that
+    /// length, or is not finite, or is zero).
+    pub fn quantise(track_id: u64, v: &[f32]) -> Option<Self> {
+        if v.len() != EMBEDDING_DIM || !v.iter().all(|x| x.is_finite()) {
+            return None;
+        }
+        let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+        if norm <= 0.0 {
+            return None;
+        }
+        let mut q = [0i8; EMBEDDING_DIM];
+        for (o, x) in q.iter_mut().zip(v) {
+            *o = (x / norm * 127.0).round().clamp(-127.0, 127.0) as i8;
+        }
+        q.iter().any(|&x| x != 0).then_some(Self { track_id, q })
+    }
+
+    /// The embedding as a unit vector into `out`; false for an all-zero one.
+    pub fn unit_into(&self, out: &mut [f32; EMBEDDING_DIM]) -> bool {
+        let norm = self
+            .q
+            .iter()
+            .map(|&x| (x as f32) * (x as f32))
+            .sum::<f32>()
+            .sqrt();
+        if norm <= 0.0 {
+            return false;
+        }
+        for (o, &x) in out.iter_mut().zip(&self.q) {
+            *o = x as f32 / norm;
+        }
+        true
+    }
+}
+
+/// `drone/{d}/track_embeddings`: the appearance of drone `d`'s tracks at one frame, keyed by
+/// that frame's [`Origin`] (the same as its `tracks` message and the `targets` made from
+/// it), published by the tracker beside `drone/{d}/tracks` when it has appearance (the
+/// `deepsort` preset with embeddings). Tracks without an embedding have no entry; entries
+/// past [`MAX_TRACK_EMBEDDINGS`] are counted in `left_out`. The global tracker joins them
+/// with the targets by (drone, track id).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
+#[repr(C)]
+pub struct TrackEmbeddings {
+    pub origin: Origin,
+    pub trace: Trace,
+    /// Tracks with an embedding that did not fit.
+    pub left_out: u32,
+    pub _reserved: u32,
+    pub tracks: FixedList<TrackEmbedding, MAX_TRACK_EMBEDDINGS>,
+}
+
+impl TrackEmbeddings {
+    /// The entry of per-drone track `track_id`, if it has one.
+    pub fn of(&self, track_id: u64) -> Option<&TrackEmbedding> {
+        self.tracks.iter().find(|t| t.track_id == track_id)
     }
 }
 
@@ -720,6 +800,7 @@ macro_rules! messages {
 messages!(
     Detections,
     Embeddings,
+    TrackEmbeddings,
     Tracks,
     Targets,
     GlobalTracks,
@@ -762,6 +843,7 @@ traced_by_origin!(FrameHeader);
 traced_by_origin!(GuidanceCommand);
 traced_by_origin!(Detections, detections);
 traced_by_origin!(Embeddings, embeddings);
+traced_by_origin!(TrackEmbeddings, tracks);
 traced_by_origin!(Tracks, tracks);
 traced_by_origin!(Targets, targets);
 
@@ -839,7 +921,48 @@ mod tests {
         // Sizes matter for /dev/shm budgeting (see config::FabricConfig).
         assert!(std::mem::size_of::<Detections>() < 16 * 1024);
         assert!(std::mem::size_of::<Embeddings>() < 40 * 1024);
+        assert!(std::mem::size_of::<TrackEmbeddings>() < 10 * 1024);
         assert!(std::mem::size_of::<SimTruth>() < 128 * 1024);
         assert!(std::mem::size_of::<GlobalTracks>() < 128 * 1024);
+    }
+
+    #[test]
+    fn a_quantised_track_embedding_keeps_its_cosine() {
+        // Two pseudo-random unit vectors with a known cosine, and the vector with itself.
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 33) as f32 / (1u64 << 31) as f32) - 0.5
+        };
+        let unit = |v: Vec<f32>| {
+            let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+            v.into_iter().map(|x| x / n).collect::<Vec<f32>>()
+        };
+        for _ in 0..50 {
+            let a = unit((0..EMBEDDING_DIM).map(|_| next()).collect());
+            let b = unit((0..EMBEDDING_DIM).map(|_| next()).collect());
+            let mix = unit(a.iter().zip(&b).map(|(x, y)| x + 0.5 * y).collect());
+            let exact: f32 = a.iter().zip(&mix).map(|(x, y)| x * y).sum();
+            let qa = TrackEmbedding::quantise(3, &a).unwrap_or_else(|| panic!("quantise"));
+            let qm = TrackEmbedding::quantise(4, &mix).unwrap_or_else(|| panic!("quantise"));
+            let (mut ua, mut um) = ([0.0; EMBEDDING_DIM], [0.0; EMBEDDING_DIM]);
+            assert!(qa.unit_into(&mut ua) && qm.unit_into(&mut um));
+            let got: f32 = ua.iter().zip(&um).map(|(x, y)| x * y).sum();
+            assert!((got - exact).abs() < 0.005, "{got} vs {exact}");
+            let own: f32 = ua.iter().map(|x| x * x).sum();
+            assert!((own - 1.0).abs() < 1e-5);
+        }
+        assert_eq!(TrackEmbedding::quantise(1, &[0.0; EMBEDDING_DIM]), None);
+        assert_eq!(TrackEmbedding::quantise(1, &[1.0; 3]), None);
+        let mut nan = [0.1; EMBEDDING_DIM];
+        nan[5] = f32::NAN;
+        assert_eq!(TrackEmbedding::quantise(1, &nan), None);
+        let mut m = TrackEmbeddings::default();
+        let e = TrackEmbedding::quantise(9, &[1.0; EMBEDDING_DIM]).unwrap_or_else(|| panic!("q"));
+        assert!(m.tracks.push(e));
+        assert_eq!(m.of(9).map(|t| t.q[0]), Some(11));
+        assert!(m.of(8).is_none());
     }
 }

@@ -13,7 +13,7 @@ use std::marker::PhantomData;
 
 use crate::messages::{
     Detections, DronePose, Embeddings, Frame, GlobalTracks, GuidanceCommand, Message, SimTruth,
-    TargetSelection, Targets, Traced, Tracks,
+    TargetSelection, Targets, Traced, TrackEmbeddings, Tracks,
 };
 
 pub const PREFIX: &str = "skyweave";
@@ -26,6 +26,8 @@ pub enum TopicId {
     /// Appearance embeddings of each detection (the embedder).
     Embeddings(u32),
     Tracks(u32),
+    /// Appearance of each per-drone track (the tracker, with appearance).
+    TrackEmbeddings(u32),
     Targets(u32),
     Command(u32),
     Select(u32),
@@ -105,6 +107,11 @@ pub mod topic {
     pub const fn tracks(d: u32) -> Topic<Tracks> {
         Topic::new(TopicId::Tracks(d))
     }
+    /// The appearance (running-mean embedding) of drone `d`'s tracks, keyed by the tracks'
+    /// origin.
+    pub const fn track_embeddings(d: u32) -> Topic<TrackEmbeddings> {
+        Topic::new(TopicId::TrackEmbeddings(d))
+    }
     pub const fn targets(d: u32) -> Topic<Targets> {
         Topic::new(TopicId::Targets(d))
     }
@@ -156,6 +163,7 @@ impl TopicId {
             "detections" => TopicId::Detections(d),
             "embeddings" => TopicId::Embeddings(d),
             "tracks" => TopicId::Tracks(d),
+            "track_embeddings" => TopicId::TrackEmbeddings(d),
             "targets" => TopicId::Targets(d),
             "command" => TopicId::Command(d),
             "select" => TopicId::Select(d),
@@ -170,6 +178,7 @@ impl TopicId {
             | TopicId::Detections(d)
             | TopicId::Embeddings(d)
             | TopicId::Tracks(d)
+            | TopicId::TrackEmbeddings(d)
             | TopicId::Targets(d)
             | TopicId::Command(d)
             | TopicId::Select(d)
@@ -186,6 +195,7 @@ impl TopicId {
             TopicId::Detections(d) => v.traced(topic::detections(d)),
             TopicId::Embeddings(d) => v.traced(topic::embeddings(d)),
             TopicId::Tracks(d) => v.traced(topic::tracks(d)),
+            TopicId::TrackEmbeddings(d) => v.traced(topic::track_embeddings(d)),
             TopicId::Targets(d) => v.traced(topic::targets(d)),
             TopicId::Command(d) => v.traced(topic::command(d)),
             TopicId::GlobalTracks => v.traced(topic::global_tracks()),
@@ -203,6 +213,7 @@ impl fmt::Display for TopicId {
             TopicId::Detections(d) => write!(f, "{PREFIX}/drone/{d}/detections"),
             TopicId::Embeddings(d) => write!(f, "{PREFIX}/drone/{d}/embeddings"),
             TopicId::Tracks(d) => write!(f, "{PREFIX}/drone/{d}/tracks"),
+            TopicId::TrackEmbeddings(d) => write!(f, "{PREFIX}/drone/{d}/track_embeddings"),
             TopicId::Targets(d) => write!(f, "{PREFIX}/drone/{d}/targets"),
             TopicId::Command(d) => write!(f, "{PREFIX}/drone/{d}/command"),
             TopicId::Select(d) => write!(f, "{PREFIX}/drone/{d}/select"),
@@ -234,6 +245,7 @@ mod tests {
             TopicId::Detections(0),
             TopicId::Embeddings(6),
             TopicId::Tracks(1),
+            TopicId::TrackEmbeddings(7),
             TopicId::Targets(2),
             TopicId::Command(15),
             TopicId::Select(4),

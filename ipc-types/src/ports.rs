@@ -383,6 +383,27 @@ impl Fabric {
 /// no one else (tests run fabrics side by side this way). Unset = the default fabric.
 pub const NAMESPACE_ENV: &str = "SKYWEAVE_NAMESPACE";
 
+/// Unit names that have a health topic in this fabric now (`skyweave status`, the gateway).
+pub fn health_units() -> Result<Vec<String>, PortError> {
+    let prefix = crate::names::health_prefix();
+    let mut out = Vec::new();
+    ipc::Service::list(&iceoryx_config(), |s| {
+        let name = s.static_details.name().to_string();
+        // The event service of the same name is listed too; dedup below.
+        if let Some(unit) = name.strip_prefix(&prefix) {
+            out.push(unit.to_string());
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| PortError::Service {
+        service: format!("{prefix}*"),
+        detail: format!("cannot list iceoryx2 services: {e:?}"),
+    })?;
+    out.sort();
+    out.dedup();
+    Ok(out)
+}
+
 /// The iceoryx2 config of this process's fabric: the default one, with the resource prefix
 /// set from [`NAMESPACE_ENV`] when it is set.
 pub fn iceoryx_config() -> Config {

@@ -26,8 +26,15 @@
 //! and sorted; the first pair of that list whose two detections both remain is exactly the
 //! closest remaining pair. This gives the same selection as the literal loop in
 //! O(n k log(n k)) instead of O(n^3) (a test checks it against the literal loop).
+//!
+//! With appearance ([`select_into_with`], `[global] appearance`), an absorbed detection goes
+//! to the kept one of least `distance + weight * cosine distance`, and one whose appearance is
+//! beyond the gate from every kept one of its cluster is kept as another object (see
+//! [`crate::appearance`]).
 
 use std::collections::HashMap;
+
+use crate::appearance::{AppearanceCost, Vector, cosine_distance};
 
 /// One localized target of one drone in a timestep, world ENU metres.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,6 +58,8 @@ pub struct Selection {
     /// Per detection: `None` if kept, else the index of the kept detection of its cluster
     /// nearest to it (the object it is taken to be a duplicate of).
     pub absorbed_by: Vec<Option<usize>>,
+    /// Kept because their appearance differs from every kept detection of their cluster.
+    pub by_appearance: usize,
 }
 
 /// Runs Algorithm 1 on one timestep's detections with cluster radius `radius` metres.
@@ -68,11 +77,25 @@ pub struct Scratch {
     alive: Vec<bool>,
     cluster: Vec<usize>,
     counts: Vec<(u32, usize)>,
+    distinct: Vec<usize>,
 }
 
 /// [`select`] into `out`, reusing `scratch`.
 pub fn select_into(dets: &[WorldDetection], radius: f64, out: &mut Selection, s: &mut Scratch) {
+    select_into_with(dets, radius, None, out, s);
+}
+
+/// [`select_into`] with appearance: `looks[i]` is detection `i`'s (or `None`), used with the
+/// weight and gate of `cost` (see the module documentation).
+pub fn select_into_with(
+    dets: &[WorldDetection],
+    radius: f64,
+    appearance: Option<(&[Option<Vector>], AppearanceCost)>,
+    out: &mut Selection,
+    s: &mut Scratch,
+) {
     let n = dets.len();
+    out.by_appearance = 0;
     out.kept.clear();
     out.absorbed_by.clear();
     out.absorbed_by.resize(n, None);
@@ -111,12 +134,59 @@ pub fn select_into(dets: &[WorldDetection], radius: f64, out: &mut Selection, s:
             }
         }
         let kept_here = first_kept..out.kept.len();
+        s.distinct.clear();
         for &k in &s.cluster {
-            if dets[k].drone != keep_drone {
-                out.absorbed_by[k] = out.kept[kept_here.clone()]
+            if dets[k].drone == keep_drone {
+                continue;
+            }
+            let kept = &out.kept[kept_here.clone()];
+            out.absorbed_by[k] = match appearance {
+                None => kept
                     .iter()
                     .copied()
-                    .min_by(|&p, &q| dist(k, p).total_cmp(&dist(k, q)));
+                    .min_by(|&p, &q| dist(k, p).total_cmp(&dist(k, q))),
+                Some((looks, c)) => {
+                    let app = |p: usize| match (looks.get(k).copied().flatten(), looks.get(p)) {
+                        (Some(a), Some(Some(b))) => Some(cosine_distance(&a, b)),
+                        _ => None,
+                    };
+                    let seen: Vec<f64> = kept.iter().filter_map(|&p| app(p)).collect();
+                    if !seen.is_empty() && seen.iter().all(|&d| d > c.gate) {
+                        s.distinct.push(k);
+                        continue;
+                    }
+                    let cost = |p: usize| dist(k, p) + c.weight * app(p).unwrap_or(0.0);
+                    kept.iter()
+                        .copied()
+                        .min_by(|&p, &q| cost(p).total_cmp(&cost(q)))
+                }
+            };
+        }
+        // Detections of another object: the first of them is kept, the other cameras' views
+        // of it (within the gate) absorbed into it.
+        if let Some((looks, c)) = appearance {
+            let first_new = out.kept.len();
+            for i in 0..s.distinct.len() {
+                let k = s.distinct[i];
+                let Some(a) = looks.get(k).copied().flatten() else {
+                    continue;
+                };
+                let into = out.kept[first_new..]
+                    .iter()
+                    .copied()
+                    .filter(|&p| dets[p].drone != dets[k].drone)
+                    .filter_map(|p| {
+                        let d = cosine_distance(&a, looks.get(p).copied().flatten().as_ref()?);
+                        (d <= c.gate).then_some((dist(k, p) + c.weight * d, p))
+                    })
+                    .min_by(|x, y| x.0.total_cmp(&y.0));
+                match into {
+                    Some((_, p)) => out.absorbed_by[k] = Some(p),
+                    None => {
+                        out.kept.push(k);
+                        out.by_appearance += 1;
+                    }
+                }
             }
         }
     }
@@ -381,5 +451,53 @@ mod tests {
             let r = rng.random_range(0.5..3.0);
             assert_eq!(select(&dets, r).kept, literal(&dets, r), "{dets:?} r={r}");
         }
+    }
+
+    #[test]
+    fn a_detection_that_looks_like_no_kept_one_is_another_object() {
+        use crate::appearance::tests::look;
+        // Two people 1 m apart: drone 0 sees both (its detections are kept), drone 2 sees
+        // the first, drones 1 and 3 a third person 1.2 m from the first whom drone 0 misses.
+        let dets = [
+            d(0, -5.0, -5.0),
+            d(0, -6.0, -5.0),
+            d(2, -5.05, -5.0),
+            d(1, -5.0, -3.8),
+            d(3, -5.1, -3.85),
+        ];
+        let (p1, p2, p3) = (look(0, 1, 0.1), look(1, 0, 0.1), look(2, 0, 0.1));
+        let looks = [Some(p1), Some(p2), Some(p1), Some(p3), Some(p3)];
+        let cost = AppearanceCost {
+            weight: 2.0,
+            gate: 0.5,
+        };
+        // Without appearance the third person is absorbed into the first.
+        let plain = select(&dets, 2.0);
+        assert_eq!(plain.kept, vec![0, 1]);
+        assert_eq!(plain.absorbed_by[3], Some(0));
+        let mut s = Selection::default();
+        select_into_with(
+            &dets,
+            2.0,
+            Some((&looks, cost)),
+            &mut s,
+            &mut Scratch::default(),
+        );
+        assert_eq!(s.kept, vec![0, 1, 3]);
+        assert_eq!(s.by_appearance, 1);
+        assert_eq!(s.absorbed_by, vec![None, None, Some(0), None, Some(3)]);
+        // Without embeddings (a preset without appearance) nothing changes.
+        let none = [None; 5];
+        select_into_with(
+            &dets,
+            2.0,
+            Some((&none, cost)),
+            &mut s,
+            &mut Scratch::default(),
+        );
+        assert_eq!(
+            (s.kept.clone(), s.absorbed_by.clone()),
+            (plain.kept, plain.absorbed_by)
+        );
     }
 }

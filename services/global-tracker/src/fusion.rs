@@ -3,11 +3,13 @@
 //! what they absorbed) -> [`WorldSort`] -> a `global/tracks` message.
 
 use ipc_types::{
-    CameraInfo, Contributor, GlobalTrack, GlobalTracks, MAX_CONTRIBUTORS, Pose, Target, TrackState,
+    CameraInfo, Contributor, GlobalTrack, GlobalTracks, MAX_CONTRIBUTORS, Pose, Target,
+    TrackEmbeddings, TrackState,
 };
 use nalgebra::{Matrix2, Vector2};
 
 use crate::algorithm1::{self, Scratch, Selection, WorldDetection};
+use crate::appearance::{self, AppearanceCost, Looks, Vector};
 use crate::evidence::{self, Evidence, EvidenceReport};
 use crate::settings::{GlobalConfig, GlobalFusion};
 use crate::world_sort::{Measurement, UpdateReport, WorldSort};
@@ -36,6 +38,10 @@ pub struct StepReport {
     pub sort: UpdateReport,
     /// What multi-view evidence held back (with `multi_view_evidence`).
     pub evidence: EvidenceReport,
+    /// Targets that came with an appearance (with `appearance`).
+    pub with_appearance: usize,
+    /// Kept by Algorithm 1 as objects of their own for their appearance.
+    pub kept_by_appearance: usize,
     /// Confirmed objects (the count).
     pub count: usize,
 }
@@ -68,6 +74,10 @@ pub struct Fusion {
     evidence: Option<Evidence>,
     /// Cameras of the last step with their drones, for the evidence.
     drone_views: Vec<evidence::View>,
+    /// Per detection of `dets`, its appearance (with `appearance`).
+    looks: Vec<Option<Vector>>,
+    /// One drone's targets' appearances, joined.
+    joined: Vec<Option<Vector>>,
 }
 
 impl Fusion {
@@ -90,6 +100,8 @@ impl Fusion {
             restored: 0,
             evidence: s.multi_view_evidence.then(|| Evidence::new(s, ground_z)),
             drone_views: Vec::new(),
+            looks: Vec::new(),
+            joined: Vec::new(),
         }
     }
 
@@ -114,6 +126,19 @@ impl Fusion {
     /// One timestep at capture time `time_ns` (monotonic ns) from the drones that reported
     /// in it. The first step is taken to follow a step of `first_dt_s`.
     pub fn step(&mut self, time_ns: u64, first_dt_s: f64, inputs: &[DroneInput]) -> StepReport {
+        self.step_with(time_ns, first_dt_s, inputs, &[])
+    }
+
+    /// [`Fusion::step`] with the appearance of each drone's tracks: `appearance[i]` is the
+    /// newest `track_embeddings` message of `inputs[i]`'s drone (`None`, or past the end:
+    /// none). Used with `appearance` only.
+    pub fn step_with(
+        &mut self,
+        time_ns: u64,
+        first_dt_s: f64,
+        inputs: &[DroneInput],
+        appearance: &[Option<&TrackEmbeddings>],
+    ) -> StepReport {
         let mut rep = StepReport::default();
         let time_s = time_ns as f64 * 1e-9;
         let dt = match self.last_time_s {
@@ -129,15 +154,21 @@ impl Fusion {
         self.dets.clear();
         self.views.clear();
         self.drone_views.clear();
+        self.looks.clear();
         self.drones_mask = 0;
-        for inp in inputs {
+        for (i, inp) in inputs.iter().enumerate() {
+            self.joined.clear();
+            if self.s.appearance {
+                let msg = appearance.get(i).copied().flatten();
+                rep.with_appearance += appearance::join(inp.targets, msg, &mut self.joined);
+            }
             if inp.drone < 32 {
                 self.drones_mask |= 1 << inp.drone;
             }
             self.views.push((inp.pose, inp.camera));
             self.drone_views.push((inp.drone, inp.pose, inp.camera));
             let camera = [inp.pose.x, inp.pose.y, inp.pose.z];
-            for t in inp.targets {
+            for (k, t) in inp.targets.iter().enumerate() {
                 rep.detections += 1;
                 let state_ok = !self.s.confirmed_only
                     || TrackState::from_wire(t.track_state) == Some(TrackState::Confirmed);
@@ -153,15 +184,22 @@ impl Fusion {
                     cov: t.cov,
                     camera,
                 });
+                self.looks.push(self.joined.get(k).copied().flatten());
             }
         }
-        algorithm1::select_into(
+        let cost = AppearanceCost {
+            weight: self.s.appearance_weight,
+            gate: self.s.appearance_gate,
+        };
+        algorithm1::select_into_with(
             &self.dets,
             self.s.cluster_radius_m,
+            self.s.appearance.then_some((&self.looks[..], cost)),
             &mut self.selection,
             &mut self.scratch,
         );
         rep.kept = self.selection.kept.len();
+        rep.kept_by_appearance = self.selection.by_appearance;
         self.restored = 0;
         self.build_measurements();
         rep.restored = self.restored;
@@ -185,8 +223,15 @@ impl Fusion {
                 y: 0.0,
                 cov: [0.0; 4],
                 sources: Vec::new(),
+                looks: Looks::default(),
             });
         }
+        let looks = &self.looks;
+        let look_of = |j: usize, into: &mut Looks| {
+            if let Some(Some(v)) = looks.get(j) {
+                into.set(self.dets[j].drone, v);
+            }
+        };
         for (m, &k) in self.meas.iter_mut().zip(&sel.kept) {
             let d = &self.dets[k];
             m.x = d.x;
@@ -194,6 +239,8 @@ impl Fusion {
             m.cov = d.cov;
             m.sources.clear();
             m.sources.push((d.drone, d.track_id));
+            m.looks.clear();
+            look_of(k, &mut m.looks);
         }
         // Absorbed detections: their per-drone tracks, and with covariance fusion their
         // information. With `restore_by_drone_tracks`, one whose per-drone track feeds
@@ -232,11 +279,14 @@ impl Fusion {
                     match restored.iter().find(|r| r.0 == g) {
                         Some(r) => slot = r.1,
                         None => {
+                            let mut own = Looks::default();
+                            look_of(j, &mut own);
                             self.meas.push(Measurement {
                                 x: d.x,
                                 y: d.y,
                                 cov: d.cov,
                                 sources: vec![(d.drone, d.track_id)],
+                                looks: own,
                             });
                             if fuse {
                                 info.push(information(d));
@@ -249,6 +299,7 @@ impl Fusion {
                 }
             }
             self.meas[slot].sources.push((d.drone, d.track_id));
+            look_of(j, &mut self.meas[slot].looks);
             if fuse {
                 let (w, wx) = information(d);
                 info[slot].0 += w;

@@ -7,6 +7,7 @@
 //! - [`world_sort`]: SORT in world coordinates (constant-velocity Kalman filter in x, y,
 //!   Euclidean or Mahalanobis gating, optimal assignment, `max_age`, `min_hits`) with the
 //!   options beyond the paper;
+//! - [`appearance`]: the per-drone tracks' re-id embeddings as an extra cost (an option);
 //! - [`evidence`]: multi-view evidence, one camera's still object inside other cameras'
 //!   footprints held back from the count (an option);
 //! - [`fusion`]: one step from every drone's targets to the `global/tracks` message;
@@ -14,6 +15,7 @@
 //! - [`service`]: the service's logic (input checks, timesteps, fusion, health counters).
 
 pub mod algorithm1;
+pub mod appearance;
 pub mod evidence;
 pub mod fusion;
 pub mod service;

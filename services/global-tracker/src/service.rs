@@ -12,6 +12,10 @@
 //!   message waiting, when a drone sends again before its step was fused (its new message
 //!   opens the next step), or at a tick `step_timeout` after the step opened (counted in
 //!   `step_timeouts`).
+//! - **Appearance** (`[global] appearance`): each drone's newest `track_embeddings` message
+//!   waits in its slot and goes into the fusion with that drone's targets (joined by track
+//!   id); one of an older frame than the targets is used all the same (a running mean moves
+//!   little in a frame), counted in `appearance_behind`.
 //! - **Time.** The step stands for its newest capture time; one older than the previous
 //!   step's is counted as `out_of_order` and fused all the same. Its arrival is the
 //!   earliest receive of its messages.
@@ -21,7 +25,7 @@ use std::time::{Duration, Instant};
 use ipc_types::checks::{self, Rejected};
 use ipc_types::config::ConfigError;
 use ipc_types::health::{Counters, SeqGaps};
-use ipc_types::{DeploymentConfig, GlobalTracks, Stage, Targets};
+use ipc_types::{DeploymentConfig, GlobalTracks, Stage, Targets, TrackEmbeddings};
 
 use crate::fusion::{DroneInput, Fusion, StepReport};
 use crate::settings::GlobalConfig;
@@ -41,6 +45,11 @@ pub const COUNTERS: [&str; 11] = [
     "overflow",
     "step_us",
 ];
+
+/// Counters registered as well with `[global] appearance`: messages taken, targets that
+/// came with an appearance, and drones' steps whose appearance was of an older frame.
+pub const APPEARANCE_COUNTERS: [&str; 3] =
+    ["appearance_in", "targets_appearance", "appearance_behind"];
 
 /// Settings of the service (from the deployment config).
 #[derive(Debug, Clone, PartialEq)]
@@ -107,12 +116,17 @@ pub struct GlobalService {
     recv_ns: Vec<u64>,
     gaps: Vec<SeqGaps>,
     last_time_ns: u64,
+    /// Each drone's newest `track_embeddings` (with appearance), and whether it has one.
+    apps: Vec<(bool, Box<TrackEmbeddings>)>,
 }
 
 impl GlobalService {
     /// A service with nothing received yet; registers its [`COUNTERS`] in `c`.
     pub fn new(settings: ServiceSettings, c: &mut Counters) -> Self {
         c.register_all(&COUNTERS);
+        if settings.global.appearance {
+            c.register_all(&APPEARANCE_COUNTERS);
+        }
         let n = settings.drones.len();
         Self {
             asm: Assembler::new(
@@ -125,8 +139,24 @@ impl GlobalService {
             recv_ns: vec![0; n],
             gaps: vec![SeqGaps::default(); n],
             last_time_ns: 0,
+            apps: (0..n).map(|_| (false, Box::default())).collect(),
             settings,
         }
+    }
+
+    /// Drone slot `slot`'s `track_embeddings` message: checked and kept for its drone's next
+    /// targets (the caller counts it as `appearance_in`).
+    pub fn on_track_embeddings(
+        &mut self,
+        slot: usize,
+        msg: &TrackEmbeddings,
+    ) -> Result<(), Rejected> {
+        checks::drone("track_embeddings", &msg.origin, self.settings.drones[slot])?;
+        checks::list("track_embeddings", msg.tracks.is_corrupt())?;
+        let (has, kept) = &mut self.apps[slot];
+        *has = true;
+        **kept = *msg;
+        Ok(())
     }
 
     pub fn settings(&self) -> &ServiceSettings {
@@ -208,8 +238,23 @@ impl GlobalService {
                 }
             })
             .collect();
+        let appearance: Vec<Option<&TrackEmbeddings>> = if self.settings.global.appearance {
+            let apps = taken.iter().map(|&i| (&self.apps[i], &self.msgs[i]));
+            let behind = apps
+                .clone()
+                .filter(|((h, a), m)| *h && a.origin.seq < m.origin.seq);
+            c.add_to("appearance_behind", behind.count() as u64);
+            apps.map(|((h, a), _)| h.then_some(&**a)).collect()
+        } else {
+            Vec::new()
+        };
         let started = Instant::now();
-        let report = self.fusion.step(time_ns, self.settings.first_dt_s, &inputs);
+        let report = self
+            .fusion
+            .step_with(time_ns, self.settings.first_dt_s, &inputs, &appearance);
+        if self.settings.global.appearance {
+            c.add_to("targets_appearance", report.with_appearance as u64);
+        }
         let took_ns = started.elapsed().as_nanos() as u64;
         c.set_to("step_us", took_ns / 1000);
         c.add_to("targets_skipped", report.skipped as u64);

@@ -100,6 +100,17 @@ pub struct GlobalConfig {
     pub evidence_max_speed_mps: f64,
     /// A track born where a held-back one stood within this long is held back at once, s.
     pub evidence_memory_s: f64,
+    /// Appearance ([`crate::appearance`]): the per-drone tracks' re-id embeddings
+    /// (`drone/{d}/track_embeddings`) as an extra cost in Algorithm 1's clusters and the
+    /// world association. Targets without one are unaffected.
+    pub appearance: bool,
+    /// ... cost per unit of cosine distance, in the gating distance's units (metres, or
+    /// squared Mahalanobis).
+    pub appearance_weight: f64,
+    /// ... largest cosine distance (0..2) of two appearances of one object: a pair beyond
+    /// it is forbidden, and a detection beyond it from every kept one of its Algorithm 1
+    /// cluster is another object.
+    pub appearance_gate: f64,
 }
 
 impl Default for GlobalConfig {
@@ -129,6 +140,9 @@ impl Default for GlobalConfig {
             evidence_move_m: 1.5,
             evidence_max_speed_mps: 3.0,
             evidence_memory_s: 30.0,
+            appearance: false,
+            appearance_weight: 2.0,
+            appearance_gate: 0.5,
         }
     }
 }
@@ -187,7 +201,9 @@ impl Section for GlobalConfig {
             0.01,
             1000.0,
         )?;
-        in_range("evidence_memory_s", self.evidence_memory_s, 0.0, 86_400.0)
+        in_range("evidence_memory_s", self.evidence_memory_s, 0.0, 86_400.0)?;
+        in_range("appearance_weight", self.appearance_weight, 0.0, 1000.0)?;
+        in_range("appearance_gate", self.appearance_gate, 0.0, 2.0)
     }
 }
 
@@ -208,7 +224,8 @@ mod tests {
         assert_eq!(c.cluster_radius_m, 2.0);
         let text = format!(
             "[global]\ncluster_radius_m = 1.5\ngating = \"mahalanobis\"\nfusion = \"covariance\"\n\
-             count = \"confirmed\"\nhold_out_of_view = true\n{MINIMAL}"
+             count = \"confirmed\"\nhold_out_of_view = true\nappearance = true\n\
+             appearance_gate = 0.4\n{MINIMAL}"
         );
         let c = section(&text).unwrap();
         assert_eq!(c.cluster_radius_m, 1.5);
@@ -216,11 +233,15 @@ mod tests {
         assert_eq!(c.fusion, GlobalFusion::Covariance);
         assert_eq!(c.count, GlobalCount::Confirmed);
         assert!(c.hold_out_of_view);
+        assert!(c.appearance && !GlobalConfig::default().appearance);
+        assert_eq!(c.appearance_gate, 0.4);
         for (line, key) in [
             ("min_hits = 0", "global.min_hits"),
             ("gate_m = 0.0", "global.gate_m"),
             ("cluster_radius_m = -1.0", "global.cluster_radius_m"),
             ("drone_timeout_ms = 10", "global.drone_timeout_ms"),
+            ("appearance_gate = 2.5", "global.appearance_gate"),
+            ("appearance_weight = -1.0", "global.appearance_weight"),
         ] {
             let text = format!("[global]\n{line}\n{MINIMAL}");
             let e = section(&text).unwrap_err();

@@ -22,13 +22,17 @@
 //!   being deleted, and its gate widens at walking speed while it is held, so that the
 //!   object is taken up again where it comes back into view; the count can be of every
 //!   confirmed track rather than the reported ones (coasting ones too, except one within
-//!   half the gate of a matched track, taken for that object's duplicate).
+//!   half the gate of a matched track, taken for that object's duplicate); with
+//!   `appearance`, a pair's cost adds `appearance_weight` times the cosine distance of the
+//!   track's and the measurement's [`Looks`], and a pair beyond `appearance_gate` is
+//!   forbidden (see [`crate::appearance`]).
 
 use std::collections::HashMap;
 
 use algorithms::assignment::linear_sum_assignment;
 use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector4};
 
+use crate::appearance::Looks;
 use crate::settings::{GlobalConfig, GlobalCount, GlobalGating};
 
 /// A per-drone track: (drone, track id).
@@ -43,6 +47,8 @@ pub struct Measurement {
     pub cov: [f64; 4],
     /// The per-drone tracks it stands for (the kept one first).
     pub sources: Vec<DroneTrack>,
+    /// Its appearance, by drone (empty without appearance).
+    pub looks: Looks,
 }
 
 /// One world track.
@@ -68,6 +74,8 @@ pub struct WorldTrack {
     pub counted: bool,
     /// The per-drone tracks of its last match.
     pub sources: Vec<DroneTrack>,
+    /// The newest appearance each drone gave it (with `appearance`).
+    pub looks: Looks,
 }
 
 impl WorldTrack {
@@ -274,6 +282,16 @@ impl WorldSort {
         if !c.is_finite() {
             return None;
         }
+        // Appearance: an extra cost, and a gate (a remembered per-drone track too).
+        let app = if self.s.appearance {
+            t.looks.distance(&m.looks)
+        } else {
+            None
+        };
+        if app.is_some_and(|d| d > self.s.appearance_gate) {
+            return None;
+        }
+        let c_app = c + self.s.appearance_weight * app.unwrap_or(0.0);
         let by_link = self.s.keep_ids_by_drone_tracks
             && m.sources.iter().any(|s| self.links.get(s) == Some(&t.id));
         // A remembered per-drone track wins within twice the gate (four times the squared
@@ -285,7 +303,7 @@ impl WorldSort {
         if by_link && c <= link_gate {
             Some(Cost::Linked)
         } else if c <= gate {
-            Some(Cost::Gated(c))
+            Some(Cost::Gated(c_app))
         } else {
             None
         }
@@ -339,6 +357,7 @@ impl WorldSort {
             t.hits += 1;
             t.hit_streak += 1;
             t.sources.clone_from(&m.sources);
+            t.looks.update_from(&m.looks);
         }
         meas_used
     }
@@ -387,6 +406,7 @@ impl WorldSort {
                 held_s: 0.0,
                 counted: false,
                 sources: m.sources.clone(),
+                looks: m.looks.clone(),
             });
             self.next_id += 1;
             born += 1;
@@ -502,6 +522,7 @@ mod tests {
             y,
             cov: [0.01, 0.0, 0.0, 0.01],
             sources: vec![],
+            looks: Looks::default(),
         }
     }
 
@@ -730,5 +751,64 @@ mod tests {
         };
         s.update(0.1, &[loose], |_, _| true);
         assert_eq!(s.tracks().len(), 1);
+    }
+
+    #[test]
+    fn crossing_objects_swap_ids_without_appearance_and_keep_them_with_it() {
+        // A walks east along y = 0, B north along x = 0, both at 1 m/s; they meet at the
+        // origin, and there A turns north and B east. The motion model expects each to go
+        // on straight, so without appearance the tracks swap; with it (A and B look
+        // different to every camera) each keeps its own.
+        use crate::appearance::tests::look;
+        let (la, lb) = (look(0, 1, 0.2), look(1, 0, 0.2));
+        let at = |x: f64, y: f64, drone: u32, id: u64, v: &crate::appearance::Vector| {
+            let mut looks = Looks::default();
+            looks.set(drone, v);
+            Measurement {
+                sources: vec![(drone, id)],
+                looks,
+                ..m(x, y)
+            }
+        };
+        let steps = |appearance: bool| {
+            let mut st = settings();
+            st.appearance = appearance;
+            let mut s = WorldSort::new(st);
+            let mut ids = Vec::new();
+            for k in -30i32..=30 {
+                let t = k as f64 * 0.1;
+                let (a, b) = if k <= 0 {
+                    ((t, 0.0), (0.0, t))
+                } else {
+                    ((0.0, t), (t, 0.0))
+                };
+                // Drone 0 sees A, drone 1 sees B (their own per-drone tracks).
+                s.update(
+                    0.1,
+                    &[at(a.0, a.1, 0, 1, &la), at(b.0, b.1, 1, 2, &lb)],
+                    |_, _| true,
+                );
+                let id_at = |p: (f64, f64)| {
+                    s.tracks()
+                        .iter()
+                        .find(|t| (t.state[0] - p.0).hypot(t.state[1] - p.1) < 0.5)
+                        .map(|t| t.id)
+                };
+                ids.push((id_at(a), id_at(b)));
+            }
+            ids
+        };
+        let without = steps(false);
+        let with = steps(true);
+        let (first, last) = (with[5], with[with.len() - 1]);
+        assert!(first.0.is_some() && first.1.is_some() && first.0 != first.1);
+        assert_eq!(last, first, "with appearance each keeps its id: {with:?}");
+        assert_eq!(without[5], first);
+        let end = without[without.len() - 1];
+        assert_eq!(
+            (end.0, end.1),
+            (first.1, first.0),
+            "without, they swap: {without:?}"
+        );
     }
 }

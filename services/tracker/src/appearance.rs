@@ -11,10 +11,39 @@
 //!
 //! A frame tracked without embeddings falls back to motion and IoU (see
 //! [`crate::deepsort`]) and is counted by the caller. Frames leave in the order they came.
+//!
+//! The other way out, [`track_embeddings`] writes each Deep SORT track's appearance (the
+//! running mean of its embeddings) into the `track_embeddings` message the global tracker
+//! joins with the targets.
 
 use std::collections::VecDeque;
 
-use ipc_types::messages::{Detections, Embeddings};
+use ipc_types::messages::{Detections, EMBEDDING_DIM, Embeddings, TrackEmbedding, TrackEmbeddings};
+
+use crate::deepsort::DeepSort;
+
+/// The appearance of `deep`'s live tracks into `out.tracks` (cleared first): confirmed ones
+/// first, then the others, each in age order; a track with no embedding yet has no entry;
+/// those past the message's capacity are counted in `out.left_out`. Origin and trace are
+/// the caller's.
+pub fn track_embeddings(deep: &DeepSort, out: &mut TrackEmbeddings) {
+    out.tracks.clear();
+    out.left_out = 0;
+    let mut v = [0.0f32; EMBEDDING_DIM];
+    for confirmed in [true, false] {
+        for t in deep.tracks().iter().filter(|t| t.confirmed == confirmed) {
+            if !t.mean_embedding(&mut v) {
+                continue;
+            }
+            let Some(e) = TrackEmbedding::quantise(t.id, &v) else {
+                continue;
+            };
+            if !out.tracks.push(e) {
+                out.left_out += 1;
+            }
+        }
+    }
+}
 
 /// Why a frame left without embeddings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -8,7 +8,8 @@
 //! - [`file_mode`]: a MOTChallenge detections file tracked into a tracks file
 //!   ([`file_mode::track_file`]);
 //! - [`service`]: one drone's tracker as the service runs it (input checks, frame gaps,
-//!   following, the `tracks` message), without IPC.
+//!   following, the `tracks` message), without IPC;
+//! - [`serve`]: the service's process shell (ports and event loops) that `main.rs` starts.
 //!
 //! The assignment solver, SORT's box filter and MOTChallenge files are in `algorithms`.
 
@@ -16,6 +17,7 @@ pub mod appearance;
 pub mod deepsort;
 pub mod file_mode;
 pub mod follow;
+pub mod serve;
 pub mod service;
 pub mod sort;
 

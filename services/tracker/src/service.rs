@@ -44,7 +44,7 @@ use ipc_types::checks;
 use ipc_types::health::Counters;
 use ipc_types::messages::{
     Detection, Detections, Embeddings, FollowStatus, MAX_TRACKS, TargetSelection, Track,
-    TrackState, Tracks,
+    TrackEmbeddings, TrackState, Tracks,
 };
 
 use crate::follow::{Follower, FollowerConfig};
@@ -243,6 +243,19 @@ impl DroneTracker {
             self.follower.follow(sel.track_id);
         }
         Ok(())
+    }
+
+    /// The appearance of the tracks after the last frame into `out` (origin and trace from
+    /// that frame's `tracks` message `of`), for `drone/{d}/track_embeddings`; false (and `out`
+    /// untouched) for a preset without appearance (all but `deepsort`).
+    pub fn write_track_embeddings(&self, of: &Tracks, out: &mut TrackEmbeddings) -> bool {
+        let Some(deep) = self.tracker.deep_sort() else {
+            return false;
+        };
+        out.origin = of.origin;
+        out.trace = of.trace;
+        crate::appearance::track_embeddings(deep, out);
+        true
     }
 
     /// Checks `det`, steps the tracker and the follower, and writes the `tracks` message
@@ -596,6 +609,19 @@ mod tests {
             let want = if seq < 3 { 0 } else { 1 };
             assert_eq!(out.follow.followed_id, want, "frame {seq}");
         }
+        // Each track's appearance (its embeddings' mean) goes out keyed by the frame.
+        let mut app = ipc_types::messages::TrackEmbeddings::default();
+        assert!(t.write_track_embeddings(&out, &mut app));
+        assert_eq!(
+            (app.origin, app.left_out, app.tracks.len()),
+            (out.origin, 0, 2)
+        );
+        for (k, e) in app.tracks.iter().enumerate() {
+            assert_eq!(e.track_id, k as u64 + 1);
+            assert_eq!((e.q[k], e.q[1 - k]), (127, 0));
+        }
+        let sort = DroneTracker::new(settings());
+        assert!(!sort.write_track_embeddings(&out, &mut app));
         let sel = TargetSelection {
             drone: 1,
             _reserved: 0,

@@ -14,6 +14,7 @@ pub fn check_sections(cfg: &DeploymentConfig) -> Result<(), ConfigError> {
     cfg.section::<ingest::IngestConfig>()?;
     cfg.section::<sim::SimConfig>()?;
     cfg.section::<skyweave_console::ConsoleConfig>()?;
+    cfg.section::<gateway::GatewayConfig>()?;
     Ok(())
 }
 
@@ -47,6 +48,9 @@ mod tests {
         let text = format!("{DRONE}[global]\nmin_hits = 0\n");
         let cfg = DeploymentConfig::parse(&text, "t.toml").expect("the core is fine");
         assert_eq!(check_sections(&cfg).unwrap_err().key, "global.min_hits");
+        let text = format!("{DRONE}[gateway]\nsite = \"a\"\nout = [\"drone/9/targets\"]\n");
+        let cfg = DeploymentConfig::parse(&text, "t.toml").expect("the core is fine");
+        assert_eq!(check_sections(&cfg).unwrap_err().key, "gateway.out[0]");
         let text = format!("{DRONE}[detector]\nmodle = \"x.onnx\"\n");
         let cfg = DeploymentConfig::parse(&text, "t.toml").expect("the core is fine");
         let e = check_sections(&cfg).unwrap_err();

@@ -181,6 +181,7 @@ fn short_name(topic: &TopicId) -> String {
         TopicId::Detections(d) => format!("d{d}.det"),
         TopicId::Embeddings(d) => format!("d{d}.emb"),
         TopicId::Tracks(d) => format!("d{d}.trk"),
+        TopicId::TrackEmbeddings(d) => format!("d{d}.temb"),
         TopicId::Targets(d) => format!("d{d}.tgt"),
         TopicId::Command(d) => format!("d{d}.cmd"),
         TopicId::Select(d) => format!("d{d}.sel"),

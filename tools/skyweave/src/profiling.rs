@@ -18,7 +18,7 @@ pub fn send_stage(topic: &ipc_types::TopicId) -> Option<Stage> {
         T::Frame(_) => Some(Stage::IngestSend),
         T::Detections(_) => Some(Stage::DetectorSend),
         T::Embeddings(_) => Some(Stage::EmbedderSend),
-        T::Tracks(_) => Some(Stage::TrackerSend),
+        T::Tracks(_) | T::TrackEmbeddings(_) => Some(Stage::TrackerSend),
         T::Targets(_) => Some(Stage::LocalizerSend),
         T::Command(_) => Some(Stage::GuidanceSend),
         T::GlobalTracks => Some(Stage::GlobalSend),

@@ -31,8 +31,8 @@ use ipc_types::geometry::BoxPx;
 use ipc_types::{
     ActorTruth, Contributor, DeploymentConfig, Detection, Detections, DronePose, DroneTruth,
     EMBEDDING_DIM, Embedding, Embeddings, FollowState, FrameHeader, GlobalTrack, GlobalTracks,
-    GuidanceCommand, Origin, SimTruth, Target, TargetSelection, Targets, TopicId, Trace, Track,
-    Tracks, TruthBox,
+    GuidanceCommand, MAX_TRACK_EMBEDDINGS, Origin, SimTruth, Target, TargetSelection, Targets,
+    TopicId, Trace, Track, TrackEmbedding, TrackEmbeddings, Tracks, TruthBox,
 };
 
 /// The message encoding of every skyweave channel.
@@ -91,7 +91,7 @@ macro_rules! wire_primitive {
         }
     )*};
 }
-wire_primitive!(u32, u64, f32, f64);
+wire_primitive!(i8, u32, u64, f32, f64);
 
 impl<T: Wire + Copy, const N: usize> Wire for [T; N] {
     const LAYOUT: &'static str = "";
@@ -236,6 +236,17 @@ wire_struct!(Embeddings {
     step_crops: u32,
     step_us: u32,
     embeddings: FixedList<Embedding, MAX_EMBEDDINGS>,
+});
+wire_struct!(TrackEmbedding {
+    track_id: u64,
+    q: [i8; EMBEDDING_DIM]
+});
+wire_struct!(TrackEmbeddings {
+    origin: Origin,
+    trace: Trace,
+    left_out: u32,
+    _reserved: u32,
+    tracks: FixedList<TrackEmbedding, MAX_TRACK_EMBEDDINGS>,
 });
 wire_struct!(Detections {
     origin: Origin,
@@ -524,6 +535,7 @@ macro_rules! codecs {
 codecs!(
     Detections,
     Embeddings,
+    TrackEmbeddings,
     Tracks,
     Targets,
     GlobalTracks,
@@ -555,14 +567,15 @@ pub fn schema_of(topic: TopicId) -> Option<(&'static str, String)> {
     topic.visit(Schema)
 }
 
-/// Every topic of the fabric of `cfg`: each drone's seven, the global tracks and the
-/// simulator's truth.
+/// Every topic of the fabric of `cfg`: each drone's eight (its detections' embeddings among
+/// them), the global tracks and the simulator's truth.
 pub fn fabric_topics(cfg: &DeploymentConfig) -> Vec<TopicId> {
     let mut out = Vec::new();
     for d in cfg.drones.iter().map(|d| d.id) {
         out.extend([
             TopicId::Frame(d),
             TopicId::Detections(d),
+            TopicId::Embeddings(d),
             TopicId::Tracks(d),
             TopicId::Targets(d),
             TopicId::Command(d),
@@ -935,7 +948,8 @@ mod tests {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
         let cfg = DeploymentConfig::load(&path).unwrap();
         let topics = fabric_topics(&cfg);
-        assert_eq!(topics.len(), cfg.drones.len() * 7 + 2);
+        assert_eq!(topics.len(), cfg.drones.len() * 8 + 2);
+        assert!(topics.contains(&TopicId::Embeddings(0)), "{topics:?}");
         for t in topics {
             let (name, layout) = schema_of(t).unwrap_or_else(|| panic!("{t} has no codec"));
             assert!(name.starts_with("skyweave."), "{name}");

@@ -6,7 +6,7 @@ use anyhow::Result;
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use ipc_types::ports::{Fabric, iceoryx_config};
-use ipc_types::{DeploymentConfig, Health, monotonic_ns, names};
+use ipc_types::{DeploymentConfig, Health, monotonic_ns};
 
 /// One node as iceoryx2 lists it.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -51,20 +51,7 @@ pub fn list_nodes() -> Result<Vec<NodeEntry>> {
 
 /// Unit names that have a health topic in the fabric now.
 pub fn health_services() -> Result<Vec<String>> {
-    let prefix = names::health_prefix();
-    let mut out = Vec::new();
-    ipc::Service::list(&iceoryx_config(), |s| {
-        let name = s.static_details.name().to_string();
-        // The event service of the same name is listed too; dedup below.
-        if let Some(unit) = name.strip_prefix(&prefix) {
-            out.push(unit.to_string());
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| anyhow::anyhow!("cannot list iceoryx2 services: {e:?}"))?;
-    out.sort();
-    out.dedup();
-    Ok(out)
+    Ok(ipc_types::ports::health_units()?)
 }
 
 /// The latest health of each unit, waiting up to `timeout` for a heartbeat.

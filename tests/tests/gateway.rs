@@ -1,0 +1,284 @@
+//! `skyweave-gateway` on loopback (127.0.0.1): two sites on one machine, each its own fabric
+//! (its own `SKYWEAVE_NAMESPACE`), joined by their gateways over Zenoh.
+//! - Targets of four drones cross unchanged with their drone ids, without a gap, and the
+//!   sending site's health arrives as `UNIT@SITE`; a SIGKILLed gateway, started again, is
+//!   back in the flow.
+//! - A site that owns one of another reachable site's drone ids does not start (exit 2, the
+//!   clash named).
+//! - With TLS and user/password authentication, a peer with a wrong password, or with none,
+//!   gets nothing, while the peer with its credentials gets everything.
+//! (The two-host test with network namespaces and a cut link is tests/tests/gateway_netns.rs.)
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use skyweave_tests::fabric::{self, GLOBAL, command, run_to_exit, spawn_service};
+use skyweave_tests::lines::parse_line;
+use skyweave_tests::proc::{Namespace, Proc, repo};
+
+const T: Duration = Duration::from_secs(20);
+
+/// A port free on 127.0.0.1 now.
+fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind 127.0.0.1:0");
+    l.local_addr().expect("local addr").port()
+}
+
+/// The four-drone test deployment with `gateway` as its `[gateway]` section, written to
+/// `dir/name.toml`.
+fn site_config(dir: &Path, name: &str, gateway: &str) -> String {
+    let base = std::fs::read_to_string(fabric::config(GLOBAL)).expect("tests/configs/global.toml");
+    let path = dir.join(format!("{name}.toml"));
+    let text = format!("{base}\n[gateway]\ndiscover_ms = 300\n{gateway}\n");
+    std::fs::write(&path, text).expect("write config");
+    path.display().to_string()
+}
+
+fn gateway(ns: &Namespace, name: &str, config: &str) -> Proc {
+    let mut p = spawn_service(ns, name, "skyweave-gateway", config, &[]);
+    p.expect_ready("gateway", T);
+    p
+}
+
+/// Reads `listener`'s lines until every drone has `n` targets after `after` (its last seq),
+/// checking each crossed unchanged and in sequence; returns the last seq of each drone.
+fn expect_targets(listener: &mut Proc, n: usize, after: &BTreeMap<u32, u64>) -> BTreeMap<u32, u64> {
+    let mut got: BTreeMap<u32, Vec<u64>> = BTreeMap::new();
+    let deadline = Instant::now() + T;
+    while (0..4).any(|d| got.get(&d).map_or(0, Vec::len) < n) {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let l = listener.expect_line("targets", left, |l| l.starts_with("targets "));
+        let l = parse_line(&l);
+        let (d, seq) = (
+            l.num::<u32>("drone").expect("drone"),
+            l.num::<u64>("seq").expect("seq"),
+        );
+        assert_eq!(
+            l.num::<u8>("ok"),
+            Some(1),
+            "drone {d} seq {seq} changed on the way"
+        );
+        if seq > after.get(&d).copied().unwrap_or(0) {
+            got.entry(d).or_default().push(seq);
+        }
+    }
+    for (d, seqs) in &got {
+        assert!(
+            seqs.windows(2).all(|w| w[1] == w[0] + 1),
+            "drone {d}: gaps on loopback: {seqs:?}"
+        );
+    }
+    got.iter().map(|(d, s)| (*d, s[s.len() - 1])).collect()
+}
+
+/// The counter `name` of the last `health UNIT ...` line of `unit` that `listener` prints.
+fn health_counter(listener: &mut Proc, unit: &str, name: &str, pred: impl Fn(u64) -> bool) -> u64 {
+    let prefix = format!("health {unit} ");
+    let l = listener.expect_line(&format!("{unit} health with {name}"), T, |l| {
+        l.starts_with(&prefix) && parse_line(l).num::<u64>(name).is_some_and(&pred)
+    });
+    parse_line(&l).num::<u64>(name).unwrap_or(0)
+}
+
+#[test]
+fn targets_cross_with_their_drone_ids_and_a_killed_gateway_resumes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let port = free_port();
+    let a_cfg = site_config(
+        dir.path(),
+        "a",
+        &format!(
+            "site = \"a\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\n\
+             out = [\"drone/*/targets\", \"health/*\"]"
+        ),
+    );
+    let b_cfg = site_config(
+        dir.path(),
+        "b",
+        &format!(
+            "site = \"b\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\ndrones = []\n\
+             in = [\"drone/*/targets\", \"health/*\"]\nfrom = [\"a\"]"
+        ),
+    );
+    let (a, b) = (Namespace::new(), Namespace::new());
+    let health = ["--health", "gateway", "--health", "gateway@a"];
+    let mut listener = spawn_service(&b, "listener (site b)", "targets-peer", &b_cfg, &health);
+    listener.expect_ready("targets-peer", T);
+    let _gw_b = gateway(&b, "gateway b", &b_cfg);
+    let mut gw_a = gateway(&a, "gateway a", &a_cfg);
+    let mut feed = spawn_service(&a, "feeder (site a)", "targets-peer", &a_cfg, &["--feed"]);
+    feed.expect_ready("targets-peer", T);
+
+    let last = expect_targets(&mut listener, 50, &BTreeMap::new());
+    // Site a's own gateway's health, republished on site b under its remote name.
+    health_counter(&mut listener, "gateway@a", "out_msgs_targets", |v| v > 0);
+    let in_msgs = health_counter(&mut listener, "gateway", "in_msgs_targets", |v| v >= 200);
+    assert!(in_msgs >= 200, "{in_msgs}");
+    for bad in [
+        "bad_version",
+        "bad_magic",
+        "bad_message",
+        "drone_clash",
+        "in_dropped",
+    ] {
+        assert_eq!(
+            health_counter(&mut listener, "gateway", bad, |_| true),
+            0,
+            "{bad}"
+        );
+    }
+
+    // Killed and started again: the flow resumes.
+    gw_a.signal(libc::SIGKILL);
+    gw_a.wait(T);
+    let _gw_a = gateway(&a, "gateway a (restarted)", &a_cfg);
+    expect_targets(&mut listener, 20, &last);
+}
+
+#[test]
+fn a_site_with_another_sites_drone_id_does_not_start() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let port = free_port();
+    let a_cfg = site_config(
+        dir.path(),
+        "a",
+        &format!("site = \"a\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\nout = [\"drone/*/targets\"]"),
+    );
+    let c_cfg = site_config(
+        dir.path(),
+        "c",
+        &format!(
+            "site = \"c\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\ndrones = [3]\n\
+             out = [\"drone/3/targets\"]\ndiscover_ms = 2000"
+        ),
+    );
+    let (a, c) = (Namespace::new(), Namespace::new());
+    let _gw_a = gateway(&a, "gateway a", &a_cfg);
+    let exit = run_to_exit(command(&c, "skyweave-gateway", &c_cfg, &[]));
+    assert_eq!(exit.code, Some(2), "{exit:?}");
+    let line = exit.error_line();
+    assert!(
+        line.contains("[3]") && line.contains("\"a\"") && line.contains("(c)"),
+        "{line}"
+    );
+}
+
+#[test]
+fn a_peer_without_the_credentials_gets_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let certs = dir.path().join("certs");
+    let made = std::process::Command::new(repo().join("deploy/gateway-certs.sh"))
+        .arg(&certs)
+        .args(["site-a=127.0.0.1", "site-b=127.0.0.1", "site-x=127.0.0.1"])
+        .output()
+        .expect("deploy/gateway-certs.sh");
+    assert!(
+        made.status.success(),
+        "{}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    // Site x has a certificate of the station's CA, but its password is not in `users`.
+    let users = std::fs::read_to_string(certs.join("users")).expect("users");
+    let kept: Vec<&str> = users
+        .lines()
+        .filter(|l| !l.starts_with("site-x:"))
+        .collect();
+    std::fs::write(certs.join("users"), kept.join("\n") + "\n").expect("users");
+    let c = |f: &str| certs.join(f).display().to_string();
+    let tls = |site: &str| {
+        format!(
+            "tls_root_ca = {:?}\ntls_cert = {:?}\ntls_key = {:?}\n",
+            c("ca.pem"),
+            c(&format!("site-{site}.pem")),
+            c(&format!("site-{site}.key"))
+        )
+    };
+    let auth = |site: &str| {
+        format!(
+            "credentials = {:?}\nusers = {:?}\n",
+            c(&format!("site-{site}.credentials")),
+            c("users")
+        )
+    };
+    let port = free_port();
+    let endpoint = format!("tls/127.0.0.1:{port}");
+    let a_cfg = site_config(
+        dir.path(),
+        "a",
+        &format!(
+            "site = \"a\"\nlisten = [\"{endpoint}\"]\nout = [\"drone/*/targets\", \"health/*\"]\n{}{}",
+            tls("a"),
+            auth("a")
+        ),
+    );
+    let receiver = |site: &str, extra: &str| {
+        format!(
+            "site = \"{site}\"\nconnect = [\"{endpoint}\"]\ndrones = []\nin = [\"drone/*/targets\"]\n\
+             {}{extra}",
+            tls(if site == "b" { "b" } else { "x" })
+        )
+    };
+    let b_cfg = site_config(dir.path(), "b", &receiver("b", &auth("b")));
+    let x_cfg = site_config(dir.path(), "x", &receiver("x", &auth("x")));
+    let y_cfg = site_config(dir.path(), "y", &receiver("y", ""));
+    let (a, b, x, y) = (
+        Namespace::new(),
+        Namespace::new(),
+        Namespace::new(),
+        Namespace::new(),
+    );
+    let mut listeners: Vec<Proc> = [(&b, &b_cfg, "b"), (&x, &x_cfg, "x"), (&y, &y_cfg, "y")]
+        .into_iter()
+        .map(|(ns, cfg, s)| {
+            let mut l = spawn_service(
+                ns,
+                &format!("listener (site {s})"),
+                "targets-peer",
+                cfg,
+                &["--health", "gateway"],
+            );
+            l.expect_ready("targets-peer", T);
+            l
+        })
+        .collect();
+    let _gws: Vec<Proc> = [
+        (&b, &b_cfg, "b"),
+        (&x, &x_cfg, "x (wrong password)"),
+        (&y, &y_cfg, "y (no credentials)"),
+    ]
+    .into_iter()
+    .map(|(ns, cfg, s)| gateway(ns, &format!("gateway {s}"), cfg))
+    .collect();
+    let _gw_a = gateway(&a, "gateway a", &a_cfg);
+    let mut feed = spawn_service(&a, "feeder (site a)", "targets-peer", &a_cfg, &["--feed"]);
+    feed.expect_ready("targets-peer", T);
+
+    expect_targets(&mut listeners[0], 30, &BTreeMap::new());
+    // By now the intruders had as long as site b; read what they printed for a second more.
+    let until = Instant::now() + Duration::from_secs(1);
+    for l in &mut listeners[1..] {
+        let mut last = String::new();
+        while Instant::now() < until || last.is_empty() {
+            last = l.expect_line("a heartbeat", T, |s| s.starts_with("health gateway "));
+        }
+        let h = parse_line(&last);
+        assert_eq!(
+            h.num::<u64>("peers"),
+            Some(0),
+            "{}: a session was opened: {last}",
+            l.name
+        );
+        assert_eq!(
+            h.num::<u64>("in_msgs"),
+            Some(0),
+            "{}: received: {last}",
+            l.name
+        );
+        assert!(
+            !l.seen.iter().any(|s| s.starts_with("targets ")),
+            "{}: got targets",
+            l.name
+        );
+    }
+}
