@@ -9,12 +9,16 @@
 #   STEPS=300 NOISE=heavy tools/sim-mot-table.sh
 #   DETS=detector tools/sim-mot-table.sh   # the bundled detector's boxes
 #   SCENARIOS="configs/default.toml" PRESETS="sort byte" tools/sim-mot-table.sh
-#   PRESETS="sort paper byte deepsort" tools/sim-mot-table.sh
+#   PRESETS="sort paper byte deepsort deepsort-reid" tools/sim-mot-table.sh
 #
-# deepsort's appearance: until a re-id model embeds the rendered crops here, each drone's
-# detections get the synthetic identity embeddings of tools/reference/make_deepsort_embeddings.py
-# (the best-IoU truth box's identity vector plus seeded noise, one in ten "hard", false
-# positives random; target/venv-deepsort from tools/reference/setup-deepsort-venv.sh).
+# Appearance for Deep SORT (`--preset deepsort` both):
+# - deepsort-reid: the bundled re-id model ([embedder] model) on the rendered crops of every
+#   det.txt box (`skyweave-eval mot-embed`: the simulation replayed, each frame rendered, the
+#   step's crops in one batch as the detector's embedder cuts them);
+# - deepsort: synthetic identity embeddings of tools/reference/make_deepsort_embeddings.py
+#   (the best-IoU truth box's identity vector plus seeded noise, one in ten "hard", false
+#   positives random; target/venv-deepsort from tools/reference/setup-deepsort-venv.sh): an
+#   upper bound of what appearance can give.
 #
 # Writes target/sim-mot/<noise>/<scenario>/{drone*/gt,det, tracks-<preset>/, eval-<preset>.txt}
 # and prints a markdown table; every row sums the four drones (py-motmetrics' OVERALL).
@@ -51,6 +55,12 @@ for cfg in $SCENARIOS; do
     for preset in $PRESETS; do
         trk=$dir/tracks-$preset
         mkdir -p "$trk"
+        if [ "$preset" = deepsort-reid ]; then
+            seed=()
+            [ "$DETS" = noise ] && [ -n "$SEED" ] && seed=(--seed "$SEED")
+            RUST_LOG=warn "$BIN/skyweave-eval" mot-embed --config "$cfg" --dir "$dir" --steps "$STEPS" \
+                "${seed[@]}" >&2
+        fi
         if [ "$preset" = deepsort ]; then
             tools/reference/setup-deepsort-venv.sh >&2
             mkdir -p "$dir/embeddings"
@@ -63,8 +73,9 @@ for cfg in $SCENARIOS; do
             d=$(basename "$seq")
             emb=()
             [ "$preset" = deepsort ] && emb=(--embeddings "$dir/embeddings/$d.txt")
+            [ "$preset" = deepsort-reid ] && emb=(--embeddings "$dir/embeddings-reid/$d.txt")
             RUST_LOG=warn "$BIN/skyweave-tracker" --mot "$seq/det/det.txt" \
-                --out "$trk/$d.txt" --preset "$preset" "${emb[@]}"
+                --out "$trk/$d.txt" --preset "${preset%-reid}" "${emb[@]}"
         done
         "$BIN/skyweave-eval" mot "$dir" "$trk" | tee "$dir/eval-$preset.txt" >&2
         # Columns: name IDF1 IDP IDR Rcll Prcn GT MT PT ML FP FN IDs FM MOTA MOTP MOTP% MOTAL

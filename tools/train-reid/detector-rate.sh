@@ -2,7 +2,8 @@
 # The detector's rate with and without [embedder] on the default deployment (4 drones at
 # 30 Hz, simulated): release ingest + detector in a private namespace for $SECS s each;
 # the detector's health counters (via the debug det-listen) at the first and the last
-# heartbeat of the window. Needs `cargo build --release -p detector -p ingest --bins` and
+# heartbeat of the window (the embedder on its own thread: steps embedded and left out whole
+# among them). Needs `cargo build --release -p detector -p ingest --bins` and
 # `cargo build -p skyweave-tests --bin det-listen`.
 set -u
 cd "$(dirname "$0")/../.."
@@ -21,6 +22,6 @@ for cfg in configs/default.toml $on; do
   timeout $((SECS)) target/debug/det-listen --config $c > target/reid/listen.txt 2>/dev/null
   kill $i $d; wait $i $d 2>/dev/null
   echo "people=$people cfg=$cfg"
-  for w in head tail; do grep "^health" target/reid/listen.txt | $w -1 | tr ' ' '\n' | grep -E "^(frames_in|batches_full|batches_partial|frames_stale|infer_us|embed_us|embed_crops|embeddings_out|crops_left_out|detections_out)=" | tr '\n' ' '; echo; done
+  for w in head tail; do grep "^health" target/reid/listen.txt | $w -1 | tr ' ' '\n' | grep -E "^(frames_in|batches_full|batches_partial|frames_stale|infer_us|embed_us|embed_crops|embeddings_out|crops_left_out|detections_out|embed_steps|embed_steps_left_out|embed_latency_us)=" | tr '\n' ' '; echo; done
 done
 done

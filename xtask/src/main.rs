@@ -498,11 +498,34 @@ fn print_demo_summary(text: &str) -> Result<()> {
         det["frames_stale"],
         det["infer_us"]
     );
-    // [embedder] enabled: the re-id embeddings of every detection (issue 16), in the detector.
+    // [embedder] enabled: the re-id embeddings of every detection (issue 16), on the
+    // embedder's thread in the detector's process, for the trackers' deepsort preset.
     if !det["embed_us"].is_null() {
+        let n = |k: &str| det[k].as_u64().unwrap_or(0);
+        let (done, left) = (n("embed_steps"), n("embed_steps_left_out"));
         println!(
-            "embedder: {} embeddings out, {} crops left out by the cap, last step {} crops in {} us",
-            det["embeddings_out"], det["crops_left_out"], det["embed_crops"], det["embed_us"]
+            "embedder: {done} of {} steps embedded ({left} left out whole: its thread was busy), \
+             last step {} crops in {:.1} ms (handed over -> published {:.1} ms); {} embeddings out, \
+             {} crops left out by the cap",
+            done + left,
+            n("embed_crops"),
+            n("embed_us") as f64 / 1000.0,
+            n("embed_latency_us") as f64 / 1000.0,
+            n("embeddings_out"),
+            n("crops_left_out")
+        );
+        let sum = |k: &str| {
+            (0..16)
+                .map(|d| counters(&format!("tracker-{d}"))[k].as_u64().unwrap_or(0))
+                .sum::<u64>()
+        };
+        println!(
+            "deepsort trackers: {} frames with their embeddings, {} without (waited past \
+             --embeddings-wait-ms or skipped), {} detections without an embedding, {} fallback matches",
+            sum("frames_with_embeddings"),
+            sum("frames_no_embeddings"),
+            sum("dets_no_embedding"),
+            sum("fallback_matches")
         );
     }
     println!(
@@ -595,6 +618,45 @@ fn print_profile(
     }
 }
 
+/// The demo's deployment, `target/demo/demo.toml`: `configs/default.toml` with `[embedder]
+/// enabled` and every per-drone tracker on `--preset deepsort`, so the demo shows the
+/// embeddings on the fabric and their cost. The default deployment leaves both off: on two
+/// cores the embedder's thread embeds only part of the steps (README, "Re-identification
+/// embeddings"), and with the bundled re-id model deepsort is not ahead of byte (README,
+/// "Deep SORT").
+fn demo_config(out_dir: &std::path::Path) -> Result<std::path::PathBuf> {
+    let src = root().join("configs/default.toml");
+    let text =
+        std::fs::read_to_string(&src).with_context(|| format!("cannot read {}", src.display()))?;
+    let mut doc: toml::Table = text
+        .parse()
+        .with_context(|| format!("{} is not TOML", src.display()))?;
+    let emb = doc
+        .entry("embedder")
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    if let Some(t) = emb.as_table_mut() {
+        t.insert("enabled".into(), toml::Value::Boolean(true));
+    }
+    let services = doc.get_mut("service").and_then(toml::Value::as_array_mut);
+    for s in services.into_iter().flatten() {
+        let Some(s) = s.as_table_mut() else { continue };
+        if s.get("program").and_then(toml::Value::as_str) != Some("skyweave-tracker") {
+            continue;
+        }
+        if let Some(args) = s.get_mut("args").and_then(toml::Value::as_array_mut) {
+            args.extend(["--preset", "deepsort"].map(|a| toml::Value::String(a.into())));
+        }
+    }
+    let out = out_dir.join("demo.toml");
+    let text = format!(
+        "# Written by `cargo xtask demo`: configs/default.toml with [embedder] enabled and the\n\
+         # trackers on --preset deepsort.\n{}",
+        toml::to_string(&doc).context("demo config")?
+    );
+    std::fs::write(&out, text).with_context(|| format!("cannot write {}", out.display()))?;
+    Ok(out)
+}
+
 fn demo(duration: Duration) -> Result<()> {
     setup::setup()?;
 
@@ -620,64 +682,56 @@ fn demo(duration: Duration) -> Result<()> {
         Err(e) => return Err(e).with_context(|| format!("cannot remove {}", summary.display())),
     }
 
+    let config = demo_config(&out_dir)?;
+    let config = config.to_string_lossy().into_owned();
     let skyweave = target_dir().join("release").join("skyweave");
     // A second probe saves a few 2x2 mosaics of what the drones see while the fabric runs.
     let secs = Some(duration.as_secs_f64())
         .filter(|s| *s > 4.0)
         .unwrap_or(30.0);
     let mut snap = command(skyweave.clone());
-    snap.args([
-        "probe",
-        "--config",
-        "configs/default.toml",
-        "--name",
-        "demo-snapshots",
-    ])
-    .args(["--every", &format!("{}s", (secs / 4.0).max(1.0))])
-    .args(["--for", &format!("{}s", secs - 2.0)])
-    .arg("--snapshot")
-    .arg(&out_dir)
-    .stdout(std::process::Stdio::null());
+    snap.args(["probe", "--config", &config, "--name", "demo-snapshots"])
+        .args(["--every", &format!("{}s", (secs / 4.0).max(1.0))])
+        .args(["--for", &format!("{}s", secs - 2.0)])
+        .arg("--snapshot")
+        .arg(&out_dir)
+        .stdout(std::process::Stdio::null());
     let mut snap = snap.spawn().context("cannot start the snapshot probe")?;
     // The profiler joins every message's trace stamps: its per-stage table ends the demo,
     // its Chrome trace and breakdown PNG stay in target/demo/profile/.
     let profile_dir = out_dir.join("profile");
     let profile_txt = out_dir.join("profile.txt");
     let mut prof = command(skyweave.clone());
-    prof.args([
-        "profile",
-        "--config",
-        "configs/default.toml",
-        "--name",
-        "demo-profile",
-    ])
-    .args(["--for", &format!("{}s", secs - 2.0), "--out"])
-    .arg(&profile_dir)
-    .stdout(
-        std::fs::File::create(&profile_txt)
-            .with_context(|| format!("cannot write {}", profile_txt.display()))?,
-    );
+    prof.args(["profile", "--config", &config, "--name", "demo-profile"])
+        .args(["--for", &format!("{}s", secs - 2.0), "--out"])
+        .arg(&profile_dir)
+        .stdout(
+            std::fs::File::create(&profile_txt)
+                .with_context(|| format!("cannot write {}", profile_txt.display()))?,
+        );
     let mut prof = prof.spawn().context("cannot start the profiler")?;
     // The run is recorded for `skyweave replay` and `skyweave export` (messages only: the
     // default deployment's frame_subscribers are all taken).
     let recording = out_dir.join("run.mcap");
     let mut rec = command(skyweave.clone());
-    rec.args(["record", "--frames", "none", "--name", "demo-recorder"])
-        .args(["--for", &seconds(duration)])
-        .arg("--out")
-        .arg(&recording)
-        .stdout(std::process::Stdio::null());
+    rec.args([
+        "record",
+        "--config",
+        &config,
+        "--frames",
+        "none",
+        "--name",
+        "demo-recorder",
+    ])
+    .args(["--for", &seconds(duration)])
+    .arg("--out")
+    .arg(&recording)
+    .stdout(std::process::Stdio::null());
     let mut rec = rec.spawn().context("cannot start the recorder")?;
 
     let mut c = command(skyweave);
-    c.args([
-        "up",
-        "configs/default.toml",
-        "--for",
-        &seconds(duration),
-        "--summary",
-    ])
-    .arg(&summary);
+    c.args(["up", &config, "--for", &seconds(duration), "--summary"])
+        .arg(&summary);
     let up = run_cmd(c);
     let _ = snap.wait();
     let profiled = prof.wait();
@@ -753,6 +807,35 @@ mod tests {
         assert!(parse(&["setup", "extra"]).is_err());
         assert!(parse(&["frobnicate"]).is_err());
         assert!(parse(&[]).is_err());
+    }
+
+    #[test]
+    fn the_demo_config_turns_the_embedder_and_deepsort_on_and_nothing_else() {
+        let dir = std::env::temp_dir().join(format!("xtask-demo-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = demo_config(&dir).unwrap();
+        let demo: toml::Table = std::fs::read_to_string(&path).unwrap().parse().unwrap();
+        let text = std::fs::read_to_string(root().join("configs/default.toml")).unwrap();
+        let default: toml::Table = text.parse().unwrap();
+        assert_eq!(demo["embedder"]["enabled"].as_bool(), Some(true));
+        let services = |t: &toml::Table| t["service"].as_array().unwrap().clone();
+        let (d, s) = (services(&default), services(&demo));
+        assert_eq!(d.len(), s.len());
+        let mut trackers = 0;
+        for (a, b) in d.iter().zip(&s) {
+            let (mut a, b) = (a.clone(), b.clone());
+            if a["program"].as_str() == Some("skyweave-tracker") {
+                trackers += 1;
+                let args = a.get_mut("args").unwrap().as_array_mut().unwrap();
+                args.extend(["--preset", "deepsort"].map(|x| toml::Value::String(x.into())));
+            }
+            assert_eq!(a, b);
+        }
+        assert_eq!(trackers, 4);
+        for k in ["fabric", "detector", "sim", "drone", "global"] {
+            assert_eq!(demo[k], default[k], "{k}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

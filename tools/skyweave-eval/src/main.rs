@@ -6,6 +6,7 @@
 //! boxes (mean, geometric mean, median, max, the paper's bins).
 
 mod global_cmd;
+mod mot_embed_cmd;
 mod mot_export_cmd;
 mod soak_cmd;
 
@@ -82,6 +83,11 @@ enum Command {
     /// (`--detections noise`), for the trackers to be scored against sim truth
     /// (`tools/sim-mot-table.sh`).
     MotExport(mot_export_cmd::MotExportArgs),
+    /// Appearance embeddings of a `mot-export` directory's detections from the real re-id
+    /// model (`[embedder]`) on the rendered crops: the simulation replayed, every det.txt
+    /// box cropped from its frame, `DIR/embeddings-reid/drone{D}.txt` for `skyweave-tracker
+    /// --embeddings` (`tools/sim-mot-table.sh`, preset `deepsort-reid`).
+    MotEmbed(mot_embed_cmd::MotEmbedArgs),
     /// The soak (`cargo xtask soak`): `record` a running fabric's latency, rates, drops,
     /// memory and shared memory over time; `report` them against the targets, with a figure.
     #[command(subcommand)]
@@ -95,6 +101,7 @@ fn main() -> ExitCode {
         Command::Mot { gt, hyp, iou } => run_mot(&gt, &hyp, iou),
         Command::Global(a) => global_cmd::run(&a),
         Command::MotExport(a) => mot_export_cmd::run(&a),
+        Command::MotEmbed(a) => mot_embed_cmd::run(&a),
         // A report whose targets do not all hold exits 3 (after printing it).
         Command::Soak(c) => match soak_cmd::run(&c) {
             Ok(false) => return ExitCode::from(3),
