@@ -183,6 +183,15 @@ impl Proc {
         }
     }
 
+    /// Takes every line printed so far into `seen` without waiting; returns how many.
+    pub fn drain(&mut self) -> usize {
+        let n = self.seen.len();
+        while let Ok(l) = self.lines.try_recv() {
+            self.seen.push(l);
+        }
+        self.seen.len() - n
+    }
+
     /// Waits for the readiness line of unit `unit`: exactly `{unit} ready`, which the
     /// runtime prints once the unit's loop runs (services and test peers alike; none
     /// prints a readiness line of its own).

@@ -24,7 +24,7 @@ pub mod wire;
 pub use settings::GatewayConfig;
 
 /// The gateway's health counters, registered at start in this order (zero until counted).
-pub const COUNTERS: [&str; 18] = [
+pub const COUNTERS: [&str; 19] = [
     "out_msgs",
     "out_bytes",
     "out_dropped",
@@ -43,4 +43,5 @@ pub const COUNTERS: [&str; 18] = [
     "drone_unknown",
     "site_refused",
     "sites",
+    "peers",
 ];
