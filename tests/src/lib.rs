@@ -4,6 +4,7 @@
 //! - [`proc`]: starting, watching and killing processes in a private fabric;
 //! - [`fabric`]: the configs, spawn helpers and exit checks of `tests/tests/*.rs`;
 //! - [`lines`]: reading back the lines the test peers print ([`lines::parse_line`]);
+//! - [`netns`]: two hosts on one machine (network namespaces joined by a veth pair);
 //! - [`peer`]: what the test peers (`src/bin/*.rs`) print, and [`peer::feed`], the one loop
 //!   of the scripted feeders.
 //!
@@ -15,6 +16,7 @@ use ipc_types::*;
 
 pub mod fabric;
 pub mod lines;
+pub mod netns;
 pub mod peer;
 pub mod proc;
 
