@@ -19,7 +19,8 @@ use crate::geometry::BoxPx;
 use crate::messages::{
     ActorTruth, Contributor, Counter, Detection, Detections, DronePose, DroneTruth, EMBEDDING_DIM,
     Embedding, Embeddings, FollowState, FrameHeader, GlobalTrack, GlobalTracks, GuidanceCommand,
-    Health, Origin, SimTruth, Target, TargetSelection, Targets, Trace, Track, Tracks, TruthBox,
+    Health, MAX_TRACK_EMBEDDINGS, Origin, SimTruth, Target, TargetSelection, Targets, Trace, Track,
+    TrackEmbedding, TrackEmbeddings, Tracks, TruthBox,
 };
 
 /// Why a message cannot be encoded or decoded.
@@ -66,7 +67,7 @@ macro_rules! wire_primitive {
         }
     )*};
 }
-wire_primitive!(u32, u64, f32, f64);
+wire_primitive!(i8, u32, u64, f32, f64);
 
 impl<T: Wire + Copy, const N: usize> Wire for [T; N] {
     const LAYOUT: &'static str = "";
@@ -211,6 +212,17 @@ wire_struct!(Embeddings {
     step_crops: u32,
     step_us: u32,
     embeddings: FixedList<Embedding, MAX_EMBEDDINGS>,
+});
+wire_struct!(TrackEmbedding {
+    track_id: u64,
+    q: [i8; EMBEDDING_DIM]
+});
+wire_struct!(TrackEmbeddings {
+    origin: Origin,
+    trace: Trace,
+    left_out: u32,
+    _reserved: u32,
+    tracks: FixedList<TrackEmbedding, MAX_TRACK_EMBEDDINGS>,
 });
 wire_struct!(Detections {
     origin: Origin,
@@ -365,8 +377,8 @@ impl<const N: usize> Wire for FixedStr<N> {
         }
         let mut bytes = [0u8; N];
         d.reader().read(&mut bytes[..len])?;
-        let text = std::str::from_utf8(&bytes[..len])
-            .map_err(|e| DecodeError::Utf8 { inner: e })?;
+        let text =
+            std::str::from_utf8(&bytes[..len]).map_err(|e| DecodeError::Utf8 { inner: e })?;
         *self = FixedStr::new(text);
         Ok(())
     }
@@ -387,8 +399,8 @@ wire_struct!(Health {
 });
 
 use crate::messages::{
-    MAX_ACTORS, MAX_CONTRIBUTORS, MAX_COUNTERS, MAX_DETECTIONS, MAX_DRONES, MAX_EMBEDDINGS, MAX_GLOBAL_TRACKS,
-    MAX_STAGES, MAX_TARGETS, MAX_TRACKS, MAX_TRUTH_BOXES,
+    MAX_ACTORS, MAX_CONTRIBUTORS, MAX_COUNTERS, MAX_DETECTIONS, MAX_DRONES, MAX_EMBEDDINGS,
+    MAX_GLOBAL_TRACKS, MAX_STAGES, MAX_TARGETS, MAX_TRACKS, MAX_TRUTH_BOXES,
 };
 
 fn config() -> bincode::config::Configuration {
@@ -479,7 +491,6 @@ pub fn layout_of<T: Wire>() -> String {
     parts.join("\n")
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -499,7 +510,11 @@ mod tests {
         });
         let mut bytes = Vec::new();
         encode_into(&t, &mut bytes).unwrap();
-        assert!(bytes.len() < 400, "{} bytes: lists travel as their length", bytes.len());
+        assert!(
+            bytes.len() < 400,
+            "{} bytes: lists travel as their length",
+            bytes.len()
+        );
         let mut back = Targets::default();
         decode_into(&bytes, &mut back).unwrap();
         assert_eq!(back, t);
