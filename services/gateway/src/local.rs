@@ -261,7 +261,8 @@ impl InPort for FramesIn {
                 hdr.trace = h.trace;
             })
             .map_err(|e| format!("send_failed: {e}"))?;
-        Ok(Some(h.origin.seq))
+        // Paced at the sender (`frame_rate_hz`): skipped numbers are not losses.
+        Ok(None)
     }
 }
 
