@@ -294,3 +294,73 @@ fn a_peer_without_the_credentials_gets_nothing() {
         );
     }
 }
+
+#[test]
+fn frames_cross_only_as_downscaled_jpeg_at_their_pace() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let port = free_port();
+    let sim = std::fs::read_to_string(fabric::config("tests/configs/small-sim.toml"))
+        .expect("small-sim.toml");
+    let write = |name: &str, gateway: &str| {
+        let path = dir.path().join(format!("{name}.toml"));
+        std::fs::write(
+            &path,
+            format!("{sim}\n[gateway]\ndiscover_ms = 300\n{gateway}\n"),
+        )
+        .expect("write");
+        path.display().to_string()
+    };
+    let a_cfg = write(
+        "a",
+        &format!(
+            "site = \"a\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\nout = [\"drone/*/frame\"]\n\
+             frame_width = 160\nframe_rate_hz = 4.0"
+        ),
+    );
+    let b_cfg = write(
+        "b",
+        &format!(
+            "site = \"b\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\ndrones = []\nin = [\"drone/*/frame\"]"
+        ),
+    );
+    let (a, b) = (Namespace::new(), Namespace::new());
+    let mut listener = spawn_service(
+        &b,
+        "frame-listen (site b)",
+        "frame-listen",
+        &b_cfg,
+        &["--health", "gateway"],
+    );
+    listener.expect_ready("frame-listen", T);
+    let _gw_b = gateway(&b, "gateway b", &b_cfg);
+    let _gw_a = gateway(&a, "gateway a", &a_cfg);
+    let mut ingest = spawn_service(&a, "ingest (site a)", "skyweave-ingest", &a_cfg, &[]);
+    ingest.expect_ready("ingest", T);
+    // The camera is 640x360 at 10 Hz; what crosses is 160x90, at most 4 a second per drone.
+    let first = listener.expect_line("a frame", T, |l| l.starts_with("frame "));
+    let started = Instant::now();
+    let mut frames = vec![first];
+    while started.elapsed() < Duration::from_secs(2) {
+        frames.push(listener.expect_line("frames", T, |l| l.starts_with("frame ")));
+    }
+    let secs = started.elapsed().as_secs_f64();
+    let mut per_drone: BTreeMap<u32, u32> = BTreeMap::new();
+    for f in &frames {
+        let l = parse_line(f);
+        assert_eq!(
+            (l.num::<u32>("w"), l.num::<u32>("h")),
+            (Some(160), Some(90)),
+            "{f}"
+        );
+        assert_eq!(l.get("trace"), Some("ok"), "{f}");
+        let d = l.word(0).and_then(|w| w.parse().ok()).expect("drone");
+        *per_drone.entry(d).or_default() += 1;
+    }
+    for (d, n) in &per_drone {
+        assert!(
+            f64::from(*n) <= 4.0 * secs + 2.0,
+            "drone {d}: {n} frames in {secs:.1} s"
+        );
+    }
+    assert!(frames.len() >= 4, "{} frames in {secs:.1} s", frames.len());
+}
