@@ -7,6 +7,8 @@
 //!   clash named).
 //! - With TLS and user/password authentication, a peer with a wrong password, or with none,
 //!   gets nothing, while the peer with its credentials gets everything.
+//! - Frames cross only as downscaled JPEGs, at their pace.
+//!
 //! (The two-host test with network namespaces and a cut link is tests/tests/gateway_netns.rs.)
 
 use std::collections::BTreeMap;
