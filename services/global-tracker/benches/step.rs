@@ -2,10 +2,17 @@
 //! size (4 drones, 6 actors) and a large deployment (16 drones, 100 actors). Each drone
 //! sees each actor with probability 0.7, localized within 0.3 m; the tracker is warmed up
 //! over 20 steps of the same walking scene so that the measured step has a full track set.
+//! The `appearance` variant is the paper's with `[global] appearance`: every drone's tracks
+//! come with a `track_embeddings` message (each actor its own unit vector, each drone's view
+//! of it a little off; at most 64 tracks a drone, the message's capacity), given to every
+//! variant (the others ignore it).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use global_tracker::{DroneInput, Fusion, GlobalConfig, GlobalCount, GlobalFusion, GlobalGating};
-use ipc_types::{CameraInfo, GlobalTracks, Pose, Target, TrackState};
+use ipc_types::messages::EMBEDDING_DIM;
+use ipc_types::{
+    CameraInfo, GlobalTracks, Pose, Target, TrackEmbedding, TrackEmbeddings, TrackState,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -67,6 +74,28 @@ impl Scene {
         }
         out
     }
+
+    /// Each drone's `track_embeddings`: actor `k`'s track of drone `d` looks like unit vector
+    /// `k mod 128`, a little mixed with drone `d`'s own direction.
+    fn appearance(&self) -> Vec<TrackEmbeddings> {
+        (0..self.poses.len())
+            .map(|d| {
+                let mut m = TrackEmbeddings::default();
+                for k in 0..self.actors.len() {
+                    let mut v = [0.0f32; EMBEDDING_DIM];
+                    v[k % EMBEDDING_DIM] = 1.0;
+                    v[(d * 7 + 3) % EMBEDDING_DIM] += 0.2;
+                    let id = (d * 1000 + k + 1) as u64;
+                    if let Some(e) = TrackEmbedding::quantise(id, &v)
+                        && !m.tracks.push(e)
+                    {
+                        m.left_out += 1;
+                    }
+                }
+                m
+            })
+            .collect()
+    }
 }
 
 fn bench_size(c: &mut Criterion, drones: usize, actors: usize) {
@@ -76,6 +105,13 @@ fn bench_size(c: &mut Criterion, drones: usize, actors: usize) {
             "evidence",
             GlobalConfig {
                 multi_view_evidence: true,
+                ..GlobalConfig::default()
+            },
+        ),
+        (
+            "appearance",
+            GlobalConfig {
+                appearance: true,
                 ..GlobalConfig::default()
             },
         ),
@@ -92,6 +128,8 @@ fn bench_size(c: &mut Criterion, drones: usize, actors: usize) {
         ),
     ] {
         let mut scene = Scene::new(drones, actors);
+        let apps = scene.appearance();
+        let app: Vec<Option<&TrackEmbeddings>> = apps.iter().map(Some).collect();
         // The default `[localizer]`'s ground plane, z = 0.
         let mut fusion = Fusion::new(g, 0.0);
         let mut out = Box::<GlobalTracks>::default();
@@ -110,7 +148,8 @@ fn bench_size(c: &mut Criterion, drones: usize, actors: usize) {
                 })
                 .collect();
             *k += 1;
-            (inputs.len(), fusion.step(*k * 100_000_000, 0.1, &inputs))
+            let r = fusion.step_with(*k * 100_000_000, 0.1, &inputs, &app);
+            (inputs.len(), r)
         };
         for _ in 0..20 {
             step(&mut fusion, &mut scene, &mut k);
@@ -132,7 +171,7 @@ fn bench_size(c: &mut Criterion, drones: usize, actors: usize) {
                     })
                     .collect();
                 k += 1;
-                let r = fusion.step(k * 100_000_000, 0.1, &inputs);
+                let r = fusion.step_with(k * 100_000_000, 0.1, &inputs, &app);
                 fusion.write(&mut out);
                 r.count
             })

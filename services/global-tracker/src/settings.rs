@@ -141,7 +141,7 @@ impl Default for GlobalConfig {
             evidence_max_speed_mps: 3.0,
             evidence_memory_s: 30.0,
             appearance: false,
-            appearance_weight: 2.0,
+            appearance_weight: 4.0,
             appearance_gate: 0.5,
         }
     }

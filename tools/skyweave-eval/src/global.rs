@@ -30,7 +30,9 @@ use std::path::Path;
 
 use global_tracker::{DroneInput, Fusion, GlobalConfig};
 use ipc_types::config::DeploymentConfig;
-use ipc_types::{Detection, Origin, SimTruth, Stage, Target, Targets, TrackState, Tracks};
+use ipc_types::{
+    Detection, Origin, SimTruth, Stage, Target, Targets, TrackEmbeddings, TrackState, Tracks,
+};
 use localizer::{Localizer, Settings};
 use plotters::coord::Shift;
 use plotters::coord::types::{RangedCoordu32, RangedCoordusize};
@@ -38,6 +40,7 @@ use plotters::prelude::*;
 use sim::{SimError, Simulator};
 use tracker::{Preset, Tracker};
 
+use crate::global_appearance::{self as ga, CropEmbedder, TruthLooks};
 use crate::localize::FrameDetector;
 use crate::mot::{Accumulator, MotCounts, MotMetrics};
 use crate::plot::{DrawError, FONT, Figure, PlotError, draw_legend, rgb, write_png, write_svg};
@@ -53,6 +56,8 @@ pub enum GlobalRunError {
     NoDetector,
     #[error("detector: {0}")]
     Detector(String),
+    #[error("appearance: {0}")]
+    Appearance(String),
 }
 
 /// Where the targets come from.
@@ -147,8 +152,24 @@ pub fn run_sim(
     cfg: &DeploymentConfig,
     opts: &GlobalRunOptions,
     variants: &[(String, GlobalConfig)],
-    mut detector: Option<&mut dyn FrameDetector>,
+    detector: Option<&mut dyn FrameDetector>,
 ) -> Result<Vec<GlobalRun>, GlobalRunError> {
+    run_sim_with_appearance(cfg, opts, variants, detector, None)
+}
+
+/// [`run_sim`] with the re-id model on the rendered crops of every detection (or, with the
+/// `truth` input, of every visible truth box): the per-drone tracks' appearance goes to
+/// the fusion as `drone/{d}/track_embeddings` does (see [`crate::global_appearance`]; only
+/// the `deepsort` per-drone preset has it with the `boxes` and `detector` inputs).
+pub fn run_sim_with_appearance(
+    cfg: &DeploymentConfig,
+    opts: &GlobalRunOptions,
+    variants: &[(String, GlobalConfig)],
+    mut detector: Option<&mut dyn FrameDetector>,
+    mut appearance: Option<&mut CropEmbedder>,
+) -> Result<Vec<GlobalRun>, GlobalRunError> {
+    let mut apps: Vec<Box<TrackEmbeddings>> = (cfg.drones.iter()).map(|_| Box::default()).collect();
+    let mut truth_looks = TruthLooks::default();
     if opts.mode == InputMode::Detector && detector.is_none() {
         return Err(GlobalRunError::NoDetector);
     }
@@ -230,6 +251,12 @@ pub fn run_sim(
                             });
                         }
                     }
+                    if let Some(e) = appearance.as_deref_mut() {
+                        let ids: Vec<u64> = out.targets.iter().map(|t| t.track_id).collect();
+                        ga::truth_step(e, &mut sim, i, out.targets.as_slice(), &mut truth_looks)
+                            .map_err(GlobalRunError::Appearance)?;
+                        truth_looks.write(origin, &ids, &mut apps[i]);
+                    }
                 }
                 InputMode::Boxes | InputMode::Detector => {
                     dets.clear();
@@ -246,7 +273,15 @@ pub fn run_sim(
                         origin,
                         ..Default::default()
                     };
-                    p.tracker.update_into(&dets, opts.dt_s, &mut tracks);
+                    match appearance.as_deref_mut() {
+                        Some(e) => {
+                            let embs = (e.embed(&mut sim, i, &dets))
+                                .map_err(GlobalRunError::Appearance)?;
+                            ga::track_step(&mut p.tracker, &dets, &embs, opts.dt_s, &mut tracks);
+                            ga::write_appearance(&p.tracker, origin, &mut apps[i]);
+                        }
+                        None => _ = p.tracker.update_into(&dets, opts.dt_s, &mut tracks),
+                    }
                     tracks.trace.stamp(Stage::TrackerSend, 1);
                     // A refused message (not expected) leaves this drone without targets.
                     if p.localizer.process(&tracks, out).is_err() {
@@ -274,7 +309,10 @@ pub fn run_sim(
             all_cameras: (truth.actors.len() * sim.drone_count()) as u32,
         };
         for ((f, acc), run) in fusions.iter_mut().zip(&mut accs).zip(&mut runs) {
-            let r = f.step(time_ns, opts.dt_s, &inputs);
+            let app: Vec<Option<&TrackEmbeddings>> = (apps.iter())
+                .map(|a| appearance.is_some().then_some(&**a))
+                .collect();
+            let r = f.step_with(time_ns, opts.dt_s, &inputs, &app);
             let counted: Vec<_> = f.sort().tracks().iter().filter(|t| t.counted).collect();
             let hyp_ids: Vec<i64> = counted.iter().map(|t| t.id as i64).collect();
             let mut dist = vec![f64::NAN; gt_ids.len() * hyp_ids.len()];

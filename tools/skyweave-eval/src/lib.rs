@@ -10,6 +10,7 @@ pub mod det_files;
 pub mod detect;
 pub mod detector_boxes;
 pub mod global;
+pub mod global_appearance;
 pub mod localize;
 pub mod mot;
 pub mod plot;
