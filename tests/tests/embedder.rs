@@ -4,6 +4,8 @@
 //! the bundled re-id model; `emb-listen` reads `drone/{d}/embeddings`. One unit embedding per
 //! detection, in the detections' message keyed by the same seq; with a cap of 3 crops a step,
 //! the fourth box is counted as left out, on its frame's message and in the detector's health.
+//! A step the embedder's thread left out whole (its queue of one, latest wins: every
+//! detection left out, no crops) may come between on a loaded machine; it is checked as such.
 //! (Same-person crops nearer than different-person ones: services/embedder/tests/sim_crops.rs,
 //! which knows the simulator's identities.)
 
@@ -44,7 +46,17 @@ struct Emb {
     n: u32,
     left: u32,
     present: u32,
+    /// Crops of the whole step (0: the step was left out whole, the embedder's thread busy).
+    crops: u32,
     ok: bool,
+}
+
+impl Emb {
+    /// A step the embedder's thread left out whole (a newer one replaced it in its queue of
+    /// one): every detection left out, no crops.
+    fn left_out_whole(&self) -> bool {
+        self.crops == 0 && self.present == 0 && self.left == self.n
+    }
 }
 
 fn parse_emb(l: &str) -> Option<Emb> {
@@ -58,13 +70,15 @@ fn parse_emb(l: &str) -> Option<Emb> {
         n: f.num("n")?,
         left: f.num("left")?,
         present: f.num("present")?,
+        crops: f.num("crops")?,
         ok: ["unit", "zeros", "trace"]
             .iter()
             .all(|k| f.get(k) == Some("ok")),
     })
 }
 
-/// The fabric with a cap of `cap`; the embeddings until every drone has `per_drone`, and the
+/// The fabric with a cap of `cap`; the embeddings until every drone has `per_drone` of
+/// embedded steps (steps left out whole on a loaded machine come with them), and the
 /// processes (still running).
 fn run(cap: usize, per_drone: usize) -> (Vec<Emb>, Proc, Running) {
     let ns = Namespace::new();
@@ -77,7 +91,10 @@ fn run(cap: usize, per_drone: usize) -> (Vec<Emb>, Proc, Running) {
     let end = Instant::now() + T;
     let mut out: Vec<Emb> = Vec::new();
     while Instant::now() < end
-        && !(0..4).all(|d| out.iter().filter(|e| e.drone == d).count() >= per_drone)
+        && !(0..4).all(|d| {
+            let embedded = out.iter().filter(|e| e.drone == d && !e.left_out_whole());
+            embedded.count() >= per_drone
+        })
     {
         let l = listen.expect_line("an emb line", T, |_| true);
         if let Some(e) = parse_emb(&l) {
@@ -100,7 +117,9 @@ fn every_detection_gets_one_unit_embedding_keyed_by_its_frame() {
         for e in &mine {
             assert!(e.ok, "{e:?}");
             assert_eq!(e.n, BOXES[d as usize], "{e:?}");
-            assert_eq!((e.present, e.left), (e.n, 0), "{e:?}");
+            if !e.left_out_whole() {
+                assert_eq!((e.present, e.left), (e.n, 0), "{e:?}");
+            }
         }
         // Keyed by the frame: one message per seq, in order.
         assert!(mine.windows(2).all(|w| w[0].seq < w[1].seq), "{mine:?}");
@@ -114,13 +133,20 @@ fn a_cap_of_three_crops_leaves_the_fourth_box_out_and_counts_it() {
         assert!(e.ok, "{e:?}");
         assert_eq!(e.n, BOXES[e.drone as usize], "{e:?}");
         assert_eq!(e.present + e.left, e.n, "{e:?}");
+        if e.left_out_whole() {
+            continue;
+        }
         // In turns across the drones: every drone's first box is among a step's first three
         // crops; only drone 3's second box can be the fourth.
         let most_left = u32::from(e.drone == 3);
         assert!(e.left <= most_left, "{e:?}");
     }
     // A full step (all four drones) leaves it out.
-    assert!(embs.iter().any(|e| e.drone == 3 && e.left == 1), "{embs:?}");
+    assert!(
+        embs.iter()
+            .any(|e| e.drone == 3 && e.left == 1 && !e.left_out_whole()),
+        "{embs:?}"
+    );
     let h = expect_health(&mut listen, "the detector's embedder counters", T, |l| {
         health_counter(l, "crops_left_out").is_some_and(|n| n >= 1)
     });
