@@ -20,13 +20,16 @@ pub enum Kind {
     Health = 9,
     /// A downscaled JPEG of a frame.
     Frame = 10,
+    /// The appearance of each per-drone track (`drone/{d}/track_embeddings`).
+    TrackEmbeddings = 11,
 }
 
-/// Per kind: (name in topic names, `out_msgs_`, `out_bytes_`, `in_msgs_`, `in_bytes_` counters).
+/// Per kind: its name in topic names, and the short name of its `out_msgs_`, `out_bytes_`,
+/// `in_msgs_` and `in_bytes_` counters (health's names have 24 characters at most).
 macro_rules! kinds {
-    ($($k:ident $name:literal),* $(,)?) => {
+    ($($k:ident $name:literal $short:literal),* $(,)?) => {
         impl Kind {
-            pub const ALL: [Kind; 10] = [$(Kind::$k),*];
+            pub const ALL: [Kind; 11] = [$(Kind::$k),*];
 
             /// The kind's name: the last part of its topic name (`global` and `health` for those).
             pub fn name(self) -> &'static str {
@@ -37,10 +40,10 @@ macro_rules! kinds {
             pub fn counters(self) -> [&'static str; 4] {
                 match self {
                     $(Kind::$k => [
-                        concat!("out_msgs_", $name),
-                        concat!("out_bytes_", $name),
-                        concat!("in_msgs_", $name),
-                        concat!("in_bytes_", $name),
+                        concat!("out_msgs_", $short),
+                        concat!("out_bytes_", $short),
+                        concat!("in_msgs_", $short),
+                        concat!("in_bytes_", $short),
                     ]),*
                 }
             }
@@ -48,16 +51,17 @@ macro_rules! kinds {
     };
 }
 kinds!(
-    Detections "detections",
-    Embeddings "embeddings",
-    Tracks "tracks",
-    Targets "targets",
-    Command "command",
-    Select "select",
-    Pose "pose",
-    Global "global",
-    Health "health",
-    Frame "frame",
+    Detections "detections" "detections",
+    Embeddings "embeddings" "embeddings",
+    Tracks "tracks" "tracks",
+    Targets "targets" "targets",
+    Command "command" "command",
+    Select "select" "select",
+    Pose "pose" "pose",
+    Global "global" "global",
+    Health "health" "health",
+    Frame "frame" "frame",
+    TrackEmbeddings "track_embeddings" "trackemb",
 );
 
 impl Kind {
@@ -261,7 +265,11 @@ mod tests {
             assert!(k.counters().iter().all(|c| c.len() <= 24), "{k:?}");
         }
         assert_eq!(Kind::from_wire(0), None);
-        assert_eq!(Kind::from_wire(11), None);
+        assert_eq!(Kind::from_wire(12), None);
+        assert_eq!(
+            Kind::of(TopicId::TrackEmbeddings(1)),
+            Some(Kind::TrackEmbeddings)
+        );
         assert_eq!(Kind::of(TopicId::GlobalTracks), Some(Kind::Global));
         assert_eq!(Kind::of(TopicId::SimTruth), None);
         assert_eq!(Kind::of(TopicId::Frame(2)), Some(Kind::Frame));
