@@ -86,6 +86,10 @@ pub struct GlobalConfig {
     /// A track held longer than this is deleted after all (it may have left the area
     /// where no camera looks, or the drone that saw it fell silent), s.
     pub hold_max_s: f64,
+    /// With `count = "confirmed"`: a coasting track beside a matched one is not taken for
+    /// its duplicate when the two were matched side by side (two objects in one step) in
+    /// `min_hits` steps.
+    pub keep_side_by_side: bool,
     /// Margin inside the image border within which a camera counts as seeing a point,
     /// pixels.
     pub view_margin_px: f64,
@@ -134,6 +138,7 @@ impl Default for GlobalConfig {
             hold_out_of_view: false,
             held_gate_mps: 1.5,
             hold_max_s: 30.0,
+            keep_side_by_side: false,
             view_margin_px: 10.0,
             multi_view_evidence: false,
             evidence_after_s: 2.0,

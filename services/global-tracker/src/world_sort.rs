@@ -105,6 +105,9 @@ pub struct WorldSort {
     links: HashMap<DroneTrack, u64>,
     cost: Vec<f64>,
     count: usize,
+    /// With `keep_side_by_side`: steps in which two tracks (lower id first) were both
+    /// matched within the gate of each other, two objects side by side.
+    side_by_side: HashMap<(u64, u64), u32>,
 }
 
 /// Cost of a forbidden pair: finite, so that the assignment always exists.
@@ -133,6 +136,7 @@ impl WorldSort {
             links: HashMap::new(),
             cost: Vec::new(),
             count: 0,
+            side_by_side: HashMap::new(),
         }
     }
 
@@ -199,6 +203,7 @@ impl WorldSort {
         rep.held = self.miss_unmatched(&sees);
         rep.born = self.birth(meas, &meas_used);
         rep.deleted = self.prune();
+        self.note_side_by_side(rep.deleted);
         self.confirm_and_count();
         self.update_links(rep.deleted);
         rep
@@ -470,15 +475,26 @@ impl WorldSort {
     }
 
     /// A coasting track right beside a matched one is taken for its duplicate (the same
-    /// object, now tracked under another id): not counted.
+    /// object, now tracked under another id): not counted. With `keep_side_by_side`, not
+    /// when the two were matched side by side in `min_hits` steps: two objects, one of
+    /// which the cameras lost beside the other (hidden by it, or in one box with it).
     fn uncount_duplicates(&mut self) {
         let near = self.s.gate_m / 2.0;
-        let matched: Vec<[f64; 2]> = self
+        let matched: Vec<(u64, [f64; 2])> = self
             .tracks
             .iter()
             .filter(|t| t.time_since_update == 0)
-            .map(|t| t.position())
+            .map(|t| (t.id, t.position()))
             .collect();
+        let two = |a: u64, b: u64| {
+            self.s.keep_side_by_side
+                && self
+                    .side_by_side
+                    .get(&(a.min(b), a.max(b)))
+                    .copied()
+                    .unwrap_or(0)
+                    >= self.s.min_hits
+        };
         for t in self
             .tracks
             .iter_mut()
@@ -487,9 +503,42 @@ impl WorldSort {
             let p = t.position();
             if matched
                 .iter()
-                .any(|q| (p[0] - q[0]).hypot(p[1] - q[1]) < near)
+                .any(|(id, q)| (p[0] - q[0]).hypot(p[1] - q[1]) < near && !two(t.id, *id))
             {
                 t.counted = false;
+            }
+        }
+    }
+
+    /// With `keep_side_by_side`: one more step for every two tracks matched in this step
+    /// within the gate of each other (forgetting deleted tracks).
+    fn note_side_by_side(&mut self, deleted: usize) {
+        if !self.s.keep_side_by_side {
+            return;
+        }
+        if deleted > 0 {
+            let alive: std::collections::HashSet<u64> = self.tracks.iter().map(|t| t.id).collect();
+            self.side_by_side
+                .retain(|(a, b), _| alive.contains(a) && alive.contains(b));
+        }
+        let matched: Vec<&WorldTrack> = (self.tracks.iter())
+            .filter(|t| t.time_since_update == 0 && t.hits > 1)
+            .collect();
+        // Seen as two by one camera: the detections kept for both came from one drone.
+        let one_camera =
+            |a: &WorldTrack, b: &WorldTrack| match (a.sources.first(), b.sources.first()) {
+                (Some(x), Some(y)) => x.0 == y.0 && x.1 != y.1,
+                _ => false,
+            };
+        for (i, a) in matched.iter().enumerate() {
+            for b in &matched[i + 1..] {
+                if one_camera(a, b)
+                    && (a.state[0] - b.state[0]).hypot(a.state[1] - b.state[1]) <= self.s.gate_m
+                {
+                    *(self.side_by_side)
+                        .entry((a.id.min(b.id), a.id.max(b.id)))
+                        .or_default() += 1;
+                }
             }
         }
     }
@@ -633,6 +682,63 @@ mod tests {
         assert_eq!(s.count(), 2);
         let counted: Vec<bool> = s.tracks().iter().map(|t| t.counted).collect();
         assert_eq!(counted, vec![true, false, true]);
+    }
+
+    #[test]
+    fn two_seen_side_by_side_by_one_camera_stay_two_when_one_is_lost() {
+        // Measurement `x` kept from drone `d`'s per-drone track `id`.
+        let from = |x: f64, d: u32, id: u64| Measurement {
+            sources: vec![(d, id)],
+            ..m(x, 0.0)
+        };
+        let run = |side: bool, one_camera: bool| {
+            let st = GlobalConfig {
+                count: GlobalCount::Confirmed,
+                keep_side_by_side: side,
+                ..settings()
+            };
+            let mut s = WorldSort::new(st);
+            // Two people 0.6 m apart for 5 steps: drone 0 sees both (two of its tracks),
+            // or two drones see one each.
+            let second = if one_camera { (0, 2) } else { (1, 7) };
+            for _ in 0..5 {
+                s.update(
+                    0.1,
+                    &[from(0.0, 0, 1), from(0.6, second.0, second.1)],
+                    |_, _| true,
+                );
+            }
+            assert_eq!(s.count(), 2);
+            // Then the cameras lose the second beside the first (hidden, or one box).
+            for _ in 0..3 {
+                s.update(0.1, &[from(0.0, 0, 1)], |_, _| true);
+            }
+            assert_eq!(s.tracks().len(), 2);
+            s.count()
+        };
+        // Without the option the lost one is taken for the other's duplicate.
+        assert_eq!(run(false, true), 1);
+        // With it, one camera saw them as two: still two.
+        assert_eq!(run(true, true), 2);
+        // Two cameras' detections side by side may be one person's twice: a duplicate.
+        assert_eq!(run(true, false), 1);
+        // After max_age steps unseen the lost one goes all the same, and what the pair
+        // was is forgotten with it.
+        let st = GlobalConfig {
+            count: GlobalCount::Confirmed,
+            keep_side_by_side: true,
+            ..settings()
+        };
+        let mut s = WorldSort::new(st);
+        for _ in 0..5 {
+            s.update(0.1, &[from(0.0, 0, 1), from(0.6, 0, 2)], |_, _| true);
+        }
+        assert_eq!(s.side_by_side.len(), 1);
+        for _ in 0..7 {
+            s.update(0.1, &[from(0.0, 0, 1)], |_, _| true);
+        }
+        assert_eq!((s.tracks().len(), s.count()), (1, 1));
+        assert!(s.side_by_side.is_empty());
     }
 
     #[test]

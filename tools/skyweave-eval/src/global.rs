@@ -9,7 +9,8 @@
 //!   the paper's "no localization error" scenario, the global tracker fed the true
 //!   positions;
 //! - `boxes`: each camera's visible truth boxes go through the per-drone tracker
-//!   ([`tracker::Tracker`], the paper's preset, as the service runs it) and the localizer
+//!   ([`tracker::Tracker`], the preset of [`GlobalRunOptions::tracker`], its reported
+//!   tracks: what the service's confirmed tracks are) and the localizer
 //!   library ([`localizer::Localizer`]): real per-drone track ids and real localization
 //!   error (a tall figure's box foot is not its feet; a partly hidden figure's box is
 //!   cut). It stands for the real pipeline without the detector's own misses;
@@ -40,6 +41,7 @@ use plotters::prelude::*;
 use sim::{SimError, Simulator};
 use tracker::{Preset, Tracker};
 
+use crate::count_errors::{self, ActorView, CountErrors, TrackView};
 use crate::global_appearance::{self as ga, CropEmbedder, TruthLooks};
 use crate::localize::FrameDetector;
 use crate::mot::{Accumulator, MotCounts, MotMetrics};
@@ -81,6 +83,9 @@ pub struct GlobalRunOptions {
     pub min_visible: f32,
     /// Largest distance at which an actor and a track may pair, metres.
     pub match_m: f64,
+    /// The per-drone tracker of the `boxes` and `detector` inputs (the tracker service's
+    /// default is [`Preset::Byte`]; the paper's is [`Preset::Paper`]).
+    pub tracker: Preset,
 }
 
 /// One step of one run.
@@ -104,7 +109,14 @@ pub struct GlobalRun {
     pub name: String,
     pub frames: Vec<FrameCounts>,
     pub mot: MotCounts,
+    /// What the count's error is made of ([`crate::count_errors`], within
+    /// [`COUNT_NEAR_M`]).
+    pub errors: CountErrors,
 }
+
+/// How near a counted track and an actor must be to be taken for each other in
+/// [`GlobalRun::errors`], metres (Algorithm 1's radius: farther is another object).
+pub const COUNT_NEAR_M: f64 = 2.0;
 
 impl GlobalRun {
     /// Share of steps whose estimated count equals the number of actors in the area.
@@ -177,7 +189,7 @@ pub fn run_sim_with_appearance(
     let loc_settings: Settings = cfg.section()?;
     let mut pipes: Vec<DronePipe> = (0..sim.drone_count())
         .map(|i| DronePipe {
-            tracker: Tracker::from_preset(Preset::Paper),
+            tracker: Tracker::from_preset(opts.tracker),
             localizer: Localizer::new(sim.drone_id(i), loc_settings),
         })
         .collect();
@@ -191,6 +203,7 @@ pub fn run_sim_with_appearance(
             name: n.clone(),
             frames: Vec::new(),
             mot: MotCounts::default(),
+            errors: CountErrors::default(),
         })
         .collect();
     let mut truth: Box<SimTruth> = Box::default();
@@ -301,6 +314,16 @@ pub fn run_sim_with_appearance(
             })
             .collect();
         let gt_ids: Vec<i64> = truth.actors.iter().map(|a| a.id as i64).collect();
+        let actor_views: Vec<ActorView> = (truth.actors.iter().zip(&seen))
+            .map(|(a, &seen)| ActorView {
+                x: a.x,
+                y: a.y,
+                seen,
+            })
+            .collect();
+        let target_points: Vec<[f64; 2]> = (per_drone.iter())
+            .flat_map(|t| t.targets.iter().map(|t| [t.x, t.y]))
+            .collect();
         let frame = FrameCounts {
             estimated: 0,
             truth: truth.actors.len() as u32,
@@ -325,6 +348,23 @@ pub fn run_sim_with_appearance(
                 }
             }
             acc.update_distances(&gt_ids, &hyp_ids, &dist);
+            let track_views: Vec<TrackView> = (f.sort().tracks().iter())
+                .map(|t| TrackView {
+                    x: t.state[0],
+                    y: t.state[1],
+                    counted: t.counted,
+                    confirmed: t.confirmed,
+                    matched: t.time_since_update == 0,
+                    held_back: (f.evidence().and_then(|e| e.track(t.id)))
+                        .is_some_and(|e| e.held_back),
+                    drones: (t.sources.iter())
+                        .filter(|s| s.0 < 32)
+                        .fold(0, |m, s| m | 1 << s.0),
+                })
+                .collect();
+            let errors =
+                count_errors::classify(&actor_views, &track_views, &target_points, COUNT_NEAR_M);
+            run.errors.add(r.count as u32, frame.truth, &errors);
             run.frames.push(FrameCounts {
                 estimated: r.count as u32,
                 ..frame
@@ -468,6 +508,7 @@ mod tests {
             // Right count: steps 1 and 3; count = actors seen: step 1 only.
             frames: vec![f(6, 6), f(5, 6), f(6, 5), f(4, 6)],
             mot: MotCounts::default(),
+            errors: CountErrors::default(),
         };
         assert_eq!(run.count_share(), 0.5);
         assert_eq!(run.count_share_seen(), 0.25);

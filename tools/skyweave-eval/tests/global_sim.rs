@@ -24,6 +24,7 @@ fn options(mode: InputMode) -> GlobalRunOptions {
         mode,
         min_visible: 0.3,
         match_m: 1.0,
+        tracker: tracker::Preset::Paper,
     }
 }
 
