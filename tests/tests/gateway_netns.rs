@@ -351,7 +351,7 @@ fn health_seen(p: &Proc, unit: &str, t_ns: u64, after: bool) -> Option<BTreeMap<
     if after {
         hs.find(|h| h["at"] >= t_ns)
     } else {
-        hs.filter(|h| h["at"] <= t_ns).next_back()
+        hs.rfind(|h| h["at"] <= t_ns)
     }
 }
 
