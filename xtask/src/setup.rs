@@ -240,7 +240,11 @@ pub fn ultralytics_venv_dir() -> PathBuf {
 /// Where the peer's venv really is: in the user's cache, shared by every checkout of the
 /// machine, so that a clean clone (CI's) does not unpack 5 GB again.
 fn ultralytics_venv_store() -> PathBuf {
-    let env_dir = |name: &str| std::env::var_os(name).filter(|v| !v.is_empty()).map(PathBuf::from);
+    let env_dir = |name: &str| {
+        std::env::var_os(name)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
     if let Some(dir) = env_dir("SKYWEAVE_CACHE_DIR") {
         return dir.join("venv-ultralytics");
     }
