@@ -716,16 +716,22 @@ mod tests {
 
     #[test]
     fn four_drones_with_embeddings_fit_the_default_budget() {
-        // The embeddings topic (issue 16) is in the estimate: four default drones fit 64 MiB
-        // with it, and with a fifth frame subscriber (the embedder as its own service).
+        // The embeddings and track-embeddings topics (issue 16) are in the estimate: four
+        // default drones fit 64 MiB with them. The embedder is a thread of the detector's
+        // process; as a service of its own it would take a fifth frame subscriber, at least
+        // one more frame sample per drone.
         let mut c = DeploymentConfig::parse(MINIMAL, "t.toml").unwrap();
-        let four = c.fabric.shm_estimate(&[640 * 360 * 3; 4]);
+        let frame = 640 * 360 * 3;
+        let four = c.fabric.shm_estimate(&[frame; 4]);
         let emb = FabricConfig::samples(6, 4, 0, 2) * size_of::<crate::Embeddings>() as u64;
+        let track_emb =
+            FabricConfig::samples(6, 4, 0, 2) * size_of::<crate::TrackEmbeddings>() as u64;
         assert!(four < 64 << 20, "{four}");
         assert!(emb > 0 && 4 * emb < 8 << 20, "{emb}");
+        assert!(track_emb > 0 && 4 * track_emb < 2 << 20, "{track_emb}");
         c.fabric.frame_subscribers = 5;
-        let five = c.fabric.shm_estimate(&[640 * 360 * 3; 4]);
-        assert!(five > four && five < 64 << 20, "{five}");
+        let five = c.fabric.shm_estimate(&[frame; 4]);
+        assert!(five >= four + 4 * frame as u64, "{four} -> {five}");
     }
 
     #[test]
