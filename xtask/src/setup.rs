@@ -31,10 +31,13 @@ use crate::target_dir;
 /// terminal `skyweave top` is tested in (tests/tests/top.rs). GStreamer (the `-dev` packages
 /// to build against, the plugins, libav's decoder, the RTSP server and `gst-launch-1.0`):
 /// ingest's `video` source and its tests (tests/tests/video_ingest.rs).
+/// `openssl`: `deploy/gateway-certs.sh`, which the gateway's tests make their certificates with;
+/// `iproute2` also makes the two hosts of tests/tests/gateway_netns.rs.
 pub const DEBIAN_PACKAGES: &[&str] = &[
     "python3-venv",
     "systemd",
     "iproute2",
+    "openssl",
     "chromium",
     "tmux",
     "libgstreamer1.0-dev",
