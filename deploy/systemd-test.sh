@@ -462,6 +462,10 @@ check_model_swap() {
     while read -r line; do
         local k=${line##*ids_kept=}
         [[ $line = *"ids_before= "* ]] && continue
+        # No tracks at all in the last message after (everyone walked out of that camera's
+        # view while the detector was down): nothing to compare; a restarted tracker shows
+        # in the NRestarts check above.
+        [[ $line = *"ids_after= "* ]] && continue
         if ((k > 0)); then kept=$((kept + 1)); else none+=("$(awk '{ print $2 }' <<<"$line")"); fi
     done < <(grep ' watched ' <<<"$lines")
     if ((kept > 0 && ${#none[@]} == 0)); then
