@@ -20,12 +20,11 @@
 //! `messages_in` and its `messages_gap`):
 //! - while the link is healthy, the steps of A's tracker and of B's are compared (the same
 //!   capture time, count, drones and tracks: positions within 1 mm, ids the same up to one
-//!   consistent renaming) and the share printed against [`MATCH_SHARE`], not asserted: the
-//!   step a message joins depends on its arrival, so B's steps can differ with every message
-//!   there (issue 18 is open on it); every targets message of A reaches B (message by message,
-//!   by drone and sequence number) or is counted as dropped by a gateway (stale on a loaded
-//!   machine),
-//!   and the median crossing (B's receive - A's, one clock on one machine) stays well within
+//!   consistent renaming): all but two the same, the share printed against [`MATCH_SHARE`]
+//!   (the step a message joins depends on its arrival, so B's steps can differ with every
+//!   message there); after the faults the same count and drones; every targets message of
+//!   A reaches B (message by message, by drone and sequence number) or is counted as
+//!   dropped by a gateway (stale on a loaded machine), and the median crossing (B's receive - A's, one clock on one machine) stays well within
 //!   the receiving gateway's freshness limit [`MAX_ADDED`];
 //! - at the end (ingest stopped, the pipeline drained) the accounting is exact: what A's
 //!   tracker received and B's did not is what B counts as gaps beyond A's,
@@ -493,10 +492,13 @@ fn two_hosts_over_zenoh_match_one_host_and_survive_a_cut_link_killed_gateways_an
     ];
     a_services.extend(tracker_and_gateway.iter().cloned());
     let topics: &[&str] = &["drone/*/targets", "health/*"];
+    // B connects to A, A only listens (as configs/site-a.toml and site-b.toml): each
+    // connecting to the other opens a second session that Zenoh refuses (an ERROR line
+    // each retry), and a restarted A is found again by B's retries.
     let cfg_a = write_config(
         dir.path(),
         "a",
-        gateway(&certs, "a", Some(&hosts.a), &[&hosts.b], (topics, &[])),
+        gateway(&certs, "a", Some(&hosts.a), &[], (topics, &[])),
         &a_services,
     );
     let cfg_b = write_config(
@@ -608,8 +610,11 @@ fn two_hosts_over_zenoh_match_one_host_and_survive_a_cut_link_killed_gateways_an
         beats.first() < beats.last(),
         "B's heartbeat stood still during the cut: {beats:?}"
     );
+    // A step of captures made before the cut may still be published during it: one whose
+    // last drone's message went into the dead link is fused with the others after the
+    // tracker's step timeout (2 s; seen: a step of three drones 2.5 s after its capture).
     let held: Vec<Step> = (steps(&lb).into_iter())
-        .filter(|s| s.at > t_down + S / 2 && s.at < t_up)
+        .filter(|s| s.time > t_down + S / 2 && s.at < t_up)
         .collect();
     assert!(
         held.is_empty(),
@@ -742,10 +747,9 @@ fn two_hosts_over_zenoh_match_one_host_and_survive_a_cut_link_killed_gateways_an
             "{what}: only {sent} targets messages on A"
         );
         // A message the receiving gateway finds stale (a loaded machine) is dropped by
-        // design and counted; a healthy link loses nothing else (one message may be missed
-        // by a listener's own subscriber, which holds four).
+        // design and counted; a healthy link loses nothing else.
         assert!(
-            (sent - crossed) as u64 <= counted + 1,
+            (sent - crossed) as u64 <= counted,
             "{what}: {} targets messages lost on the link, {counted} counted as dropped: \
              {missing:?}",
             sent - crossed
@@ -793,17 +797,23 @@ fn two_hosts_over_zenoh_match_one_host_and_survive_a_cut_link_killed_gateways_an
             "{what}: of A's {n} steps, {counted} on B with the same count, {same} the same in full"
         );
         assert!(n >= HEALTHY_STEPS / 2, "{what}: only {n} steps of A");
-        // Reported, not asserted: B's steps are made from the same messages, but which
-        // targets a step holds depends on when they arrive (the crossing reorders them
-        // across drones), so on a loaded machine B's steps can differ with no message lost
-        // (seen in a `cargo xtask test` run: 48 of 48 messages crossed, 10 of 14 steps the same count, 1
-        // the same in full). What the link owes is asserted message by message above.
+        // B's steps are made from the same messages, but which targets a step holds
+        // depends on when they arrive (the crossing reorders them across drones), so on a
+        // loaded machine a step may differ with no message lost. Asserted: all but two of
+        // each window (seen with two busy loops beside: 14 of 15, 12 of 12; quiet: all, in
+        // 14 runs). Before the gateway's puts blocked (`Drop`, messages lost silently) a
+        // `cargo xtask test` run had 1 of 14 the same in full.
         let got = if full { same } else { counted };
         let share = got as f64 / n as f64;
         eprintln!(
             "{what}: {got} of {n} steps the same ({:.0} %, {:.0} % wanted by the issue)",
             share * 100.0,
             MATCH_SHARE * 100.0
+        );
+        assert!(
+            got + 2 >= n,
+            "{what}: only {got} of A's {n} steps the same on B ({})",
+            if full { "in full" } else { "count and drones" }
         );
     }
 

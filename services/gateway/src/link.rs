@@ -3,8 +3,9 @@
 //! comes in, and this site's liveliness token with its drones.
 //!
 //! Nothing here blocks the local fabric: messages out wait in a bounded queue for the
-//! sender thread, which puts them with congestion control `Drop` (a slow or gone peer loses
-//! messages, counted, and never holds the sender back); messages in are handed from Zenoh's
+//! sender thread, which puts them with congestion control `Block` (frames: `Drop`), so a
+//! slow or gone peer holds back only that thread and the queue before it drops, counted
+//! (see [`congestion`]); messages in are handed from Zenoh's
 //! own threads into a bounded queue (a full one drops, counted) for the thread that
 //! publishes them on the fabric.
 
@@ -172,6 +173,22 @@ pub fn zenoh_config(s: &GatewayConfig) -> Result<Config, LinkError> {
     Ok(c)
 }
 
+/// How Zenoh treats a put to `key` that finds its transmission queue full: frames (large,
+/// only the latest matters) are dropped; every other message blocks the sender thread (and
+/// only it) until the link takes it, so that nothing is lost uncounted. Zenoh's `Drop`
+/// loses a message silently (the put still returns `Ok`): on a loaded two-core machine its
+/// few batches filled while its I/O thread waited for a core, and messages of a healthy
+/// link went missing (`gateway_netns`: two of about 50 targets messages in some runs,
+/// none in 7 runs after this change). A blocked sender fills the bounded queue before it,
+/// and that counts (`out_dropped`); Zenoh closes a link that stays blocked (a cut one)
+/// after its `wait_before_close`.
+fn congestion(key: &str) -> CongestionControl {
+    match topics::parse_key(key) {
+        Some((_, topics::Remote::Topic(_, topics::Kind::Frame))) => CongestionControl::Drop,
+        _ => CongestionControl::Block,
+    }
+}
+
 impl Link {
     /// Opens the session of `s`, declares this site's token (with `own` drones) and a
     /// publisher on each key of `out_keys` (slot = index), and subscribes the `in` patterns
@@ -218,7 +235,7 @@ impl Link {
         let mut publishers = Vec::with_capacity(out_keys.len());
         for key in out_keys {
             let p = (session.declare_publisher(key.clone()))
-                .congestion_control(CongestionControl::Drop)
+                .congestion_control(congestion(key))
                 .express(true)
                 .wait()
                 .map_err(declare("publisher", key))?;
@@ -257,7 +274,7 @@ impl Link {
                             None => continue,
                         },
                         Out::Key(key, bytes) => (sess.put(key, bytes))
-                            .congestion_control(CongestionControl::Drop)
+                            .congestion_control(CongestionControl::Block)
                             .wait(),
                     };
                     if r.is_err() {
