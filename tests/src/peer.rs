@@ -67,7 +67,7 @@ impl PeerArgs {
 
 /// The loop of a listener peer (`det-listen`, `cmd-listen`): prints `line` of every message
 /// on `topic(d)` for each drone `d` of the config, and every 200 ms
-/// `health UNIT pid=P NAME=VALUE ...` with the last heartbeat heard of each `health` unit.
+/// `health UNIT pid=P beat=H NAME=VALUE ...` with the last heartbeat heard of each `health` unit.
 pub fn listen<T: Message>(
     rt: &mut ServiceRuntime,
     cfg: &DeploymentConfig,
@@ -101,7 +101,12 @@ pub fn listen<T: Message>(
                     }
                 }
                 for (unit, h) in &last {
-                    say(&format!("health {unit} pid={} {}", h.pid, counters(h)));
+                    say(&format!(
+                        "health {unit} pid={} beat={} {}",
+                        h.pid,
+                        h.heartbeat,
+                        counters(h)
+                    ));
                 }
             }
         }

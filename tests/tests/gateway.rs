@@ -8,6 +8,7 @@
 //! - With TLS and user/password authentication, a peer with a wrong password, or with none,
 //!   gets nothing, while the peer with its credentials gets everything.
 //! - Frames cross only as downscaled JPEGs, at their pace.
+//! - A stopped peer does not slow the sending site's fabric, and the flow resumes after.
 //!
 //! (The two-host test with network namespaces and a cut link is tests/tests/gateway_netns.rs.)
 
@@ -143,6 +144,92 @@ fn targets_cross_with_their_drone_ids_and_a_killed_gateway_resumes() {
     gw_a.wait(T);
     let _gw_a = gateway(&a, "gateway a (restarted)", &a_cfg);
     expect_targets(&mut listener, 20, &last);
+}
+
+/// Site b's gateway is stopped (SIGSTOP: a peer that takes nothing, its link still open)
+/// for longer than Zenoh's `wait_before_close` (5 s) while site a feeds 4 drones at 500 Hz:
+/// site a's fabric does not slow down (a listener there gets every step the feeder makes,
+/// and a's gateway's heartbeat goes on at its pace), what a's gateway could not send is
+/// counted, and once b's gateway runs again the flow to b resumes.
+#[test]
+fn a_stopped_peer_does_not_slow_the_sending_fabric() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let port = free_port();
+    let a_cfg = site_config(
+        dir.path(),
+        "a",
+        &format!(
+            "site = \"a\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\n\
+             out = [\"drone/*/targets\"]\nout_queue = 64"
+        ),
+    );
+    let b_cfg = site_config(
+        dir.path(),
+        "b",
+        &format!(
+            "site = \"b\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\ndrones = []\n\
+             in = [\"drone/*/targets\"]\nfrom = [\"a\"]"
+        ),
+    );
+    let (a, b) = (Namespace::new(), Namespace::new());
+    let mut on_b = spawn_service(&b, "listener (site b)", "targets-peer", &b_cfg, &[]);
+    on_b.expect_ready("targets-peer", T);
+    let mut on_a = spawn_service(
+        &a,
+        "listener (site a)",
+        "targets-peer",
+        &a_cfg,
+        &["--health", "gateway"],
+    );
+    on_a.expect_ready("targets-peer", T);
+    let gw_b = gateway(&b, "gateway b", &b_cfg);
+    let _gw_a = gateway(&a, "gateway a", &a_cfg);
+    let mut feed = spawn_service(
+        &a,
+        "feeder (site a)",
+        "targets-peer",
+        &a_cfg,
+        &["--feed", "--period-ms", "2"],
+    );
+    feed.expect_ready("targets-peer", T);
+    let last_b = expect_targets(&mut on_b, 50, &BTreeMap::new());
+
+    // Site a's listener reads along the whole time: what it got before the stop.
+    let before = expect_targets(&mut on_a, 10, &BTreeMap::new());
+    let beat = |l: &mut Proc| health_counter(l, "gateway", "beat", |_| true);
+    let beat0 = beat(&mut on_a);
+    gw_b.signal(libc::SIGSTOP);
+    let stopped = Instant::now();
+    let mut during = before.clone();
+    let mut beats = vec![beat0];
+    while stopped.elapsed() < Duration::from_secs(7) {
+        during = expect_targets(&mut on_a, 100, &during);
+        beats.push(beat(&mut on_a));
+    }
+    let (dropped, failed) = (
+        health_counter(&mut on_a, "gateway", "out_dropped", |_| true),
+        health_counter(&mut on_a, "gateway", "out_failed", |_| true),
+    );
+    gw_b.signal(libc::SIGCONT);
+    // The feeder's steps during the stop (7 s at 500 Hz, 3500; at least a fifth of them
+    // on a loaded machine) all reached site a's listener, in order (expect_targets).
+    let steps = during[&0] - before[&0];
+    eprintln!(
+        "site b stopped {:.1} s: site a's listener took {steps} steps of each drone; a's \
+         gateway: heartbeats {beats:?}, out_dropped {dropped}, out_failed {failed}",
+        stopped.elapsed().as_secs_f64()
+    );
+    assert!(steps >= 700, "site a's fabric slowed: {steps} steps in 7 s");
+    // A heartbeat every 200 ms: at least one a second while b was stopped.
+    assert!(
+        beats.last() >= Some(&(beat0 + 7)),
+        "a's gateway's heartbeat slowed: {beats:?}"
+    );
+    // Flowing to b again, past what a's listener had seen before the stop ended: b's
+    // gateway (no supervisor here) went on after SIGCONT, which ends epoll_wait with EINTR
+    // (the runtime once took that for a stop signal and shut the service down).
+    let resumed = BTreeMap::from_iter((0..4).map(|d| (d, during[&d].max(last_b[&d]))));
+    expect_targets(&mut on_b, 20, &resumed);
 }
 
 #[test]

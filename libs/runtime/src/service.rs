@@ -5,6 +5,7 @@ use std::time::Duration;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2_bb_posix::signal::SignalHandler;
 
 use ipc_types::config::DroneConfig;
 use ipc_types::fixed::FixedStr;
@@ -253,44 +254,55 @@ impl ServiceRuntime {
         self.announce_ready();
 
         let mut stopped = false;
-        let result = waitset.wait_and_process(|id| {
-            for (i, g) in guards.iter().enumerate() {
-                if id.has_event_from(g) {
-                    let mut died = false;
-                    let (input, listener) = inputs[i];
-                    let _ = listener.try_wait(|ev| {
-                        if ev.id == EventId::new(ipc_types::ports::event::PEER_DIED) {
-                            died = true;
+        let result = loop {
+            let r = waitset.wait_and_process(|id| {
+                for (i, g) in guards.iter().enumerate() {
+                    if id.has_event_from(g) {
+                        let mut died = false;
+                        let (input, listener) = inputs[i];
+                        let _ = listener.try_wait(|ev| {
+                            if ev.id == EventId::new(ipc_types::ports::event::PEER_DIED) {
+                                died = true;
+                            }
+                        });
+                        if died {
+                            self.counters.inc(peers_died);
+                            self.fabric.cleanup_dead_nodes();
                         }
-                    });
-                    if died {
-                        self.counters.inc(peers_died);
-                        self.fabric.cleanup_dead_nodes();
-                    }
-                    if handler(Event::Input(input), self) == Flow::Stop {
-                        stopped = true;
-                        return CallbackProgression::Stop;
+                        if handler(Event::Input(input), self) == Flow::Stop {
+                            stopped = true;
+                            return CallbackProgression::Stop;
+                        }
                     }
                 }
+                if let Some(g) = &tick_guard
+                    && id.has_event_from(g)
+                    && handler(Event::Tick, self) == Flow::Stop
+                {
+                    stopped = true;
+                    return CallbackProgression::Stop;
+                }
+                if id.has_event_from(&health_guard) {
+                    self.publish_health();
+                }
+                if let Some(g) = &notify_guard
+                    && id.has_event_from(g)
+                {
+                    let line = status_line(&self.counters);
+                    self.notifier.alive(&line);
+                }
+                CallbackProgression::Continue
+            });
+            match r {
+                // Interrupted with no SIGINT or SIGTERM: the process was stopped and continued
+                // (SIGSTOP/SIGCONT, a debugger), which ends epoll_wait with EINTR on Linux
+                // (signal(7)). That is no request to stop: wait again.
+                Ok(WaitSetRunResult::Interrupt) if !SignalHandler::termination_requested() => {
+                    tracing::debug!(service = %self.name, "wait interrupted without a signal (stopped and continued)");
+                }
+                r => break r,
             }
-            if let Some(g) = &tick_guard
-                && id.has_event_from(g)
-                && handler(Event::Tick, self) == Flow::Stop
-            {
-                stopped = true;
-                return CallbackProgression::Stop;
-            }
-            if id.has_event_from(&health_guard) {
-                self.publish_health();
-            }
-            if let Some(g) = &notify_guard
-                && id.has_event_from(g)
-            {
-                let line = status_line(&self.counters);
-                self.notifier.alive(&line);
-            }
-            CallbackProgression::Continue
-        });
+        };
         match result {
             Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => {
                 tracing::info!(service = %self.name, "signal received, shutting down");

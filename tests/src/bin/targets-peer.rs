@@ -6,7 +6,7 @@
 //! - otherwise it listens: one line `targets drone=D seq=S ok=1|0` per message received on
 //!   `drone/{d}/targets` (`ok=1`: the message is exactly the sample the feeder built for that
 //!   drone and seq, i.e. it crossed unchanged, drone id kept), and every 200 ms
-//!   `health UNIT pid=P NAME=VALUE ...` for each `--health UNIT` heard (a remote unit is
+//!   `health UNIT pid=P beat=H NAME=VALUE ...` for each `--health UNIT` heard (a remote unit is
 //!   `UNIT@SITE`).
 //!
 //! Ready (the runtime's line): `targets-peer ready`.
