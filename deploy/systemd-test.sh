@@ -66,6 +66,10 @@ UNITS=(skyweave-ingest.service skyweave-detector.service skyweave-global-tracker
 for d in "${DRONES[@]}"; do
     UNITS+=("skyweave-tracker@$d.service" "skyweave-localizer@$d.service" "skyweave-guidance@$d.service")
 done
+# The gateway: opt-in (install.sh does not enable it), started here beside the target; it
+# must boot under the unit's sandbox with no certificate directory, report, stay up through
+# the kills and stop cleanly with the target (PartOf=).
+UNITS+=(skyweave-gateway.service)
 ALL_TOPICS=(global/tracks)
 for d in "${DRONES[@]}"; do
     ALL_TOPICS+=("drone/$d/frame" "drone/$d/detections" "drone/$d/tracks" "drone/$d/targets" "drone/$d/command")
@@ -330,7 +334,8 @@ run_systemd() {
     log "installed: $(tail -2 <<<"$out" | head -1)"
     ns getent passwd skyweave >/dev/null || die "install.sh made no skyweave user"
 
-    ns systemctl start skyweave.target || die "systemctl start skyweave.target failed"
+    ns systemctl start skyweave.target skyweave-gateway.service \
+        || die "systemctl start skyweave.target skyweave-gateway.service failed"
     local bad
     if bad=$(wait_active 90); then
         pass "all ${#UNITS[@]} units active"
@@ -356,7 +361,7 @@ run_systemd() {
     local status
     status=$(as_sw "$SW" status --config "$ETC_CONFIG" 2>&1) || fail "skyweave status failed: $status"
     local n_health
-    n_health=$(grep -cE '^  (ingest|detector|global-tracker|console|tracker-[0-9]+|localizer-[0-9]+|guidance-[0-9]+) +pid [0-9]+ +up' <<<"$status" || true)
+    n_health=$(grep -cE '^  (ingest|detector|global-tracker|console|gateway|tracker-[0-9]+|localizer-[0-9]+|guidance-[0-9]+) +pid [0-9]+ +up' <<<"$status" || true)
     if ((n_health == ${#UNITS[@]})); then
         pass "skyweave status: ${#UNITS[@]} services with a heartbeat"
     else
