@@ -827,6 +827,20 @@ pub trait Traced {
     fn items(&self) -> usize {
         0
     }
+    /// The capture time and the trace, to be moved onto another clock.
+    fn times_mut(&mut self) -> (&mut u64, &mut Trace);
+    /// Moves the capture time and every stamp by `by_ns` (a message from another host, onto
+    /// this host's clock); an unset (0) time stays unset.
+    fn shift_clock(&mut self, by_ns: i64) {
+        let shift = |t: &mut u64| {
+            if *t != 0 {
+                *t = (*t as i128 + by_ns as i128).max(1) as u64;
+            }
+        };
+        let (capture, trace) = self.times_mut();
+        shift(capture);
+        trace.stamps_ns.iter_mut().for_each(shift);
+    }
 }
 
 macro_rules! traced_by_origin {
@@ -835,6 +849,9 @@ macro_rules! traced_by_origin {
             fn seq(&self) -> u64 { self.origin.seq }
             fn capture_ns(&self) -> u64 { self.origin.capture_ns }
             fn trace(&self) -> &Trace { &self.trace }
+            fn times_mut(&mut self) -> (&mut u64, &mut Trace) {
+                (&mut self.origin.capture_ns, &mut self.trace)
+            }
             $(fn items(&self) -> usize { self.$list.len() })?
         }
     };
@@ -859,6 +876,9 @@ impl Traced for GlobalTracks {
     }
     fn trace(&self) -> &Trace {
         &self.trace
+    }
+    fn times_mut(&mut self) -> (&mut u64, &mut Trace) {
+        (&mut self.time_ns, &mut self.trace)
     }
 }
 

@@ -9,6 +9,7 @@
 //!   gets nothing, while the peer with its credentials gets everything.
 //! - Frames cross only as downscaled JPEGs, at their pace.
 //! - A stopped peer does not slow the sending site's fabric, and the flow resumes after.
+//! - A site on another monotonic clock (a time namespace) gets capture times on its own.
 //!
 //! (The two-host test with network namespaces and a cut link is tests/tests/gateway_netns.rs.)
 
@@ -230,6 +231,98 @@ fn a_stopped_peer_does_not_slow_the_sending_fabric() {
     // (the runtime once took that for a stop signal and shut the service down).
     let resumed = BTreeMap::from_iter((0..4).map(|d| (d, during[&d].max(last_b[&d]))));
     expect_targets(&mut on_b, 20, &resumed);
+}
+
+/// `program` of site `ns` in a time namespace whose `CLOCK_MONOTONIC` is `ahead_s` ahead of
+/// this one's: another host's clock (`unshare --time`; its child dies with it).
+fn on_another_clock(
+    ns: &Namespace,
+    name: &str,
+    ahead_s: u64,
+    program: &str,
+    config: &str,
+    args: &[&str],
+) -> Proc {
+    let inner = command(ns, program, config, args);
+    let mut c = ns.command("unshare".into());
+    c.args([
+        "--time",
+        &format!("--monotonic={ahead_s}"),
+        "--fork",
+        "--kill-child",
+        "--",
+    ])
+    .arg(inner.get_program())
+    .args(inner.get_args());
+    Proc::spawn(name, c)
+}
+
+/// Site b's gateway and listener run on a monotonic clock two hours ahead of site a's (a
+/// time namespace: another host's clock, as after another boot). The targets arrive with
+/// their capture times moved onto b's clock, by way of the wall clocks the hosts share:
+/// their age on b is the crossing's, not two hours, and the rest of each message is as sent.
+#[test]
+fn another_hosts_capture_times_arrive_on_our_clock() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let port = free_port();
+    let a_cfg = site_config(
+        dir.path(),
+        "a",
+        &format!("site = \"a\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\nout = [\"drone/*/targets\"]"),
+    );
+    let b_cfg = site_config(
+        dir.path(),
+        "b",
+        &format!(
+            "site = \"b\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\ndrones = []\n\
+             in = [\"drone/*/targets\"]\nfrom = [\"a\"]"
+        ),
+    );
+    let (a, b) = (Namespace::new(), Namespace::new());
+    let ahead_s = 7200;
+    let mut on_b = on_another_clock(
+        &b,
+        "listener (site b, 2 h ahead)",
+        ahead_s,
+        "targets-peer",
+        &b_cfg,
+        &[],
+    );
+    on_b.expect_ready("targets-peer", T);
+    let mut gw_b = on_another_clock(
+        &b,
+        "gateway b (2 h ahead)",
+        ahead_s,
+        "skyweave-gateway",
+        &b_cfg,
+        &[],
+    );
+    gw_b.expect_ready("gateway", T);
+    let _gw_a = gateway(&a, "gateway a", &a_cfg);
+    let mut feed = spawn_service(
+        &a,
+        "feeder (site a)",
+        "targets-peer",
+        &a_cfg,
+        &["--feed", "--stamp-now"],
+    );
+    feed.expect_ready("targets-peer", T);
+
+    let mut ages = Vec::new();
+    while ages.len() < 40 {
+        let l = on_b.expect_line("targets", T, |l| l.starts_with("targets "));
+        let l = parse_line(&l);
+        assert_eq!(l.num::<u8>("okp"), Some(1), "changed on the way: {:?}", l);
+        ages.push(l.num::<i64>("age_ms").expect("age_ms"));
+    }
+    ages.sort_unstable();
+    let (min, median, max) = (ages[0], ages[ages.len() / 2], ages[ages.len() - 1]);
+    eprintln!(
+        "site b, 2 h ahead: age of a's targets on b's clock {min}..{max} ms, median {median}"
+    );
+    // Unmoved they would be 7 200 000 ms old; moved, they are as old as the crossing (and
+    // the wall clocks' disagreement, none here).
+    assert!(min >= -1 && max < 5_000, "ages on b's clock: {ages:?}");
 }
 
 #[test]

@@ -15,6 +15,7 @@ use gateway::topics::{self, Kind, Pattern, Remote};
 use gateway::{GatewayConfig, wire};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
+use ipc_types::clock::monotonic_minus_realtime_ns;
 use ipc_types::health::{Counters, SeqGaps};
 use ipc_types::ports::{Fabric, FrameReceiver, FrameSender, PortError, Receiver, Sender};
 use ipc_types::wire::Wire;
@@ -220,17 +221,21 @@ impl HealthOut {
 
 /// A sender of something that comes in.
 trait InPort {
-    /// Decodes `bytes` into a loaned message and sends it; the message's sequence number.
-    fn publish(&self, bytes: &[u8]) -> Result<Option<u64>, String>;
+    /// Decodes `bytes` into a loaned message, moves its times by `shift_ns` onto this host's
+    /// clock ([`wire::clock_shift_ns`]) and sends it; the message's sequence number.
+    fn publish(&self, bytes: &[u8], shift_ns: i64) -> Result<Option<u64>, String>;
 }
 
 struct MsgIn<T: Message>(Sender<T>, Kind);
 
 impl<T: Message + Wire + Traced> InPort for MsgIn<T> {
-    fn publish(&self, bytes: &[u8]) -> Result<Option<u64>, String> {
+    fn publish(&self, bytes: &[u8], shift_ns: i64) -> Result<Option<u64>, String> {
         let mut out = self.0.loan().map_err(|e| format!("send_failed: {e}"))?;
         let msg = out.payload_mut();
         wire::decode(bytes, self.1, msg).map_err(|e| format!("{}: {e}", e.kind()))?;
+        if shift_ns != 0 {
+            msg.shift_clock(shift_ns);
+        }
         let seq = msg.seq();
         self.0.send(out).map_err(|e| format!("send_failed: {e}"))?;
         Ok(Some(seq))
@@ -241,7 +246,7 @@ impl<T: Message + Wire + Traced> InPort for MsgIn<T> {
 struct PlainIn<T: Message>(Sender<T>, Kind);
 
 impl<T: Message + Wire> InPort for PlainIn<T> {
-    fn publish(&self, bytes: &[u8]) -> Result<Option<u64>, String> {
+    fn publish(&self, bytes: &[u8], _: i64) -> Result<Option<u64>, String> {
         let mut out = self.0.loan().map_err(|e| format!("send_failed: {e}"))?;
         wire::decode(bytes, self.1, out.payload_mut()).map_err(|e| format!("{}: {e}", e.kind()))?;
         self.0.send(out).map_err(|e| format!("send_failed: {e}"))?;
@@ -252,8 +257,11 @@ impl<T: Message + Wire> InPort for PlainIn<T> {
 struct FramesIn(FrameSender);
 
 impl InPort for FramesIn {
-    fn publish(&self, bytes: &[u8]) -> Result<Option<u64>, String> {
-        let (h, jpeg) = wire::decode_frame(bytes).map_err(|e| format!("{}: {e}", e.kind()))?;
+    fn publish(&self, bytes: &[u8], shift_ns: i64) -> Result<Option<u64>, String> {
+        let (mut h, jpeg) = wire::decode_frame(bytes).map_err(|e| format!("{}: {e}", e.kind()))?;
+        if shift_ns != 0 {
+            h.shift_clock(shift_ns);
+        }
         let (w, ht, rgb) = decode_jpeg(jpeg).map_err(|e| format!("bad_message: {e}"))?;
         self.0
             .publish(rgb.len(), |hdr, px| {
@@ -315,6 +323,8 @@ struct InState {
     gaps: HashMap<String, SeqGaps>,
     sites: Sites,
     fresh: Freshness,
+    /// Per site, the clock shift last logged.
+    clocks: HashMap<String, i64>,
     max_frame: usize,
 }
 
@@ -347,10 +357,14 @@ impl InState {
         {
             return c.add_to("in_stale", 1);
         }
+        let shift = wire::clock_shift_ns(&m.bytes, monotonic_minus_realtime_ns()).unwrap_or(0);
+        self.note_clock(site, shift);
         let [_, _, msgs, bytes] = kind.counters();
         let r = match remote {
-            Remote::Topic(id, kind) => self.topic(id, kind, &m.bytes),
-            Remote::Health(unit) => self.remote_health(&topics::remote_unit(&unit, site), &m.bytes),
+            Remote::Topic(id, kind) => self.topic(id, kind, &m.bytes, shift),
+            Remote::Health(unit) => {
+                self.remote_health(&topics::remote_unit(&unit, site), &m.bytes, shift)
+            }
         };
         match r {
             Ok(seq) => {
@@ -377,18 +391,43 @@ impl InState {
         }
     }
 
-    fn topic(&mut self, id: TopicId, kind: Kind, bytes: &[u8]) -> Result<Option<u64>, String> {
+    /// Logs a site's clock shift when it is first seen and when it moves by a second or more
+    /// (the other host rebooted, or a wall clock was stepped).
+    fn note_clock(&mut self, site: &str, shift: i64) {
+        let seen = self.clocks.get(site).copied();
+        if seen.is_none_or(|s| (s - shift).abs() >= 1_000_000_000) {
+            tracing::info!(
+                site,
+                shift_ms = shift / 1_000_000,
+                "its monotonic clock, onto ours: capture times and trace stamps moved by this"
+            );
+            self.clocks.insert(site.to_string(), shift);
+        }
+    }
+
+    fn topic(
+        &mut self,
+        id: TopicId,
+        kind: Kind,
+        bytes: &[u8],
+        shift: i64,
+    ) -> Result<Option<u64>, String> {
         if !self.ports.contains_key(&id) {
             let port = in_port(&self.fabric, id, kind, self.max_frame)?;
             self.ports.insert(id, port);
         }
         match self.ports.get(&id) {
-            Some(p) => p.publish(bytes),
+            Some(p) => p.publish(bytes, shift),
             None => Ok(None),
         }
     }
 
-    fn remote_health(&mut self, unit: &str, bytes: &[u8]) -> Result<Option<u64>, String> {
+    fn remote_health(
+        &mut self,
+        unit: &str,
+        bytes: &[u8],
+        shift: i64,
+    ) -> Result<Option<u64>, String> {
         if !self.health.contains_key(unit) {
             if self.health.len() >= MAX_REMOTE_UNITS {
                 return Err(format!(
@@ -405,6 +444,12 @@ impl InState {
         let h = out.payload_mut();
         wire::decode(bytes, Kind::Health, h).map_err(|e| format!("{}: {e}", e.kind()))?;
         h.service = ipc_types::FixedStr::new(unit);
+        // Its times on this host's clock (a status shows the heartbeat's age).
+        for t in [&mut h.started_ns, &mut h.now_ns] {
+            if *t != 0 {
+                *t = (*t as i128 + shift as i128).max(1) as u64;
+            }
+        }
         tx.send(out).map_err(|e| format!("send_failed: {e}"))?;
         Ok(None)
     }
@@ -467,6 +512,7 @@ impl Inbound {
                     gaps: HashMap::new(),
                     sites,
                     fresh,
+                    clocks: HashMap::new(),
                     max_frame,
                 };
                 loop {

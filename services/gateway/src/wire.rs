@@ -1,7 +1,12 @@
-//! A message between sites: a 16-byte header (magic `SKYW`, version, topic kind, two zero
-//! bytes, the sender's send time: u64 little-endian ns of its `CLOCK_MONOTONIC`), then the
+//! A message between sites: a 24-byte header (magic `SKYW`, version, topic kind, two zero
+//! bytes, the sender's send time: u64 little-endian ns of its `CLOCK_MONOTONIC`, then its
+//! `CLOCK_MONOTONIC - CLOCK_REALTIME` at that time: i64 little-endian ns), then the
 //! message's wire form ([`ipc_types::wire`]: bincode 2, field by field). A frame's body is
 //! its [`FrameHeader`] (width and height of the JPEG) then the JPEG bytes.
+//!
+//! Each host's monotonic clock is its own (since its boot), so capture times and trace
+//! stamps of another host mean nothing here as they are; [`clock_shift_ns`] moves them
+//! onto the receiver's clock by way of the wall clocks, which hosts keep in step.
 
 use ipc_types::FrameHeader;
 use ipc_types::wire::{self, Wire, WireError};
@@ -10,8 +15,9 @@ use crate::topics::Kind;
 
 pub const MAGIC: [u8; 4] = *b"SKYW";
 /// The wire version this build speaks; a message of another is refused (`bad_version`).
-pub const VERSION: u8 = 1;
-pub const HEADER_LEN: usize = 16;
+/// 2: the header carries the sender's monotonic - wall clock difference.
+pub const VERSION: u8 = 2;
+pub const HEADER_LEN: usize = 24;
 
 /// Why a message from another site is refused; each is a health counter of that name.
 #[derive(Debug, thiserror::Error)]
@@ -43,6 +49,7 @@ fn header(kind: Kind, sent_ns: u64, out: &mut Vec<u8>) {
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&[VERSION, kind as u8, 0, 0]);
     out.extend_from_slice(&sent_ns.to_le_bytes());
+    out.extend_from_slice(&ipc_types::clock::monotonic_minus_realtime_ns().to_le_bytes());
 }
 
 /// `msg` of `kind` as it crosses, sent at `sent_ns`, into `out` (cleared first).
@@ -71,6 +78,19 @@ pub fn encode_frame(
 pub fn sent_ns(bytes: &[u8]) -> Option<u64> {
     let b: [u8; 8] = bytes.get(8..16)?.try_into().ok()?;
     Some(u64::from_le_bytes(b))
+}
+
+/// What to add to a time of the sender's `CLOCK_MONOTONIC` in `bytes` to have it on ours,
+/// given our `CLOCK_MONOTONIC - CLOCK_REALTIME` now (`ours_ns`): the difference of the two
+/// hosts' differences, rounded to whole milliseconds. Its error is the wall clocks'
+/// disagreement (plus half a millisecond); on one host it is exactly 0 (the two clocks'
+/// difference does not move by half a millisecond between two reads).
+pub fn clock_shift_ns(bytes: &[u8], ours_ns: i64) -> Option<i64> {
+    let b: [u8; 8] = bytes.get(16..24)?.try_into().ok()?;
+    let theirs = i64::from_le_bytes(b);
+    let d = ours_ns as i128 - theirs as i128;
+    let ms = (d + d.signum() * 500_000) / 1_000_000;
+    Some((ms * 1_000_000) as i64)
 }
 
 /// Checks the header of `bytes` against the kind its key names; the body after it.
@@ -109,7 +129,7 @@ pub fn decode_frame(bytes: &[u8]) -> Result<(FrameHeader, &[u8]), Refused> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ipc_types::{GlobalTracks, Targets};
+    use ipc_types::{GlobalTracks, Targets, Traced};
 
     fn targets() -> Targets {
         let mut t = Targets::default();
@@ -130,7 +150,7 @@ mod tests {
         let t = targets();
         let mut bytes = Vec::new();
         encode(Kind::Targets, &t, 77, &mut bytes).unwrap();
-        assert_eq!(&bytes[..6], b"SKYW\x01\x04");
+        assert_eq!(&bytes[..6], b"SKYW\x02\x04");
         assert_eq!(sent_ns(&bytes), Some(77));
         let mut back = Targets::default();
         decode(&bytes, Kind::Targets, &mut back).unwrap();
@@ -151,11 +171,13 @@ mod tests {
         let mut bytes = Vec::new();
         encode(Kind::Targets, &targets(), 0, &mut bytes).unwrap();
         let mut back = Targets::default();
-        let mut v2 = bytes.clone();
-        v2[4] = 2;
-        let e = decode(&v2, Kind::Targets, &mut back).unwrap_err();
-        assert_eq!(e.kind(), "bad_version", "{e}");
-        assert!(e.to_string().contains("version 2"), "{e}");
+        for v in [1, 3] {
+            let mut other = bytes.clone();
+            other[4] = v;
+            let e = decode(&other, Kind::Targets, &mut back).unwrap_err();
+            assert_eq!(e.kind(), "bad_version", "{e}");
+            assert!(e.to_string().contains(&format!("version {v}")), "{e}");
+        }
         let e = decode(&bytes, Kind::Tracks, &mut ipc_types::Tracks::default()).unwrap_err();
         assert_eq!(e.kind(), "bad_kind");
         let e = decode(b"JUNK", Kind::Targets, &mut back).unwrap_err();
@@ -166,6 +188,36 @@ mod tests {
         long.push(0);
         let e = decode(&long, Kind::Targets, &mut back).unwrap_err();
         assert_eq!(e.kind(), "bad_message", "trailing bytes");
+    }
+
+    #[test]
+    fn another_hosts_times_are_moved_onto_ours_and_ours_stay() {
+        let mut bytes = Vec::new();
+        encode(Kind::Targets, &targets(), 5, &mut bytes).unwrap();
+        let ours = ipc_types::clock::monotonic_minus_realtime_ns();
+        assert_eq!(clock_shift_ns(&bytes, ours), Some(0), "one host: no shift");
+        // A sender booted 7200.0004 s after us: its monotonic clock is that far behind
+        // ours, its monotonic - wall difference that much smaller.
+        let theirs = ours - 7_200_000_400_000;
+        bytes[16..24].copy_from_slice(&theirs.to_le_bytes());
+        let shift = clock_shift_ns(&bytes, ours).unwrap();
+        assert_eq!(shift, 7_200_000_000_000, "rounded to the millisecond");
+        let mut t = targets();
+        t.trace.stamp(ipc_types::Stage::LocalizerSend, 2_000_000);
+        t.shift_clock(shift);
+        assert_eq!(t.origin.capture_ns, 1_000_000 + shift as u64);
+        assert_eq!(
+            t.trace.get(ipc_types::Stage::LocalizerSend),
+            Some(2_000_000 + shift as u64)
+        );
+        assert_eq!(
+            t.trace.get(ipc_types::Stage::IngestSend),
+            None,
+            "unset stays unset"
+        );
+        bytes[16..24].copy_from_slice(&(ours + 3_000_000_600_000).to_le_bytes());
+        assert_eq!(clock_shift_ns(&bytes, ours), Some(-3_000_001_000_000));
+        assert_eq!(clock_shift_ns(&bytes[..20], ours), None);
     }
 
     #[test]
