@@ -19,7 +19,10 @@ use ipc_types::clock::monotonic_minus_realtime_ns;
 use ipc_types::health::{Counters, SeqGaps};
 use ipc_types::ports::{Fabric, FrameReceiver, FrameSender, PortError, Receiver, Sender};
 use ipc_types::wire::Wire;
-use ipc_types::{DeploymentConfig, Health, Message, TopicId, Traced, monotonic_ns, topic};
+use ipc_types::{
+    DeploymentConfig, DronePose, Health, Message, TargetSelection, TopicId, Traced, monotonic_ns,
+    topic,
+};
 use runtime::{Error, ServiceRuntime};
 
 /// A receiver of something that goes out.
@@ -242,13 +245,49 @@ impl<T: Message + Wire + Traced> InPort for MsgIn<T> {
     }
 }
 
+/// Moves an unset-or-not time by `by_ns` onto this host's clock (0 stays unset).
+fn shift_time(t: &mut u64, by_ns: i64) {
+    if *t != 0 {
+        *t = (*t as i128 + by_ns as i128).max(1) as u64;
+    }
+}
+
+/// The times of a message without a trace, to be moved onto this host's clock.
+trait Times {
+    fn times(&mut self) -> Vec<&mut u64>;
+}
+
+impl Times for TargetSelection {
+    fn times(&mut self) -> Vec<&mut u64> {
+        vec![&mut self.time_ns]
+    }
+}
+
+impl Times for DronePose {
+    fn times(&mut self) -> Vec<&mut u64> {
+        let p = self;
+        vec![
+            &mut p.time_ns,
+            &mut p.position_ns,
+            &mut p.attitude_ns,
+            &mut p.global_ns,
+        ]
+    }
+}
+
 /// Plain messages (selections, poses) have no sequence number.
 struct PlainIn<T: Message>(Sender<T>, Kind);
 
-impl<T: Message + Wire> InPort for PlainIn<T> {
-    fn publish(&self, bytes: &[u8], _: i64) -> Result<Option<u64>, String> {
+impl<T: Message + Wire + Times> InPort for PlainIn<T> {
+    fn publish(&self, bytes: &[u8], shift_ns: i64) -> Result<Option<u64>, String> {
         let mut out = self.0.loan().map_err(|e| format!("send_failed: {e}"))?;
         wire::decode(bytes, self.1, out.payload_mut()).map_err(|e| format!("{}: {e}", e.kind()))?;
+        if shift_ns != 0 {
+            out.payload_mut()
+                .times()
+                .into_iter()
+                .for_each(|t| shift_time(t, shift_ns));
+        }
         self.0.send(out).map_err(|e| format!("send_failed: {e}"))?;
         Ok(None)
     }
@@ -289,7 +328,7 @@ fn in_port(
         r.map(|tx| Box::new(MsgIn(tx, k)) as Box<dyn InPort>)
             .map_err(|e| e.to_string())
     }
-    fn plain<T: Message + Wire>(
+    fn plain<T: Message + Wire + Times>(
         r: Result<Sender<T>, PortError>,
         k: Kind,
     ) -> Result<Box<dyn InPort>, String> {
@@ -445,11 +484,8 @@ impl InState {
         wire::decode(bytes, Kind::Health, h).map_err(|e| format!("{}: {e}", e.kind()))?;
         h.service = ipc_types::FixedStr::new(unit);
         // Its times on this host's clock (a status shows the heartbeat's age).
-        for t in [&mut h.started_ns, &mut h.now_ns] {
-            if *t != 0 {
-                *t = (*t as i128 + shift as i128).max(1) as u64;
-            }
-        }
+        shift_time(&mut h.started_ns, shift);
+        shift_time(&mut h.now_ns, shift);
         tx.send(out).map_err(|e| format!("send_failed: {e}"))?;
         Ok(None)
     }
@@ -555,5 +591,33 @@ impl Inbound {
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_poses_and_a_selections_times_move_and_unset_ones_stay() {
+        let mut p = DronePose {
+            time_ns: 5,
+            position_ns: 4,
+            global_ns: 0,
+            ..Default::default()
+        };
+        p.times().into_iter().for_each(|t| shift_time(t, 1_000));
+        assert_eq!(
+            (p.time_ns, p.position_ns, p.attitude_ns, p.global_ns),
+            (1_005, 1_004, 0, 0)
+        );
+        let mut s = TargetSelection {
+            time_ns: 2_000,
+            ..Default::default()
+        };
+        s.times().into_iter().for_each(|t| shift_time(t, -1_500));
+        assert_eq!(s.time_ns, 500);
+        shift_time(&mut s.time_ns, -10_000);
+        assert_eq!(s.time_ns, 1, "never moved to 0 (unset) or below");
     }
 }
