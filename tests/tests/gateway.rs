@@ -44,6 +44,25 @@ fn site_config(dir: &Path, name: &str, gateway: &str) -> String {
     path.display().to_string()
 }
 
+/// Site a (listening on `port`, sending `topics`, a TOML list's items, and `a_extra` in its
+/// section) and site b (connecting to it, taking the same topics from a): their configs.
+fn site_pair(dir: &Path, port: u16, topics: &str, a_extra: &str) -> (String, String) {
+    let a = site_config(
+        dir,
+        "a",
+        &format!("site = \"a\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\nout = [{topics}]\n{a_extra}"),
+    );
+    let b = site_config(
+        dir,
+        "b",
+        &format!(
+            "site = \"b\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\ndrones = []\n\
+             in = [{topics}]\nfrom = [\"a\"]"
+        ),
+    );
+    (a, b)
+}
+
 fn gateway(ns: &Namespace, name: &str, config: &str) -> Proc {
     let mut p = spawn_service(ns, name, "skyweave-gateway", config, &[]);
     p.expect_ready("gateway", T);
@@ -96,22 +115,7 @@ fn health_counter(listener: &mut Proc, unit: &str, name: &str, pred: impl Fn(u64
 fn targets_cross_with_their_drone_ids_and_a_killed_gateway_resumes() {
     let dir = tempfile::tempdir().expect("tempdir");
     let port = free_port();
-    let a_cfg = site_config(
-        dir.path(),
-        "a",
-        &format!(
-            "site = \"a\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\n\
-             out = [\"drone/*/targets\", \"health/*\"]"
-        ),
-    );
-    let b_cfg = site_config(
-        dir.path(),
-        "b",
-        &format!(
-            "site = \"b\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\ndrones = []\n\
-             in = [\"drone/*/targets\", \"health/*\"]\nfrom = [\"a\"]"
-        ),
-    );
+    let (a_cfg, b_cfg) = site_pair(dir.path(), port, r#""drone/*/targets", "health/*""#, "");
     let (a, b) = (Namespace::new(), Namespace::new());
     let health = ["--health", "gateway", "--health", "gateway@a"];
     let mut listener = spawn_service(&b, "listener (site b)", "targets-peer", &b_cfg, &health);
@@ -156,22 +160,7 @@ fn targets_cross_with_their_drone_ids_and_a_killed_gateway_resumes() {
 fn a_stopped_peer_does_not_slow_the_sending_fabric() {
     let dir = tempfile::tempdir().expect("tempdir");
     let port = free_port();
-    let a_cfg = site_config(
-        dir.path(),
-        "a",
-        &format!(
-            "site = \"a\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\n\
-             out = [\"drone/*/targets\"]\nout_queue = 64"
-        ),
-    );
-    let b_cfg = site_config(
-        dir.path(),
-        "b",
-        &format!(
-            "site = \"b\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\ndrones = []\n\
-             in = [\"drone/*/targets\"]\nfrom = [\"a\"]"
-        ),
-    );
+    let (a_cfg, b_cfg) = site_pair(dir.path(), port, r#""drone/*/targets""#, "out_queue = 64");
     let (a, b) = (Namespace::new(), Namespace::new());
     let mut on_b = spawn_service(&b, "listener (site b)", "targets-peer", &b_cfg, &[]);
     on_b.expect_ready("targets-peer", T);
@@ -265,19 +254,7 @@ fn on_another_clock(
 fn another_hosts_capture_times_arrive_on_our_clock() {
     let dir = tempfile::tempdir().expect("tempdir");
     let port = free_port();
-    let a_cfg = site_config(
-        dir.path(),
-        "a",
-        &format!("site = \"a\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\nout = [\"drone/*/targets\"]"),
-    );
-    let b_cfg = site_config(
-        dir.path(),
-        "b",
-        &format!(
-            "site = \"b\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\ndrones = []\n\
-             in = [\"drone/*/targets\"]\nfrom = [\"a\"]"
-        ),
-    );
+    let (a_cfg, b_cfg) = site_pair(dir.path(), port, r#""drone/*/targets""#, "");
     let (a, b) = (Namespace::new(), Namespace::new());
     let ahead_s = 7200;
     let mut on_b = on_another_clock(
