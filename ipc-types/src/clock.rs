@@ -27,6 +27,14 @@ pub fn monotonic_minus_realtime_ns() -> i64 {
     (monotonic_ns() as i128 - real) as i64
 }
 
+/// Moves the time `t` by `by_ns` (onto another host's clock); 0, an unset time, stays 0 and
+/// a set one never becomes 0.
+pub fn shift_time(t: &mut u64, by_ns: i64) {
+    if *t != 0 {
+        *t = (*t as i128 + by_ns as i128).max(1) as u64;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -832,14 +832,9 @@ pub trait Traced {
     /// Moves the capture time and every stamp by `by_ns` (a message from another host, onto
     /// this host's clock); an unset (0) time stays unset.
     fn shift_clock(&mut self, by_ns: i64) {
-        let shift = |t: &mut u64| {
-            if *t != 0 {
-                *t = (*t as i128 + by_ns as i128).max(1) as u64;
-            }
-        };
         let (capture, trace) = self.times_mut();
-        shift(capture);
-        trace.stamps_ns.iter_mut().for_each(shift);
+        crate::clock::shift_time(capture, by_ns);
+        (trace.stamps_ns.iter_mut()).for_each(|t| crate::clock::shift_time(t, by_ns));
     }
 }
 

@@ -15,7 +15,7 @@ use gateway::topics::{self, Kind, Pattern, Remote};
 use gateway::{GatewayConfig, wire};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
-use ipc_types::clock::monotonic_minus_realtime_ns;
+use ipc_types::clock::{monotonic_minus_realtime_ns, shift_time};
 use ipc_types::health::{Counters, SeqGaps};
 use ipc_types::ports::{Fabric, FrameReceiver, FrameSender, PortError, Receiver, Sender};
 use ipc_types::wire::Wire;
@@ -245,33 +245,27 @@ impl<T: Message + Wire + Traced> InPort for MsgIn<T> {
     }
 }
 
-/// Moves an unset-or-not time by `by_ns` onto this host's clock (0 stays unset).
-fn shift_time(t: &mut u64, by_ns: i64) {
-    if *t != 0 {
-        *t = (*t as i128 + by_ns as i128).max(1) as u64;
-    }
-}
-
-/// The times of a message without a trace, to be moved onto this host's clock.
+/// A message without a trace whose times are moved onto this host's clock.
 trait Times {
-    fn times(&mut self) -> Vec<&mut u64>;
+    fn shift_times(&mut self, by_ns: i64);
 }
 
 impl Times for TargetSelection {
-    fn times(&mut self) -> Vec<&mut u64> {
-        vec![&mut self.time_ns]
+    fn shift_times(&mut self, by_ns: i64) {
+        shift_time(&mut self.time_ns, by_ns);
     }
 }
 
 impl Times for DronePose {
-    fn times(&mut self) -> Vec<&mut u64> {
-        let p = self;
-        vec![
-            &mut p.time_ns,
-            &mut p.position_ns,
-            &mut p.attitude_ns,
-            &mut p.global_ns,
-        ]
+    fn shift_times(&mut self, by_ns: i64) {
+        for t in [
+            &mut self.time_ns,
+            &mut self.position_ns,
+            &mut self.attitude_ns,
+            &mut self.global_ns,
+        ] {
+            shift_time(t, by_ns);
+        }
     }
 }
 
@@ -283,10 +277,7 @@ impl<T: Message + Wire + Times> InPort for PlainIn<T> {
         let mut out = self.0.loan().map_err(|e| format!("send_failed: {e}"))?;
         wire::decode(bytes, self.1, out.payload_mut()).map_err(|e| format!("{}: {e}", e.kind()))?;
         if shift_ns != 0 {
-            out.payload_mut()
-                .times()
-                .into_iter()
-                .for_each(|t| shift_time(t, shift_ns));
+            out.payload_mut().shift_times(shift_ns);
         }
         self.0.send(out).map_err(|e| format!("send_failed: {e}"))?;
         Ok(None)
@@ -606,7 +597,7 @@ mod tests {
             global_ns: 0,
             ..Default::default()
         };
-        p.times().into_iter().for_each(|t| shift_time(t, 1_000));
+        p.shift_times(1_000);
         assert_eq!(
             (p.time_ns, p.position_ns, p.attitude_ns, p.global_ns),
             (1_005, 1_004, 0, 0)
@@ -615,9 +606,9 @@ mod tests {
             time_ns: 2_000,
             ..Default::default()
         };
-        s.times().into_iter().for_each(|t| shift_time(t, -1_500));
+        s.shift_times(-1_500);
         assert_eq!(s.time_ns, 500);
-        shift_time(&mut s.time_ns, -10_000);
+        s.shift_times(-10_000);
         assert_eq!(s.time_ns, 1, "never moved to 0 (unset) or below");
     }
 }
