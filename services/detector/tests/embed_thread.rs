@@ -77,7 +77,7 @@ fn steps_faster_than_the_model_come_back_in_order_the_latest_embedded() {
             detections: &dets,
         })
         .collect();
-    const STEPS: u64 = 6;
+    const STEPS: u64 = 12;
     for seq in 0..STEPS {
         t.submit(&frames, meta(seq, dets.len()), seq)
             .expect("submit");
@@ -98,11 +98,23 @@ fn steps_faster_than_the_model_come_back_in_order_the_latest_embedded() {
         .iter()
         .filter(|r| matches!(r, Ready::Embedded { .. }))
         .collect();
-    // The thread runs one step while one waits: of six handed over at once, at most the one
-    // it took first and the latest are embedded.
-    assert!(
-        (1..=2).contains(&embedded.len()),
-        "{} embedded",
+    // The thread runs one step while one waits, and a newer one replaces the waiting one
+    // (left out whole, returned in its place). How many are left out depends on how fast
+    // this (debug) thread cuts a step's crops against the model's run: 3 to 9 of 12 in six
+    // runs here, quiet and with two busy loops beside; 3 of 6 embedded once in a loaded
+    // `cargo xtask test`. So the split is printed, not asserted; asserted: every step back
+    // once and in order (above), each either embedded or left out, the latest embedded.
+    let left_out = (back.iter())
+        .filter(|r| matches!(r, Ready::LeftOut { .. }))
+        .count();
+    eprintln!(
+        "{} of {STEPS} steps embedded, {left_out} left out whole",
+        embedded.len()
+    );
+    assert_eq!(
+        embedded.len() + left_out,
+        STEPS as usize,
+        "{} embedded, {left_out} left out of {STEPS}: some failed",
         embedded.len()
     );
     assert!(
