@@ -63,6 +63,13 @@ fn site_pair(dir: &Path, port: u16, topics: &str, a_extra: &str) -> (String, Str
     (a, b)
 }
 
+/// Test peer `program` of site `ns`, started and ready (its unit is its program's name).
+fn peer(ns: &Namespace, name: &str, program: &str, config: &str, args: &[&str]) -> Proc {
+    let mut p = spawn_service(ns, name, program, config, args);
+    p.expect_ready(program, T);
+    p
+}
+
 fn gateway(ns: &Namespace, name: &str, config: &str) -> Proc {
     let mut p = spawn_service(ns, name, "skyweave-gateway", config, &[]);
     p.expect_ready("gateway", T);
@@ -118,12 +125,10 @@ fn targets_cross_with_their_drone_ids_and_a_killed_gateway_resumes() {
     let (a_cfg, b_cfg) = site_pair(dir.path(), port, r#""drone/*/targets", "health/*""#, "");
     let (a, b) = (Namespace::new(), Namespace::new());
     let health = ["--health", "gateway", "--health", "gateway@a"];
-    let mut listener = spawn_service(&b, "listener (site b)", "targets-peer", &b_cfg, &health);
-    listener.expect_ready("targets-peer", T);
+    let mut listener = peer(&b, "listener (site b)", "targets-peer", &b_cfg, &health);
     let _gw_b = gateway(&b, "gateway b", &b_cfg);
     let mut gw_a = gateway(&a, "gateway a", &a_cfg);
-    let mut feed = spawn_service(&a, "feeder (site a)", "targets-peer", &a_cfg, &["--feed"]);
-    feed.expect_ready("targets-peer", T);
+    let _feed = peer(&a, "feeder (site a)", "targets-peer", &a_cfg, &["--feed"]);
 
     let last = expect_targets(&mut listener, 50, &BTreeMap::new());
     // Site a's own gateway's health, republished on site b under its remote name.
@@ -162,26 +167,23 @@ fn a_stopped_peer_does_not_slow_the_sending_fabric() {
     let port = free_port();
     let (a_cfg, b_cfg) = site_pair(dir.path(), port, r#""drone/*/targets""#, "out_queue = 64");
     let (a, b) = (Namespace::new(), Namespace::new());
-    let mut on_b = spawn_service(&b, "listener (site b)", "targets-peer", &b_cfg, &[]);
-    on_b.expect_ready("targets-peer", T);
-    let mut on_a = spawn_service(
+    let mut on_b = peer(&b, "listener (site b)", "targets-peer", &b_cfg, &[]);
+    let mut on_a = peer(
         &a,
         "listener (site a)",
         "targets-peer",
         &a_cfg,
         &["--health", "gateway"],
     );
-    on_a.expect_ready("targets-peer", T);
     let gw_b = gateway(&b, "gateway b", &b_cfg);
     let _gw_a = gateway(&a, "gateway a", &a_cfg);
-    let mut feed = spawn_service(
+    let _feed = peer(
         &a,
         "feeder (site a)",
         "targets-peer",
         &a_cfg,
         &["--feed", "--period-ms", "2"],
     );
-    feed.expect_ready("targets-peer", T);
     let last_b = expect_targets(&mut on_b, 50, &BTreeMap::new());
 
     // Site a's listener reads along the whole time: what it got before the stop.
@@ -276,14 +278,13 @@ fn another_hosts_capture_times_arrive_on_our_clock() {
     );
     gw_b.expect_ready("gateway", T);
     let _gw_a = gateway(&a, "gateway a", &a_cfg);
-    let mut feed = spawn_service(
+    let _feed = peer(
         &a,
         "feeder (site a)",
         "targets-peer",
         &a_cfg,
         &["--feed", "--stamp-now"],
     );
-    feed.expect_ready("targets-peer", T);
 
     let mut ages = Vec::new();
     while ages.len() < 40 {
@@ -397,15 +398,13 @@ fn a_peer_without_the_credentials_gets_nothing() {
     let mut listeners: Vec<Proc> = [(&b, &b_cfg, "b"), (&x, &x_cfg, "x"), (&y, &y_cfg, "y")]
         .into_iter()
         .map(|(ns, cfg, s)| {
-            let mut l = spawn_service(
+            peer(
                 ns,
                 &format!("listener (site {s})"),
                 "targets-peer",
                 cfg,
                 &["--health", "gateway"],
-            );
-            l.expect_ready("targets-peer", T);
-            l
+            )
         })
         .collect();
     let _gws: Vec<Proc> = [
@@ -417,8 +416,7 @@ fn a_peer_without_the_credentials_gets_nothing() {
     .map(|(ns, cfg, s)| gateway(ns, &format!("gateway {s}"), cfg))
     .collect();
     let _gw_a = gateway(&a, "gateway a", &a_cfg);
-    let mut feed = spawn_service(&a, "feeder (site a)", "targets-peer", &a_cfg, &["--feed"]);
-    feed.expect_ready("targets-peer", T);
+    let _feed = peer(&a, "feeder (site a)", "targets-peer", &a_cfg, &["--feed"]);
 
     expect_targets(&mut listeners[0], 30, &BTreeMap::new());
     // By now the intruders had as long as site b; give them a second more, then look at
@@ -483,14 +481,13 @@ fn frames_cross_only_as_downscaled_jpeg_at_their_pace() {
         ),
     );
     let (a, b) = (Namespace::new(), Namespace::new());
-    let mut listener = spawn_service(
+    let mut listener = peer(
         &b,
         "frame-listen (site b)",
         "frame-listen",
         &b_cfg,
         &["--health", "gateway"],
     );
-    listener.expect_ready("frame-listen", T);
     let _gw_b = gateway(&b, "gateway b", &b_cfg);
     let _gw_a = gateway(&a, "gateway a", &a_cfg);
     let mut ingest = spawn_service(&a, "ingest (site a)", "skyweave-ingest", &a_cfg, &[]);
