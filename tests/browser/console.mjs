@@ -78,8 +78,12 @@ const checked = boxes.filter((b) => b.s === "confirmed" && b.px.length === 3 && 
 if (!boxes.length || !boxes.every((b) => b.same && b.canvas[0] === b.frame[0])) fail("drawn boxes are the tracks' boxes", boxes);
 const coloured = checked.filter((b) => near(b.px, b.followed ? colours.followed : colours.confirmed));
 if (checked.length && coloured.length < Math.ceil(checked.length / 2)) fail("box edges carry the box colour in the canvas", checked);
-const map = await page.evaluate(() => skyweave.map);
-const shownCount = await page.evaluate(() => document.getElementById("count").textContent);
+// Both in one evaluation (one turn of the page's event loop): read apart, a global tracks
+// message in between made them disagree (seen once: count 0, shown 6).
+const { map, shownCount } = await page.evaluate(() => ({
+  map: skyweave.map,
+  shownCount: document.getElementById("count").textContent,
+}));
 if (String(map.count) !== shownCount) fail("the count shown is the global tracks' count", { map, shownCount });
 say("step feeds", { rates, boxes: boxes.length, coloured: coloured.length, of: checked.length, map });
 
