@@ -1,6 +1,6 @@
 //! The pinhole camera model shared by the renderer (world -> pixel) and the localizer
 //! (pixel -> ground). One model, so the simulator and the localizer can never disagree
-//! on conventions (ARCHITECTURE.md: ENU world, OpenCV camera axes, off-nadir gimbal).
+//! on conventions (ENU world, OpenCV camera axes, off-nadir gimbal; the book: concepts.md).
 
 use bytemuck::Zeroable;
 use iceoryx2::prelude::ZeroCopySend;
@@ -34,11 +34,15 @@ impl Pose {
 
 /// How the camera is carried: a gimbal holds roll 0 and a fixed off-nadir angle whatever the
 /// airframe does; a body-fixed camera tilts with the drone's roll and pitch.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum CameraMount {
+    /// Roll 0 and the configured off-nadir angle, whatever the airframe does.
     #[default]
     Gimbal = 0,
+    /// Tilts with the drone's roll and pitch.
     BodyFixed = 1,
 }
 

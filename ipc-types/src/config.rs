@@ -4,9 +4,11 @@
 
 use std::path::Path;
 
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
-use crate::section::check::{finite, in_range, in_range_usize};
+use crate::section::check::{finite, in_range};
+use crate::section::check_ranges;
 
 use crate::camera::{CameraInfo, CameraMount};
 use crate::messages::MAX_DRONES;
@@ -63,25 +65,33 @@ struct Source {
 }
 
 /// Sizing of the shared-memory services and the pace of the fabric.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct FabricConfig {
     /// Frames per second each drone publishes.
+    #[schemars(range(min = 0.1, max = 1000.0))]
     pub rate_hz: f64,
     /// Most subscribers of one drone's frame topic (detector, recorder, probe, viewer).
+    #[schemars(range(min = 1, max = 16))]
     pub frame_subscribers: usize,
     /// Frames queued for a subscriber; when full the oldest is overwritten (a stale frame
     /// dropped for a newer one, counted by the receiver as a sequence gap). 1 = newest only.
+    #[schemars(range(min = 1, max = 16))]
     pub frame_buffer: usize,
     /// Most subscribers of any other topic.
+    #[schemars(range(min = 1, max = 64))]
     pub message_subscribers: usize,
     /// Messages a subscriber of any other topic may hold queued.
+    #[schemars(range(min = 1, max = 256))]
     pub message_buffer: usize,
     /// Most publishers of one topic (a restarted service briefly overlaps its dead self).
+    #[schemars(range(min = 1, max = 16))]
     pub publishers: usize,
     /// Most iceoryx2 nodes (processes) on one service.
+    #[schemars(range(min = 2, max = 1024))]
     pub nodes: usize,
     /// Interval of health heartbeats, ms.
+    #[schemars(range(min = 10, max = 60_000))]
     pub health_interval_ms: u64,
     /// /dev/shm the fabric may use, MiB (a 64 MB /dev/shm is common on small ground PCs);
     /// a config whose services could outgrow it is refused at load.
@@ -146,19 +156,33 @@ impl Default for FabricConfig {
     }
 }
 
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+/// A drone's camera: image size, intrinsics and how it is mounted.
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct CameraConfig {
+    /// Image width, pixels.
+    #[schemars(range(min = 16, max = 8192))]
     pub width: u32,
+    /// Image height, pixels.
+    #[schemars(range(min = 16, max = 8192))]
     pub height: u32,
-    /// Horizontal field of view, used when `fx` is not given.
+    /// Horizontal field of view, degrees, used when `fx` is not given.
+    #[schemars(range(min = 1.0, max = 170.0))]
     pub hfov_deg: f64,
+    /// Focal length along x, pixels (not given: from `hfov_deg`).
+    #[schemars(range(min = 1.0, max = 1e6))]
     pub fx: Option<f64>,
+    /// Focal length along y, pixels (not given: `fx`).
+    #[schemars(range(min = 1.0, max = 1e6))]
     pub fy: Option<f64>,
+    /// Principal point x, pixels, 0 to `width` (not given: the image centre).
     pub cx: Option<f64>,
+    /// Principal point y, pixels, 0 to `height` (not given: the image centre).
     pub cy: Option<f64>,
-    /// Angle between the optical axis and straight down (0 = nadir, 90 = horizon).
+    /// Angle between the optical axis and straight down, degrees (0 = nadir, 90 = horizon).
+    #[schemars(range(min = 0.0, max = 89.0))]
     pub off_nadir_deg: f64,
+    /// How the camera is carried.
     pub mount: CameraMount,
 }
 
@@ -208,14 +232,18 @@ impl CameraConfig {
     }
 }
 
-#[derive(Debug, Clone, Deserialize)]
+/// One drone of the deployment: `[[drone]]`.
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct DroneConfig {
+    /// The drone's id, 0 to 15, unique; its topics are `skyweave/drone/{id}/...`.
     pub id: u32,
-    /// Start position, ENU metres.
+    /// Start position, ENU metres; the altitude (the third) above 0.5 m.
     pub start: [f64; 3],
+    /// Start heading, degrees counter-clockwise from +x (ENU east).
     #[serde(default)]
     pub yaw_deg: f64,
+    /// The scripted flight path the simulated drone flies when guidance does not steer it.
     #[serde(default)]
     pub path: PathConfig,
     /// Replaces the top-level `[camera]` for this drone.
@@ -226,7 +254,7 @@ pub struct DroneConfig {
 
 /// One drone's MAVLink link (`[drone.mavlink]`): where its autopilot listens, and whom the
 /// bridge speaks as. Command-line flags of `skyweave-mavlink` override each key.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct MavlinkConfig {
     /// Autopilot endpoint the bridge sends to, `HOST:PORT`.
@@ -235,9 +263,10 @@ pub struct MavlinkConfig {
     /// sends from).
     #[serde(default = "MavlinkConfig::default_bind")]
     pub bind: String,
-    /// MAVLink system and component id of the autopilot.
+    /// MAVLink system id of the autopilot.
     #[serde(default = "MavlinkConfig::one")]
     pub target_system: u8,
+    /// MAVLink component id of the autopilot.
     #[serde(default = "MavlinkConfig::one")]
     pub target_component: u8,
     /// Where the autopilot's local NED origin (its EKF origin) lies in the world, ENU m.
@@ -256,35 +285,48 @@ impl MavlinkConfig {
     }
 }
 
-/// A scripted flight path.
-#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+/// A scripted flight path (`[drone.path]`, its `kind` picks one).
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema, PartialEq, Default)]
 #[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
 pub enum PathConfig {
+    /// Stay at the start position.
     #[default]
     Hover,
     /// Circle `center` at `radius`; `speed` m/s along the circle; the drone faces the centre
     /// when `look_at_center`, else along its path.
     Orbit {
+        /// Centre of the circle, ENU x, y metres.
         center: [f64; 2],
+        /// Radius, m (0.1 to 10 000).
         radius: f64,
+        /// Speed along the circle, m/s (0 to 50).
         speed: f64,
+        /// Fly clockwise seen from above.
         #[serde(default)]
         clockwise: bool,
+        /// Face the centre (else along the path).
         #[serde(default = "yes")]
         look_at_center: bool,
     },
     /// Fly through `points` (ENU x, y, z) at `speed`, back to the first when `cyclic`.
     Waypoints {
+        /// ENU x, y, z of each waypoint, m; at least one, each above 0.5 m.
         points: Vec<[f64; 3]>,
+        /// Speed, m/s (0.01 to 50).
         speed: f64,
+        /// Back to the first point after the last.
         #[serde(default = "yes")]
         cyclic: bool,
     },
     /// Back-and-forth sweep of the rectangle `origin` + `size` with lanes `spacing` apart.
     Lawnmower {
+        /// Corner of the rectangle, ENU x, y metres.
         origin: [f64; 2],
+        /// Extent of the rectangle along x and y, m (each 0.1 to 10 000).
         size: [f64; 2],
+        /// Distance between lanes, m (0.1 to 10 000).
         spacing: f64,
+        /// Speed, m/s (0.01 to 50).
         speed: f64,
     },
 }
@@ -294,38 +336,49 @@ fn yes() -> bool {
 }
 
 /// When `skyweave up` restarts a child (the systemd `Restart=` values it mirrors).
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum RestartPolicy {
+    /// Never restarted.
     No,
+    /// Restarted when it exits with a status other than 0, or is killed by a signal.
     #[default]
     OnFailure,
+    /// Restarted whenever it exits.
     Always,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+/// A process `skyweave up` starts: `[[service]]`.
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ServiceConfig {
     /// Unit name, also the health topic (`skyweave/health/{name}`).
     pub name: String,
     /// Program; a bare name is looked up beside the `skyweave` binary, then on PATH.
     pub program: String,
+    /// Its command-line arguments.
     #[serde(default)]
     pub args: Vec<String>,
+    /// When it is restarted (systemd's `Restart=`).
     #[serde(default)]
     pub restart: RestartPolicy,
     /// First restart delay, s; doubles on each quick failure.
     #[serde(default = "default_restart_sec")]
+    #[schemars(range(min = 0.0, max = 600.0))]
     pub restart_sec: f64,
     /// At most this many starts within `start_limit_interval_sec`, then the unit is failed.
     #[serde(default = "default_burst")]
+    #[schemars(range(min = 1))]
     pub start_limit_burst: u32,
+    /// The window of `start_limit_burst`, s.
     #[serde(default = "default_interval")]
+    #[schemars(range(min = 0.0, max = 3600.0))]
     pub start_limit_interval_sec: f64,
     /// Watchdog, s: a service whose event loop sends no `WATCHDOG=1` for this long after it
     /// was ready is killed and restarted (systemd's `WatchdogSec=`, mirrored by
     /// `skyweave up`); 0 turns it off.
     #[serde(default = "default_watchdog")]
+    #[schemars(range(min = 0.0, max = 3600.0))]
     pub watchdog_sec: f64,
 }
 
@@ -389,8 +442,8 @@ impl DeploymentConfig {
         let only: crate::section::Only<T> =
             toml::from_str(text).map_err(|e| toml_error(text, file, &e))?;
         let section = only.0.unwrap_or_default();
-        section
-            .validate(self)
+        crate::section::check_ranges("", &section)
+            .and_then(|()| section.validate(self))
             .map_err(|(key, problem)| ConfigError {
                 file: file.clone(),
                 key: format!("{}.{key}", T::NAME),
@@ -420,13 +473,14 @@ impl DeploymentConfig {
     /// The core's checks, in order: `[fabric]`, `[camera]` and the drones, the shared-memory
     /// budget, the services. (Each section's own checks are its [`crate::Section::validate`].)
     fn validate(&self) -> Result<(), (String, String)> {
-        validate_fabric(&self.fabric)?;
+        check_ranges("fabric", &self.fabric)?;
         self.validate_drones()?;
         self.validate_shm_budget()?;
         self.validate_services()
     }
 
     fn validate_drones(&self) -> Result<(), (String, String)> {
+        check_ranges("camera", &self.camera)?;
         validate_camera("camera", &self.camera)?;
         if self.drones.is_empty() {
             return Err(("drone".into(), "at least one [[drone]] is needed".into()));
@@ -445,6 +499,7 @@ impl DeploymentConfig {
 
     fn validate_drone(&self, i: usize, d: &DroneConfig) -> Result<(), (String, String)> {
         let key = format!("drone[{i}]");
+        check_ranges(&key, d)?;
         if d.id as usize >= MAX_DRONES {
             return Err((
                 format!("{key}.id"),
@@ -468,6 +523,7 @@ impl DeploymentConfig {
         }
         finite(&format!("{key}.yaw_deg"), d.yaw_deg)?;
         if let Some(c) = &d.camera {
+            check_ranges(&format!("{key}.camera"), c)?;
             validate_camera(&format!("{key}.camera"), c)?;
         }
         validate_path(&format!("{key}.path"), &d.path)?;
@@ -526,52 +582,15 @@ impl DeploymentConfig {
             if s.program.is_empty() {
                 return Err((format!("{key}.program"), "must not be empty".into()));
             }
-            in_range(&format!("{key}.restart_sec"), s.restart_sec, 0.0, 600.0)?;
-            in_range(&format!("{key}.watchdog_sec"), s.watchdog_sec, 0.0, 3600.0)?;
-            in_range(
-                &format!("{key}.start_limit_interval_sec"),
-                s.start_limit_interval_sec,
-                0.0,
-                3600.0,
-            )?;
-            if s.start_limit_burst == 0 {
-                return Err((
-                    format!("{key}.start_limit_burst"),
-                    "must be at least 1".into(),
-                ));
-            }
+            check_ranges(&key, s)?;
         }
         Ok(())
     }
 }
 
-fn validate_fabric(f: &FabricConfig) -> Result<(), (String, String)> {
-    in_range("fabric.rate_hz", f.rate_hz, 0.1, 1000.0)?;
-    in_range_usize("fabric.frame_subscribers", f.frame_subscribers, 1, 16)?;
-    in_range_usize("fabric.frame_buffer", f.frame_buffer, 1, 16)?;
-    in_range_usize("fabric.message_subscribers", f.message_subscribers, 1, 64)?;
-    in_range_usize("fabric.message_buffer", f.message_buffer, 1, 256)?;
-    in_range_usize("fabric.publishers", f.publishers, 1, 16)?;
-    in_range_usize("fabric.nodes", f.nodes, 2, 1024)?;
-    in_range(
-        "fabric.health_interval_ms",
-        f.health_interval_ms as f64,
-        10.0,
-        60_000.0,
-    )?;
-    Ok(())
-}
-
+/// What the schema's ranges ([`check_ranges`]) cannot say: the principal point inside the
+/// image.
 fn validate_camera(key: &str, c: &CameraConfig) -> Result<(), (String, String)> {
-    in_range_usize(&format!("{key}.width"), c.width as usize, 16, 8192)?;
-    in_range_usize(&format!("{key}.height"), c.height as usize, 16, 8192)?;
-    in_range(&format!("{key}.hfov_deg"), c.hfov_deg, 1.0, 170.0)?;
-    in_range(&format!("{key}.off_nadir_deg"), c.off_nadir_deg, 0.0, 89.0)?;
-    for (name, v) in [("fx", c.fx), ("fy", c.fy)] {
-        if let Some(v) = v {
-            in_range(&format!("{key}.{name}"), v, 1.0, 1e6)?;
-        }
-    }
     if let Some(cx) = c.cx {
         in_range(&format!("{key}.cx"), cx, 0.0, c.width as f64)?;
     }

@@ -1,4 +1,4 @@
-//! Message types of every topic (ARCHITECTURE.md). All are `#[repr(C)]`, fixed-size and
+//! Message types of every topic (the book: reference/topics.md). All are `#[repr(C)]`, fixed-size and
 //! `ZeroCopySend`, so they are written in place in shared memory and read without copying.
 //! Enums travel as their `u32` wire value and are decoded with a checked `from_wire`.
 

@@ -96,6 +96,7 @@ pub mod topic {
     pub const fn frame(d: u32) -> Topic<Frame> {
         Topic::new(TopicId::Frame(d))
     }
+    /// The detector's boxes in drone `d`'s frame: class, score, pixels.
     pub const fn detections(d: u32) -> Topic<Detections> {
         Topic::new(TopicId::Detections(d))
     }
@@ -104,6 +105,8 @@ pub mod topic {
     pub const fn embeddings(d: u32) -> Topic<Embeddings> {
         Topic::new(TopicId::Embeddings(d))
     }
+    /// Drone `d`'s tracker: every track of the frame, its id, box, state and whether it is
+    /// the one followed.
     pub const fn tracks(d: u32) -> Topic<Tracks> {
         Topic::new(TopicId::Tracks(d))
     }
@@ -112,9 +115,12 @@ pub mod topic {
     pub const fn track_embeddings(d: u32) -> Topic<TrackEmbeddings> {
         Topic::new(TopicId::TrackEmbeddings(d))
     }
+    /// Drone `d`'s tracks placed on the ground by the localizer: ENU position and covariance.
     pub const fn targets(d: u32) -> Topic<Targets> {
         Topic::new(TopicId::Targets(d))
     }
+    /// Guidance's velocity and yaw-rate set-point for drone `d` (to the simulator or the
+    /// MAVLink bridge).
     pub const fn command(d: u32) -> Topic<GuidanceCommand> {
         Topic::new(TopicId::Command(d))
     }
@@ -126,6 +132,8 @@ pub mod topic {
     pub const fn pose(d: u32) -> Topic<DronePose> {
         Topic::new(TopicId::Pose(d))
     }
+    /// The global tracker: every unique object of all drones, its global id, position,
+    /// contributors and the live count.
     pub const fn global_tracks() -> Topic<GlobalTracks> {
         Topic::new(TopicId::GlobalTracks)
     }

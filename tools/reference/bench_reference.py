@@ -3,7 +3,7 @@
 like sort.py times itself (only Sort.update; loading excluded), for comparison with
 `cargo bench -p tracker --bench throughput` on the same files.
 
-    python tools/reference/bench_reference.py --sort-py /path/to/sort.py ../shared/data/mot15
+    python tools/reference/bench_reference.py --sort-py /path/to/sort.py tests/data/mot15
 """
 import argparse
 import glob

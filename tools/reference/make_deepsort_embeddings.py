@@ -60,11 +60,16 @@ def main():
     ap.add_argument("out")
     ap.add_argument("seqs", nargs="+")
     a = ap.parse_args()
+    def mot_file(seq, kind):
+        # MOTChallenge's <seq>/det/det.txt, or tests/data/mot15's <seq>/det.txt
+        nested = Path(a.mot15) / seq / kind / (kind + ".txt")
+        return nested if nested.exists() else Path(a.mot15) / seq / (kind + ".txt")
+
     for seq in a.seqs:
         rng = np.random.default_rng(SEED + zlib.crc32(seq.encode()))
-        dets = read_rows(Path(a.mot15) / seq / "det" / "det.txt")
+        dets = read_rows(mot_file(seq, "det"))
         gt = {}
-        for r in read_rows(Path(a.mot15) / seq / "gt" / "gt.txt"):
+        for r in read_rows(mot_file(seq, "gt")):
             gt.setdefault(int(r[0]), []).append((int(r[1]), r[2:6]))
         ids = sorted({k for rows in gt.values() for k, _ in rows})
         proto = {k: unit(rng.standard_normal(a.dim)) for k in ids}

@@ -33,7 +33,10 @@ def main():
     mot, emb, out, *seqs = args
     for seq in seqs:
         dets = {}
-        for line in (Path(mot) / seq / "det" / "det.txt").read_text().splitlines():
+        det = Path(mot) / seq / "det" / "det.txt"
+        if not det.exists():  # tests/data/mot15's flat layout
+            det = Path(mot) / seq / "det.txt"
+        for line in det.read_text().splitlines():
             if not line.strip():
                 continue
             f = [float(x) for x in line.split(",")]

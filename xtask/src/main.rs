@@ -1,7 +1,10 @@
-//! `cargo xtask setup | test | bench | demo | soak` — the project's build tasks.
+//! `cargo xtask setup | test | bench | demo | soak | docs | figures` — the project's build
+//! tasks.
 //!
 //! Every child process started from here gets `ORT_DYLIB_PATH` (see [`ort_dylib_path`]).
 
+mod docs;
+mod figures;
 mod setup;
 mod soak;
 
@@ -30,7 +33,7 @@ Environment:
 #[command(
     name = "xtask",
     bin_name = "cargo xtask",
-    about = "The project's build tasks: setup | test | bench | demo | soak",
+    about = "The project's build tasks: setup | test | bench | demo | soak | docs | figures",
     after_help = ENVIRONMENT
 )]
 struct Cli {
@@ -57,8 +60,8 @@ enum Task {
         #[arg(value_name = "ARGS")]
         criterion_args: Vec<String>,
     },
-    /// Setup, release build, `skyweave up configs/default.toml` for DUR (default 30s), then
-    /// print target/demo/summary.json.
+    /// Set up what the demo runs, build its binaries (release), run the four-drone
+    /// simulated deployment under `skyweave up` for DUR (default 30s), print what it did.
     Demo {
         /// How long the fabric runs: 30s, 2m, 1m30s, 500ms, or a number of seconds.
         #[arg(long = "for", value_name = "DUR", default_value = DEMO_DURATION,
@@ -69,6 +72,24 @@ enum Task {
     /// 10m), recorded: rates, drops, latency, memory, shared memory; prints which targets
     /// hold (exit 1 when one does not) and draws DIR/soak.png.
     Soak(soak::SoakArgs),
+    /// Write the generated reference pages (configuration, topics), check every internal
+    /// link, build the book into target/book/ (mdBook).
+    Docs {
+        /// Compare the generated pages with the committed ones instead of writing them
+        /// (fails when they differ: CI).
+        #[arg(long)]
+        check: bool,
+    },
+    /// Run the commands that make the book's figures again (docs/figures/*.toml), each
+    /// one's output in target/figures/ID.log.
+    Figures {
+        /// Only these figures (ids from --list).
+        #[arg(value_name = "ID")]
+        ids: Vec<String>,
+        /// List the figures and their commands, run nothing.
+        #[arg(long)]
+        list: bool,
+    },
 }
 
 /// A duration as humantime reads it (`30s`, `2m`, `1m 30s`), or a plain number of seconds
@@ -118,6 +139,8 @@ fn run(task: Task) -> Result<()> {
         Task::Bench { criterion_args } => bench(&criterion_args),
         Task::Demo { duration } => demo(duration),
         Task::Soak(a) => soak::soak(&a),
+        Task::Docs { check } => docs::docs(check),
+        Task::Figures { ids, list } => figures::figures(&ids, list),
     }
 }
 
@@ -186,7 +209,7 @@ fn exit_code(status: ExitStatus) -> u8 {
     }
 }
 
-fn describe(c: &Command) -> String {
+pub(crate) fn describe(c: &Command) -> String {
     let prog = Path::new(c.get_program())
         .file_name()
         .unwrap_or(c.get_program())
@@ -197,7 +220,7 @@ fn describe(c: &Command) -> String {
 }
 
 /// Runs `c` with inherited stdio; an unsuccessful exit becomes [`Failed`].
-fn run_cmd(mut c: Command) -> Result<()> {
+pub(crate) fn run_cmd(mut c: Command) -> Result<()> {
     let what = describe(&c);
     eprintln!("xtask: {what}");
     let status = c.status().with_context(|| format!("cannot start {what}"))?;
@@ -359,6 +382,17 @@ fn test(runner_args: &[String]) -> Result<()> {
         "warnings",
     ]);
     steps.push(step("clippy", c));
+
+    // The book: the generated reference pages equal the committed ones, no broken internal
+    // link, and mdBook builds it.
+    match std::env::current_exe() {
+        Ok(me) => {
+            let mut c = command(me);
+            c.args(["docs", "--check"]);
+            steps.push(step("docs: reference pages, links, book", c));
+        }
+        Err(e) => steps.push(not_run("docs: reference pages, links, book", &e.to_string())),
+    }
 
     let mut c = command("bash");
     c.args(["deploy/test.sh", "install"]);
@@ -657,16 +691,99 @@ fn demo_config(out_dir: &std::path::Path) -> Result<std::path::PathBuf> {
     Ok(out)
 }
 
-fn demo(duration: Duration) -> Result<()> {
-    setup::setup()?;
+/// The binaries the demo runs: every `[[service]]` program of its config, and `skyweave`
+/// (the supervisor, the probe, the profiler and the recorder), each once.
+fn demo_programs(config: &Path) -> Result<Vec<String>> {
+    let text = std::fs::read_to_string(config)
+        .with_context(|| format!("cannot read {}", config.display()))?;
+    let doc: toml::Table = text
+        .parse()
+        .with_context(|| format!("{} is not TOML", config.display()))?;
+    let mut bins = vec!["skyweave".to_string()];
+    let services = doc.get("service").and_then(toml::Value::as_array);
+    for s in services.into_iter().flatten() {
+        if let Some(p) = s.get("program").and_then(toml::Value::as_str)
+            && !bins.iter().any(|b| b == p)
+        {
+            bins.push(p.to_string());
+        }
+    }
+    Ok(bins)
+}
 
-    let mut c = cargo();
-    c.args(["build", "--release", "--workspace", "--bins"]);
-    run_cmd(c)?;
+/// The demo's phases, numbered, each with the time it took.
+struct Phases {
+    n: usize,
+    done: Vec<(&'static str, Duration)>,
+    started: Instant,
+}
+
+impl Phases {
+    fn start(&mut self, name: &'static str, what: &str) {
+        self.started = Instant::now();
+        self.done.push((name, Duration::ZERO));
+        eprintln!("\n== demo [{}/{}] {name}: {what}", self.done.len(), self.n);
+    }
+
+    fn end(&mut self) {
+        if let Some(last) = self.done.last_mut() {
+            last.1 = self.started.elapsed();
+            eprintln!("== demo [{}/{}] {} done in {:.1} s", self.done.len(), self.n, last.0, last.1.as_secs_f64());
+        }
+    }
+
+    fn summary(&self) -> String {
+        let parts: Vec<String> = (self.done.iter())
+            .map(|(n, d)| format!("{n} {:.0} s", d.as_secs_f64()))
+            .collect();
+        let total: Duration = self.done.iter().map(|d| d.1).sum();
+        format!(
+            "{} ({:.0} min {:.0} s in all)",
+            parts.join(", "),
+            (total.as_secs() / 60) as f64,
+            (total.as_secs() % 60) as f64
+        )
+    }
+}
+
+fn demo(duration: Duration) -> Result<()> {
+    let mut phases = Phases {
+        n: 4,
+        done: Vec::new(),
+        started: Instant::now(),
+    };
+    phases.start(
+        "set-up",
+        "GStreamer's headers (Debian) and the bundled ONNX Runtime, where missing",
+    );
+    setup::setup_demo()?;
+    phases.end();
 
     let out_dir = target_dir().join("demo");
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create {}", out_dir.display()))?;
+    let config_path = demo_config(&out_dir)?;
+    let bins = demo_programs(&config_path)?;
+    phases.start(
+        "build",
+        &format!("the {} release binaries it runs: {}", bins.len(), bins.join(" ")),
+    );
+    let mut c = cargo();
+    c.args(["build", "--release"]);
+    for b in &bins {
+        c.args(["--bin", b]);
+    }
+    run_cmd(c)?;
+    phases.end();
+    phases.start(
+        "run",
+        &format!(
+            "{} of the four-drone simulation under `skyweave up` ({}), with a probe, the \
+             profiler and the recorder",
+            humantime::format_duration(duration),
+            config_path.display()
+        ),
+    );
     let summary = out_dir.join("summary.json");
     // Mosaics of an earlier run would be mistaken for this one's.
     for e in std::fs::read_dir(&out_dir)?.filter_map(|e| e.ok()) {
@@ -682,8 +799,7 @@ fn demo(duration: Duration) -> Result<()> {
         Err(e) => return Err(e).with_context(|| format!("cannot remove {}", summary.display())),
     }
 
-    let config = demo_config(&out_dir)?;
-    let config = config.to_string_lossy().into_owned();
+    let config = config_path.to_string_lossy().into_owned();
     let skyweave = target_dir().join("release").join("skyweave");
     // A second probe saves a few 2x2 mosaics of what the drones see while the fabric runs.
     let secs = Some(duration.as_secs_f64())
@@ -737,6 +853,8 @@ fn demo(duration: Duration) -> Result<()> {
     let profiled = prof.wait();
     let recorded = rec.wait();
     up?;
+    phases.end();
+    phases.start("report", "what the fabric did, from its health counters and trace stamps");
 
     let text = std::fs::read_to_string(&summary).with_context(|| {
         format!(
@@ -771,6 +889,8 @@ fn demo(duration: Duration) -> Result<()> {
         println!("  open it in Foxglove: {sw} export {r} --foxglove target/demo/run-foxglove.mcap");
     }
     print_profile(profiled, &profile_txt, &profile_dir);
+    phases.end();
+    println!("\ndemo phases: {}", phases.summary());
     Ok(())
 }
 
@@ -836,6 +956,29 @@ mod tests {
             assert_eq!(demo[k], default[k], "{k}");
         }
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_demo_builds_the_programs_of_its_services_and_skyweave_only() {
+        let dir = std::env::temp_dir().join(format!("xtask-demo-bins-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let bins = demo_programs(&demo_config(&dir).unwrap()).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(bins[0], "skyweave");
+        for b in [
+            "skyweave-ingest",
+            "skyweave-detector",
+            "skyweave-tracker",
+            "skyweave-localizer",
+            "skyweave-guidance",
+            "skyweave-global-tracker",
+            "skyweave-console",
+        ] {
+            assert_eq!(bins.iter().filter(|x| *x == b).count(), 1, "{b} in {bins:?}");
+        }
+        for b in ["skyweave-gateway", "skyweave-eval", "skyweave-sim-camera", "skyweave-mavlink"] {
+            assert!(!bins.iter().any(|x| x == b), "{b} in {bins:?}");
+        }
     }
 
     #[test]

@@ -1,4 +1,5 @@
 //! `cargo xtask setup`: installs what is missing; silent and quick when nothing is.
+//! `cargo xtask demo` installs only its part ([`setup_demo`]).
 //!
 //! - ONNX Runtime, unpacked from the `onnxruntime` PyPI wheel (`pip download` only: no
 //!   Python environment is changed) into `target/onnxruntime/lib/`.
@@ -12,6 +13,7 @@
 //!   `$XDG_CACHE_HOME/skyweave`, else `~/.cache/skyweave`) and `target/venv-ultralytics` is a
 //!   link to it, so a fresh clone of the same machine (CI's) reuses it instead of unpacking
 //!   5 GB again (10 minutes from pip's cache).
+//! - mdBook, built from crates.io into the same cache (`cargo xtask docs`).
 
 use std::fs;
 use std::io::Read;
@@ -106,8 +108,29 @@ pub fn bundled_ort_link() -> PathBuf {
     ort_dir().join("lib").join("libonnxruntime.so")
 }
 
+/// Debian packages the demo needs: GStreamer to build ingest against (its `video` source is
+/// in every ingest binary). The rest of [`DEBIAN_PACKAGES`] is for the tests.
+pub const DEMO_DEBIAN_PACKAGES: &[&str] =
+    &["libgstreamer1.0-dev", "libgstreamer-plugins-base1.0-dev"];
+
+/// What `cargo xtask demo` runs and nothing more: the GStreamer headers ingest builds
+/// against and the bundled ONNX Runtime. No browser, no virtualenvs, no mdBook.
+pub fn setup_demo() -> Result<()> {
+    debian_packages(DEMO_DEBIAN_PACKAGES)?;
+    bundled_onnxruntime()
+}
+
+/// Everything the build, the tests, the benches and the book need.
 pub fn setup() -> Result<()> {
-    debian_packages()?;
+    debian_packages(DEBIAN_PACKAGES)?;
+    bundled_onnxruntime()?;
+    mavlink_venv()?;
+    ultralytics_venv()?;
+    browser_tests()?;
+    crate::docs::install_mdbook()
+}
+
+fn bundled_onnxruntime() -> Result<()> {
     if let Err(e) = onnxruntime() {
         // A user who brings their own ONNX Runtime is not blocked by the bundled one.
         match std::env::var_os("ORT_DYLIB_PATH").filter(|v| !v.is_empty()) {
@@ -119,9 +142,7 @@ pub fn setup() -> Result<()> {
             _ => return Err(e),
         }
     }
-    mavlink_venv()?;
-    ultralytics_venv()?;
-    browser_tests()
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------
@@ -240,21 +261,28 @@ pub fn ultralytics_venv_dir() -> PathBuf {
     target_dir().join("venv-ultralytics")
 }
 
-/// Where the peer's venv really is: in the user's cache, shared by every checkout of the
-/// machine, so that a clean clone (CI's) does not unpack 5 GB again.
-fn ultralytics_venv_store() -> PathBuf {
+/// The user's cache for what every checkout of the machine shares (the peer's venv,
+/// mdBook): `$SKYWEAVE_CACHE_DIR`, else `$XDG_CACHE_HOME/skyweave`, else
+/// `~/.cache/skyweave`, so that a clean clone (CI's) does not make them again.
+pub fn cache_dir() -> PathBuf {
     let env_dir = |name: &str| {
         std::env::var_os(name)
             .filter(|v| !v.is_empty())
             .map(PathBuf::from)
     };
     if let Some(dir) = env_dir("SKYWEAVE_CACHE_DIR") {
-        return dir.join("venv-ultralytics");
+        return dir;
     }
     match env_dir("XDG_CACHE_HOME").or_else(|| env_dir("HOME").map(|h| h.join(".cache"))) {
-        Some(cache) => cache.join("skyweave/venv-ultralytics"),
-        None => target_dir().join("venv-ultralytics-store"),
+        Some(cache) => cache.join("skyweave"),
+        None => target_dir().join("cache"),
     }
+}
+
+/// Where the peer's venv really is: in the user's cache, shared by every checkout of the
+/// machine, so that a clean clone (CI's) does not unpack 5 GB again.
+fn ultralytics_venv_store() -> PathBuf {
+    cache_dir().join("venv-ultralytics")
 }
 
 /// Runs `tools/peer-ultralytics/setup.sh` (the pinned requirements, torch without triton)
@@ -314,8 +342,8 @@ fn link_to(link: &Path, to: &Path) -> Result<()> {
 // ---------------------------------------------------------------------------------------
 // Debian packages
 
-fn debian_packages() -> Result<()> {
-    let missing: Vec<&str> = DEBIAN_PACKAGES
+fn debian_packages(wanted: &[&'static str]) -> Result<()> {
+    let missing: Vec<&str> = wanted
         .iter()
         .copied()
         .filter(|p| !dpkg_installed(p))

@@ -4,25 +4,28 @@
 //! command timeout in seconds) are methods or are computed where they are used.
 
 use ipc_types::messages::MAX_ACTORS;
-use ipc_types::section::check::{finite, in_range, in_range_usize};
+use ipc_types::section::check::{finite, in_range};
 use ipc_types::{DeploymentConfig, Section};
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// How simulated actors walk (the paper's scenario patterns).
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum ActorPattern {
+    /// Each walks to random points of the area, one after another.
     #[default]
     RandomWalk,
     /// Side by side in a line, all walking the same way.
     StraightLine,
     /// Toward the centre from around the area, across it and back.
     CrossPath,
+    /// Standing still.
     Static,
 }
 
 /// Kind of ground texture; each seed varies the layout.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum GroundStyle {
     /// Grass with a road and gravel paths.
@@ -39,23 +42,36 @@ pub enum GroundStyle {
     Randomized,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+/// The simulated world: `[sim]`.
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
+    /// Seed of the world: the people's starts and walks, the trees, the ground's layout.
     pub seed: u64,
     /// The world is `[-x, x] x [-y, y]` metres around the origin.
+    #[schemars(inner(range(min = 1.0, max = 10_000.0)))]
     pub half_extent: [f64; 2],
+    /// Number of people walking.
+    #[schemars(range(max = 128))]
     pub actors: usize,
+    /// How they walk.
     pub pattern: ActorPattern,
-    /// Walking speed range, m/s.
+    /// Walking speed range `[slowest, fastest]`, m/s; each person walks at a speed drawn
+    /// from it (the second not below the first).
+    #[schemars(inner(range(min = 0.0, max = 20.0)))]
     pub actor_speed: [f64; 2],
+    /// Number of trees (occluders, with their shadows).
+    #[schemars(range(max = 256))]
     pub trees: usize,
+    /// Kind of ground texture.
     pub ground: GroundStyle,
     /// Sun elevation above the horizon, degrees (shading and shadow length).
+    #[schemars(range(min = 5.0, max = 90.0))]
     pub sun_elevation_deg: f64,
     /// Sun azimuth, degrees counter-clockwise from +x.
     pub sun_azimuth_deg: f64,
     /// Overall light level (1 = noon).
+    #[schemars(range(min = 0.1, max = 2.0))]
     pub brightness: f64,
     /// Drone response to guidance commands.
     pub dynamics: DynamicsConfig,
@@ -90,16 +106,20 @@ impl SimConfig {
 }
 
 /// First-order response of a simulated drone to velocity and yaw-rate set-points.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DynamicsConfig {
     /// Time constant of the velocity response, s.
+    #[schemars(range(min = 0.0, max = 10.0))]
     pub tau_s: f64,
     /// Horizontal speed limit, m/s.
+    #[schemars(range(min = 0.0, max = 50.0))]
     pub max_speed: f64,
     /// Vertical speed limit, m/s.
+    #[schemars(range(min = 0.0, max = 20.0))]
     pub max_climb: f64,
     /// Yaw-rate limit, rad/s.
+    #[schemars(range(min = 0.0, max = 10.0))]
     pub max_yaw_rate: f64,
 }
 
@@ -118,25 +138,15 @@ impl Section for SimConfig {
     const NAME: &'static str = "sim";
 
     fn validate(&self, _: &DeploymentConfig) -> Result<(), (String, String)> {
-        in_range_usize("actors", self.actors, 0, MAX_ACTORS)?;
-        in_range_usize("trees", self.trees, 0, 256)?;
-        in_range("half_extent[0]", self.half_extent[0], 1.0, 10_000.0)?;
-        in_range("half_extent[1]", self.half_extent[1], 1.0, 10_000.0)?;
-        in_range("actor_speed[0]", self.actor_speed[0], 0.0, 20.0)?;
+        // The schema's range of `actors` is MAX_ACTORS written out (a literal there).
+        const _: () = assert!(MAX_ACTORS == 128);
         in_range(
             "actor_speed[1]",
             self.actor_speed[1],
             self.actor_speed[0],
             20.0,
         )?;
-        in_range("sun_elevation_deg", self.sun_elevation_deg, 5.0, 90.0)?;
-        finite("sun_azimuth_deg", self.sun_azimuth_deg)?;
-        in_range("brightness", self.brightness, 0.1, 2.0)?;
-        let d = &self.dynamics;
-        in_range("dynamics.tau_s", d.tau_s, 0.0, 10.0)?;
-        in_range("dynamics.max_speed", d.max_speed, 0.0, 50.0)?;
-        in_range("dynamics.max_climb", d.max_climb, 0.0, 20.0)?;
-        in_range("dynamics.max_yaw_rate", d.max_yaw_rate, 0.0, 10.0)
+        finite("sun_azimuth_deg", self.sun_azimuth_deg)
     }
 }
 

@@ -7,7 +7,7 @@ use ipc_types::{BoxPx, DeploymentConfig, Pose};
 use sim::world::Tree;
 use sim::{RenderStyle, SimConfig, Simulator, key_colour};
 
-/// The camera model written out by hand from ARCHITECTURE.md's conventions: yaw CCW from
+/// The camera model written out by hand from the conventions of `ipc-types/src/camera.rs`: yaw CCW from
 /// +x, off-nadir from straight down, camera roll 0, OpenCV axes, pinhole fx fy cx cy.
 #[allow(clippy::too_many_arguments)]
 fn hand_project(

@@ -5,10 +5,11 @@ use std::path::PathBuf;
 
 use ipc_types::DeploymentConfig;
 use ipc_types::section::{Section, check};
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// The operator console: where it listens, who may use it, and what its previews cost.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct ConsoleConfig {
     /// Address and port of the page. On loopback (the default) no token is asked; on any
@@ -18,19 +19,25 @@ pub struct ConsoleConfig {
     /// `listen` is beyond loopback. Relative to the working directory.
     pub token_file: Option<PathBuf>,
     /// Preview frames per second and drone, while someone watches that drone.
+    #[schemars(range(min = 0.1, max = 60.0))]
     pub preview_hz: f64,
     /// Width of a preview frame, pixels (the height keeps the camera's aspect).
+    #[schemars(range(min = 16, max = 4096))]
     pub preview_width: u32,
     /// JPEG quality of the previews, 1-100.
+    #[schemars(range(min = 1, max = 100))]
     pub jpeg_quality: u8,
     /// Selections one client may send per second (a burst of twice that is allowed).
+    #[schemars(range(min = 0.1, max = 1000.0))]
     pub selections_per_s: f64,
     /// Origins allowed on the WebSocket besides the page's own (`http://host:port`), e.g.
     /// a reverse proxy's.
     pub allowed_origins: Vec<String>,
     /// A service whose heartbeat is older than this is shown down, ms.
+    #[schemars(range(min = 1, max = 600_000))]
     pub down_after_ms: u64,
     /// Points of each global track's trail on the map.
+    #[schemars(range(max = 10_000))]
     pub trail_len: usize,
 }
 
@@ -61,13 +68,6 @@ impl Section for ConsoleConfig {
     const NAME: &'static str = "console";
 
     fn validate(&self, cfg: &DeploymentConfig) -> Result<(), (String, String)> {
-        use check::{in_range, in_range_usize};
-        in_range("preview_hz", self.preview_hz, 0.1, 60.0)?;
-        in_range("preview_width", self.preview_width as f64, 16.0, 4096.0)?;
-        in_range("jpeg_quality", self.jpeg_quality as f64, 1.0, 100.0)?;
-        in_range("selections_per_s", self.selections_per_s, 0.1, 1000.0)?;
-        in_range("down_after_ms", self.down_after_ms as f64, 1.0, 600_000.0)?;
-        in_range_usize("trail_len", self.trail_len, 0, 10_000)?;
         let beat = cfg.fabric.health_interval_ms;
         if self.down_after_ms <= beat {
             return Err((

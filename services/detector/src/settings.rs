@@ -5,14 +5,14 @@
 use std::path::PathBuf;
 
 use ipc_types::messages::MAX_DETECTIONS;
-use ipc_types::section::check::{in_range, in_range_usize};
 use ipc_types::{DeploymentConfig, Section};
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 use crate::decode::DecodeParams;
 
 /// How the detector arranges the drones' frames into model inputs.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum DetectorMode {
     /// Four drones' frames in one 2x2 mosaic, letterboxed into one input (the paper's way).
@@ -25,7 +25,7 @@ pub enum DetectorMode {
 }
 
 /// Output layout of the detector model.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum OutputLayout {
     /// From the output shape and the ONNX metadata.
@@ -42,9 +42,10 @@ pub enum OutputLayout {
 }
 
 /// Where the detector runs its model.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum ExecutionProviderKind {
+    /// ONNX Runtime's CPU provider.
     #[default]
     Cpu,
     /// Needs the `cuda` cargo feature and an ONNX Runtime built with CUDA.
@@ -54,30 +55,40 @@ pub enum ExecutionProviderKind {
 }
 
 /// The batched detector (one process for every drone): `[detector]`.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DetectorConfig {
     /// ONNX model; a relative path is taken from the working directory.
     pub model: PathBuf,
+    /// How the drones' frames are arranged into model inputs.
     pub mode: DetectorMode,
+    /// Output layout of the model.
     pub layout: OutputLayout,
+    /// Where the model runs.
     pub execution_provider: ExecutionProviderKind,
     /// ONNX Runtime intra-op threads (0 = its default).
+    #[schemars(range(max = 256))]
     pub intra_threads: usize,
-    /// A batch goes out this long after its first frame arrived, even if a drone is missing.
+    /// A batch goes out this long after its first frame arrived, even if a drone is missing,
+    /// ms.
+    #[schemars(range(min = 1, max = 10_000))]
     pub batch_timeout_ms: u64,
-    /// Square model input side for models with dynamic height and width (0 = from the model,
-    /// 832 when the model does not say).
+    /// Square model input side for models with dynamic height and width, pixels: 0 = from
+    /// the model (832 when the model does not say), else 32 to 8192.
+    #[schemars(range(max = 8192))]
     pub input_size: u32,
     /// Smallest score kept. The default (0.55) is the bundled model's operating point
     /// (its best F1 on the held-out set is at 0.537 in one run, 0.493 with flip TTA,
     /// models/README.md); Ultralytics exports are usually run at 0.25.
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub conf_threshold: f32,
     /// IoU above which class-aware NMS drops the lower-scored box.
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub iou_threshold: f32,
     /// Class ids to keep (empty = all).
     pub classes: Vec<u32>,
-    /// Most detections reported per frame.
+    /// Most detections reported per frame (at most 256, the message's capacity).
+    #[schemars(range(min = 1, max = 256))]
     pub max_detections: usize,
     /// Horizontal-flip test-time augmentation: each input also runs mirrored and the two
     /// views' boxes are fused (score-weighted mean, mean score). Two inferences a batch;
@@ -124,19 +135,15 @@ impl Section for DetectorConfig {
         if self.model.as_os_str().is_empty() {
             return Err(("model".into(), "must not be empty".into()));
         }
-        in_range_usize("intra_threads", self.intra_threads, 0, 256)?;
-        in_range(
-            "batch_timeout_ms",
-            self.batch_timeout_ms as f64,
-            1.0,
-            10_000.0,
-        )?;
-        if self.input_size != 0 {
-            in_range_usize("input_size", self.input_size as usize, 32, 8192)?;
+        // The schema's range of `max_detections` is MAX_DETECTIONS written out.
+        const _: () = assert!(MAX_DETECTIONS == 256);
+        if self.input_size != 0 && self.input_size < 32 {
+            return Err((
+                "input_size".into(),
+                format!("{} is neither 0 (from the model) nor 32 to 8192", self.input_size),
+            ));
         }
-        in_range("conf_threshold", self.conf_threshold as f64, 0.0, 1.0)?;
-        in_range("iou_threshold", self.iou_threshold as f64, 0.0, 1.0)?;
-        in_range_usize("max_detections", self.max_detections, 1, MAX_DETECTIONS)
+        Ok(())
     }
 }
 

@@ -10,17 +10,17 @@ use std::time::Instant;
 
 use fast_image_resize as fir;
 use ipc_types::messages::{EMBEDDING_DIM, MAX_EMBEDDINGS};
-use ipc_types::section::check::{in_range, in_range_usize};
 use ipc_types::{
     DeploymentConfig, Detection, Embedding, Embeddings, Origin, Section, Stage, Trace,
 };
 use ort::environment::Environment;
 use ort::session::Session;
 use ort::value::TensorRef;
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// `[embedder]`: the re-id model and the cap on crops per step.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct EmbedderConfig {
     /// Whether the embeddings are computed and published at all.
@@ -29,13 +29,17 @@ pub struct EmbedderConfig {
     pub model: PathBuf,
     /// Most crops embedded per step (every drone's detections together); the rest are
     /// counted as left out. At most 64 per drone reach the message in any case.
+    #[schemars(range(min = 1, max = 4096))]
     pub max_crops_per_step: usize,
     /// ONNX Runtime intra-op threads (0 = its default).
+    #[schemars(range(max = 256))]
     pub intra_threads: usize,
     /// Boxes smaller than this (pixels, width or height) are not cropped (left out).
+    #[schemars(range(min = 1.0, max = 1000.0))]
     pub min_box_px: f32,
     /// Nice value (0..19) of the embedder's thread in the detector's process: the re-id model
     /// runs there, behind the detector's own loop on a busy machine (0 = the detector's own).
+    #[schemars(range(min = 0, max = 19))]
     pub nice: i32,
 }
 
@@ -59,10 +63,7 @@ impl Section for EmbedderConfig {
         if self.model.as_os_str().is_empty() {
             return Err(("model".into(), "must not be empty".into()));
         }
-        in_range_usize("max_crops_per_step", self.max_crops_per_step, 1, 4096)?;
-        in_range_usize("intra_threads", self.intra_threads, 0, 256)?;
-        in_range("min_box_px", self.min_box_px as f64, 1.0, 1000.0)?;
-        in_range("nice", self.nice as f64, 0.0, 19.0)
+        Ok(())
     }
 }
 

@@ -5,12 +5,13 @@ use std::path::PathBuf;
 
 use ipc_types::DeploymentConfig;
 use ipc_types::section::{Section, check};
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 use crate::topics::{Kind, Pattern};
 
 /// Zenoh's modes.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
     /// Connects to the listed peers and accepts them (two sites, no router).
@@ -33,11 +34,12 @@ impl Mode {
 }
 
 /// The gateway between this site's fabric and Zenoh.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct GatewayConfig {
     /// This site's name in key expressions (`skyweave/<site>/...`).
     pub site: String,
+    /// Zenoh's mode.
     pub mode: Mode,
     /// Zenoh endpoints to listen on: `tcp/ADDR:PORT` or `tls/ADDR:PORT`.
     pub listen: Vec<String>,
@@ -54,19 +56,26 @@ pub struct GatewayConfig {
     /// `out` has a per-drone topic, else none.
     pub drones: Option<Vec<u32>>,
     /// Messages waiting for Zenoh; one more is dropped and counted (`out_dropped`).
+    #[schemars(range(min = 1, max = 65_536))]
     pub out_queue: usize,
     /// Messages from Zenoh waiting for the local fabric; one more is dropped (`in_dropped`).
+    #[schemars(range(min = 1, max = 65_536))]
     pub in_queue: usize,
     /// A message that took this much longer than the quickest of its site lately is stale
     /// and dropped (`in_stale`; held back by a cut link), ms.
+    #[schemars(range(min = 1, max = 60_000))]
     pub in_max_delay_ms: u64,
     /// At start, how long to wait for the other sites' drone lists, ms.
+    #[schemars(range(max = 60_000))]
     pub discover_ms: u64,
     /// Frames out: downscaled to this width (aspect kept), JPEG.
+    #[schemars(range(min = 16, max = 4096))]
     pub frame_width: u32,
     /// JPEG quality of frames out, 1..=100.
+    #[schemars(range(min = 1, max = 100))]
     pub frame_quality: u8,
     /// At most this many frames a second per drone go out.
+    #[schemars(range(min = 0.01, max = 60.0))]
     pub frame_rate_hz: f64,
     /// TLS: the CA certificate (PEM) that signs every site's certificate.
     pub tls_root_ca: Option<PathBuf>,
@@ -266,19 +275,7 @@ impl Section for GatewayConfig {
             }
         }
         self.validate_topics(cfg)?;
-        self.validate_link()?;
-        check::in_range_usize("out_queue", self.out_queue, 1, 65_536)?;
-        check::in_range_usize("in_queue", self.in_queue, 1, 65_536)?;
-        check::in_range("discover_ms", self.discover_ms as f64, 0.0, 60_000.0)?;
-        check::in_range(
-            "in_max_delay_ms",
-            self.in_max_delay_ms as f64,
-            1.0,
-            60_000.0,
-        )?;
-        check::in_range("frame_width", self.frame_width as f64, 16.0, 4096.0)?;
-        check::in_range("frame_quality", self.frame_quality as f64, 1.0, 100.0)?;
-        check::in_range("frame_rate_hz", self.frame_rate_hz, 0.01, 60.0)
+        self.validate_link()
     }
 }
 

@@ -5,10 +5,11 @@
 
 use ipc_types::section::check::in_range;
 use ipc_types::{DeploymentConfig, Section};
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// How the global tracker measures the distance of a world track to a detection.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum GlobalGating {
     /// Euclidean distance, gated at `gate_m`.
@@ -20,7 +21,7 @@ pub enum GlobalGating {
 }
 
 /// Where a de-duplicated object's position comes from.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum GlobalFusion {
     /// The paper: the detection Algorithm 1 kept, as it is.
@@ -31,7 +32,7 @@ pub enum GlobalFusion {
 }
 
 /// What the live count counts.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum GlobalCount {
     /// SORT's reported tracks: matched this step with a hit streak of `min_hits`.
@@ -43,34 +44,46 @@ pub enum GlobalCount {
 }
 
 /// The global tracker: Algorithm 1 across cameras, then SORT in world coordinates.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct GlobalConfig {
     /// Algorithm 1's cluster radius, metres (the paper: 2 m).
+    #[schemars(range(min = 0.0, max = 1000.0))]
     pub cluster_radius_m: f64,
+    /// How a world track's distance to a detection is measured.
     pub gating: GlobalGating,
     /// Euclidean gate, metres.
+    #[schemars(range(min = 0.01, max = 1000.0))]
     pub gate_m: f64,
     /// Mahalanobis gate, squared distance (9.21 = 99 % for 2 degrees of freedom).
+    #[schemars(range(min = 0.01, max = 1000.0))]
     pub gate_chi2: f64,
     /// Steps a track may go unmatched before it is deleted.
+    #[schemars(range(min = 0, max = 100_000))]
     pub max_age: u32,
     /// Consecutive matches before a track is confirmed.
+    #[schemars(range(min = 1, max = 1000))]
     pub min_hits: u32,
     /// White-noise acceleration of the constant-velocity model, m/s^2 (1 sigma).
+    #[schemars(range(min = 0.0, max = 100.0))]
     pub accel_sigma: f64,
     /// Smallest position noise of a detection, metres (1 sigma), also used for a target
     /// without a usable covariance.
+    #[schemars(range(min = 0.001, max = 100.0))]
     pub meas_sigma_m: f64,
     /// A timestep is fused this long after its first message even when not every live
     /// drone has reported, ms.
+    #[schemars(range(min = 1, max = 60_000))]
     pub step_timeout_ms: u64,
     /// A drone that sent nothing for this long drops out of the fusion until it sends
-    /// again, ms.
+    /// again, ms (not below `step_timeout_ms`).
+    #[schemars(range(max = 3_600_000))]
     pub drone_timeout_ms: u64,
     /// Use only targets of confirmed per-drone tracks.
     pub confirmed_only: bool,
+    /// What the live count counts.
     pub count: GlobalCount,
+    /// Where a de-duplicated object's position comes from.
     pub fusion: GlobalFusion,
     /// Keep a global id through camera hand-over by the per-drone track ids that fed it.
     pub keep_ids_by_drone_tracks: bool,
@@ -82,9 +95,11 @@ pub struct GlobalConfig {
     /// deleted.
     pub hold_out_of_view: bool,
     /// How fast the gate of a held track widens while it is held (walking speed), m/s.
+    #[schemars(range(min = 0.0, max = 100.0))]
     pub held_gate_mps: f64,
     /// A track held longer than this is deleted after all (it may have left the area
     /// where no camera looks, or the drone that saw it fell silent), s.
+    #[schemars(range(min = 0.0, max = 86_400.0))]
     pub hold_max_s: f64,
     /// With `count = "confirmed"`: a coasting track beside a matched one is not taken for
     /// its duplicate when the two were matched side by side (two objects in one step) in
@@ -92,17 +107,22 @@ pub struct GlobalConfig {
     pub keep_side_by_side: bool,
     /// Margin inside the image border within which a camera counts as seeing a point,
     /// pixels.
+    #[schemars(range(min = 0.0, max = 1000.0))]
     pub view_margin_px: f64,
     /// Multi-view evidence ([`crate::evidence`]): an object inside several cameras'
     /// footprints but reported by one of them only, and still, is held back from the count.
     pub multi_view_evidence: bool,
     /// ... once it was so for this long, s.
+    #[schemars(range(min = 0.0, max = 86_400.0))]
     pub evidence_after_s: f64,
     /// ... unless it went this far from where it was first seen (walked), m.
+    #[schemars(range(min = 0.0, max = 1000.0))]
     pub evidence_move_m: f64,
     /// ... no faster than this on average (faster is a jump, not a walk), m/s.
+    #[schemars(range(min = 0.01, max = 1000.0))]
     pub evidence_max_speed_mps: f64,
     /// A track born where a held-back one stood within this long is held back at once, s.
+    #[schemars(range(min = 0.0, max = 86_400.0))]
     pub evidence_memory_s: f64,
     /// Appearance ([`crate::appearance`]): the per-drone tracks' re-id embeddings
     /// (`drone/{d}/track_embeddings`) as an extra cost in Algorithm 1's clusters and the
@@ -110,10 +130,12 @@ pub struct GlobalConfig {
     pub appearance: bool,
     /// ... cost per unit of cosine distance, in the gating distance's units (metres, or
     /// squared Mahalanobis).
+    #[schemars(range(min = 0.0, max = 1000.0))]
     pub appearance_weight: f64,
     /// ... largest cosine distance (0..2) of two appearances of one object: a pair beyond
     /// it is forbidden, and a detection beyond it from every kept one of its Algorithm 1
     /// cluster is another object.
+    #[schemars(range(min = 0.0, max = 2.0))]
     pub appearance_gate: f64,
 }
 
@@ -176,39 +198,12 @@ impl Section for GlobalConfig {
     const NAME: &'static str = "global";
 
     fn validate(&self, _: &DeploymentConfig) -> Result<(), (String, String)> {
-        in_range("cluster_radius_m", self.cluster_radius_m, 0.0, 1000.0)?;
-        in_range("gate_m", self.gate_m, 0.01, 1000.0)?;
-        in_range("gate_chi2", self.gate_chi2, 0.01, 1000.0)?;
-        in_range("max_age", self.max_age as f64, 0.0, 100_000.0)?;
-        in_range("min_hits", self.min_hits as f64, 1.0, 1000.0)?;
-        in_range("accel_sigma", self.accel_sigma, 0.0, 100.0)?;
-        in_range("meas_sigma_m", self.meas_sigma_m, 0.001, 100.0)?;
-        in_range(
-            "step_timeout_ms",
-            self.step_timeout_ms as f64,
-            1.0,
-            60_000.0,
-        )?;
         in_range(
             "drone_timeout_ms",
             self.drone_timeout_ms as f64,
             self.step_timeout_ms as f64,
             3_600_000.0,
-        )?;
-        in_range("view_margin_px", self.view_margin_px, 0.0, 1000.0)?;
-        in_range("held_gate_mps", self.held_gate_mps, 0.0, 100.0)?;
-        in_range("hold_max_s", self.hold_max_s, 0.0, 86_400.0)?;
-        in_range("evidence_after_s", self.evidence_after_s, 0.0, 86_400.0)?;
-        in_range("evidence_move_m", self.evidence_move_m, 0.0, 1000.0)?;
-        in_range(
-            "evidence_max_speed_mps",
-            self.evidence_max_speed_mps,
-            0.01,
-            1000.0,
-        )?;
-        in_range("evidence_memory_s", self.evidence_memory_s, 0.0, 86_400.0)?;
-        in_range("appearance_weight", self.appearance_weight, 0.0, 1000.0)?;
-        in_range("appearance_gate", self.appearance_gate, 0.0, 2.0)
+        )
     }
 }
 

@@ -3,11 +3,12 @@
 
 use ipc_types::DeploymentConfig;
 use ipc_types::section::{Section, check};
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// How guidance smooths its commands over the previous ones (the paper: "smoothed
 /// considering their previous values", to spare Deep SORT abrupt camera motion).
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum GuidanceSmoothing {
     /// Exponential, time constant `smoothing_tau_s` (independent of the frame rate).
@@ -15,54 +16,73 @@ pub enum GuidanceSmoothing {
     Exponential,
     /// Mean of the last `smoothing_window` commands.
     MovingAverage,
+    /// Each command as it is computed.
     None,
 }
 
 /// Per-drone guidance: box centre -> velocity and yaw-rate commands (the paper's
 /// equations 13 and 14), hold and search.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct GuidanceConfig {
     /// Forward speed per unit of vertical box offset (eq. 13's `vel`, offset / half
     /// height), m/s. A box below the image centre is nearer than the aim point: back off.
+    #[schemars(range(min = 0.0, max = 100.0))]
     pub gain_forward: f64,
     /// Sideways speed per unit of horizontal box offset (offset / half width), m/s.
+    #[schemars(range(min = 0.0, max = 100.0))]
     pub gain_lateral: f64,
     /// Yaw rate per unit of horizontal box offset (eq. 14), rad/s.
+    #[schemars(range(min = 0.0, max = 20.0))]
     pub gain_yaw: f64,
+    /// How commands are smoothed over the previous ones.
     pub smoothing: GuidanceSmoothing,
+    /// Time constant of `smoothing = "exponential"`, s.
+    #[schemars(range(min = 0.0, max = 60.0))]
     pub smoothing_tau_s: f64,
+    /// Commands averaged by `smoothing = "moving_average"`.
+    #[schemars(range(min = 1, max = 1000))]
     pub smoothing_window: usize,
     /// Horizontal speed limit of a command, m/s.
+    #[schemars(range(min = 0.0, max = 50.0))]
     pub max_speed: f64,
     /// Vertical speed limit, m/s.
+    #[schemars(range(min = 0.0, max = 20.0))]
     pub max_climb: f64,
     /// Yaw-rate limit, rad/s.
+    #[schemars(range(min = 0.0, max = 10.0))]
     pub max_yaw_rate: f64,
     /// Altitude to hold, ENU metres; not given: the altitude of the first pose guidance
     /// sees (the paper keeps the altitude constant).
+    #[schemars(range(min = 1.0, max = 10_000.0))]
     pub altitude_m: Option<f64>,
     /// Climb rate per metre of altitude error, 1/s.
+    #[schemars(range(min = 0.0, max = 10.0))]
     pub altitude_gain: f64,
     /// After the followed target is lost for good, hold position this long before
     /// searching again, s. Long enough for a walker hidden behind a tree to come out
     /// (several seconds at the default 53 degree view from 15 m, more than the tracker's
     /// max-age of 2 s), so the hold, not the search, finds them again.
+    #[schemars(range(min = 0.0, max = 3600.0))]
     pub hold_s: f64,
     /// Area of the search pattern's random waypoints: ENU `[x_min, y_min, x_max, y_max]`, m.
     pub search_area: [f64; 4],
     /// Search flight speed, m/s.
+    #[schemars(range(min = 0.0, max = 50.0))]
     pub search_speed: f64,
     /// A search waypoint this close counts as reached, m.
+    #[schemars(range(min = 0.1, max = 1000.0))]
     pub waypoint_radius_m: f64,
     /// Seed of the search waypoints (combined with the drone id).
     pub seed: u64,
     /// Rate of the check for missing input, Hz.
+    #[schemars(range(min = 0.1, max = 1000.0))]
     pub rate_hz: f64,
     /// With no `tracks` message for this long, guidance commands a hold (it will not fly
     /// on without perception), ms. Shorter than `sim.command_timeout_ms` (after which the
     /// simulated drone would fly back to its path), longer than a slow detector's frame
     /// interval on a loaded ground PC.
+    #[schemars(range(min = 1, max = 60_000))]
     pub input_timeout_ms: u64,
 }
 
@@ -95,23 +115,9 @@ impl Section for GuidanceConfig {
     const NAME: &'static str = "guidance";
 
     fn validate(&self, _: &DeploymentConfig) -> Result<(), (String, String)> {
-        use check::{finite, in_range, in_range_usize};
-        in_range("gain_forward", self.gain_forward, 0.0, 100.0)?;
-        in_range("gain_lateral", self.gain_lateral, 0.0, 100.0)?;
-        in_range("gain_yaw", self.gain_yaw, 0.0, 20.0)?;
-        in_range("smoothing_tau_s", self.smoothing_tau_s, 0.0, 60.0)?;
-        in_range_usize("smoothing_window", self.smoothing_window, 1, 1000)?;
-        in_range("max_speed", self.max_speed, 0.0, 50.0)?;
-        in_range("max_climb", self.max_climb, 0.0, 20.0)?;
-        in_range("max_yaw_rate", self.max_yaw_rate, 0.0, 10.0)?;
-        if let Some(a) = self.altitude_m {
-            in_range("altitude_m", a, 1.0, 10_000.0)?;
-        }
-        in_range("altitude_gain", self.altitude_gain, 0.0, 10.0)?;
-        in_range("hold_s", self.hold_s, 0.0, 3600.0)?;
         let [x0, y0, x1, y1] = self.search_area;
         for (i, v) in self.search_area.iter().enumerate() {
-            finite(&format!("search_area[{i}]"), *v)?;
+            check::finite(&format!("search_area[{i}]"), *v)?;
         }
         if !(x1 > x0 && y1 > y0) {
             return Err((
@@ -121,15 +127,7 @@ impl Section for GuidanceConfig {
                 ),
             ));
         }
-        in_range("search_speed", self.search_speed, 0.0, 50.0)?;
-        in_range("waypoint_radius_m", self.waypoint_radius_m, 0.1, 1000.0)?;
-        in_range("rate_hz", self.rate_hz, 0.1, 1000.0)?;
-        in_range(
-            "input_timeout_ms",
-            self.input_timeout_ms as f64,
-            1.0,
-            60_000.0,
-        )
+        Ok(())
     }
 }
 

@@ -2,23 +2,25 @@
 
 use std::path::PathBuf;
 
-use ipc_types::section::check::in_range;
 use ipc_types::{DeploymentConfig, Section};
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// Where ingest's frames come from.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum SourceKind {
+    /// The simulator (`[sim]`): every drone's rendered frames and the exact truth.
     #[default]
     Sim,
+    /// A folder of images as one drone's frames (`images_dir`).
     Images,
     /// Live video per drone (`[[ingest.video]]`): RTP/H.264 on UDP, RTSP, or a file.
     Video,
 }
 
 /// How fast ingest publishes.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Pacing {
     /// At `fabric.rate_hz` in wall-clock time.
@@ -28,10 +30,13 @@ pub enum Pacing {
     Consumers,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+/// Where the frames come from: `[ingest]`.
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct IngestConfig {
+    /// Where the frames come from.
     pub source: SourceKind,
+    /// How fast frames are published.
     pub pacing: Pacing,
     /// Stop after this many steps (0 = run until stopped).
     pub max_steps: u64,
@@ -39,6 +44,7 @@ pub struct IngestConfig {
     /// step goes on without it (counted as `consumer_timeouts`). Long: consumer pacing is
     /// for lossless offline runs, and a loaded machine may infer slowly; a subscriber
     /// that goes away ends the wait at once.
+    #[schemars(range(min = 1, max = 3_600_000))]
     pub consumer_timeout_ms: u64,
     /// Folder of frames for `source = "images"` (MOTChallenge `img1/` layout or flat).
     pub images_dir: Option<PathBuf>,
@@ -54,16 +60,18 @@ pub struct IngestConfig {
     ///
     /// Video source: a frame with no `drone/{d}/pose` within this long of its capture
     /// time (either side) is published flagged "no pose", ms.
+    #[schemars(range(min = 1, max = 60_000))]
     pub pose_max_age_ms: u64,
     /// Video source: no data from a stream for this long = the stream is lost; its
     /// pipeline is rebuilt with back-off, ms.
+    #[schemars(range(min = 50, max = 600_000))]
     pub stream_timeout_ms: u64,
     /// Video source: one entry per drone.
     pub video: Vec<VideoStream>,
 }
 
 /// Where a video stream's capture times come from.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum VideoTime {
     /// The stream's own clock: RTP timestamps (RTCP sender reports where the sender gives
@@ -75,18 +83,21 @@ pub enum VideoTime {
 }
 
 /// RTSP's lower transport.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum RtspTransport {
+    /// Interleaved in the RTSP TCP connection.
     #[default]
     Tcp,
+    /// RTP over UDP.
     Udp,
 }
 
 /// One drone's video: `[[ingest.video]]`.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Deserialize, Serialize, JsonSchema, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct VideoStream {
+    /// The `[[drone]]` id whose frames this stream carries.
     pub drone: u32,
     /// `udp://HOST:PORT` (RTP H.264), `rtsp://...`, or a file path (mp4, mkv, h264).
     #[serde(default)]
@@ -101,11 +112,13 @@ pub struct VideoStream {
     /// sender's clock when they come): unset = the RTP port + 1, 0 = none.
     #[serde(default)]
     pub rtcp_port: Option<u16>,
+    /// RTSP's lower transport of an `rtsp://` stream.
     #[serde(default)]
     pub rtsp_transport: RtspTransport,
     /// A file starts again at its end.
     #[serde(default, rename = "loop")]
     pub loop_file: bool,
+    /// Where the frames' capture times come from.
     #[serde(default)]
     pub time: VideoTime,
     /// `time = "arrival"`: how long before its arrival a frame was captured, ms.
@@ -162,18 +175,7 @@ impl Section for IngestConfig {
         if self.source == SourceKind::Video {
             self.validate_video(cfg)?;
         }
-        in_range(
-            "consumer_timeout_ms",
-            self.consumer_timeout_ms as f64,
-            1.0,
-            3_600_000.0,
-        )?;
-        in_range(
-            "pose_max_age_ms",
-            self.pose_max_age_ms as f64,
-            1.0,
-            60_000.0,
-        )
+        Ok(())
     }
 }
 
@@ -185,12 +187,6 @@ impl IngestConfig {
                 "source = \"video\" needs at least one [[ingest.video]]".into(),
             ));
         }
-        in_range(
-            "stream_timeout_ms",
-            self.stream_timeout_ms as f64,
-            50.0,
-            600_000.0,
-        )?;
         for (i, v) in self.video.iter().enumerate() {
             let key = |k: &str| format!("video[{i}].{k}");
             if cfg.drone(v.drone).is_none() {

@@ -3,27 +3,32 @@
 
 use ipc_types::DeploymentConfig;
 use ipc_types::section::{Section, check};
-use serde::Deserialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// The per-drone localizer (track box -> ground point in ENU).
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Settings {
     /// Height of the ground plane the targets stand on, ENU metres.
+    #[schemars(range(min = -1000.0, max = 10_000.0))]
     pub ground_z: f64,
     /// Standard deviation of the foot point in the image, pixels (box noise; u and v each).
+    #[schemars(range(min = 0.0, max = 100.0))]
     pub pixel_sigma_px: f64,
     /// Standard deviation of the camera height above the ground, metres.
+    #[schemars(range(min = 0.0, max = 100.0))]
     pub altitude_sigma_m: f64,
     /// Rays meeting the ground further than this from its normal (90 = grazing) are
     /// refused as too oblique to trust, degrees.
+    #[schemars(range(min = 1.0, max = 89.9))]
     pub max_incidence_deg: f64,
     /// Which pixel of a box stands for the target's feet ([`crate::foot_pixel`]).
     pub foot_point: FootPoint,
 }
 
 /// Which pixel of a target's box is taken as its foot point.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, JsonSchema, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum FootPoint {
     /// The middle of the box's bottom edge (the paper's choice).
@@ -58,10 +63,7 @@ impl Section for Settings {
     const NAME: &'static str = "localizer";
 
     fn validate(&self, _: &DeploymentConfig) -> Result<(), (String, String)> {
-        check::in_range("ground_z", self.ground_z, -1000.0, 10_000.0)?;
-        check::in_range("pixel_sigma_px", self.pixel_sigma_px, 0.0, 100.0)?;
-        check::in_range("altitude_sigma_m", self.altitude_sigma_m, 0.0, 100.0)?;
-        check::in_range("max_incidence_deg", self.max_incidence_deg, 1.0, 89.9)
+        check::finite("ground_z", self.ground_z)
     }
 }
 

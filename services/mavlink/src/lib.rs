@@ -4,7 +4,7 @@
 //! the decoding of one UDP datagram. No sockets here; [`bridge`] holds the socket, the
 //! reader thread and the bridge's state (no IPC there either: see `main.rs`).
 //!
-//! Frames (ARCHITECTURE.md, MAVLink common spec):
+//! Frames (the camera model of `ipc-types/src/camera.rs`, MAVLink common spec):
 //! - world: ENU, x east, y north, z up; yaw counter-clockwise from +x (east);
 //! - MAVLink `MAV_FRAME_LOCAL_NED`: x north, y east, z down; yaw clockwise from north.
 //!

@@ -1,11 +1,11 @@
 //! Throughput of the `sort` preset (frames per second of `Tracker::update`, parsing
-//! excluded) over the MOT15 detection files: `SKYWEAVE_MOT15` or `../shared/data/mot15`
-//! beside the repository (`<seq>/det/det.txt`) when present, else the fixtures in
-//! `tests/data/mot15` (`<seq>/det.txt`). Run beside `tools/reference/bench_reference.py`
-//! (from the repository root):
+//! excluded) over the MOT15 public detections of the eleven training sequences in
+//! `tests/data/mot15` (`<seq>/det.txt`), or another copy named by `SKYWEAVE_MOT15`
+//! (`<seq>/det/det.txt` as MOTChallenge ships it). Run beside
+//! `tools/reference/bench_reference.py` (from the repository root):
 //!
 //!     cargo bench -p tracker --bench throughput
-//!     python tools/reference/bench_reference.py --sort-py sort.py ../shared/data/mot15
+//!     python tools/reference/bench_reference.py --sort-py sort.py tests/data/mot15
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -16,11 +16,12 @@ use tracker::{Preset, Tracker};
 
 fn det_files() -> Vec<(String, PathBuf)> {
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let shared = std::env::var_os("SKYWEAVE_MOT15")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo.join("../shared/data/mot15"));
+    let given = std::env::var_os("SKYWEAVE_MOT15").map(PathBuf::from);
     let fixtures = repo.join("tests/data/mot15");
-    for (root, rel) in [(shared, "det/det.txt"), (fixtures, "det.txt")] {
+    let roots = given
+        .map(|g| vec![(g.clone(), "det/det.txt"), (g, "det.txt")])
+        .unwrap_or_else(|| vec![(fixtures, "det.txt")]);
+    for (root, rel) in roots {
         let Ok(rd) = std::fs::read_dir(&root) else {
             continue;
         };

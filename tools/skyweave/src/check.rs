@@ -8,6 +8,7 @@ use ipc_types::config::ConfigError;
 /// `skyweave up` runs it before it starts anything.
 pub fn check_sections(cfg: &DeploymentConfig) -> Result<(), ConfigError> {
     cfg.section::<detector::DetectorConfig>()?;
+    cfg.section::<embedder::EmbedderConfig>()?;
     cfg.section::<localizer::Settings>()?;
     cfg.section::<guidance::GuidanceConfig>()?;
     cfg.section::<global_tracker::GlobalConfig>()?;

@@ -9,7 +9,9 @@ pub mod notify;
 pub mod policy;
 pub mod profiling;
 pub mod recording;
+pub mod reference;
 pub mod stats;
+pub mod topics_reference;
 pub mod topview;
 
 /// Parses a duration as `humantime` reads it (`30s`, `500ms`, `2m`, `1h 30m`), or decimal

@@ -1,4 +1,5 @@
-//! `skyweave`: the fabric's command line: `up`, `status`, `probe`, `flow`.
+//! `skyweave`: the fabric's command line: `up`, `check`, `status`, `probe`, `flow`, `record`,
+//! `replay`, `export`, `profile`, `top`, `config reference`, `topics reference`.
 
 mod flow;
 mod probe;
@@ -48,6 +49,48 @@ enum Cmd {
     Profile(profile::ProfileArgs),
     /// A live terminal view of every unit: state, restarts, rates, latency, drops, CPU, RSS.
     Top(top::TopArgs),
+    /// The deployment file's reference, written from the code.
+    Config {
+        #[command(subcommand)]
+        cmd: ConfigCmd,
+    },
+    /// The fabric's topics and message types, written from ipc-types.
+    Topics {
+        #[command(subcommand)]
+        cmd: TopicsCmd,
+    },
+}
+
+#[derive(Subcommand)]
+enum ConfigCmd {
+    /// Every table and key: type, default, range and meaning, as Markdown (the book's
+    /// reference/configuration.md).
+    Reference {
+        /// Write it to FILE instead of stdout.
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+enum TopicsCmd {
+    /// Every topic with its message type, size and fields, as Markdown (the book's
+    /// reference/topics.md).
+    Reference {
+        /// Write it to FILE instead of stdout.
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+    },
+}
+
+/// Prints `text` or writes it to `out`.
+fn emit(text: &str, out: Option<PathBuf>) -> anyhow::Result<i32> {
+    match out {
+        None => print!("{text}"),
+        Some(p) => std::fs::write(&p, text)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", p.display()))?,
+    }
+    Ok(0)
 }
 
 /// The config with every section checked, or exit 2 with the file, key and problem.
@@ -104,6 +147,12 @@ fn main() {
             let cfg = load_config_or_exit(&a.config_path);
             top::run(a, &cfg).map(|_| 0)
         }
+        Cmd::Config {
+            cmd: ConfigCmd::Reference { out },
+        } => emit(&skyweave_cli::reference::generate(), out),
+        Cmd::Topics {
+            cmd: TopicsCmd::Reference { out },
+        } => emit(&skyweave_cli::topics_reference::generate(), out),
     };
     match code {
         Ok(c) => std::process::exit(c),
