@@ -35,7 +35,15 @@ impl Pose {
 /// How the camera is carried: a gimbal holds roll 0 and a fixed off-nadir angle whatever the
 /// airframe does; a body-fixed camera tilts with the drone's roll and pitch.
 #[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Deserialize,
+    serde::Serialize,
+    schemars::JsonSchema,
 )]
 #[serde(rename_all = "snake_case")]
 pub enum CameraMount {

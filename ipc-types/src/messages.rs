@@ -510,6 +510,8 @@ impl FollowStatus {
     }
 }
 
+/// Whom the drone's tracker follows for guidance, and how that is going (part of
+/// `drone/{d}/tracks`).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
 #[repr(C)]
 pub struct FollowState {
@@ -739,12 +741,16 @@ pub struct TruthBox {
     pub full_bbox: BoxPx,
 }
 
+/// One simulated drone's truth at a step: its pose and the exact boxes of what its camera sees.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Zeroable, ZeroCopySend)]
 #[repr(C)]
 pub struct DroneTruth {
+    /// The drone's id.
     pub drone: u32,
     pub _reserved: u32,
+    /// The drone's pose at the step.
     pub pose: Pose,
+    /// Every person its camera sees, with the visible and the full box.
     pub boxes: FixedList<TruthBox, MAX_TRUTH_BOXES>,
 }
 

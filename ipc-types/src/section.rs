@@ -291,7 +291,14 @@ mod tests {
             key("[guidance]\ngain_forward = nan\n").unwrap_err(),
             "guidance.gain_forward"
         );
-        let e = check_ranges("x", &Inner { tau_s: 3.0, quality: 0 }).unwrap_err();
+        let e = check_ranges(
+            "x",
+            &Inner {
+                tau_s: 3.0,
+                quality: 0,
+            },
+        )
+        .unwrap_err();
         assert_eq!(e, ("x.tau_s".into(), "3 is out of range [-inf, 2]".into()));
     }
 }

@@ -73,8 +73,10 @@ pub fn docs(check: bool) -> Result<()> {
     let mut stale = Vec::new();
     for (page, args) in GENERATED {
         let mut c = crate::cargo();
-        c.args(["run", "--quiet", "-p", "skyweave", "--bin", "skyweave", "--"])
-            .args(*args);
+        c.args([
+            "run", "--quiet", "-p", "skyweave", "--bin", "skyweave", "--",
+        ])
+        .args(*args);
         let what = crate::describe(&c);
         let out = c.output().with_context(|| format!("cannot run {what}"))?;
         if !out.status.success() {
@@ -148,7 +150,13 @@ fn read_page(text: &str) -> Page {
     let mut page = Page::default();
     let mut seen: BTreeMap<String, usize> = BTreeMap::new();
     let mut heading: Option<String> = None;
-    for ev in Parser::new_ext(text, pulldown_cmark::Options::all()) {
+    // What mdBook's renderer enables (no wiki links: `[[drone]]` is text there).
+    let options = pulldown_cmark::Options::ENABLE_TABLES
+        | pulldown_cmark::Options::ENABLE_FOOTNOTES
+        | pulldown_cmark::Options::ENABLE_STRIKETHROUGH
+        | pulldown_cmark::Options::ENABLE_TASKLISTS
+        | pulldown_cmark::Options::ENABLE_HEADING_ATTRIBUTES;
+    for ev in Parser::new_ext(text, options) {
         match ev {
             Event::Start(Tag::Heading { level, .. }) if level <= HeadingLevel::H6 => {
                 heading = Some(String::new());
@@ -162,12 +170,17 @@ fn read_page(text: &str) -> Page {
                 if let Some(h) = heading.take() {
                     let a = anchor(&h);
                     let n = seen.entry(a.clone()).or_insert(0);
-                    let id = if *n == 0 { a.clone() } else { format!("{a}-{n}") };
+                    let id = if *n == 0 {
+                        a.clone()
+                    } else {
+                        format!("{a}-{n}")
+                    };
                     *n += 1;
                     page.anchors.insert(id);
                 }
             }
-            Event::Start(Tag::Link { dest_url, .. }) | Event::Start(Tag::Image { dest_url, .. }) => {
+            Event::Start(Tag::Link { dest_url, .. })
+            | Event::Start(Tag::Image { dest_url, .. }) => {
                 page.links.push(dest_url.to_string());
             }
             _ => {}
@@ -278,9 +291,15 @@ mod tests {
 
     #[test]
     fn anchors_are_mdbooks() {
-        assert_eq!(anchor("Global tracker against the paper"), "global-tracker-against-the-paper");
+        assert_eq!(
+            anchor("Global tracker against the paper"),
+            "global-tracker-against-the-paper"
+        );
         assert_eq!(anchor("[sim.dynamics]"), "simdynamics");
-        assert_eq!(anchor("Between sites (`skyweave-gateway`)"), "between-sites-skyweave-gateway");
+        assert_eq!(
+            anchor("Between sites (`skyweave-gateway`)"),
+            "between-sites-skyweave-gateway"
+        );
         let p = read_page("# A b\n\n## A b\n\n### `x_y` z\n\n[l](other.md#a-b) ![i](p.png)\n");
         assert_eq!(
             p.anchors.iter().map(String::as_str).collect::<Vec<_>>(),
@@ -295,9 +314,18 @@ mod tests {
         let src = dir.join("docs/src");
         fs::create_dir_all(src.join("guides")).unwrap();
         let w = |p: &str, t: &str| fs::write(dir.join(p), t).unwrap();
-        w("README.md", "[book](docs/src/intro.md#hello) [gone](docs/src/nope.md)\n");
-        w("docs/src/SUMMARY.md", "- [Intro](intro.md)\n- [Guide](guides/g.md)\n");
-        w("docs/src/intro.md", "# Hello\n\n[g](guides/g.md#step-one) [bad](guides/g.md#step-two)\n");
+        w(
+            "README.md",
+            "[book](docs/src/intro.md#hello) [gone](docs/src/nope.md)\n",
+        );
+        w(
+            "docs/src/SUMMARY.md",
+            "- [Intro](intro.md)\n- [Guide](guides/g.md)\n",
+        );
+        w(
+            "docs/src/intro.md",
+            "# Hello\n\n[g](guides/g.md#step-one) [bad](guides/g.md#step-two)\n",
+        );
         w(
             "docs/src/guides/g.md",
             "# G\n\n## Step one\n\n[up](../intro.md) [out](../../../configs/x.toml) [web](https://example.org)\n",
@@ -307,15 +335,112 @@ mod tests {
         got.sort();
         let _ = fs::remove_dir_all(&dir);
         assert_eq!(got.len(), 4, "{got:#?}");
-        assert!(got[0].starts_with("README.md: link \"docs/src/nope.md\": no such file"), "{got:#?}");
+        assert!(
+            got[0].starts_with("README.md: link \"docs/src/nope.md\": no such file"),
+            "{got:#?}"
+        );
         assert!(got.iter().any(|g| g.contains("#step-two")), "{got:#?}");
-        assert!(got.iter().any(|g| g.contains("leaves the book")), "{got:#?}");
-        assert!(got.iter().any(|g| g.contains("orphan.md: not in docs/src/SUMMARY.md")), "{got:#?}");
+        assert!(
+            got.iter().any(|g| g.contains("leaves the book")),
+            "{got:#?}"
+        );
+        assert!(
+            got.iter()
+                .any(|g| g.contains("orphan.md: not in docs/src/SUMMARY.md")),
+            "{got:#?}"
+        );
     }
 
     #[test]
     fn the_books_links_hold() {
         let problems = check_links(&root()).unwrap();
         assert!(problems.is_empty(), "{problems:#?}");
+    }
+}
+
+#[cfg(test)]
+mod floors {
+    //! The dependency rules of the book's architecture page, read from every Cargo.toml.
+
+    use std::collections::BTreeMap;
+
+    use crate::root;
+
+    /// Each workspace crate's name and the workspace crates its `[dependencies]` name.
+    fn workspace() -> BTreeMap<String, Vec<String>> {
+        let text = std::fs::read_to_string(root().join("Cargo.toml")).unwrap();
+        let ws: toml::Table = text.parse().unwrap();
+        let members: Vec<String> = ws["workspace"]["members"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|m| m.as_str().unwrap().to_string())
+            .collect();
+        let mut crates = BTreeMap::new();
+        let mut manifests = Vec::new();
+        for m in &members {
+            let text = std::fs::read_to_string(root().join(m).join("Cargo.toml")).unwrap();
+            let t: toml::Table = text.parse().unwrap();
+            let name = t["package"]["name"].as_str().unwrap().to_string();
+            manifests.push((name, t));
+        }
+        let names: Vec<String> = manifests.iter().map(|(n, _)| n.clone()).collect();
+        for (name, t) in manifests {
+            let deps = t
+                .get("dependencies")
+                .and_then(toml::Value::as_table)
+                .map(|d| d.keys().filter(|k| names.contains(k)).cloned().collect())
+                .unwrap_or_default();
+            crates.insert(name, deps);
+        }
+        crates
+    }
+
+    #[test]
+    fn the_workspace_keeps_its_floors() {
+        let ws = workspace();
+        assert!(ws.len() >= 15, "{ws:?}");
+        let deps = |c: &str| ws.get(c).unwrap_or_else(|| panic!("no crate {c}")).clone();
+        // The contract depends on nothing of ours; the shell only on the contract.
+        assert!(deps("ipc-types").is_empty(), "{:?}", deps("ipc-types"));
+        assert_eq!(deps("runtime"), ["ipc-types"]);
+        // Libraries without IPC know no runtime and no service.
+        let services = [
+            "ingest",
+            "detector",
+            "tracker",
+            "localizer",
+            "guidance",
+            "global-tracker",
+            "mavlink-bridge",
+            "skyweave-console",
+            "gateway",
+        ];
+        for lib in ["algorithms", "sim", "embedder"] {
+            for d in deps(lib) {
+                assert!(
+                    d != "runtime" && !services.contains(&d.as_str()),
+                    "{lib} -> {d}"
+                );
+            }
+        }
+        // No service builds on the tracker, the detector, ingest or guidance.
+        for s in services {
+            for d in deps(s) {
+                assert!(
+                    !["tracker", "detector", "ingest", "guidance"].contains(&d.as_str()),
+                    "service {s} depends on service {d}"
+                );
+            }
+        }
+        // Nothing but the tests' harness depends on the tools.
+        for (c, ds) in &ws {
+            for d in ds {
+                assert!(
+                    !["skyweave", "skyweave-eval", "xtask"].contains(&d.as_str()),
+                    "{c} -> {d}"
+                );
+            }
+        }
     }
 }

@@ -49,7 +49,8 @@ pub fn load(dir: &Path) -> Result<Vec<Figure>> {
     files.sort();
     let mut all: Vec<Figure> = Vec::new();
     for f in files {
-        let text = fs::read_to_string(&f).with_context(|| format!("cannot read {}", f.display()))?;
+        let text =
+            fs::read_to_string(&f).with_context(|| format!("cannot read {}", f.display()))?;
         let file: File = toml::from_str(&text).with_context(|| format!("{}", f.display()))?;
         for fig in file.figure {
             let ok_id = !fig.id.is_empty()
@@ -112,7 +113,8 @@ pub fn figures(ids: &[String], list: bool) -> Result<()> {
             f.command
         );
         let log = out.join(format!("{}.log", f.id));
-        let file = fs::File::create(&log).with_context(|| format!("cannot write {}", log.display()))?;
+        let file =
+            fs::File::create(&log).with_context(|| format!("cannot write {}", log.display()))?;
         let err = file.try_clone()?;
         let t = Instant::now();
         let status = crate::command("bash")
@@ -134,16 +136,24 @@ pub fn figures(ids: &[String], list: bool) -> Result<()> {
     }
     println!("\nfigure                        result   took");
     for (id, ok, took, status) in &results {
-        let r = if *ok { "ok".to_string() } else { format!("{:?}", status.as_ref().map_err(|e| e.to_string())) };
+        let r = if *ok {
+            "ok".to_string()
+        } else {
+            format!("{:?}", status.as_ref().map_err(|e| e.to_string()))
+        };
         println!("{id:<29} {r:<8} {took:>5.0} s");
     }
     if results.iter().any(|r| !r.1) {
-        bail!("some figure commands failed: their logs are in {}", out.display());
+        bail!(
+            "some figure commands failed: their logs are in {}",
+            out.display()
+        );
     }
     Ok(())
 }
 
-/// Runs nothing: whether `command` would at least start (its program exists).
+/// The program a figure's command starts (its first word that is not `VAR=value`).
+#[cfg(test)]
 fn program_of(command: &str) -> Option<String> {
     command
         .split_whitespace()
@@ -169,9 +179,15 @@ mod tests {
                 .lines()
                 .filter(|l| l.starts_with('#'))
                 .any(|l| l.trim_start_matches('#').trim() == f.heading);
-            assert!(heading, "{}: {} has no heading {:?}", f.id, f.page, f.heading);
+            assert!(
+                heading,
+                "{}: {} has no heading {:?}",
+                f.id, f.page, f.heading
+            );
             let prog = program_of(&f.command).unwrap_or_default();
-            let known = ["cargo", "bash", "python3", "sudo", "env", "sed", "cd", "mkdir", "time"];
+            let known = [
+                "cargo", "bash", "python3", "sudo", "env", "sed", "cd", "mkdir", "time",
+            ];
             let exists = known.contains(&prog.as_str())
                 || root().join(&prog).exists()
                 || prog.starts_with("target/");
@@ -194,7 +210,12 @@ mod tests {
         let e = load(&dir).unwrap_err().to_string();
         assert!(e.contains("a.toml") && e.contains("used twice"), "{e}");
         fs::write(dir.join("a.toml"), entry("Bad Id")).unwrap();
-        assert!(load(&dir).unwrap_err().to_string().contains("not [a-z0-9-]+"));
+        assert!(
+            load(&dir)
+                .unwrap_err()
+                .to_string()
+                .contains("not [a-z0-9-]+")
+        );
         fs::write(dir.join("a.toml"), entry("ok") + "colour = 1\n").unwrap();
         assert!(format!("{:#}", load(&dir).unwrap_err()).contains("a.toml"));
         fs::write(dir.join("a.toml"), entry("ok")).unwrap();

@@ -391,7 +391,10 @@ fn test(runner_args: &[String]) -> Result<()> {
             c.args(["docs", "--check"]);
             steps.push(step("docs: reference pages, links, book", c));
         }
-        Err(e) => steps.push(not_run("docs: reference pages, links, book", &e.to_string())),
+        Err(e) => steps.push(not_run(
+            "docs: reference pages, links, book",
+            &e.to_string(),
+        )),
     }
 
     let mut c = command("bash");
@@ -726,9 +729,15 @@ impl Phases {
     }
 
     fn end(&mut self) {
+        let i = self.done.len();
         if let Some(last) = self.done.last_mut() {
             last.1 = self.started.elapsed();
-            eprintln!("== demo [{}/{}] {} done in {:.1} s", self.done.len(), self.n, last.0, last.1.as_secs_f64());
+            eprintln!(
+                "== demo [{i}/{}] {} done in {:.1} s",
+                self.n,
+                last.0,
+                last.1.as_secs_f64()
+            );
         }
     }
 
@@ -766,7 +775,11 @@ fn demo(duration: Duration) -> Result<()> {
     let bins = demo_programs(&config_path)?;
     phases.start(
         "build",
-        &format!("the {} release binaries it runs: {}", bins.len(), bins.join(" ")),
+        &format!(
+            "the {} release binaries it runs: {}",
+            bins.len(),
+            bins.join(" ")
+        ),
     );
     let mut c = cargo();
     c.args(["build", "--release"]);
@@ -854,7 +867,10 @@ fn demo(duration: Duration) -> Result<()> {
     let recorded = rec.wait();
     up?;
     phases.end();
-    phases.start("report", "what the fabric did, from its health counters and trace stamps");
+    phases.start(
+        "report",
+        "what the fabric did, from its health counters and trace stamps",
+    );
 
     let text = std::fs::read_to_string(&summary).with_context(|| {
         format!(
@@ -974,9 +990,18 @@ mod tests {
             "skyweave-global-tracker",
             "skyweave-console",
         ] {
-            assert_eq!(bins.iter().filter(|x| *x == b).count(), 1, "{b} in {bins:?}");
+            assert_eq!(
+                bins.iter().filter(|x| *x == b).count(),
+                1,
+                "{b} in {bins:?}"
+            );
         }
-        for b in ["skyweave-gateway", "skyweave-eval", "skyweave-sim-camera", "skyweave-mavlink"] {
+        for b in [
+            "skyweave-gateway",
+            "skyweave-eval",
+            "skyweave-sim-camera",
+            "skyweave-mavlink",
+        ] {
             assert!(!bins.iter().any(|x| x == b), "{b} in {bins:?}");
         }
     }

@@ -140,7 +140,10 @@ impl Section for DetectorConfig {
         if self.input_size != 0 && self.input_size < 32 {
             return Err((
                 "input_size".into(),
-                format!("{} is neither 0 (from the model) nor 32 to 8192", self.input_size),
+                format!(
+                    "{} is neither 0 (from the model) nor 32 to 8192",
+                    self.input_size
+                ),
             ));
         }
         Ok(())

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use ipc_types::DeploymentConfig;
-use ipc_types::section::{Section, check};
+use ipc_types::section::Section;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 

@@ -6,8 +6,8 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use ipc_types::config::{CameraConfig, DroneConfig, FabricConfig, ServiceConfig};
 use ipc_types::Section;
+use ipc_types::config::{CameraConfig, DroneConfig, FabricConfig, ServiceConfig};
 use schemars::{JsonSchema, Schema};
 use serde_json::Value;
 
@@ -55,7 +55,7 @@ pub fn tables() -> Vec<Table> {
         section::<embedder::EmbedderConfig>("embedder"),
         section::<localizer::Settings>("localizer"),
         section::<guidance::GuidanceConfig>("guidance"),
-        section::<global_tracker::GlobalConfig>("global"),
+        section::<global_tracker::GlobalConfig>("global-tracker"),
         section::<skyweave_console::ConsoleConfig>("skyweave-console"),
         section::<gateway::GatewayConfig>("gateway"),
     ]
@@ -132,14 +132,27 @@ fn types(s: &Value) -> Vec<&str> {
 fn enum_values(s: &Value) -> Option<Vec<(String, String)>> {
     let mut out = Vec::new();
     if let Some(e) = s.get("enum").and_then(Value::as_array) {
-        out.extend(e.iter().filter_map(Value::as_str).map(|v| (v.into(), String::new())));
+        out.extend(
+            e.iter()
+                .filter_map(Value::as_str)
+                .map(|v| (v.into(), String::new())),
+        );
     }
-    for alt in s.get("oneOf").and_then(Value::as_array).into_iter().flatten() {
+    for alt in s
+        .get("oneOf")
+        .and_then(Value::as_array)
+        .into_iter()
+        .flatten()
+    {
         if let Some(c) = alt.get("const").and_then(Value::as_str) {
             out.push((c.into(), description(alt)));
         } else if let Some(e) = alt.get("enum").and_then(Value::as_array) {
             let d = description(alt);
-            out.extend(e.iter().filter_map(Value::as_str).map(|v| (v.into(), d.clone())));
+            out.extend(
+                e.iter()
+                    .filter_map(Value::as_str)
+                    .map(|v| (v.into(), d.clone())),
+            );
         } else {
             return None;
         }
@@ -178,6 +191,15 @@ fn natural_bounds(format: Option<&str>) -> (Option<f64>, Option<f64>) {
         Some("int16") => (Some(-32_768.0), Some(32_767.0)),
         Some("int32") => (Some(-2_147_483_648.0), Some(2_147_483_647.0)),
         _ => (None, None),
+    }
+}
+
+/// `float` -> `floats`, `array of 3 floats` -> `arrays of 3 floats`.
+fn plural(item: &str) -> String {
+    match item.strip_prefix("array of ") {
+        Some(rest) => format!("arrays of {rest}"),
+        None if item.ends_with(')') => format!("values: {item}"),
+        None => format!("{item}s"),
     }
 }
 
@@ -227,7 +249,11 @@ fn toml_value(v: &Value, f32_numbers: bool) -> String {
             (_, Some(i), _) => i.to_string(),
             (_, _, Some(f)) if f32_numbers => {
                 let s = (f as f32).to_string();
-                if s.contains('.') || s.contains('e') { s } else { format!("{s}.0") }
+                if s.contains('.') || s.contains('e') {
+                    s
+                } else {
+                    format!("{s}.0")
+                }
             }
             (_, _, Some(f)) => format!("{f:?}"),
             _ => n.to_string(),
@@ -287,7 +313,8 @@ impl<'a> Writer<'a> {
             if Some(key.as_str()) == skip {
                 continue;
             }
-            let (inner, optional) = unwrap_option(prop);
+            let (inner, wrapped) = unwrap_option(prop);
+            let optional = wrapped || types(inner).contains(&"null");
             let target = resolve(inner, self.defs);
             let (ty, sub) = self.type_of(path, key, inner, target, optional);
             if let Some(s) = sub {
@@ -307,6 +334,7 @@ impl<'a> Writer<'a> {
             } else {
                 match prop.get("default") {
                     Some(Value::Object(_)) => "see below".into(),
+                    Some(Value::Null) | None if optional => "not set".into(),
                     Some(v) => format!("`{}`", toml_value(v, f32s)),
                     None => String::new(),
                 }
@@ -352,7 +380,7 @@ impl<'a> Writer<'a> {
     ) -> (String, Option<Sub<'a>>) {
         let child = format!("{path}.{key}");
         let opt = if optional { " (optional)" } else { "" };
-        let link = |title: &str| format!("[{title}](#{})", anchor(title));
+        let link = |title: &str| format!("[`{title}`](#{})", anchor(title));
         if is_object(target) {
             let title = format!("[{child}]");
             let ty = format!("table{opt}: {}", link(&title));
@@ -394,12 +422,14 @@ impl<'a> Writer<'a> {
                 };
                 return (ty, Some(sub));
             }
-            let item = items.map(|i| self.scalar(i)).unwrap_or_else(|| "value".into());
+            let item = items
+                .map(|i| self.scalar(i))
+                .unwrap_or_else(|| "value".into());
             let n = target.get("minItems").and_then(Value::as_u64);
             let fixed = n.filter(|n| target.get("maxItems").and_then(Value::as_u64) == Some(*n));
             let ty = match fixed {
-                Some(n) => format!("array of {n} {item}s{opt}"),
-                None => format!("array of {item}s{opt}"),
+                Some(n) => format!("array of {n} {}{opt}", plural(&item)),
+                None => format!("array of {}{opt}", plural(&item)),
             };
             return (ty, None);
         }
@@ -426,7 +456,11 @@ impl<'a> Writer<'a> {
                     .get("items")
                     .map(|i| self.scalar(resolve(i, self.defs)))
                     .unwrap_or_else(|| "value".into());
-                format!("array of {item}s")
+                let n = s.get("minItems").and_then(Value::as_u64);
+                match n.filter(|n| s.get("maxItems").and_then(Value::as_u64) == Some(*n)) {
+                    Some(n) => format!("array of {n} {}", plural(&item)),
+                    None => format!("array of {}", plural(&item)),
+                }
             }
             _ => "value".into(),
         }
@@ -449,7 +483,15 @@ impl<'a> Writer<'a> {
             Some((tag, variants)) => {
                 for (kind, v) in variants {
                     let d = description(v);
-                    let _ = writeln!(self.out, "`{tag} = \"{kind}\"`{}", if d.is_empty() { String::new() } else { format!(": {d}") });
+                    let _ = writeln!(
+                        self.out,
+                        "`{tag} = \"{kind}\"`{}",
+                        if d.is_empty() {
+                            String::new()
+                        } else {
+                            format!(": {d}")
+                        }
+                    );
                     let _ = writeln!(self.out);
                     let has_keys = v
                         .get("properties")
@@ -494,9 +536,19 @@ pub fn generate() -> String {
     let mut out = String::from(INTRO);
     let _ = writeln!(out, "\n| table | read by | what |");
     let _ = writeln!(out, "| --- | --- | --- |");
-    let schemas: Vec<(Table, Schema)> = tables.into_iter().map(|t| { let s = (t.schema)(); (t, s) }).collect();
+    let schemas: Vec<(Table, Schema)> = tables
+        .into_iter()
+        .map(|t| {
+            let s = (t.schema)();
+            (t, s)
+        })
+        .collect();
     for (t, s) in &schemas {
-        let title = if t.array { format!("[[{}]]", t.name) } else { format!("[{}]", t.name) };
+        let title = if t.array {
+            format!("[[{}]]", t.name)
+        } else {
+            format!("[{}]", t.name)
+        };
         let _ = writeln!(
             out,
             "| [`{title}`](#{}) | `{}` | {} |",
@@ -510,10 +562,25 @@ pub fn generate() -> String {
         let v = s.as_value();
         let defs = v.get("$defs").unwrap_or(&Value::Null);
         let _ = writeln!(out, "## {}\n", t.name);
-        let title = if t.array { format!("[[{}]]", t.name) } else { format!("[{}]", t.name) };
+        let title = if t.array {
+            format!("[[{}]]", t.name)
+        } else {
+            format!("[{}]", t.name)
+        };
         let d = description(v);
-        let _ = writeln!(out, "`{title}`{}\n", if d.is_empty() { String::new() } else { format!(": {d}") });
-        let mut w = Writer { defs, out: String::new() };
+        let _ = writeln!(
+            out,
+            "`{title}`{}\n",
+            if d.is_empty() {
+                String::new()
+            } else {
+                format!(": {d}")
+            }
+        );
+        let mut w = Writer {
+            defs,
+            out: String::new(),
+        };
         w.table(t.name, v, None);
         out.push_str(&w.out);
     }
@@ -531,6 +598,10 @@ pub fn key_paths() -> BTreeMap<String, String> {
         let s = resolve(s, defs);
         if let Some(props) = s.get("properties").and_then(Value::as_object) {
             for (k, p) in props {
+                // An internally tagged enum's tag (`kind = "orbit"`): a value, not a key.
+                if p.get("const").is_some() {
+                    continue;
+                }
                 let child = format!("{path}.{k}");
                 out.insert(child.clone(), description(p));
                 let (inner, _) = unwrap_option(p);
@@ -541,7 +612,12 @@ pub fn key_paths() -> BTreeMap<String, String> {
                 }
             }
         }
-        for alt in s.get("oneOf").and_then(Value::as_array).into_iter().flatten() {
+        for alt in s
+            .get("oneOf")
+            .and_then(Value::as_array)
+            .into_iter()
+            .flatten()
+        {
             if alt.get("properties").is_some() {
                 walk(path, alt, defs, out);
             }
@@ -580,7 +656,10 @@ mod tests {
 
     /// The keys serde accepts in a table, as its derive lists them (renames applied).
     fn accepted<'de, T: serde::Deserialize<'de>>() -> BTreeSet<String> {
-        serde_introspect::<T>().iter().map(|s| s.to_string()).collect()
+        serde_introspect::<T>()
+            .iter()
+            .map(|s| s.to_string())
+            .collect()
     }
 
     fn listed(prefix: &str) -> BTreeSet<String> {
@@ -626,7 +705,10 @@ mod tests {
         for (path, meaning) in key_paths() {
             assert!(!meaning.is_empty(), "{path} has no doc comment");
             let key = path.rsplit('.').next().unwrap_or(&path);
-            assert!(page.contains(&format!("| `{key}` |")), "{path} is not on the page");
+            assert!(
+                page.contains(&format!("| `{key}` |")),
+                "{path} is not on the page"
+            );
         }
     }
 
@@ -659,6 +741,7 @@ mod tests {
             "| `id` | unsigned integer | required |",
             "- `\"mosaic\"`: Four drones' frames in one 2x2 mosaic",
             "### [sim.dynamics]",
+            "| `dynamics` | table: [`[sim.dynamics]`](#simdynamics) |",
             "### [[ingest.video]]",
             "`kind = \"orbit\"`",
         ] {

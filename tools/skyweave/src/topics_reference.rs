@@ -123,9 +123,9 @@ fn doc_of(attrs: &[syn::Attribute]) -> String {
 }
 
 fn is_repr_c(attrs: &[syn::Attribute]) -> bool {
-    attrs.iter().any(|a| {
-        a.path().is_ident("repr") && a.to_token_stream().to_string().contains("C")
-    })
+    attrs
+        .iter()
+        .any(|a| a.path().is_ident("repr") && a.to_token_stream().to_string().contains("C"))
 }
 
 fn type_text(t: &syn::Type) -> String {
@@ -286,7 +286,16 @@ pub fn generate() -> String {
     let _ = writeln!(out, "\n## Message types\n");
     for s in structs() {
         let _ = writeln!(out, "### {}\n", s.name);
-        let _ = writeln!(out, "`{}`{}\n", s.file, if s.doc.is_empty() { String::new() } else { format!(": {}", s.doc) });
+        let _ = writeln!(
+            out,
+            "`{}`{}\n",
+            s.file,
+            if s.doc.is_empty() {
+                String::new()
+            } else {
+                format!(": {}", s.doc)
+            }
+        );
         if s.fields.is_empty() {
             continue;
         }
@@ -307,7 +316,10 @@ pub fn generate() -> String {
 mod tests {
     use super::*;
 
-    const PAGE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/src/reference/topics.md");
+    const PAGE: &str = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../docs/src/reference/topics.md"
+    );
 
     #[test]
     fn the_committed_topics_page_is_the_generated_one() {
@@ -329,12 +341,22 @@ mod tests {
             let name = pattern(*t).replace("{d}", &D.to_string());
             assert_eq!(TopicId::parse(&name), Some(*t), "{name}");
             let p = t.visit(Learn);
-            assert!(types.iter().any(|n| n == p.type_name), "{} is not documented", p.type_name);
+            assert!(
+                types.iter().any(|n| n == p.type_name),
+                "{} is not documented",
+                p.type_name
+            );
             assert_eq!(page.matches(&format!("| `{}` |", pattern(*t))).count(), 1);
         }
-        for s in structs() {
-            assert!(!s.doc.is_empty() || s.fields.iter().all(|f| !f.2.is_empty()) || s.fields.is_empty(), "{}", s.name);
-        }
+        let undocumented: Vec<String> = structs()
+            .into_iter()
+            .filter(|s| s.doc.is_empty())
+            .map(|s| s.name)
+            .collect();
+        assert!(
+            undocumented.is_empty(),
+            "message types without a doc comment: {undocumented:?}"
+        );
         assert!(page.contains("| `skyweave/drone/{d}/frame` | [`FrameHeader`](#frameheader) |"));
         assert!(page.contains("### GlobalTracks"));
         assert_eq!(topics.len(), 11);
