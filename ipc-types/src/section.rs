@@ -90,8 +90,8 @@ fn join(prefix: &str, key: &str) -> String {
     }
 }
 
-/// The schema `s` refers to (`{"$ref": "#/$defs/Name"}`), else `s`.
-fn resolve<'a>(s: &'a Value, defs: &'a Value) -> &'a Value {
+/// The schema `s` refers to (`{"$ref": "#/$defs/Name"}`, looked up in `defs`), else `s`.
+pub fn resolve<'a>(s: &'a Value, defs: &'a Value) -> &'a Value {
     s.get("$ref")
         .and_then(Value::as_str)
         .and_then(|r| r.strip_prefix("#/$defs/"))

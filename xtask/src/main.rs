@@ -714,6 +714,57 @@ fn demo_programs(config: &Path) -> Result<Vec<String>> {
     Ok(bins)
 }
 
+/// The workspace packages that hold `bins`, each once, from every member's `[[bin]]` names
+/// (or its package name for a `src/main.rs` binary).
+fn bin_packages(bins: &[String]) -> Result<Vec<String>> {
+    let ws: toml::Table = std::fs::read_to_string(root().join("Cargo.toml"))?
+        .parse()
+        .context("Cargo.toml is not TOML")?;
+    let members = ws
+        .get("workspace")
+        .and_then(|w| w.get("members"))
+        .and_then(toml::Value::as_array)
+        .context("Cargo.toml has no workspace.members")?;
+    let mut owner: Vec<(String, String)> = Vec::new();
+    for m in members.iter().filter_map(toml::Value::as_str) {
+        let path = root().join(m).join("Cargo.toml");
+        let t: toml::Table = std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?
+            .parse()
+            .with_context(|| format!("{} is not TOML", path.display()))?;
+        let Some(pkg) = t
+            .get("package")
+            .and_then(|p| p.get("name"))
+            .and_then(toml::Value::as_str)
+        else {
+            continue;
+        };
+        owner.push((pkg.to_string(), pkg.to_string()));
+        for b in t
+            .get("bin")
+            .and_then(toml::Value::as_array)
+            .into_iter()
+            .flatten()
+        {
+            if let Some(n) = b.get("name").and_then(toml::Value::as_str) {
+                owner.push((n.to_string(), pkg.to_string()));
+            }
+        }
+    }
+    let mut pkgs: Vec<String> = Vec::new();
+    for b in bins {
+        let p = owner
+            .iter()
+            .find(|(n, _)| n == b)
+            .map(|(_, p)| p.clone())
+            .with_context(|| format!("no workspace package builds the binary {b}"))?;
+        if !pkgs.contains(&p) {
+            pkgs.push(p);
+        }
+    }
+    Ok(pkgs)
+}
+
 /// The demo's phases, numbered, each with the time it took.
 struct Phases {
     n: usize,
@@ -781,8 +832,14 @@ fn demo(duration: Duration) -> Result<()> {
             bins.join(" ")
         ),
     );
+    // `-p` for each binary's package: features are unified over the packages named only, so
+    // the CLI's gateway dependency stays without its Zenoh link (`--bin` alone would select
+    // every member of the workspace, the gateway's binary crate with its default features).
     let mut c = cargo();
     c.args(["build", "--release"]);
+    for p in bin_packages(&bins)? {
+        c.args(["-p", &p]);
+    }
     for b in &bins {
         c.args(["--bin", b]);
     }
@@ -1004,6 +1061,22 @@ mod tests {
         ] {
             assert!(!bins.iter().any(|x| x == b), "{b} in {bins:?}");
         }
+        // Built by their packages alone: the gateway (Zenoh) is none of them.
+        let pkgs = bin_packages(&bins).unwrap();
+        assert_eq!(
+            pkgs,
+            [
+                "skyweave",
+                "ingest",
+                "detector",
+                "tracker",
+                "localizer",
+                "guidance",
+                "global-tracker",
+                "skyweave-console"
+            ]
+        );
+        assert!(bin_packages(&["no-such-binary".to_string()]).is_err());
     }
 
     #[test]

@@ -8,6 +8,7 @@ use std::fmt::Write as _;
 
 use ipc_types::Section;
 use ipc_types::config::{CameraConfig, DroneConfig, FabricConfig, ServiceConfig};
+use ipc_types::section::resolve;
 use schemars::{JsonSchema, Schema};
 use serde_json::Value;
 
@@ -95,15 +96,6 @@ fn description(s: &Value) -> String {
         .and_then(Value::as_str)
         .map(cell)
         .unwrap_or_default()
-}
-
-/// The schema `s` refers to, else `s`.
-fn resolve<'a>(s: &'a Value, defs: &'a Value) -> &'a Value {
-    s.get("$ref")
-        .and_then(Value::as_str)
-        .and_then(|r| r.strip_prefix("#/$defs/"))
-        .and_then(|n| defs.get(n))
-        .unwrap_or(s)
 }
 
 /// The non-null branch of an `Option<T>`'s `anyOf`, else `s`.
