@@ -21,6 +21,10 @@ use clap::{Parser, Subcommand};
 /// Each runs with `cargo run --release` after `cargo bench`.
 const BENCH_BINARIES: &[(&str, &str)] = &[("skyweave-bench-hop", "tools/bench-hop")];
 
+/// The cargo profile the demo builds with: release without debug info (Cargo.toml), into
+/// `target/demo-build/`.
+const DEMO_PROFILE: &str = "demo-build";
+
 /// How long `cargo xtask demo` runs the fabric unless `--for` says otherwise.
 const DEMO_DURATION: &str = "30s";
 
@@ -836,7 +840,7 @@ fn demo(duration: Duration) -> Result<()> {
     // the CLI's gateway dependency stays without its Zenoh link (`--bin` alone would select
     // every member of the workspace, the gateway's binary crate with its default features).
     let mut c = cargo();
-    c.args(["build", "--release"]);
+    c.args(["build", "--profile", DEMO_PROFILE]);
     for p in bin_packages(&bins)? {
         c.args(["-p", &p]);
     }
@@ -870,7 +874,7 @@ fn demo(duration: Duration) -> Result<()> {
     }
 
     let config = config_path.to_string_lossy().into_owned();
-    let skyweave = target_dir().join("release").join("skyweave");
+    let skyweave = target_dir().join(DEMO_PROFILE).join("skyweave");
     // A second probe saves a few 2x2 mosaics of what the drones see while the fabric runs.
     let secs = Some(duration.as_secs_f64())
         .filter(|s| *s > 4.0)
@@ -915,7 +919,7 @@ fn demo(duration: Duration) -> Result<()> {
     .stdout(std::process::Stdio::null());
     let mut rec = rec.spawn().context("cannot start the recorder")?;
 
-    let mut c = command(skyweave);
+    let mut c = command(&skyweave);
     c.args(["up", &config, "--for", &seconds(duration), "--summary"])
         .arg(&summary);
     let up = run_cmd(c);
@@ -955,7 +959,8 @@ fn demo(duration: Duration) -> Result<()> {
     }
     println!("summary: {}", summary.display());
     if recorded.is_ok_and(|s| s.success()) {
-        let (r, sw) = (recording.display(), "target/release/skyweave");
+        let sw = skyweave.display();
+        let r = recording.display();
         println!(
             "recording: {r}\n  replay the detections into a running fabric: {sw} replay {r} --topics 'drone/*/detections'"
         );
