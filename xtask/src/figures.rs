@@ -14,12 +14,10 @@ use std::process::Stdio;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use serde::Deserialize;
 
 use crate::{root, target_dir};
 
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[derive(Debug, Clone)]
 pub struct Figure {
     pub id: String,
     /// The page (under docs/src/) that holds the figure.
@@ -32,10 +30,32 @@ pub struct Figure {
     pub minutes: f64,
 }
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct File {
-    figure: Vec<Figure>,
+const KEYS: &[&str] = &["id", "page", "heading", "what", "command", "minutes"];
+
+/// One `[[figure]]` table: every key there, of its type, and no other.
+fn figure(t: &toml::Table) -> Result<Figure, String> {
+    if let Some(k) = t.keys().find(|k| !KEYS.contains(&k.as_str())) {
+        return Err(format!("unknown key {k:?} (keys: {})", KEYS.join(", ")));
+    }
+    let text = |k: &str| {
+        t.get(k)
+            .and_then(toml::Value::as_str)
+            .map(String::from)
+            .ok_or_else(|| format!("{k} must be a string"))
+    };
+    let minutes = match t.get("minutes") {
+        Some(toml::Value::Integer(i)) => *i as f64,
+        Some(toml::Value::Float(f)) => *f,
+        _ => return Err("minutes must be a number".into()),
+    };
+    Ok(Figure {
+        id: text("id")?,
+        page: text("page")?,
+        heading: text("heading")?,
+        what: text("what")?,
+        command: text("command")?,
+        minutes,
+    })
 }
 
 /// Every figure of `dir/*.toml`, in file then declaration order; a bad file or entry is an
@@ -51,8 +71,17 @@ pub fn load(dir: &Path) -> Result<Vec<Figure>> {
     for f in files {
         let text =
             fs::read_to_string(&f).with_context(|| format!("cannot read {}", f.display()))?;
-        let file: File = toml::from_str(&text).with_context(|| format!("{}", f.display()))?;
-        for fig in file.figure {
+        let doc: toml::Table = text.parse().with_context(|| format!("{}", f.display()))?;
+        if let Some(k) = doc.keys().find(|k| *k != "figure") {
+            bail!("{}: unknown table {k:?} (only [[figure]])", f.display());
+        }
+        let tables = doc.get("figure").and_then(toml::Value::as_array);
+        for (i, t) in tables.into_iter().flatten().enumerate() {
+            let fig = t
+                .as_table()
+                .ok_or_else(|| "not a table".to_string())
+                .and_then(figure)
+                .map_err(|e| anyhow::anyhow!("{}: figure[{i}]: {e}", f.display()))?;
             let ok_id = !fig.id.is_empty()
                 && fig
                     .id

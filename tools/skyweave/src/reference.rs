@@ -99,7 +99,7 @@ fn description(s: &Value) -> String {
 }
 
 /// The non-null branch of an `Option<T>`'s `anyOf`, else `s`.
-fn unwrap_option<'a>(s: &'a Value) -> (&'a Value, bool) {
+fn unwrap_option(s: &Value) -> (&Value, bool) {
     if let Some(alts) = s.get("anyOf").and_then(Value::as_array) {
         let some: Vec<&Value> = alts
             .iter()
@@ -153,7 +153,7 @@ fn enum_values(s: &Value) -> Option<Vec<(String, String)>> {
 }
 
 /// Variants of an internally tagged enum: `(tag value, variant schema)`.
-fn tagged_variants<'a>(s: &'a Value) -> Option<(String, Vec<(String, &'a Value)>)> {
+fn tagged_variants(s: &Value) -> Option<(String, Vec<(String, &Value)>)> {
     let alts = s.get("oneOf").and_then(Value::as_array)?;
     let mut tag = None;
     let mut out = Vec::new();

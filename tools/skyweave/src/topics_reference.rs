@@ -2,14 +2,14 @@
 //! (docs/src/reference/topics.md), written from ipc-types: the topic list and each topic's
 //! payload type from [`TopicId::visit`] (the one place a name meets its type), the sizes from
 //! `size_of`, the trace stages from [`Stage::ALL`], and the doc comments and fields of the
-//! `#[repr(C)]` message structs from ipc-types' own source (compiled in, parsed with `syn`).
+//! `#[repr(C)]` message structs from ipc-types' own source (compiled in, read as rustfmt
+//! writes it).
 
 use std::fmt::Write as _;
 use std::mem::size_of;
 
 use ipc_types::messages::{Frame, FrameHeader, Health, Message, Stage, Traced};
 use ipc_types::names::{PREFIX, Topic, TopicId, TopicVisitor, health};
-use quote::ToTokens;
 
 /// The sources the message structs are read from, in the order the page lists them.
 const SOURCES: &[(&str, &str)] = &[
@@ -104,43 +104,6 @@ impl TopicVisitor for Learn {
     }
 }
 
-fn doc_of(attrs: &[syn::Attribute]) -> String {
-    let mut lines = Vec::new();
-    for a in attrs {
-        if !a.path().is_ident("doc") {
-            continue;
-        }
-        if let syn::Meta::NameValue(nv) = &a.meta
-            && let syn::Expr::Lit(syn::ExprLit {
-                lit: syn::Lit::Str(s),
-                ..
-            }) = &nv.value
-        {
-            lines.push(s.value());
-        }
-    }
-    crate::reference::cell(&lines.join("\n"))
-}
-
-fn is_repr_c(attrs: &[syn::Attribute]) -> bool {
-    attrs
-        .iter()
-        .any(|a| a.path().is_ident("repr") && a.to_token_stream().to_string().contains("C"))
-}
-
-fn type_text(t: &syn::Type) -> String {
-    t.to_token_stream()
-        .to_string()
-        .replace(" ; ", "; ")
-        .replace(" < ", "<")
-        .replace("< ", "<")
-        .replace(" >", ">")
-        .replace(" :: ", "::")
-        .replace(" , ", ", ")
-        .replace("[ ", "[")
-        .replace(" ]", "]")
-}
-
 /// A `#[repr(C)]` struct of ipc-types: its doc and fields (name, type, doc).
 pub struct Struct {
     pub name: String,
@@ -149,54 +112,104 @@ pub struct Struct {
     pub fields: Vec<(String, String, String)>,
 }
 
-/// Every public `#[repr(C)]` struct of the message sources.
-pub fn structs() -> Vec<Struct> {
+/// The text of `///` lines, one paragraph.
+fn doc_text(lines: &[&str]) -> String {
+    crate::reference::cell(&lines.join("\n"))
+}
+
+/// Every public `#[repr(C)]` struct of `text`, read as rustfmt writes Rust: doc lines and
+/// attributes right above `pub struct Name {`, one `pub field: Type,` a line.
+fn structs_of(file: &'static str, text: &str) -> Vec<Struct> {
     let mut out = Vec::new();
-    for (file, text) in SOURCES {
-        let Ok(ast) = syn::parse_file(text) else {
+    let mut doc: Vec<&str> = Vec::new();
+    let mut repr_c = false;
+    let mut lines = text.lines().map(str::trim);
+    while let Some(line) = lines.next() {
+        if let Some(d) = line.strip_prefix("///") {
+            doc.push(d.strip_prefix(' ').unwrap_or(d));
             continue;
-        };
-        for item in ast.items {
-            let syn::Item::Struct(s) = item else { continue };
-            if !matches!(s.vis, syn::Visibility::Public(_)) || !is_repr_c(&s.attrs) {
-                continue;
+        }
+        if line.starts_with("#[") {
+            repr_c |= line == "#[repr(C)]";
+            // An attribute rustfmt broke over lines ends with `)]`.
+            let mut l = line;
+            while !l.ends_with(']') {
+                match lines.next() {
+                    Some(next) => l = next,
+                    None => break,
+                }
             }
-            let fields = s
-                .fields
-                .iter()
-                .filter(|f| matches!(f.vis, syn::Visibility::Public(_)))
-                .filter_map(|f| {
-                    let name = f.ident.as_ref()?.to_string();
-                    Some((name, type_text(&f.ty), doc_of(&f.attrs)))
-                })
-                .collect();
+            continue;
+        }
+        let name = line
+            .strip_prefix("pub struct ")
+            .and_then(|r| r.strip_suffix(" {"));
+        if let (Some(name), true) = (name, repr_c) {
+            let mut fields = Vec::new();
+            let mut fdoc: Vec<&str> = Vec::new();
+            for l in lines.by_ref() {
+                if l == "}" {
+                    break;
+                }
+                if let Some(d) = l.strip_prefix("///") {
+                    fdoc.push(d.strip_prefix(' ').unwrap_or(d));
+                    continue;
+                }
+                if let Some((n, ty)) = l.strip_prefix("pub ").and_then(|f| f.split_once(": ")) {
+                    let ty = ty.trim_end_matches(',').to_string();
+                    fields.push((n.to_string(), ty, doc_text(&fdoc)));
+                }
+                if !l.starts_with("#[") {
+                    fdoc.clear();
+                }
+            }
             out.push(Struct {
-                name: s.ident.to_string(),
+                name: name.to_string(),
                 file,
-                doc: doc_of(&s.attrs),
+                doc: doc_text(&doc),
                 fields,
             });
         }
+        doc.clear();
+        repr_c = false;
     }
     out
 }
 
-/// The doc comment of each function of `names.rs`'s `topic` module, by name.
+/// Every public `#[repr(C)]` struct of the message sources.
+pub fn structs() -> Vec<Struct> {
+    SOURCES
+        .iter()
+        .flat_map(|(file, text)| structs_of(file, text))
+        .collect()
+}
+
+/// The doc comment of each `pub const fn` of `names.rs`'s `topic` module, by name.
 fn constructor_docs() -> Vec<(String, String)> {
-    let Ok(ast) = syn::parse_file(NAMES) else {
-        return Vec::new();
-    };
     let mut out = Vec::new();
-    for item in ast.items {
-        let syn::Item::Mod(m) = item else { continue };
-        if m.ident != "topic" {
+    let mut doc: Vec<&str> = Vec::new();
+    let body = NAMES
+        .split_once("pub mod topic {")
+        .map(|(_, b)| b)
+        .unwrap_or_default();
+    for raw in body.lines() {
+        // The module's own closing brace is the one at the start of its line.
+        if raw == "}" {
+            break;
+        }
+        let line = raw.trim();
+        if let Some(d) = line.strip_prefix("///") {
+            doc.push(d.strip_prefix(' ').unwrap_or(d));
             continue;
         }
-        for i in m.content.map(|(_, items)| items).unwrap_or_default() {
-            if let syn::Item::Fn(f) = i {
-                out.push((f.sig.ident.to_string(), doc_of(&f.attrs)));
-            }
+        if let Some(name) = line
+            .strip_prefix("pub const fn ")
+            .and_then(|r| r.split_once('('))
+            .map(|(n, _)| n)
+        {
+            out.push((name.to_string(), doc_text(&doc)));
         }
+        doc.clear();
     }
     out
 }
@@ -360,5 +373,19 @@ mod tests {
         assert!(page.contains("| `skyweave/drone/{d}/frame` | [`FrameHeader`](#frameheader) |"));
         assert!(page.contains("### GlobalTracks"));
         assert_eq!(topics.len(), 11);
+        // The reader sees what rustfmt writes: a broken attribute, docs, non-pub fields.
+        let src = "/// A thing.\n#[derive(\n    Debug,\n)]\n#[repr(C)]\npub struct Thing {\n    /// Its id.\n    pub id: u32,\n    _pad: u32,\n    #[allow(x)]\n    pub list: [u64; N],\n}\n\n#[repr(C)]\nstruct Private {\n}\n";
+        let got = structs_of("t.rs", src);
+        assert_eq!(got.len(), 1);
+        assert_eq!(
+            (got[0].name.as_str(), got[0].doc.as_str()),
+            ("Thing", "A thing.")
+        );
+        let f: Vec<(&str, &str, &str)> = got[0]
+            .fields
+            .iter()
+            .map(|(a, b, c)| (a.as_str(), b.as_str(), c.as_str()))
+            .collect();
+        assert_eq!(f, [("id", "u32", "Its id."), ("list", "[u64; N]", "")]);
     }
 }
