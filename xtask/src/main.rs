@@ -831,7 +831,7 @@ fn demo(duration: Duration) -> Result<()> {
     phases.start(
         "build",
         &format!(
-            "the {} release binaries it runs: {}",
+            "the {} binaries it runs (profile {DEMO_PROFILE}: release without debug info): {}",
             bins.len(),
             bins.join(" ")
         ),
