@@ -279,6 +279,25 @@ fn step(name: &'static str, c: Command) -> Step {
     }
 }
 
+/// A step run in this process: `f`'s error is the step's failure.
+fn step_fn(name: &'static str, f: impl FnOnce() -> Result<()>) -> Step {
+    eprintln!("\nxtask: ---- {name}");
+    let t = Instant::now();
+    let (outcome, note) = match f() {
+        Ok(()) => (Outcome::Pass, String::new()),
+        Err(e) => {
+            eprintln!("xtask: {name}: {e:#}");
+            (Outcome::Fail, format!("{e:#}"))
+        }
+    };
+    Step {
+        name,
+        outcome,
+        took: t.elapsed(),
+        note,
+    }
+}
+
 fn not_run(name: &'static str, why: &str) -> Step {
     Step {
         name,
@@ -388,18 +407,11 @@ fn test(runner_args: &[String]) -> Result<()> {
     steps.push(step("clippy", c));
 
     // The book: the generated reference pages equal the committed ones, no broken internal
-    // link, and mdBook builds it.
-    match std::env::current_exe() {
-        Ok(me) => {
-            let mut c = command(me);
-            c.args(["docs", "--check"]);
-            steps.push(step("docs: reference pages, links, book", c));
-        }
-        Err(e) => steps.push(not_run(
-            "docs: reference pages, links, book",
-            &e.to_string(),
-        )),
-    }
+    // link, and mdBook builds it. In this process: the build above may have replaced this
+    // very binary on disk.
+    steps.push(step_fn("docs: reference pages, links, book", || {
+        docs::docs(true)
+    }));
 
     let mut c = command("bash");
     c.args(["deploy/test.sh", "install"]);
