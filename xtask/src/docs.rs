@@ -364,27 +364,11 @@ mod floors {
 
     use std::collections::BTreeMap;
 
-    use crate::root;
-
     /// Each workspace crate's name and the workspace crates its `[dependencies]` name.
     fn workspace() -> BTreeMap<String, Vec<String>> {
-        let text = std::fs::read_to_string(root().join("Cargo.toml")).unwrap();
-        let ws: toml::Table = text.parse().unwrap();
-        let members: Vec<String> = ws["workspace"]["members"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|m| m.as_str().unwrap().to_string())
-            .collect();
-        let mut crates = BTreeMap::new();
-        let mut manifests = Vec::new();
-        for m in &members {
-            let text = std::fs::read_to_string(root().join(m).join("Cargo.toml")).unwrap();
-            let t: toml::Table = text.parse().unwrap();
-            let name = t["package"]["name"].as_str().unwrap().to_string();
-            manifests.push((name, t));
-        }
+        let manifests = crate::workspace_manifests().unwrap();
         let names: Vec<String> = manifests.iter().map(|(n, _)| n.clone()).collect();
+        let mut crates = BTreeMap::new();
         for (name, t) in manifests {
             let deps = t
                 .get("dependencies")

@@ -730,9 +730,8 @@ fn demo_programs(config: &Path) -> Result<Vec<String>> {
     Ok(bins)
 }
 
-/// The workspace packages that hold `bins`, each once, from every member's `[[bin]]` names
-/// (or its package name for a `src/main.rs` binary).
-fn bin_packages(bins: &[String]) -> Result<Vec<String>> {
+/// Every workspace member's package name and manifest, in `workspace.members` order.
+pub(crate) fn workspace_manifests() -> Result<Vec<(String, toml::Table)>> {
     let ws: toml::Table = std::fs::read_to_string(root().join("Cargo.toml"))?
         .parse()
         .context("Cargo.toml is not TOML")?;
@@ -741,21 +740,29 @@ fn bin_packages(bins: &[String]) -> Result<Vec<String>> {
         .and_then(|w| w.get("members"))
         .and_then(toml::Value::as_array)
         .context("Cargo.toml has no workspace.members")?;
-    let mut owner: Vec<(String, String)> = Vec::new();
+    let mut out = Vec::new();
     for m in members.iter().filter_map(toml::Value::as_str) {
         let path = root().join(m).join("Cargo.toml");
         let t: toml::Table = std::fs::read_to_string(&path)
             .with_context(|| format!("cannot read {}", path.display()))?
             .parse()
             .with_context(|| format!("{} is not TOML", path.display()))?;
-        let Some(pkg) = t
+        let name = t
             .get("package")
             .and_then(|p| p.get("name"))
             .and_then(toml::Value::as_str)
-        else {
-            continue;
-        };
-        owner.push((pkg.to_string(), pkg.to_string()));
+            .with_context(|| format!("{} has no package.name", path.display()))?;
+        out.push((name.to_string(), t));
+    }
+    Ok(out)
+}
+
+/// The workspace packages that hold `bins`, each once, from every member's `[[bin]]` names
+/// (or its package name for a `src/main.rs` binary).
+fn bin_packages(bins: &[String]) -> Result<Vec<String>> {
+    let mut owner: Vec<(String, String)> = Vec::new();
+    for (pkg, t) in workspace_manifests()? {
+        owner.push((pkg.clone(), pkg.clone()));
         for b in t
             .get("bin")
             .and_then(toml::Value::as_array)
@@ -763,7 +770,7 @@ fn bin_packages(bins: &[String]) -> Result<Vec<String>> {
             .flatten()
         {
             if let Some(n) = b.get("name").and_then(toml::Value::as_str) {
-                owner.push((n.to_string(), pkg.to_string()));
+                owner.push((n.to_string(), pkg.clone()));
             }
         }
     }
