@@ -70,13 +70,17 @@ pub fn install_mdbook() -> Result<()> {
 /// `cargo xtask docs`: generate (or with `check`, compare) the generated pages, check the
 /// links, build the book.
 pub fn docs(check: bool) -> Result<()> {
+    // The `skyweave` binary of the build `cargo xtask test` makes, built the same way (the
+    // same features: a `cargo run -p skyweave` would build a second variant of half the
+    // workspace); a no-op after that build.
+    let mut c = crate::cargo();
+    c.args(["build", "--quiet", "--workspace", "--all-targets"]);
+    run_cmd(c)?;
+    let skyweave = target_dir().join("debug").join("skyweave");
     let mut stale = Vec::new();
     for (page, args) in GENERATED {
-        let mut c = crate::cargo();
-        c.args([
-            "run", "--quiet", "-p", "skyweave", "--bin", "skyweave", "--",
-        ])
-        .args(*args);
+        let mut c = crate::command(&skyweave);
+        c.args(*args);
         let what = crate::describe(&c);
         let out = c.output().with_context(|| format!("cannot run {what}"))?;
         if !out.status.success() {

@@ -177,7 +177,7 @@ pub fn ort_dylib_path() -> PathBuf {
 }
 
 /// A command run in the workspace root with `ORT_DYLIB_PATH` exported.
-fn command(program: impl AsRef<OsStr>) -> Command {
+pub(crate) fn command(program: impl AsRef<OsStr>) -> Command {
     let mut c = Command::new(program);
     c.current_dir(root())
         .env("ORT_DYLIB_PATH", ort_dylib_path());
