@@ -648,7 +648,9 @@ fn validate_path(key: &str, p: &PathConfig) -> Result<(), (String, String)> {
 }
 
 /// A TOML error as one line: `file:line:col`, the key on that line, the problem.
-fn toml_error(text: &str, file: &str, e: &toml::de::Error) -> ConfigError {
+/// A TOML parse error of `text` (read from `file`) as one line: the file with the line and
+/// column, the key of that line, the problem. For other TOML files of the project too.
+pub fn toml_error(text: &str, file: &str, e: &toml::de::Error) -> ConfigError {
     let (line, col) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
     ConfigError {
         file: format!("{file}:{line}:{col}"),

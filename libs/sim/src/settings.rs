@@ -22,6 +22,11 @@ pub enum ActorPattern {
     CrossPath,
     /// Standing still.
     Static,
+    /// In groups of two to four walking together, each group a random walk and its
+    /// members side by side or one behind the other about a metre apart.
+    Groups,
+    /// Random walks that stop: each walks for 2-8 s, then stands for 1-5 s, and again.
+    StopAndGo,
 }
 
 /// Kind of ground texture; each seed varies the layout.

@@ -56,6 +56,27 @@ pub enum Motion {
         to_b: bool,
     },
     Static,
+    /// Walks with group `group` of [`World::groups`], at `offset` (metres, along and
+    /// across the group's heading) from its centre.
+    Group {
+        group: usize,
+        offset: [f64; 2],
+    },
+    /// A random walk that stops: walking while `walking`, for `left_s` more seconds.
+    StopAndGo {
+        turn_rate: f64,
+        walking: bool,
+        left_s: f64,
+    },
+}
+
+/// The centre of a group of walkers ([`ActorPattern::Groups`]): a random walk.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Group {
+    pub pos: [f64; 2],
+    pub heading: f64,
+    pub speed: f64,
+    pub turn_rate: f64,
 }
 
 /// A simulated person.
@@ -101,6 +122,8 @@ pub struct Tree {
 pub struct World {
     pub actors: Vec<Actor>,
     pub trees: Vec<Tree>,
+    /// The groups of [`ActorPattern::Groups`] (empty for the other patterns).
+    pub groups: Vec<Group>,
     pub half_extent: [f64; 2],
     rng: ChaCha8Rng,
 }
@@ -119,6 +142,9 @@ impl World {
         let line_heading = rng.random_range(0.0..std::f64::consts::TAU);
         let line_speed = rng.random_range(lo..=hi);
         let mut actors = Vec::with_capacity(n);
+        let mut groups: Vec<Group> = Vec::new();
+        // Members left to place in the current group, and their slot in it.
+        let (mut group_left, mut slot) = (0usize, 0usize);
         for i in 0..n {
             let height = rng.random_range(1.5..=1.95);
             let width = rng.random_range(0.40..=0.55) * height / 1.75;
@@ -156,6 +182,50 @@ impl World {
                     let h = rng.random_range(0.0..std::f64::consts::TAU);
                     ([x, y], h, 0.0, Motion::Static)
                 }
+                ActorPattern::Groups => {
+                    if group_left == 0 {
+                        let x = rng.random_range(-0.7 * hx..0.7 * hx);
+                        let y = rng.random_range(-0.7 * hy..0.7 * hy);
+                        groups.push(Group {
+                            pos: [x, y],
+                            heading: rng.random_range(0.0..std::f64::consts::TAU),
+                            speed,
+                            turn_rate: 0.0,
+                        });
+                        group_left = rng.random_range(2..=4usize).min(n - i);
+                        slot = 0;
+                    }
+                    group_left -= 1;
+                    let g = groups.len() - 1;
+                    // Side by side (slots across the heading), now and then one behind.
+                    let across = (slot as f64 - 1.5) * 0.9 + rng.random_range(-0.1..0.1);
+                    let along = if slot % 2 == 1 {
+                        rng.random_range(-0.6..0.6)
+                    } else {
+                        0.0
+                    };
+                    slot += 1;
+                    let c = groups[g];
+                    let offset = [along, across];
+                    let p = clamp_inside(group_point(&c, offset), [hx, hy]);
+                    (p, c.heading, c.speed, Motion::Group { group: g, offset })
+                }
+                ActorPattern::StopAndGo => {
+                    let x = rng.random_range(-0.8 * hx..0.8 * hx);
+                    let y = rng.random_range(-0.8 * hy..0.8 * hy);
+                    let h = rng.random_range(0.0..std::f64::consts::TAU);
+                    let walking = rng.random_bool(0.6);
+                    let left_s = match walking {
+                        true => rng.random_range(2.0..8.0),
+                        false => rng.random_range(1.0..5.0),
+                    };
+                    let m = Motion::StopAndGo {
+                        turn_rate: 0.0,
+                        walking,
+                        left_s,
+                    };
+                    ([x, y], h, speed, m)
+                }
             };
             actors.push(Actor {
                 id: i as u32,
@@ -174,6 +244,7 @@ impl World {
         Self {
             actors,
             trees,
+            groups,
             half_extent: [hx, hy],
             rng,
         }
@@ -194,29 +265,66 @@ impl World {
                 nx.abs() > ix || ny.abs() > iy
             }
         });
+        for g in &mut self.groups {
+            // The centre keeps a margin for its members (up to 1.5 m from it).
+            let inner = [(hx - 1.5).max(1.0), (hy - 1.5).max(1.0)];
+            let (mut pos, mut heading) = (g.pos, g.heading);
+            random_walk_step(
+                &mut pos,
+                &mut heading,
+                &mut g.turn_rate,
+                g.speed,
+                dt,
+                inner,
+                &mut self.rng,
+            );
+            (g.pos, g.heading) = (pos, heading);
+        }
         for a in &mut self.actors {
             let before = a.pos;
             match &mut a.motion {
                 Motion::Static => {}
                 Motion::RandomWalk { turn_rate } => {
-                    // Ornstein-Uhlenbeck turn rate: smooth heading changes.
-                    let noise: f64 = self.rng.random_range(-1.0..1.0);
-                    *turn_rate += (-*turn_rate / 1.5) * dt + noise * 1.2 * dt.sqrt();
-                    *turn_rate = turn_rate.clamp(-1.0, 1.0);
-                    let mut heading = a.heading + *turn_rate * dt;
-                    // Near the edge, steer toward the centre.
-                    let near = a.pos[0].abs() > ix - 3.0 || a.pos[1].abs() > iy - 3.0;
-                    if near {
-                        let home = (-a.pos[1]).atan2(-a.pos[0]);
-                        let err = wrap_pi(home - heading);
-                        heading += err.clamp(-1.5 * dt, 1.5 * dt);
+                    random_walk_step(
+                        &mut a.pos,
+                        &mut a.heading,
+                        turn_rate,
+                        a.speed,
+                        dt,
+                        [hx, hy],
+                        &mut self.rng,
+                    );
+                }
+                Motion::Group { group, offset } => {
+                    if let Some(g) = self.groups.get(*group) {
+                        a.heading = g.heading;
+                        a.pos = clamp_inside(group_point(g, *offset), [hx, hy]);
                     }
-                    a.heading = wrap_pi(heading);
-                    let p = [
-                        a.pos[0] + a.heading.cos() * a.speed * dt,
-                        a.pos[1] + a.heading.sin() * a.speed * dt,
-                    ];
-                    a.pos = clamp_inside(p, [hx, hy]);
+                }
+                Motion::StopAndGo {
+                    turn_rate,
+                    walking,
+                    left_s,
+                } => {
+                    *left_s -= dt;
+                    if *left_s <= 0.0 {
+                        *walking = !*walking;
+                        *left_s = match *walking {
+                            true => self.rng.random_range(2.0..8.0),
+                            false => self.rng.random_range(1.0..5.0),
+                        };
+                    }
+                    if *walking {
+                        random_walk_step(
+                            &mut a.pos,
+                            &mut a.heading,
+                            turn_rate,
+                            a.speed,
+                            dt,
+                            [hx, hy],
+                            &mut self.rng,
+                        );
+                    }
                 }
                 Motion::Line => {
                     if line_turn {
@@ -247,6 +355,45 @@ impl World {
             a.vel = [(a.pos[0] - before[0]) / dt, (a.pos[1] - before[1]) / dt];
         }
     }
+}
+
+/// One step of a random walk: an Ornstein-Uhlenbeck turn rate (smooth heading changes),
+/// steering toward the centre near the edge of `half`.
+fn random_walk_step(
+    pos: &mut [f64; 2],
+    heading: &mut f64,
+    turn_rate: &mut f64,
+    speed: f64,
+    dt: f64,
+    half: [f64; 2],
+    rng: &mut ChaCha8Rng,
+) {
+    let (ix, iy) = (half[0] - EDGE_MARGIN, half[1] - EDGE_MARGIN);
+    let noise: f64 = rng.random_range(-1.0..1.0);
+    *turn_rate += (-*turn_rate / 1.5) * dt + noise * 1.2 * dt.sqrt();
+    *turn_rate = turn_rate.clamp(-1.0, 1.0);
+    let mut h = *heading + *turn_rate * dt;
+    let near = pos[0].abs() > ix - 3.0 || pos[1].abs() > iy - 3.0;
+    if near {
+        let home = (-pos[1]).atan2(-pos[0]);
+        let err = wrap_pi(home - h);
+        h += err.clamp(-1.5 * dt, 1.5 * dt);
+    }
+    *heading = wrap_pi(h);
+    let p = [
+        pos[0] + heading.cos() * speed * dt,
+        pos[1] + heading.sin() * speed * dt,
+    ];
+    *pos = clamp_inside(p, half);
+}
+
+/// Where a member at `offset` (along, across the heading) of group `g` stands.
+fn group_point(g: &Group, offset: [f64; 2]) -> [f64; 2] {
+    let (s, c) = g.heading.sin_cos();
+    [
+        g.pos[0] + c * offset[0] - s * offset[1],
+        g.pos[1] + s * offset[0] + c * offset[1],
+    ]
 }
 
 fn clamp_inside(p: [f64; 2], half: [f64; 2]) -> [f64; 2] {
@@ -364,6 +511,50 @@ mod tests {
             closest = closest.min(a.pos[0].hypot(a.pos[1]));
         }
         assert!(closest < 0.5, "{closest}");
+    }
+
+    #[test]
+    fn group_walkers_stay_together_and_inside() {
+        let mut w = World::new(&SimConfig {
+            actors: 9,
+            ..cfg(ActorPattern::Groups)
+        });
+        assert!((3..=5).contains(&w.groups.len()), "{}", w.groups.len());
+        let start: Vec<[f64; 2]> = w.actors.iter().map(|a| a.pos).collect();
+        for _ in 0..2000 {
+            w.step(0.05);
+            for a in &w.actors {
+                assert!(a.pos[0].abs() <= 10.0 && a.pos[1].abs() <= 8.0, "{a:?}");
+                let Motion::Group { group, .. } = a.motion else {
+                    panic!("{a:?}")
+                };
+                let g = w.groups[group];
+                let d = (a.pos[0] - g.pos[0]).hypot(a.pos[1] - g.pos[1]);
+                assert!(d < 2.0, "{d} m from its group's centre");
+            }
+        }
+        let moved = (w.actors.iter().zip(&start))
+            .all(|(a, s)| (a.pos[0] - s[0]).hypot(a.pos[1] - s[1]) > 0.5);
+        assert!(moved);
+    }
+
+    #[test]
+    fn stop_and_go_walkers_both_stop_and_walk() {
+        let mut w = World::new(&cfg(ActorPattern::StopAndGo));
+        let (mut stood, mut walked) = (vec![0u32; 6], vec![0u32; 6]);
+        for _ in 0..1000 {
+            w.step(0.05);
+            for (k, a) in w.actors.iter().enumerate() {
+                assert!(a.pos[0].abs() <= 10.0 && a.pos[1].abs() <= 8.0, "{a:?}");
+                match a.vel[0].hypot(a.vel[1]) {
+                    0.0 => stood[k] += 1,
+                    _ => walked[k] += 1,
+                }
+            }
+        }
+        // 50 s: every walker stood for at least a second and walked for at least two.
+        assert!(stood.iter().all(|&n| n >= 20), "{stood:?}");
+        assert!(walked.iter().all(|&n| n >= 40), "{walked:?}");
     }
 
     #[test]

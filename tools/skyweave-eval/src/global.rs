@@ -151,6 +151,19 @@ fn share(frames: &[FrameCounts], ok: impl Fn(&FrameCounts) -> bool) -> f64 {
     frames.iter().filter(|f| ok(f)).count() as f64 / frames.len() as f64
 }
 
+/// What the chain before the global tracker measured over a run of the `boxes` or
+/// `detector` input ([`run_sim_scored`]).
+#[derive(Debug, Clone, Default)]
+pub struct ChainStats {
+    /// Each drone's confirmed tracks against its labelled truth boxes
+    /// ([`sim::dataset::labelled`], ids = actor ids), IoU at least 0.5, summed over the
+    /// drones: the per-drone MOTA and IDF1.
+    pub per_drone: MotCounts,
+    /// Horizontal distance of every target whose box matches an actor's truth box (IoU at
+    /// least 0.5) from the actor's feet, metres: the localization error.
+    pub loc_errors: Vec<f64>,
+}
+
 /// Per-drone state of the `boxes` input.
 struct DronePipe {
     tracker: Tracker,
@@ -177,9 +190,22 @@ pub fn run_sim_with_appearance(
     cfg: &DeploymentConfig,
     opts: &GlobalRunOptions,
     variants: &[(String, GlobalConfig)],
+    detector: Option<&mut dyn FrameDetector>,
+    appearance: Option<&mut CropEmbedder>,
+) -> Result<Vec<GlobalRun>, GlobalRunError> {
+    Ok(run_sim_scored(cfg, opts, variants, detector, appearance)?.0)
+}
+
+/// [`run_sim_with_appearance`], with what the chain before the global tracker measured
+/// (empty for the `truth` input).
+pub fn run_sim_scored(
+    cfg: &DeploymentConfig,
+    opts: &GlobalRunOptions,
+    variants: &[(String, GlobalConfig)],
     mut detector: Option<&mut dyn FrameDetector>,
     mut appearance: Option<&mut CropEmbedder>,
-) -> Result<Vec<GlobalRun>, GlobalRunError> {
+) -> Result<(Vec<GlobalRun>, ChainStats), GlobalRunError> {
+    let mut chain = ChainStats::default();
     let mut apps: Vec<Box<TrackEmbeddings>> = (cfg.drones.iter()).map(|_| Box::default()).collect();
     let mut truth_looks = TruthLooks::default();
     if opts.mode == InputMode::Detector && detector.is_none() {
@@ -210,6 +236,9 @@ pub fn run_sim_with_appearance(
     let mut tracks: Box<Tracks> = Box::default();
     let mut per_drone: Vec<Box<Targets>> = (0..sim.drone_count()).map(|_| Box::default()).collect();
     let mut dets: Vec<Detection> = Vec::new();
+    let mut drone_accs: Vec<Accumulator> = (0..sim.drone_count())
+        .map(|_| Accumulator::new(0.5))
+        .collect();
     for step in 0..opts.steps {
         sim.step(opts.dt_s);
         sim.fill_truth(&mut truth);
@@ -300,6 +329,10 @@ pub fn run_sim_with_appearance(
                     if p.localizer.process(&tracks, out).is_err() {
                         **out = Targets::default();
                     }
+                    let (gt, hyp) = drone_frame(dt, &tracks);
+                    drone_accs[i].update(&gt, &hyp);
+                    let m = crate::localize::match_targets(out, &truth, 0.5);
+                    chain.loc_errors.extend(m.matched.iter().map(|m| m.error_m));
                 }
             }
             detections += out.targets.len() as u32;
@@ -374,7 +407,35 @@ pub fn run_sim_with_appearance(
     for (acc, run) in accs.into_iter().zip(&mut runs) {
         run.mot = acc.finish();
     }
-    Ok(runs)
+    if opts.mode != InputMode::Truth {
+        for acc in drone_accs {
+            chain.per_drone.add(&acc.finish());
+        }
+    }
+    Ok((runs, chain))
+}
+
+/// One drone's frame for its per-drone MOT: the labelled truth boxes (ids = actor ids)
+/// and the confirmed tracks.
+fn drone_frame(
+    truth: &ipc_types::DroneTruth,
+    tracks: &Tracks,
+) -> (crate::mot::FrameBoxes, crate::mot::FrameBoxes) {
+    let (mut gt, mut hyp) = (
+        crate::mot::FrameBoxes::default(),
+        crate::mot::FrameBoxes::default(),
+    );
+    for b in truth.boxes.iter().filter(|b| sim::dataset::labelled(b)) {
+        gt.ids.push(b.actor_id as i64);
+        gt.boxes.push(b.bbox);
+    }
+    for t in tracks.tracks.iter() {
+        if t.state == TrackState::Confirmed as u32 {
+            hyp.ids.push(t.id as i64);
+            hyp.boxes.push(t.bbox);
+        }
+    }
+    (gt, hyp)
 }
 
 /// Colours of the figure's lines, as the paper's Figures 22-25.

@@ -68,7 +68,7 @@ pub struct GlobalArgs {
 }
 
 /// The variants of `--compare`: the paper's method, each option alone, all together.
-fn variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
+pub fn variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
     let mut paper = base;
     paper.fusion = GlobalFusion::Select;
     paper.gating = GlobalGating::Euclidean;

@@ -6,7 +6,8 @@
 //! the soak's series, its targets and its figure. [`sim_detect`]: the detector on the
 //! simulator's frames (raw or after H.264) against their truth boxes. [`count_errors`]: what
 //! a global count's error is made of; [`detection_cache`]: a run's detector boxes kept
-//! for the next evaluation.
+//! for the next evaluation. [`suite`]: scenario suites drawn from distributions;
+//! [`suite_run`]: each scene through the chain, true boxes against the detector's.
 
 pub mod count_errors;
 pub mod det_files;
@@ -20,3 +21,5 @@ pub mod mot;
 pub mod plot;
 pub mod sim_detect;
 pub mod soak;
+pub mod suite;
+pub mod suite_run;

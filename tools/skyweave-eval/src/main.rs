@@ -9,6 +9,7 @@ mod global_cmd;
 mod mot_embed_cmd;
 mod mot_export_cmd;
 mod soak_cmd;
+mod suite_cmd;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -92,6 +93,13 @@ enum Command {
     /// memory and shared memory over time; `report` them against the targets, with a figure.
     #[command(subcommand)]
     Soak(soak_cmd::SoakCmd),
+    /// A scenario suite (`configs/suites/*.toml`): scenes drawn from the file's
+    /// distributions, each through the whole chain twice (true boxes, then the detector's
+    /// boxes on the rendered frames); per scene, pooled and per movement: detection AP@0.5
+    /// and recall/precision, per-drone MOTA/IDF1, localization error, the global count and
+    /// world MOTA/IDF1, and each detector-fed / truth-fed ratio. Prints a table, writes
+    /// `suite.json` and `suite.png`.
+    Suite(suite_cmd::SuiteArgs),
 }
 
 fn main() -> ExitCode {
@@ -100,6 +108,7 @@ fn main() -> ExitCode {
     let r = match cli.command {
         Command::Mot { gt, hyp, iou } => run_mot(&gt, &hyp, iou),
         Command::Global(a) => global_cmd::run(&a),
+        Command::Suite(a) => suite_cmd::run(&a),
         Command::MotExport(a) => mot_export_cmd::run(&a),
         Command::MotEmbed(a) => mot_embed_cmd::run(&a),
         // A report whose targets do not all hold exits 3 (after printing it).

@@ -1,0 +1,118 @@
+//! `skyweave-eval suite`: a scenario suite through the whole chain, true boxes against the
+//! detector's (see [`skyweave_eval::suite`] and [`skyweave_eval::suite_run`]).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use global_tracker::GlobalConfig;
+use skyweave_eval::suite::SuiteFile;
+use skyweave_eval::suite_run::{self, SuiteFigure, SuiteOptions, SuiteReport};
+
+#[derive(Debug, clap::Args)]
+pub struct SuiteArgs {
+    /// The suite file (`configs/suites/dev.toml`).
+    suite: PathBuf,
+    /// Where `suite.json` and `suite.png` go (default `target/suite/<name>`).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Where each scene's detector boxes are kept and read back.
+    #[arg(long, default_value = "target/suite-cache")]
+    cache: PathBuf,
+    /// Run the detector on every scene even when its boxes are kept.
+    #[arg(long)]
+    no_cache: bool,
+    /// Fewer steps per scene than the suite file's.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Only these scenes (indices, as `0,3,7`).
+    #[arg(long, value_delimiter = ',')]
+    scenes: Vec<usize>,
+    /// Also run the paper's method and each `[global]` option beyond it on the same inputs
+    /// (the rows of `skyweave-eval global --compare`).
+    #[arg(long)]
+    compare: bool,
+}
+
+pub fn run(a: &SuiteArgs) -> anyhow::Result<()> {
+    let suite = SuiteFile::load(&a.suite)?;
+    let base_path = suite.base_path();
+    let base = suite_run::read_base(&base_path)
+        .with_context(|| format!("{}: suite.base", a.suite.display()))?;
+    let base_cfg = ipc_types::DeploymentConfig::load(&base_path)?;
+    let global: GlobalConfig = base_cfg.section()?;
+    let op = base_cfg
+        .section::<detector::DetectorConfig>()?
+        .conf_threshold;
+    let mut variants = vec![("config".to_string(), global)];
+    if a.compare {
+        variants.extend(crate::global_cmd::variants(global));
+    }
+    let opts = SuiteOptions {
+        cache_dir: (!a.no_cache).then(|| a.cache.join(&suite.suite.name)),
+        variants,
+        steps: a.steps,
+    };
+    let scenes = suite.scenes();
+    if let Some(&bad) = a.scenes.iter().find(|&&k| k >= scenes.len()) {
+        anyhow::bail!(
+            "--scenes {bad}: the suite has {} scenes (0 to {})",
+            scenes.len(),
+            scenes.len() - 1
+        );
+    }
+    let steps = a.steps.unwrap_or(suite.suite.steps);
+    eprintln!(
+        "suite {} ({}): {} scenes of {steps} steps at {} Hz, per-drone {}, base {}",
+        suite.suite.name,
+        a.suite.display(),
+        scenes.len(),
+        suite.suite.rate_hz,
+        suite.suite.tracker_preset,
+        base_path.display()
+    );
+    let started = Instant::now();
+    let mut results = Vec::new();
+    for (k, scene) in scenes.iter().enumerate() {
+        if !a.scenes.is_empty() && !a.scenes.contains(&k) {
+            continue;
+        }
+        let t = Instant::now();
+        let r = suite_run::run_scene(&suite, &base, scene, &opts)?;
+        eprintln!(
+            "{}: {:.1} s ({}), count right {:.1} % true boxes, {:.1} % detector",
+            scene.name,
+            t.elapsed().as_secs_f64(),
+            if r.detector_ran {
+                "detector ran"
+            } else {
+                "boxes read back"
+            },
+            100.0 * r.figures.truth.count_share,
+            100.0 * r.figures.detector.count_share,
+        );
+        results.push(r);
+    }
+    let names: Vec<String> = opts.variants.iter().map(|v| v.0.clone()).collect();
+    let report = SuiteReport::new(&suite, steps, op, &names, results);
+    print!("{}", report.table());
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("target/suite").join(&suite.suite.name));
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let json = out.join("suite.json");
+    let text = serde_json::to_string_pretty(&report)?;
+    std::fs::write(&json, text + "\n")
+        .with_context(|| format!("cannot write {}", json.display()))?;
+    let png = out.join("suite.png");
+    skyweave_eval::plot::write_png(&SuiteFigure { report: &report }, &png)
+        .with_context(|| format!("cannot write {}", png.display()))?;
+    println!(
+        "written: {}, {} ({:.0} s in all)",
+        json.display(),
+        png.display(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
