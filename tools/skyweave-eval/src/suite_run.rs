@@ -809,10 +809,7 @@ impl Figure for SuiteFigure<'_> {
         let n = self.report.scenes.len().max(1);
         let mut chart = ChartBuilder::on(root)
             .caption(
-                format!(
-                    "suite {}: steps with the right count",
-                    self.report.suite
-                ),
+                format!("suite {}: steps with the right count", self.report.suite),
                 (FONT, 18),
             )
             .margin(12)
