@@ -553,7 +553,10 @@ pub struct Target {
     pub bbox: BoxPx,
     /// [`TrackState`] wire value of the source track.
     pub track_state: u32,
-    pub _reserved: u32,
+    /// Frames since the source track's last match: 0 for a target placed from this
+    /// frame's detection; more for a coasting track's predicted box, whose covariance
+    /// the localizer widened ([`TrackState::Lost`]).
+    pub frames_since_update: u32,
 }
 
 /// `drone/{d}/targets`.

@@ -264,7 +264,7 @@ wire_struct!(Target {
     cov: [f64; 4],
     bbox: BoxPx,
     track_state: u32,
-    _reserved: u32,
+    frames_since_update: u32,
 });
 wire_struct!(Targets {
     origin: Origin,

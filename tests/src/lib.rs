@@ -147,7 +147,7 @@ impl TestSample for Targets {
                 cov: [0.1, 0.01, 0.01, 0.2],
                 bbox: bbox(i, k),
                 track_state: TrackState::Confirmed as u32,
-                _reserved: 0,
+                frames_since_update: 0,
             });
         }
         m

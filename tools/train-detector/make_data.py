@@ -25,11 +25,18 @@ from concurrent.futures import ThreadPoolExecutor
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
 
-def scene_toml(rng: random.Random, seed: int, ground: str, wooded: bool = False) -> str:
+def scene_toml(rng: random.Random, seed: int, ground: str, kind: str = "plain") -> str:
+    """One scene: `plain`, `wooded` (dense trees seen obliquely) or `steep` (the scenario
+    suite's distributions widened: drones 6-45 m up, 25-75 degrees off nadir, 2-30 people
+    of every movement, 0-25 trees)."""
+    wooded, steep = kind == "wooded", kind == "steep"
     hx = rng.uniform(12.0, 30.0)
     hy = rng.uniform(12.0, 30.0)
-    actors = rng.randint(4, 24)
-    pattern = rng.choice(["random_walk", "random_walk", "straight_line", "cross_path", "static"])
+    actors = rng.randint(2, 30) if steep else rng.randint(4, 24)
+    patterns = ["random_walk", "random_walk", "straight_line", "cross_path", "static"]
+    if steep:
+        patterns += ["groups", "groups", "stop_and_go", "stop_and_go"]
+    pattern = rng.choice(patterns)
     v0 = rng.uniform(0.5, 1.2)
     lines = [
         "[fabric]", "rate_hz = 30.0", "",
@@ -50,8 +57,8 @@ def scene_toml(rng: random.Random, seed: int, ground: str, wooded: bool = False)
         "",
     ]
     for d in range(4):
-        z = rng.uniform(8.0, 30.0)
-        th = rng.uniform(30.0 if wooded else 0.0, 60.0)
+        z = rng.uniform(6.0, 45.0) if steep else rng.uniform(8.0, 30.0)
+        th = rng.uniform(25.0, 75.0) if steep else rng.uniform(30.0 if wooded else 0.0, 60.0)
         hfov = rng.uniform(75.0, 100.0)
         # the point the optical axis meets the ground: somewhere in the walking area
         lx, ly = rng.uniform(-0.6, 0.6) * hx, rng.uniform(-0.6, 0.6) * hy
@@ -98,6 +105,10 @@ def main() -> int:
                     help="training scenes with 30-80 trees seen at 30-60 degrees off nadir (oblique "
                          "trunks look like people), after the randomised ones; ground park, field or "
                          "randomised")
+    ap.add_argument("--steep-scenes", type=int, default=0,
+                    help="more training scenes, numbered after the wooded ones, drawn from the scenario "
+                         "suite's distributions widened (6-45 m up, 25-75 degrees off nadir, groups and "
+                         "stop-and-go walkers; ground park, field or randomised)")
     ap.add_argument("--test-scenes", type=int, default=60)
     ap.add_argument("--train-subset", default=None,
                     help="render only these training scene numbers, e.g. 0-599,994-999 (each keeps the "
@@ -111,28 +122,31 @@ def main() -> int:
     rng = random.Random(a.seed)
     jobs = []
     for i in range(a.train_scenes):
-        jobs.append(("train", i, 100_000 + i, rng.choice(["park", "field"]), False))
+        jobs.append(("train", i, 100_000 + i, rng.choice(["park", "field"]), "plain"))
     for k in range(a.randomized_scenes):
         i = a.train_scenes + k
-        jobs.append(("train", i, 100_000 + i, "randomized", False))
+        jobs.append(("train", i, 100_000 + i, "randomized", "plain"))
     for k in range(a.wooded_scenes):
         i = a.train_scenes + a.randomized_scenes + k
-        jobs.append(("train", i, 100_000 + i, rng.choice(["park", "field", "randomized"]), True))
+        jobs.append(("train", i, 100_000 + i, rng.choice(["park", "field", "randomized"]), "wooded"))
+    for k in range(a.steep_scenes):
+        i = a.train_scenes + a.randomized_scenes + a.wooded_scenes + k
+        jobs.append(("train", i, 100_000 + i, rng.choice(["park", "field", "randomized"]), "steep"))
     for i in range(a.test_scenes):
-        jobs.append(("test", i, 900_000 + i, "plaza", False))
+        jobs.append(("test", i, 900_000 + i, "plaza", "plain"))
     if a.train_subset:
         keep = set(parse_scene_ranges(a.train_subset))
         jobs = [j for j in jobs if j[0] != "train" or j[1] in keep]
     tmp = tempfile.mkdtemp(prefix="skyweave-train-cfg-")
 
     def run(job):
-        split, i, seed, ground, wooded = job
+        split, i, seed, ground, kind = job
         out = os.path.join(a.out, split, f"scene{i:04d}")
         if os.path.exists(os.path.join(out, "mosaic", "annotations.json")):
             return 0
         cfg = os.path.join(tmp, f"{split}{i:04d}.toml")
         with open(cfg, "w") as f:
-            f.write(scene_toml(random.Random(seed), seed, ground, wooded))
+            f.write(scene_toml(random.Random(seed), seed, ground, kind))
         p = subprocess.run(
             [a.ingest, "--config", cfg, "--export-dataset", out,
              "--steps", str(a.steps), "--every", str(a.every)],

@@ -236,6 +236,19 @@ class EMA:
                 v.copy_(msd[k])
 
 
+def keep_checkpoint(ck: dict, rec: dict, path: str) -> None:
+    """Writes the run's checkpoint to `path` (atomically; the machine's paths left out of its
+    arguments) and appends the epoch to the history beside it, stamped with the time."""
+    import datetime as dt
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    keep = dict(ck, args={k: v for k, v in ck["args"].items() if not str(v).startswith("/")})
+    torch.save(keep, path + ".tmp")
+    os.replace(path + ".tmp", path)
+    stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    with open(os.path.join(os.path.dirname(path) or ".", "history.jsonl"), "a") as f:
+        f.write(json.dumps(dict(rec, utc=stamp)) + "\n")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default="target/train-data")
@@ -251,7 +264,12 @@ def main():
     ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     ap.add_argument("--device", default="auto", help="auto (CUDA when present, else cpu), cpu, cuda, cuda:N")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--resume", action="store_true",
+                    help="go on from OUT/last.pt, or where it is missing (a fresh machine) from --checkpoint")
+    ap.add_argument("--checkpoint", default="models/training/person-832.pt",
+                    help="our own model's kept checkpoint (weights, optimiser, epoch; committed, small): "
+                         "written after every epoch, so that CPU runs add up over sessions; its "
+                         "history.jsonl beside it gets every epoch of every run ('' = keep none)")
     ap.add_argument("--head-stride", type=int, default=4, choices=[4, 8])
     ap.add_argument("--init-ckpt", default=None,
                     help="fine-tune: start from the EMA weights of a checkpoint of the same architecture "
@@ -317,8 +335,10 @@ def main():
     opt = torch.optim.AdamW(net.parameters(), lr=a.lr, weight_decay=5e-4)
     start_epoch, best = 0, -1.0
     last = os.path.join(a.out, "last.pt")
-    if a.resume and os.path.exists(last):
-        ck = torch.load(last, map_location=dev, weights_only=False)
+    src = last if os.path.exists(last) else a.checkpoint
+    if a.resume and src and os.path.exists(src):
+        print(f"resuming from {src}", flush=True)
+        ck = torch.load(src, map_location=dev, weights_only=False)
         net.load_state_dict(ck["model"]); ema.m.load_state_dict(ck["ema"]); opt.load_state_dict(ck["opt"])
         start_epoch, best, ema.n = ck["epoch"] + 1, ck["best"], ck["ema_n"]
     budget = a.minutes * 60.0
@@ -372,6 +392,8 @@ def main():
         ck = dict(model=net.state_dict(), ema=ema.m.state_dict(), opt=opt.state_dict(), epoch=epoch, best=max(best, vap),
                   ema_n=ema.n, args=vars(a))
         torch.save(ck, last + ".tmp"); os.replace(last + ".tmp", last)
+        if a.checkpoint:
+            keep_checkpoint(ck, rec, a.checkpoint)
         if vap > best:
             best = vap
             torch.save(dict(ema=ema.m.state_dict(), epoch=epoch, val=rec, args=vars(a)), os.path.join(a.out, "best.pt"))

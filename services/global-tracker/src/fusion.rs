@@ -171,7 +171,13 @@ impl Fusion {
             for (k, t) in inp.targets.iter().enumerate() {
                 rep.detections += 1;
                 let state_ok = !self.s.confirmed_only
-                    || TrackState::from_wire(t.track_state) == Some(TrackState::Confirmed);
+                    || match TrackState::from_wire(t.track_state) {
+                        Some(TrackState::Confirmed) => true,
+                        Some(TrackState::Lost) => {
+                            (1..=self.s.coast_frames).contains(&t.frames_since_update)
+                        }
+                        _ => false,
+                    };
                 if !usable(t) || !state_ok {
                     rep.skipped += 1;
                     continue;
@@ -464,6 +470,42 @@ mod tests {
             drones.sort();
             assert_eq!(drones, vec![0, 1, 2, 3]);
         }
+    }
+
+    #[test]
+    fn coasting_targets_are_used_for_coast_frames_with_confirmed_only() {
+        let coasting = |frames: u32| Target {
+            track_state: TrackState::Lost as u32,
+            frames_since_update: frames,
+            ..target(1, 0.0, 0.0)
+        };
+        let tentative = Target {
+            track_state: TrackState::Tentative as u32,
+            ..target(2, 3.0, 0.0)
+        };
+        let kept = |coast_frames: u32, frames: u32| {
+            let cfg = GlobalConfig {
+                confirmed_only: true,
+                coast_frames,
+                ..GlobalConfig::default()
+            };
+            let mut f = Fusion::new(cfg, 0.0);
+            let targets = [coasting(frames), tentative];
+            let inputs = [DroneInput {
+                drone: 0,
+                pose: poses()[0].1,
+                camera: camera(),
+                targets: &targets,
+            }];
+            let r = f.step(1, 0.1, &inputs);
+            (r.kept, r.skipped)
+        };
+        // Off: only confirmed targets. On: a coasting one within the frames, never a
+        // tentative one.
+        assert_eq!(kept(0, 1), (0, 2));
+        assert_eq!(kept(3, 1), (1, 1));
+        assert_eq!(kept(3, 3), (1, 1));
+        assert_eq!(kept(3, 4), (0, 2));
     }
 
     #[test]

@@ -81,6 +81,12 @@ pub struct GlobalConfig {
     pub drone_timeout_ms: u64,
     /// Use only targets of confirmed per-drone tracks.
     pub confirmed_only: bool,
+    /// With `confirmed_only`: a coasting per-drone track's predicted target (state `Lost`,
+    /// its covariance widened by the localizer) is used too while it has missed at most
+    /// this many frames (0 = never), so that one camera's missed detection does not lose
+    /// the object at once.
+    #[schemars(range(max = 1000))]
+    pub coast_frames: u32,
     /// What the live count counts.
     pub count: GlobalCount,
     /// Where a de-duplicated object's position comes from.
@@ -153,6 +159,7 @@ impl Default for GlobalConfig {
             step_timeout_ms: 100,
             drone_timeout_ms: 1000,
             confirmed_only: false,
+            coast_frames: 0,
             count: GlobalCount::Reported,
             fusion: GlobalFusion::Select,
             keep_ids_by_drone_tracks: false,

@@ -120,15 +120,18 @@ impl Localizer {
             let (u, v) = foot_pixel(&o.camera, &o.pose, &t.bbox, self.settings.foot_point);
             match localize_pixel(&o.camera, &o.pose, u, v, &self.settings) {
                 Ok(fix) => {
+                    // A coasting track's box is a prediction: its place is less sure by
+                    // `coast_sigma_m` for every frame since its last match.
+                    let grow = (t.frames_since_update as f64 * self.settings.coast_sigma_m).powi(2);
                     let pushed = out.targets.push(Target {
                         track_id: t.id,
                         x: fix.x,
                         y: fix.y,
                         z: fix.z,
-                        cov: fix.cov,
+                        cov: [fix.cov[0] + grow, fix.cov[1], fix.cov[2], fix.cov[3] + grow],
                         bbox: t.bbox,
                         track_state: t.state,
-                        _reserved: 0,
+                        frames_since_update: t.frames_since_update,
                     });
                     if pushed {
                         p.targets += 1;

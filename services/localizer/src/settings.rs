@@ -25,6 +25,11 @@ pub struct Settings {
     pub max_incidence_deg: f64,
     /// Which pixel of a box stands for the target's feet ([`crate::foot_pixel`]).
     pub foot_point: FootPoint,
+    /// A coasting track's target (its predicted box) is less sure by this much for every
+    /// frame since its last match, metres (1 sigma: `k` frames add `(k * coast_sigma_m)^2`
+    /// to each variance).
+    #[schemars(range(min = 0.0, max = 100.0))]
+    pub coast_sigma_m: f64,
 }
 
 /// Which pixel of a target's box is taken as its foot point.
@@ -48,6 +53,7 @@ impl Default for Settings {
             altitude_sigma_m: 0.3,
             max_incidence_deg: 85.0,
             foot_point: FootPoint::default(),
+            coast_sigma_m: 0.15,
         }
     }
 }

@@ -353,19 +353,7 @@ impl DroneTracker {
         out.origin = *origin;
         out.trace = det.trace;
         out.follow = follow;
-        out.tracks.clear();
-        for state in [
-            TrackState::Confirmed,
-            TrackState::Tentative,
-            TrackState::Lost,
-        ] {
-            for t in live.iter().filter(|t| is(t, state)) {
-                if !out.tracks.push(*t) {
-                    p.overflow += 1;
-                }
-            }
-        }
-        debug_assert!(out.tracks.len() <= MAX_TRACKS);
+        p.overflow += self.tracker.live_into(out);
         Ok(p)
     }
 }

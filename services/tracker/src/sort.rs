@@ -47,6 +47,10 @@ pub struct TrackerConfig {
     pub association: Association,
     /// Detections scoring below this are ignored before association (0 = keep all).
     pub min_confidence: f32,
+    /// ByteTrack's track life instead of SORT's: a track once reported stays confirmed
+    /// (found again after a miss, it is reported at once, not after `min_hits` matches
+    /// more), and a track missed before it was ever reported is deleted at once.
+    pub keep_confirmed: bool,
 }
 
 /// The named parameter sets.
@@ -57,7 +61,8 @@ pub enum Preset {
     /// The paper's SORT settings: max_age 60, min_hits 7, IoU 0.3 (use with
     /// [`crate::follow::Follower`] for its re-acquisition).
     Paper,
-    /// ByteTrack association: high >= 0.6, low >= 0.1, second round IoU 0.5, max_age 30.
+    /// ByteTrack: association high >= 0.6, low >= 0.1, second round IoU 0.5, and its
+    /// track life ([`TrackerConfig::keep_confirmed`]); max_age 30.
     Byte,
     /// Deep SORT: max_age 30, n_init 3, max IoU distance 0.7, max cosine distance 0.2,
     /// budget 100 (the paper's per-drone tracker; needs embeddings).
@@ -73,6 +78,7 @@ impl Preset {
                 iou_threshold: 0.3,
                 association: Association::Sort,
                 min_confidence: 0.0,
+                keep_confirmed: false,
             },
             Preset::Paper => TrackerConfig {
                 max_age: 60,
@@ -89,6 +95,7 @@ impl Preset {
                     low_iou_threshold: 0.5,
                 },
                 min_confidence: 0.0,
+                keep_confirmed: true,
             },
             Preset::DeepSort => {
                 let d = DeepSortConfig::default();
@@ -101,6 +108,7 @@ impl Preset {
                         nn_budget: d.nn_budget,
                     },
                     min_confidence: 0.0,
+                    keep_confirmed: true,
                 }
             }
         }
@@ -145,6 +153,8 @@ struct KalmanTrack {
     age: u32,
     score: f32,
     class_id: u32,
+    /// Reported at least once.
+    confirmed: bool,
 }
 
 impl KalmanTrack {
@@ -468,6 +478,7 @@ impl Tracker {
                 age: 0,
                 score: det.score,
                 class_id: det.class_id,
+                confirmed: false,
             });
             self.next_id += 1;
         }
@@ -476,18 +487,22 @@ impl Tracker {
         self.reported.clear();
         let min_hits = self.config.min_hits;
         let early = self.frame_count <= min_hits as u64;
+        let keep = self.config.keep_confirmed;
         for i in (0..self.tracks.len()).rev() {
-            let trk = &self.tracks[i];
-            if trk.time_since_update < 1 && (trk.hit_streak >= min_hits || early) {
-                self.reported.push(to_track(trk, min_hits, dt_s));
+            let trk = &mut self.tracks[i];
+            let streak = trk.hit_streak >= min_hits || early || (keep && trk.confirmed);
+            if trk.time_since_update < 1 && streak {
+                trk.confirmed = true;
+                self.reported.push(to_track(trk, min_hits, keep, dt_s));
             }
-            if trk.time_since_update > self.config.max_age {
+            let never_reported = keep && !trk.confirmed && trk.time_since_update > 0;
+            if trk.time_since_update > self.config.max_age || never_reported {
                 self.tracks.remove(i);
             }
         }
         self.live.clear();
         self.live
-            .extend(self.tracks.iter().map(|t| to_track(t, min_hits, dt_s)));
+            .extend((self.tracks.iter()).map(|t| to_track(t, min_hits, keep, dt_s)));
         self.det_buf = dets;
         &self.reported
     }
@@ -501,6 +516,29 @@ impl Tracker {
         for t in &self.reported {
             if !out.tracks.push(*t) {
                 dropped += 1;
+            }
+        }
+        debug_assert!(out.tracks.len() <= MAX_TRACKS);
+        dropped
+    }
+
+    /// Writes every live track into a message as the tracker service publishes them:
+    /// confirmed first, then tentative, then coasting, each oldest first, so that a full
+    /// message keeps the most useful ones (at most [`MAX_TRACKS`]; returns how many did
+    /// not fit).
+    pub fn live_into(&self, out: &mut Tracks) -> usize {
+        out.tracks.clear();
+        let mut dropped = 0;
+        for state in [
+            TrackState::Confirmed,
+            TrackState::Tentative,
+            TrackState::Lost,
+        ] {
+            let of_state = self.live.iter();
+            for t in of_state.filter(|t| TrackState::from_wire(t.state) == Some(state)) {
+                if !out.tracks.push(*t) {
+                    dropped += 1;
+                }
             }
         }
         debug_assert!(out.tracks.len() <= MAX_TRACKS);
@@ -522,10 +560,10 @@ impl Tracker {
     }
 }
 
-fn to_track(trk: &KalmanTrack, min_hits: u32, dt_s: f64) -> Track {
+fn to_track(trk: &KalmanTrack, min_hits: u32, keep_confirmed: bool, dt_s: f64) -> Track {
     let state = if trk.time_since_update > 0 {
         TrackState::Lost
-    } else if trk.hit_streak >= min_hits {
+    } else if trk.hit_streak >= min_hits || (keep_confirmed && trk.confirmed) {
         TrackState::Confirmed
     } else {
         TrackState::Tentative
@@ -609,6 +647,38 @@ mod tests {
         assert!(t.update(&[det(8.0, 0.05)], 1.0).is_empty());
         assert_eq!(t.live().len(), 1);
         assert_eq!(t.live()[0].frames_since_update, 1);
+    }
+
+    #[test]
+    fn byte_life_keeps_a_found_again_track_confirmed_and_drops_a_missed_new_one() {
+        let run = |preset: Preset| {
+            let mut t = Tracker::from_preset(preset);
+            // Five frames of one person, so that the first-frames rule is over.
+            for k in 0..5 {
+                t.update(&[det(k as f32, 0.9)], 1.0);
+            }
+            // A new track at frame 6, both missed at frame 7, both found at frame 8.
+            t.update(&[det(5.0, 0.9), det(300.0, 0.9)], 1.0);
+            t.update(&[], 1.0);
+            let found = t.update(&[det(7.0, 0.9), det(300.0, 0.9)], 1.0).to_vec();
+            (found, t.live().to_vec())
+        };
+        // SORT: the found-again track waits for a new streak of min_hits; the new one
+        // coasts, is matched again and starts its streak over.
+        let (found, live) = run(Preset::Sort);
+        assert!(found.is_empty());
+        assert_eq!(live.len(), 2);
+        // ByteTrack: reported at once, still confirmed; the new one was deleted at its
+        // miss, so the second box starts a third track.
+        let (found, live) = run(Preset::Byte);
+        assert_eq!(found.len(), 1);
+        assert_eq!(found[0].id, 1);
+        assert_eq!(
+            TrackState::from_wire(found[0].state),
+            Some(TrackState::Confirmed)
+        );
+        let ids: Vec<u64> = live.iter().map(|t| t.id).collect();
+        assert_eq!(ids, vec![1, 3]);
     }
 
     #[test]

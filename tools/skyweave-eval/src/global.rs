@@ -9,8 +9,8 @@
 //!   the paper's "no localization error" scenario, the global tracker fed the true
 //!   positions;
 //! - `boxes`: each camera's visible truth boxes go through the per-drone tracker
-//!   ([`tracker::Tracker`], the preset of [`GlobalRunOptions::tracker`], its reported
-//!   tracks: what the service's confirmed tracks are) and the localizer
+//!   ([`tracker::Tracker`], the preset of [`GlobalRunOptions::tracker`], every live track
+//!   with its state, as the service publishes them) and the localizer
 //!   library ([`localizer::Localizer`]): real per-drone track ids and real localization
 //!   error (a tall figure's box foot is not its feet; a partly hidden figure's box is
 //!   cut). It stands for the real pipeline without the detector's own misses;
@@ -236,6 +236,7 @@ pub fn run_sim_scored(
     let mut tracks: Box<Tracks> = Box::default();
     let mut per_drone: Vec<Box<Targets>> = (0..sim.drone_count()).map(|_| Box::default()).collect();
     let mut dets: Vec<Detection> = Vec::new();
+    let mut confirmed: Box<Targets> = Box::default();
     let mut drone_accs: Vec<Accumulator> = (0..sim.drone_count())
         .map(|_| Accumulator::new(0.5))
         .collect();
@@ -289,7 +290,7 @@ pub fn run_sim_scored(
                                 cov: [0.0; 4],
                                 bbox: b.bbox,
                                 track_state: TrackState::Confirmed as u32,
-                                _reserved: 0,
+                                frames_since_update: 0,
                             });
                         }
                     }
@@ -322,7 +323,10 @@ pub fn run_sim_scored(
                             ga::track_step(&mut p.tracker, &dets, &embs, opts.dt_s, &mut tracks);
                             ga::write_appearance(&p.tracker, origin, &mut apps[i]);
                         }
-                        None => _ = p.tracker.update_into(&dets, opts.dt_s, &mut tracks),
+                        None => {
+                            p.tracker.update(&dets, opts.dt_s);
+                            p.tracker.live_into(&mut tracks);
+                        }
                     }
                     tracks.trace.stamp(Stage::TrackerSend, 1);
                     // A refused message (not expected) leaves this drone without targets.
@@ -331,7 +335,16 @@ pub fn run_sim_scored(
                     }
                     let (gt, hyp) = drone_frame(dt, &tracks);
                     drone_accs[i].update(&gt, &hyp);
-                    let m = crate::localize::match_targets(out, &truth, 0.5);
+                    // The localization error of what this frame's boxes placed: the
+                    // confirmed tracks' targets.
+                    confirmed.origin = out.origin;
+                    confirmed.targets.clear();
+                    for t in out.targets.iter() {
+                        if t.track_state == TrackState::Confirmed as u32 {
+                            confirmed.targets.push(*t);
+                        }
+                    }
+                    let m = crate::localize::match_targets(&confirmed, &truth, 0.5);
                     chain.loc_errors.extend(m.matched.iter().map(|m| m.error_m));
                 }
             }

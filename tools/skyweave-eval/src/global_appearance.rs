@@ -136,12 +136,7 @@ pub fn track_step(
 ) {
     let refs: Vec<Option<&[f32]>> = embs.iter().map(|e| e.as_ref().map(|v| &v[..])).collect();
     tracker.update_with_embeddings(dets, &refs, 1, dt_s);
-    tracks.tracks.clear();
-    for t in tracker.reported() {
-        if !tracks.tracks.push(*t) {
-            break;
-        }
-    }
+    tracker.live_into(tracks);
 }
 
 /// The tracks' appearance after [`track_step`] as the tracker service publishes it (none

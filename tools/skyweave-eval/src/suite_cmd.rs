@@ -28,10 +28,19 @@ pub struct SuiteArgs {
     /// Only these scenes (indices, as `0,3,7`).
     #[arg(long, value_delimiter = ',')]
     scenes: Vec<usize>,
-    /// Also run the paper's method and each `[global]` option beyond it on the same inputs
-    /// (the rows of `skyweave-eval global --compare`).
+    /// Also run, on the same inputs, the config with each `[global]` option beyond the
+    /// paper turned the other way, and the paper's method
+    /// ([`skyweave_eval::suite_run::option_variants`]).
     #[arg(long)]
     compare: bool,
+    /// The per-drone tracker preset instead of the suite file's (sort, paper, byte,
+    /// deepsort).
+    #[arg(long)]
+    tracker: Option<tracker::Preset>,
+    /// The detector's operating threshold instead of the base config's (the kept boxes
+    /// serve any threshold from 0.1 up).
+    #[arg(long)]
+    conf: Option<f32>,
 }
 
 pub fn run(a: &SuiteArgs) -> anyhow::Result<()> {
@@ -41,17 +50,24 @@ pub fn run(a: &SuiteArgs) -> anyhow::Result<()> {
         .with_context(|| format!("{}: suite.base", a.suite.display()))?;
     let base_cfg = ipc_types::DeploymentConfig::load(&base_path)?;
     let global: GlobalConfig = base_cfg.section()?;
-    let op = base_cfg
-        .section::<detector::DetectorConfig>()?
-        .conf_threshold;
+    let op = match a.conf {
+        Some(c) if !(suite_run::AP_FLOOR..=1.0).contains(&c) => anyhow::bail!(
+            "--conf {c}: the operating threshold is from {} to 1",
+            suite_run::AP_FLOOR
+        ),
+        Some(c) => c,
+        None => base_cfg.section::<detector::DetectorConfig>()?.conf_threshold,
+    };
     let mut variants = vec![("config".to_string(), global)];
     if a.compare {
-        variants.extend(crate::global_cmd::variants(global));
+        variants.extend(suite_run::option_variants(global));
     }
     let opts = SuiteOptions {
         cache_dir: (!a.no_cache).then(|| a.cache.join(&suite.suite.name)),
         variants,
         steps: a.steps,
+        tracker: a.tracker,
+        conf_threshold: Some(op),
     };
     let scenes = suite.scenes();
     if let Some(&bad) = a.scenes.iter().find(|&&k| k >= scenes.len()) {
@@ -68,7 +84,7 @@ pub fn run(a: &SuiteArgs) -> anyhow::Result<()> {
         a.suite.display(),
         scenes.len(),
         suite.suite.rate_hz,
-        suite.suite.tracker_preset,
+        opts.tracker(&suite).name(),
         base_path.display()
     );
     let started = Instant::now();
@@ -94,7 +110,7 @@ pub fn run(a: &SuiteArgs) -> anyhow::Result<()> {
         results.push(r);
     }
     let names: Vec<String> = opts.variants.iter().map(|v| v.0.clone()).collect();
-    let report = SuiteReport::new(&suite, steps, op, &names, results);
+    let report = SuiteReport::new(&suite, steps, op, opts.tracker(&suite), &names, results);
     print!("{}", report.table());
     let out = a
         .out

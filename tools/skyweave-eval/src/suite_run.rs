@@ -72,6 +72,18 @@ pub struct SuiteOptions {
     pub variants: Vec<(String, GlobalConfig)>,
     /// Fewer steps than the suite file's (a quick look); `None`: the file's.
     pub steps: Option<u64>,
+    /// The per-drone tracker instead of the suite file's `tracker_preset`.
+    pub tracker: Option<tracker::Preset>,
+    /// The detector's operating threshold instead of the base's `[detector]
+    /// conf_threshold` (the kept boxes reach down to the AP floor, so they serve any).
+    pub conf_threshold: Option<f32>,
+}
+
+impl SuiteOptions {
+    /// The per-drone tracker of the run.
+    pub fn tracker(&self, suite: &SuiteFile) -> tracker::Preset {
+        self.tracker.unwrap_or_else(|| suite.tracker_preset())
+    }
 }
 
 /// Detection figures of a set of images.
@@ -402,6 +414,74 @@ fn score_image(
     }
 }
 
+/// The rows of `skyweave-eval suite --compare` after the config itself: each `[global]`
+/// option beyond the paper turned the other way from `base` (named `+option` when that
+/// turns it on, `-option` when off), then the paper's method (every one off, Algorithm 1's
+/// pick, Euclidean gating, SORT's reported count).
+pub fn option_variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
+    use global_tracker::{GlobalCount, GlobalFusion, GlobalGating};
+    let flip = |name: &str, on: bool, f: &dyn Fn(&mut GlobalConfig)| {
+        let mut s = base;
+        f(&mut s);
+        (format!("{}{name}", if on { "-" } else { "+" }), s)
+    };
+    let coast = base.coast_frames > 0;
+    let confirmed = base.count == GlobalCount::Confirmed;
+    let covariance = base.fusion == GlobalFusion::Covariance;
+    let mahalanobis = base.gating == GlobalGating::Mahalanobis;
+    let mut paper = base;
+    paper.fusion = GlobalFusion::Select;
+    paper.gating = GlobalGating::Euclidean;
+    paper.count = GlobalCount::Reported;
+    paper.coast_frames = 0;
+    paper.keep_ids_by_drone_tracks = false;
+    paper.restore_by_drone_tracks = false;
+    paper.hold_out_of_view = false;
+    paper.keep_side_by_side = false;
+    paper.multi_view_evidence = false;
+    paper.appearance = false;
+    vec![
+        flip("coast", coast, &|s| s.coast_frames = if coast { 0 } else { 5 }),
+        flip("count-confirmed", confirmed, &|s| {
+            s.count = if confirmed {
+                GlobalCount::Reported
+            } else {
+                GlobalCount::Confirmed
+            }
+        }),
+        flip("covariance", covariance, &|s| {
+            s.fusion = if covariance {
+                GlobalFusion::Select
+            } else {
+                GlobalFusion::Covariance
+            }
+        }),
+        flip("mahalanobis", mahalanobis, &|s| {
+            s.gating = if mahalanobis {
+                GlobalGating::Euclidean
+            } else {
+                GlobalGating::Mahalanobis
+            }
+        }),
+        flip("keep-ids", base.keep_ids_by_drone_tracks, &|s| {
+            s.keep_ids_by_drone_tracks = !s.keep_ids_by_drone_tracks
+        }),
+        flip("restore", base.restore_by_drone_tracks, &|s| {
+            s.restore_by_drone_tracks = !s.restore_by_drone_tracks
+        }),
+        flip("hold", base.hold_out_of_view, &|s| {
+            s.hold_out_of_view = !s.hold_out_of_view
+        }),
+        flip("side-by-side", base.keep_side_by_side, &|s| {
+            s.keep_side_by_side = !s.keep_side_by_side
+        }),
+        flip("evidence", base.multi_view_evidence, &|s| {
+            s.multi_view_evidence = !s.multi_view_evidence
+        }),
+        ("paper".to_string(), paper),
+    ]
+}
+
 /// Runs one scene of `suite` (`base`: the base deployment file's tables).
 pub fn run_scene(
     suite: &SuiteFile,
@@ -423,7 +503,7 @@ pub fn run_scene(
         mode,
         min_visible: 0.3,
         match_m: 1.0,
-        tracker: suite.tracker_preset(),
+        tracker: opts.tracker(suite),
     };
     let run = |mode, det: Option<&mut dyn FrameDetector>| {
         crate::global::run_sim_scored(&cfg, &run_opts(mode), &opts.variants, det, None).map_err(
@@ -440,7 +520,7 @@ pub fn run_scene(
         source,
     };
     let d: detector::DetectorConfig = cfg.section().map_err(config_err)?;
-    let op = d.conf_threshold;
+    let op = opts.conf_threshold.unwrap_or(d.conf_threshold);
     let low = detector::DetectorConfig {
         conf_threshold: op.min(AP_FLOOR),
         max_detections: 256,
@@ -597,6 +677,7 @@ impl SuiteReport {
         suite: &SuiteFile,
         steps: u64,
         op: f32,
+        tracker: tracker::Preset,
         variants: &[String],
         scenes: Vec<SceneResult>,
     ) -> Self {
@@ -638,7 +719,7 @@ impl SuiteReport {
             file: suite.path.display().to_string(),
             seed: suite.suite.seed,
             steps,
-            tracker_preset: suite.suite.tracker_preset.clone(),
+            tracker_preset: tracker.name().to_string(),
             conf_threshold: op,
             all: pool(&|_| true).unwrap_or_else(|| empty.figures(0, variants, op)),
             scenes,
