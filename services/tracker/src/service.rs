@@ -43,8 +43,8 @@ pub use ipc_types::Rejected;
 use ipc_types::checks;
 use ipc_types::health::Counters;
 use ipc_types::messages::{
-    Detection, Detections, Embeddings, FollowStatus, MAX_TRACKS, TargetSelection, Track,
-    TrackEmbeddings, TrackState, Tracks,
+    Detection, Detections, Embeddings, FollowStatus, TargetSelection, Track, TrackEmbeddings,
+    TrackState, Tracks,
 };
 
 use crate::follow::{Follower, FollowerConfig};

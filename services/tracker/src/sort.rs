@@ -501,8 +501,11 @@ impl Tracker {
             }
         }
         self.live.clear();
-        self.live
-            .extend((self.tracks.iter()).map(|t| to_track(t, min_hits, keep, dt_s)));
+        self.live.extend(
+            self.tracks
+                .iter()
+                .map(|t| to_track(t, min_hits, keep, dt_s)),
+        );
         self.det_buf = dets;
         &self.reported
     }

@@ -56,7 +56,11 @@ pub fn run(a: &SuiteArgs) -> anyhow::Result<()> {
             suite_run::AP_FLOOR
         ),
         Some(c) => c,
-        None => base_cfg.section::<detector::DetectorConfig>()?.conf_threshold,
+        None => {
+            base_cfg
+                .section::<detector::DetectorConfig>()?
+                .conf_threshold
+        }
     };
     let mut variants = vec![("config".to_string(), global)];
     if a.compare {

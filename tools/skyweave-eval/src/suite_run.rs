@@ -223,7 +223,7 @@ impl RunRaw {
             right: r.frames.iter().filter(|f| f.estimated == f.truth).count() as u64,
             over: r.frames.iter().filter(|f| f.estimated > f.truth).count() as u64,
             under: r.frames.iter().filter(|f| f.estimated < f.truth).count() as u64,
-            mot: r.mot.clone(),
+            mot: r.mot,
         }
     }
 
@@ -441,7 +441,9 @@ pub fn option_variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
     paper.multi_view_evidence = false;
     paper.appearance = false;
     vec![
-        flip("coast", coast, &|s| s.coast_frames = if coast { 0 } else { 5 }),
+        flip("coast", coast, &|s| {
+            s.coast_frames = if coast { 0 } else { 5 }
+        }),
         flip("count-confirmed", confirmed, &|s| {
             s.count = if confirmed {
                 GlobalCount::Reported
