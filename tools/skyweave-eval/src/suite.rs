@@ -114,7 +114,8 @@ pub struct Draw {
     pub cameras: Vec<CameraSize>,
     /// Sun elevation, degrees (the azimuth is drawn over the whole circle).
     pub sun_elevation_deg: [f64; 2],
-    /// Half the side of the area people walk in (along x; along y 0.6 to 1 times it), m.
+    /// Half the side of the area people walk in (along x; along y 0.6 to 1 times it), m;
+    /// shrunk where the drones cannot see it all, until they see [`MIN_SEEN`] of it.
     pub area_half_m: [f64; 2],
 }
 
@@ -385,12 +386,20 @@ impl SuiteFile {
         ];
         let sun_elevation_deg = uf(&mut rng, d.sun_elevation_deg);
         let sun_azimuth_deg = rng.random_range(0.0..360.0);
-        let hx = uf(&mut rng, d.area_half_m);
-        let hy = hx * rng.random_range(0.6..=1.0);
+        let mut hx = uf(&mut rng, d.area_half_m);
+        let mut hy = hx * rng.random_range(0.6..=1.0);
         let phase = rng.random_range(0.0..std::f64::consts::TAU);
         let sim_seed = rng.random::<u32>() as u64;
         let reach = height_m * off_nadir_deg.to_radians().tan();
-        let drones = place(formation, drones, [hx, hy], height_m, reach, phase);
+        let n = drones;
+        let mut drones = place(formation, n, [hx, hy], height_m, reach, phase);
+        // The drones watch the area: where they cannot see it all, it shrinks to what they
+        // see (a count is of the people in the area, so a scene must be countable).
+        while seen_share(&drones, camera, off_nadir_deg, [hx, hy]) < MIN_SEEN && hx > MIN_HALF_M {
+            hx = (hx * 0.92).max(MIN_HALF_M);
+            hy *= 0.92;
+            drones = place(formation, n, [hx, hy], height_m, reach, phase);
+        }
         Scene {
             name: format!("{}-{index:02}", self.suite.name),
             index,
@@ -534,7 +543,65 @@ fn place(
         .collect()
 }
 
+/// Share of the area a scene's cameras must see ([`Scene::seen_share`]).
+pub const MIN_SEEN: f64 = 0.95;
+/// The area shrinks to what the cameras see down to this half side at most, m.
+pub const MIN_HALF_M: f64 = 2.0;
+/// How far inside its image border a camera is taken to see a point, pixels.
+pub const VIEW_MARGIN_PX: f64 = 10.0;
+
+/// Share of the area `[-x, x] x [-y, y]` (a 21 x 21 grid of its points) that at least one
+/// camera sees, [`VIEW_MARGIN_PX`] inside its image (trees and people aside).
+fn seen_share(
+    drones: &[SceneDrone],
+    camera: CameraSize,
+    off_nadir_deg: f64,
+    half: [f64; 2],
+) -> f64 {
+    use ipc_types::camera::{CameraInfo, Pose};
+    let cam = CameraInfo::from_hfov(
+        camera.width,
+        camera.height,
+        HFOV_DEG.to_radians(),
+        off_nadir_deg.to_radians(),
+    );
+    let poses: Vec<Pose> = drones
+        .iter()
+        .map(|d| Pose {
+            x: d.start[0],
+            y: d.start[1],
+            z: d.start[2],
+            yaw: d.yaw_deg.to_radians(),
+            ..Pose::default()
+        })
+        .collect();
+    const N: usize = 21;
+    let at = |k: usize, h: f64| -h + 2.0 * h * k as f64 / (N - 1) as f64;
+    let mut seen = 0;
+    for i in 0..N {
+        for j in 0..N {
+            let (x, y) = (at(i, half[0]), at(j, half[1]));
+            let sees = poses
+                .iter()
+                .any(|p| global_tracker::evidence::sees(p, &cam, VIEW_MARGIN_PX, 0.0, x, y));
+            seen += usize::from(sees);
+        }
+    }
+    seen as f64 / (N * N) as f64
+}
+
 impl Scene {
+    /// Share of the scene's area its cameras see (at least [`MIN_SEEN`] unless the area
+    /// is down to [`MIN_HALF_M`]).
+    pub fn seen_share(&self) -> f64 {
+        seen_share(
+            &self.drones,
+            self.camera,
+            self.off_nadir_deg,
+            self.half_extent,
+        )
+    }
+
     /// The point of the ground the axis of drone `k`'s camera meets.
     pub fn aim(&self, k: usize) -> [f64; 2] {
         let d = &self.drones[k];
@@ -645,9 +712,15 @@ area_half_m = [8.0, 18.0]
         let mut kinds = std::collections::BTreeSet::new();
         for sc in &scenes {
             let [hx, hy] = sc.half_extent;
+            // Drawn from 8-18 m, shrunk to what the cameras see.
             assert!(
-                (8.0..=18.0).contains(&hx) && hy <= hx && hy >= 0.6 * hx,
+                (MIN_HALF_M..=18.0).contains(&hx) && hy <= hx && hy >= 0.6 * 0.92 * hx,
                 "{sc:?}"
+            );
+            assert!(
+                sc.seen_share() >= MIN_SEEN || hx <= MIN_HALF_M,
+                "the cameras see {:.2} of the area: {sc:?}",
+                sc.seen_share()
             );
             assert!((1..=6).contains(&sc.drones.len()) && (2..=25).contains(&sc.people));
             assert!(sc.speed_mps[0] <= sc.speed_mps[1] && sc.speed_mps[0] >= 0.6);
