@@ -35,6 +35,8 @@ pub struct StepReport {
     /// Removed by Algorithm 1 but restored as objects of their own (their per-drone
     /// tracks feed other global tracks).
     pub restored: usize,
+    /// Absorbed by Algorithm 1 but split off as other people (`split_chi2`).
+    pub split: usize,
     pub sort: UpdateReport,
     /// What multi-view evidence held back (with `multi_view_evidence`).
     pub evidence: EvidenceReport,
@@ -70,6 +72,8 @@ pub struct Fusion {
     time_ns: u64,
     /// Absorbed detections restored as objects of their own in the last step.
     restored: usize,
+    /// Absorbed detections split off as other people in the last step.
+    split: usize,
     /// Multi-view evidence, with `multi_view_evidence`.
     evidence: Option<Evidence>,
     /// Cameras of the last step with their drones, for the evidence.
@@ -98,6 +102,7 @@ impl Fusion {
             step: 0,
             time_ns: 0,
             restored: 0,
+            split: 0,
             evidence: s.multi_view_evidence.then(|| Evidence::new(s, ground_z)),
             drone_views: Vec::new(),
             looks: Vec::new(),
@@ -207,8 +212,10 @@ impl Fusion {
         rep.kept = self.selection.kept.len();
         rep.kept_by_appearance = self.selection.by_appearance;
         self.restored = 0;
+        self.split = 0;
         self.build_measurements();
         rep.restored = self.restored;
+        rep.split = self.split;
         let (views, margin, gz) = (&self.views, self.s.view_margin_px, self.ground_z);
         let sees = |x: f64, y: f64| sees_any(views, margin, gz, x, y);
         rep.sort = self.sort.update(dt, &self.meas, sees);
@@ -258,6 +265,12 @@ impl Fusion {
             info.extend(sel.kept.iter().map(|&k| information(&self.dets[k])));
         }
         let mut restored: Vec<(u64, usize)> = Vec::new();
+        // Split off this step: (drones of the measurement, its index).
+        let mut split: Vec<(Vec<u32>, usize)> = Vec::new();
+        let floor = 2.0 * self.s.meas_sigma_m.powi(2);
+        let far = |a: &[f64; 2], ca: &[f64; 4], b: &WorldDetection| {
+            split_apart(a, ca, b, floor, self.s.split_chi2)
+        };
         for (j, a) in sel.absorbed_by.iter().enumerate() {
             let Some(k) = a else {
                 continue;
@@ -266,6 +279,50 @@ impl Fusion {
                 continue;
             };
             let d = &self.dets[j];
+            // With `split_chi2`: farther from the kept detection than its localization
+            // error allows, it is another person Algorithm 1's radius took in; joined to
+            // another camera's split-off view of that person when near enough, else one
+            // measurement of its own.
+            if self.s.split_chi2 > 0.0 {
+                let kd = &self.dets[*k];
+                if far(&[kd.x, kd.y], &kd.cov, d) {
+                    let near = split.iter_mut().find(|(drones, m)| {
+                        let m = &self.meas[*m];
+                        !drones.contains(&d.drone) && !far(&[m.x, m.y], &m.cov, d)
+                    });
+                    match near {
+                        Some((drones, m)) => {
+                            drones.push(d.drone);
+                            slot = *m;
+                        }
+                        None => {
+                            let mut own = Looks::default();
+                            look_of(j, &mut own);
+                            self.meas.push(Measurement {
+                                x: d.x,
+                                y: d.y,
+                                cov: d.cov,
+                                sources: vec![(d.drone, d.track_id)],
+                                looks: own,
+                            });
+                            if fuse {
+                                info.push(information(d));
+                            }
+                            split.push((vec![d.drone], self.meas.len() - 1));
+                            self.split += 1;
+                            continue;
+                        }
+                    }
+                    self.meas[slot].sources.push((d.drone, d.track_id));
+                    look_of(j, &mut self.meas[slot].looks);
+                    if fuse {
+                        let (w, wx) = information(d);
+                        info[slot].0 += w;
+                        info[slot].1 += wx;
+                    }
+                    continue;
+                }
+            }
             if self.s.restore_by_drone_tracks {
                 let kd = &self.dets[*k];
                 let mine = self.sort.linked(&(d.drone, d.track_id));
@@ -376,6 +433,23 @@ impl Fusion {
 
 /// Inverse covariance and information vector of a detection (regularised: a zero
 /// covariance, as exact truth has, is taken as a millimetre).
+/// Whether detection `b` is farther from the point `a` (covariance `ca`) than their
+/// localization errors allow: squared Mahalanobis distance above `chi2`, their covariances
+/// summed with `floor` added to each variance.
+fn split_apart(a: &[f64; 2], ca: &[f64; 4], b: &WorldDetection, floor: f64, chi2: f64) -> bool {
+    let s = Matrix2::new(
+        ca[0] + b.cov[0] + floor,
+        ca[1] + b.cov[1],
+        ca[2] + b.cov[2],
+        ca[3] + b.cov[3] + floor,
+    );
+    let r = Vector2::new(b.x - a[0], b.y - a[1]);
+    match s.try_inverse() {
+        Some(inv) => (r.transpose() * inv * r)[(0, 0)] > chi2,
+        None => false,
+    }
+}
+
 fn information(d: &WorldDetection) -> (Matrix2<f64>, Vector2<f64>) {
     let c = Matrix2::new(d.cov[0], d.cov[1], d.cov[2], d.cov[3]) + Matrix2::identity() * 1e-6;
     let w = c.try_inverse().unwrap_or_else(|| Matrix2::identity() * 1e6);
@@ -470,6 +544,61 @@ mod tests {
             drones.sort();
             assert_eq!(drones, vec![0, 1, 2, 3]);
         }
+    }
+
+    #[test]
+    fn split_keeps_two_people_inside_one_cluster_apart_and_one_person_whole() {
+        // Drone 0 sees a person at (0, 0), drone 1 one at (1.8, 0) (and not the first),
+        // drone 2 the first again, 0.2 m off: one cluster of Algorithm 1 (radius 2 m).
+        // Their covariances with the floor: 0.26 m^2, so 1.8 m is 12.5 (> 9.21), 0.2 m 0.15.
+        let t0 = [target(1, 0.0, 0.0)];
+        let t1 = [target(1, 1.8, 0.0)];
+        let t2 = [target(1, 0.2, 0.0)];
+        let t3 = [target(1, 1.8, 0.1)];
+        let objects = |split_chi2: f64, with_fourth: bool| {
+            let cfg = GlobalConfig {
+                split_chi2,
+                meas_sigma_m: 0.3,
+                ..GlobalConfig::default()
+            };
+            let mut f = Fusion::new(cfg, 0.0);
+            let p = poses();
+            let mut inputs = vec![
+                DroneInput {
+                    drone: 0,
+                    pose: p[0].1,
+                    camera: camera(),
+                    targets: &t0,
+                },
+                DroneInput {
+                    drone: 1,
+                    pose: p[1].1,
+                    camera: camera(),
+                    targets: &t1,
+                },
+                DroneInput {
+                    drone: 2,
+                    pose: p[2].1,
+                    camera: camera(),
+                    targets: &t2,
+                },
+            ];
+            if with_fourth {
+                inputs.push(DroneInput {
+                    drone: 3,
+                    pose: p[3].1,
+                    camera: camera(),
+                    targets: &t3,
+                });
+            }
+            let r = f.step(1, 0.1, &inputs);
+            (f.meas.len(), r.split)
+        };
+        // The paper: one object. Split: the far one is another person, the near view of
+        // the first joins it; a fourth camera's view of the second joins the split one.
+        assert_eq!(objects(0.0, false), (1, 0));
+        assert_eq!(objects(9.21, false), (2, 1));
+        assert_eq!(objects(9.21, true), (2, 1));
     }
 
     #[test]

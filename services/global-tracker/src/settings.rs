@@ -87,6 +87,13 @@ pub struct GlobalConfig {
     /// the object at once.
     #[schemars(range(max = 1000))]
     pub coast_frames: u32,
+    /// A detection Algorithm 1's cluster would absorb is split off as another person when
+    /// its squared Mahalanobis distance to the kept detection (their covariances summed,
+    /// `meas_sigma_m` squared added to each variance of both) is above this (0 = never,
+    /// the paper; 9.21: 99 % for 2 degrees of freedom). Two people walking within
+    /// `cluster_radius_m` of each other, each seen by another camera, stay two.
+    #[schemars(range(min = 0.0, max = 1000.0))]
+    pub split_chi2: f64,
     /// What the live count counts.
     pub count: GlobalCount,
     /// Where a de-duplicated object's position comes from.
@@ -160,6 +167,7 @@ impl Default for GlobalConfig {
             drone_timeout_ms: 1000,
             confirmed_only: false,
             coast_frames: 0,
+            split_chi2: 0.0,
             count: GlobalCount::Reported,
             fusion: GlobalFusion::Select,
             keep_ids_by_drone_tracks: false,

@@ -426,6 +426,7 @@ pub fn option_variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
         (format!("{}{name}", if on { "-" } else { "+" }), s)
     };
     let coast = base.coast_frames > 0;
+    let split = base.split_chi2 > 0.0;
     let confirmed = base.count == GlobalCount::Confirmed;
     let covariance = base.fusion == GlobalFusion::Covariance;
     let mahalanobis = base.gating == GlobalGating::Mahalanobis;
@@ -434,6 +435,7 @@ pub fn option_variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
     paper.gating = GlobalGating::Euclidean;
     paper.count = GlobalCount::Reported;
     paper.coast_frames = 0;
+    paper.split_chi2 = 0.0;
     paper.keep_ids_by_drone_tracks = false;
     paper.restore_by_drone_tracks = false;
     paper.hold_out_of_view = false;
@@ -444,6 +446,7 @@ pub fn option_variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
         flip("coast", coast, &|s| {
             s.coast_frames = if coast { 0 } else { 5 }
         }),
+        flip("split", split, &|s| s.split_chi2 = if split { 0.0 } else { 9.21 }),
         flip("count-confirmed", confirmed, &|s| {
             s.count = if confirmed {
                 GlobalCount::Reported
