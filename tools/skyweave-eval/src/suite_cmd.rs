@@ -41,6 +41,10 @@ pub struct SuiteArgs {
     /// serve any threshold from 0.1 up).
     #[arg(long)]
     conf: Option<f32>,
+    /// Write each scene's deployment file (`<scene>.toml`, what `skyweave-eval global
+    /// --scenario` and the demo run) into this folder and stop.
+    #[arg(long)]
+    write_configs: Option<PathBuf>,
 }
 
 pub fn run(a: &SuiteArgs) -> anyhow::Result<()> {
@@ -80,6 +84,19 @@ pub fn run(a: &SuiteArgs) -> anyhow::Result<()> {
             scenes.len(),
             scenes.len() - 1
         );
+    }
+    if let Some(dir) = &a.write_configs {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        for (k, scene) in scenes.iter().enumerate() {
+            if !a.scenes.is_empty() && !a.scenes.contains(&k) {
+                continue;
+            }
+            let file = dir.join(format!("{}.toml", scene.name));
+            std::fs::write(&file, scene.config_text(suite.suite.rate_hz, &base))
+                .with_context(|| format!("cannot write {}", file.display()))?;
+            println!("{}", file.display());
+        }
+        return Ok(());
     }
     let steps = a.steps.unwrap_or(suite.suite.steps);
     eprintln!(

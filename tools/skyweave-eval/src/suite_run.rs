@@ -446,7 +446,9 @@ pub fn option_variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
         flip("coast", coast, &|s| {
             s.coast_frames = if coast { 0 } else { 5 }
         }),
-        flip("split", split, &|s| s.split_chi2 = if split { 0.0 } else { 9.21 }),
+        flip("split", split, &|s| {
+            s.split_chi2 = if split { 0.0 } else { 9.21 }
+        }),
         flip("count-confirmed", confirmed, &|s| {
             s.count = if confirmed {
                 GlobalCount::Reported
