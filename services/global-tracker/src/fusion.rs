@@ -278,53 +278,26 @@ impl Fusion {
             let Ok(mut slot) = sel.kept.binary_search(k) else {
                 continue;
             };
-            let d = &self.dets[j];
-            // With `split_chi2`: farther from the kept detection than its localization
-            // error allows, it is another person Algorithm 1's radius took in; joined to
-            // another camera's split-off view of that person when near enough, else one
-            // measurement of its own.
-            if self.s.split_chi2 > 0.0 {
-                let kd = &self.dets[*k];
-                if far(&[kd.x, kd.y], &kd.cov, d) {
-                    let near = split.iter_mut().find(|(drones, m)| {
-                        let m = &self.meas[*m];
-                        !drones.contains(&d.drone) && !far(&[m.x, m.y], &m.cov, d)
-                    });
-                    match near {
-                        Some((drones, m)) => {
-                            drones.push(d.drone);
-                            slot = *m;
-                        }
-                        None => {
-                            let mut own = Looks::default();
-                            look_of(j, &mut own);
-                            self.meas.push(Measurement {
-                                x: d.x,
-                                y: d.y,
-                                cov: d.cov,
-                                sources: vec![(d.drone, d.track_id)],
-                                looks: own,
-                            });
-                            if fuse {
-                                info.push(information(d));
-                            }
-                            split.push((vec![d.drone], self.meas.len() - 1));
-                            self.split += 1;
-                            continue;
-                        }
+            let d = self.dets[j];
+            let kd = &self.dets[*k];
+            // Another object than the kept detection's: a measurement of its own.
+            let mut own = None;
+            if self.s.split_chi2 > 0.0 && far(&[kd.x, kd.y], &kd.cov, &d) {
+                // With `split_chi2`: farther from the kept detection than its localization
+                // error allows, it is another person Algorithm 1's radius took in; joined to
+                // another camera's split-off view of that person when near enough.
+                let near = split.iter_mut().find(|(drones, m)| {
+                    let m = &self.meas[*m];
+                    !drones.contains(&d.drone) && !far(&[m.x, m.y], &m.cov, &d)
+                });
+                match near {
+                    Some((drones, m)) => {
+                        drones.push(d.drone);
+                        slot = *m;
                     }
-                    self.meas[slot].sources.push((d.drone, d.track_id));
-                    look_of(j, &mut self.meas[slot].looks);
-                    if fuse {
-                        let (w, wx) = information(d);
-                        info[slot].0 += w;
-                        info[slot].1 += wx;
-                    }
-                    continue;
+                    None => own = Some(Own::Split),
                 }
-            }
-            if self.s.restore_by_drone_tracks {
-                let kd = &self.dets[*k];
+            } else if self.s.restore_by_drone_tracks {
                 let mine = self.sort.linked(&(d.drone, d.track_id));
                 let theirs = self.sort.linked(&(kd.drone, kd.track_id));
                 // Only two confirmed tracks further apart than a localization error: a
@@ -341,30 +314,40 @@ impl Fusion {
                 {
                     match restored.iter().find(|r| r.0 == g) {
                         Some(r) => slot = r.1,
-                        None => {
-                            let mut own = Looks::default();
-                            look_of(j, &mut own);
-                            self.meas.push(Measurement {
-                                x: d.x,
-                                y: d.y,
-                                cov: d.cov,
-                                sources: vec![(d.drone, d.track_id)],
-                                looks: own,
-                            });
-                            if fuse {
-                                info.push(information(d));
-                            }
-                            restored.push((g, self.meas.len() - 1));
-                            self.restored += 1;
-                            continue;
-                        }
+                        None => own = Some(Own::Restored(g)),
                     }
                 }
+            }
+            if let Some(kind) = own {
+                let mut looks = Looks::default();
+                look_of(j, &mut looks);
+                self.meas.push(Measurement {
+                    x: d.x,
+                    y: d.y,
+                    cov: d.cov,
+                    sources: vec![(d.drone, d.track_id)],
+                    looks,
+                });
+                if fuse {
+                    info.push(information(&d));
+                }
+                let at = self.meas.len() - 1;
+                match kind {
+                    Own::Split => {
+                        split.push((vec![d.drone], at));
+                        self.split += 1;
+                    }
+                    Own::Restored(g) => {
+                        restored.push((g, at));
+                        self.restored += 1;
+                    }
+                }
+                continue;
             }
             self.meas[slot].sources.push((d.drone, d.track_id));
             look_of(j, &mut self.meas[slot].looks);
             if fuse {
-                let (w, wx) = information(d);
+                let (w, wx) = information(&d);
                 info[slot].0 += w;
                 info[slot].1 += wx;
             }
@@ -433,6 +416,14 @@ impl Fusion {
 
 /// Inverse covariance and information vector of a detection (regularised: a zero
 /// covariance, as exact truth has, is taken as a millimetre).
+/// Why an absorbed detection became a measurement of its own.
+enum Own {
+    /// Too far from the kept detection (`split_chi2`).
+    Split,
+    /// Its per-drone track feeds this other global track (`restore_by_drone_tracks`).
+    Restored(u64),
+}
+
 /// Whether detection `b` is farther from the point `a` (covariance `ca`) than their
 /// localization errors allow: squared Mahalanobis distance above `chi2`, their covariances
 /// summed with `floor` added to each variance.

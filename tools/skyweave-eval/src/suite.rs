@@ -425,22 +425,19 @@ fn range_f(key: &str, r: [f64; 2], b: [f64; 2]) -> Result<(), (String, String)> 
     if !(r[0].is_finite() && r[1].is_finite()) {
         return Err((key.into(), format!("{r:?} is not a pair of numbers")));
     }
-    if r[0] > r[1] {
-        return Err((
-            key.into(),
-            format!("[{}, {}] is inverted (low above high)", r[0], r[1]),
-        ));
-    }
-    if r[0] < b[0] || r[1] > b[1] {
-        return Err((
-            key.into(),
-            format!("[{}, {}] is outside [{}, {}]", r[0], r[1], b[0], b[1]),
-        ));
-    }
-    Ok(())
+    range(key, r, b)
 }
 
 fn range_u(key: &str, r: [usize; 2], b: [usize; 2]) -> Result<(), (String, String)> {
+    range(key, r, b)
+}
+
+/// `r` is a range `[low, high]` inside the bounds `b`.
+fn range<T: PartialOrd + std::fmt::Display>(
+    key: &str,
+    r: [T; 2],
+    b: [T; 2],
+) -> Result<(), (String, String)> {
     if r[0] > r[1] {
         return Err((
             key.into(),
