@@ -405,15 +405,24 @@ pub struct ConfigError {
     pub problem: String,
 }
 
+/// The text of the file at `path` and the name errors give it (its path), or an error naming
+/// the file.
+pub fn read_text(path: &Path) -> Result<(String, String), ConfigError> {
+    let file = path.display().to_string();
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok((text, file)),
+        Err(e) => Err(ConfigError {
+            file,
+            key: "-".into(),
+            problem: format!("cannot read: {e}"),
+        }),
+    }
+}
+
 impl DeploymentConfig {
     /// Reads, parses and validates `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            file: file.clone(),
-            key: "-".into(),
-            problem: format!("cannot read: {e}"),
-        })?;
+        let (text, file) = read_text(path)?;
         Self::parse(&text, &file)
     }
 

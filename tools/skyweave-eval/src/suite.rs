@@ -254,12 +254,7 @@ impl Bounds {
 impl SuiteFile {
     /// Reads and checks `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            file: file.clone(),
-            key: "-".into(),
-            problem: format!("cannot read: {e}"),
-        })?;
+        let (text, file) = ipc_types::config::read_text(path)?;
         let mut s = Self::parse(&text, &file)?;
         s.path = path.to_path_buf();
         Ok(s)
