@@ -494,6 +494,16 @@ mod tests {
         }
     }
 
+    /// Drone `k` of [`poses`] reporting `targets`.
+    fn input(k: usize, targets: &[Target]) -> DroneInput<'_> {
+        DroneInput {
+            drone: k as u32,
+            pose: poses()[k].1,
+            camera: camera(),
+            targets,
+        }
+    }
+
     #[test]
     fn four_views_of_three_people_make_three_tracks_with_all_contributors() {
         let people = [(0.0, 0.0), (5.0, 1.0), (-4.0, -3.0)];
@@ -553,35 +563,9 @@ mod tests {
                 ..GlobalConfig::default()
             };
             let mut f = Fusion::new(cfg, 0.0);
-            let p = poses();
-            let mut inputs = vec![
-                DroneInput {
-                    drone: 0,
-                    pose: p[0].1,
-                    camera: camera(),
-                    targets: &t0,
-                },
-                DroneInput {
-                    drone: 1,
-                    pose: p[1].1,
-                    camera: camera(),
-                    targets: &t1,
-                },
-                DroneInput {
-                    drone: 2,
-                    pose: p[2].1,
-                    camera: camera(),
-                    targets: &t2,
-                },
-            ];
-            if with_fourth {
-                inputs.push(DroneInput {
-                    drone: 3,
-                    pose: p[3].1,
-                    camera: camera(),
-                    targets: &t3,
-                });
-            }
+            let seen: [&[Target]; 4] = [&t0, &t1, &t2, &t3];
+            let n = if with_fourth { 4 } else { 3 };
+            let inputs: Vec<DroneInput> = (0..n).map(|k| input(k, seen[k])).collect();
             let r = f.step(1, 0.1, &inputs);
             (f.meas.len(), r.split)
         };
@@ -611,13 +595,7 @@ mod tests {
             };
             let mut f = Fusion::new(cfg, 0.0);
             let targets = [coasting(frames), tentative];
-            let inputs = [DroneInput {
-                drone: 0,
-                pose: poses()[0].1,
-                camera: camera(),
-                targets: &targets,
-            }];
-            let r = f.step(1, 0.1, &inputs);
+            let r = f.step(1, 0.1, &[input(0, &targets)]);
             (r.kept, r.skipped)
         };
         // Off: only confirmed targets. On: a coasting one within the frames, never a
