@@ -282,9 +282,29 @@ impl World {
         }
         for a in &mut self.actors {
             let before = a.pos;
+            // A stop-and-go walker stands or walks for a drawn while, and walks as a
+            // random walker.
+            if let Motion::StopAndGo {
+                walking, left_s, ..
+            } = &mut a.motion
+            {
+                *left_s -= dt;
+                if *left_s <= 0.0 {
+                    *walking = !*walking;
+                    *left_s = match *walking {
+                        true => self.rng.random_range(2.0..8.0),
+                        false => self.rng.random_range(1.0..5.0),
+                    };
+                }
+            }
             match &mut a.motion {
-                Motion::Static => {}
-                Motion::RandomWalk { turn_rate } => {
+                Motion::Static | Motion::StopAndGo { walking: false, .. } => {}
+                Motion::RandomWalk { turn_rate }
+                | Motion::StopAndGo {
+                    turn_rate,
+                    walking: true,
+                    ..
+                } => {
                     random_walk_step(
                         &mut a.pos,
                         &mut a.heading,
@@ -299,31 +319,6 @@ impl World {
                     if let Some(g) = self.groups.get(*group) {
                         a.heading = g.heading;
                         a.pos = clamp_inside(group_point(g, *offset), [hx, hy]);
-                    }
-                }
-                Motion::StopAndGo {
-                    turn_rate,
-                    walking,
-                    left_s,
-                } => {
-                    *left_s -= dt;
-                    if *left_s <= 0.0 {
-                        *walking = !*walking;
-                        *left_s = match *walking {
-                            true => self.rng.random_range(2.0..8.0),
-                            false => self.rng.random_range(1.0..5.0),
-                        };
-                    }
-                    if *walking {
-                        random_walk_step(
-                            &mut a.pos,
-                            &mut a.heading,
-                            turn_rate,
-                            a.speed,
-                            dt,
-                            [hx, hy],
-                            &mut self.rng,
-                        );
                     }
                 }
                 Motion::Line => {
