@@ -78,7 +78,15 @@ done
 log() { echo "systemd-test: $*"; }
 die() { echo "systemd-test: error: $*" >&2; exit 1; }
 FAILED=0
-fail() { echo "systemd-test: FAIL: $*" >&2; FAILED=$((FAILED + 1)); }
+FAILURES=()
+# Each failure is printed where it happens and again, first line only, at the end (a CI log
+# cut to its tail still names what failed).
+fail() {
+    echo "systemd-test: FAIL: $*" >&2
+    FAILED=$((FAILED + 1))
+    local all="$*"
+    FAILURES+=("${all%%$'\n'*}")
+}
 pass() { echo "systemd-test: ok: $*"; }
 
 # ---- what the test needs (missing tools are a set-up failure, not a skip)
@@ -672,7 +680,8 @@ case $MODE in
     up) run_up; print_table "under skyweave up" ;;
 esac
 if ((FAILED)); then
-    echo "systemd-test: $FAILED check(s) FAILED" >&2
+    echo "systemd-test: $FAILED check(s) FAILED:" >&2
+    printf '  %s\n' "${FAILURES[@]}" >&2
     exit 1
 fi
 echo "systemd-test: all checks passed"

@@ -344,6 +344,26 @@ impl Link {
     }
 }
 
+impl Link {
+    /// Closes the link (what is queued put, the session closed) within `wait`: false when
+    /// it did not, and the closing goes on in its own thread, which the process's exit ends.
+    /// A cut or slow peer can hold Zenoh's close for its own 10 s, longer than a service
+    /// manager waits for a stop.
+    pub fn close_within(self, wait: Duration) -> bool {
+        let (done, closed) = channel::bounded::<()>(1);
+        let closing = std::thread::Builder::new()
+            .name("gateway-close".into())
+            .spawn(move || {
+                drop(self);
+                let _ = done.send(());
+            });
+        match closing {
+            Ok(_) => closed.recv_timeout(wait).is_ok(),
+            Err(_) => false,
+        }
+    }
+}
+
 impl Drop for Link {
     fn drop(&mut self) {
         // Ends the sender thread once it has put what is queued.

@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crossbeam::channel::{Receiver as Chan, select};
+use crossbeam::channel::{self, Receiver as Chan, Sender as Stop, select};
 use gateway::frames::{FrameOut, decode_jpeg};
 use gateway::fresh::Freshness;
 use gateway::link::{Incoming, Link, NotSent, SiteEvent};
@@ -504,6 +504,8 @@ impl InState {
 pub struct Inbound {
     thread: Option<JoinHandle<()>>,
     tally: Arc<Mutex<Counters>>,
+    /// Dropped to end the thread, whether or not Zenoh has let go of its callbacks yet.
+    stop: Option<Stop<()>>,
 }
 
 impl Inbound {
@@ -524,6 +526,7 @@ impl Inbound {
         );
         let t = tally.clone();
         let fresh = Freshness::new(s.in_max_delay_ms);
+        let (stop, stopped) = channel::bounded::<()>(0);
         let thread = std::thread::Builder::new()
             .name("gateway-in".into())
             .spawn(move || {
@@ -552,6 +555,7 @@ impl Inbound {
                             Ok(e) => st.site(e, &mut t.lock().unwrap_or_else(|p| p.into_inner())),
                             Err(_) => break,
                         },
+                        recv(stopped) -> _ => break,
                     }
                 }
             });
@@ -561,6 +565,7 @@ impl Inbound {
             Ok(Ok(())) => Ok(Self {
                 thread: Some(thread),
                 tally,
+                stop: Some(stop),
             }),
             Ok(Err(e)) => Err(Error::cannot_start(format!("{unit}: {e}"))),
             Err(e) => Err(Error::cannot_start(format!(
@@ -577,8 +582,10 @@ impl Inbound {
         }
     }
 
-    /// Waits for the thread (it ends once the link is closed).
+    /// Ends the thread and waits for it (its fabric node closed): at once, without waiting
+    /// for the link to close.
     pub fn join(mut self) {
+        self.stop = None;
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }

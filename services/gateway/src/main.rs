@@ -70,7 +70,9 @@ fn serve(cli: &Cli) -> Result<(), Error> {
         }
         Flow::Continue
     })?;
-    drop(link);
     inbound.join();
+    if !link.close_within(Duration::from_secs(2)) {
+        tracing::warn!("the zenoh session did not close within 2 s; exiting without it");
+    }
     Ok(())
 }
