@@ -62,7 +62,7 @@ impl Pipeline {
         let plan = InputPlan::new(settings.mode, frames, model.input_w, model.input_h)?;
         let chunk = match settings.mode {
             DetectorMode::Single => 1,
-            DetectorMode::Mosaic | DetectorMode::Batch => {
+            DetectorMode::Mosaic | DetectorMode::Grid | DetectorMode::Batch => {
                 model.batch.unwrap_or(plan.images).min(plan.images)
             }
         };

@@ -5,7 +5,10 @@
 //! drones in config order, four per mosaic, 0 top-left, 1 top-right, 2 bottom-left,
 //! 3 bottom-right; each quadrant is the largest frame of the group; a smaller frame sits at its
 //! quadrant's top-left. The 2x2 mosaic is letterboxed into the model input like YOLO (one
-//! scale, centred, padded). Batch and single mode letterbox each frame into an image of its own.
+//! scale, centred, padded). Grid mode places up to four frames the same way in the grid of
+//! cells (columns x rows) that gives them the largest scale in the input, so that one, two or
+//! three drones are not shrunk into quadrants of an empty mosaic. Batch and single mode
+//! letterbox each frame into an image of its own.
 
 use crate::settings::DetectorMode;
 use ipc_types::BoxPx;
@@ -86,6 +89,70 @@ fn letterbox(w: u32, h: u32, input_w: u32, input_h: u32) -> (f64, Rect) {
     )
 }
 
+/// The cell of a group: its largest frame's width and height.
+fn cell(group: &[(u32, u32)]) -> (u32, u32) {
+    let cw = group.iter().map(|f| f.0).max().unwrap_or(1);
+    let ch = group.iter().map(|f| f.1).max().unwrap_or(1);
+    (cw, ch)
+}
+
+/// The grid (columns, rows) that gives `group`'s cells the largest scale in the input; at a
+/// tie, the fewer empty cells, then the fewer columns. Four 16:9 frames in a square input:
+/// 2 x 2 (the paper's mosaic); one: the whole input; two or three: stacked.
+fn best_grid(group: &[(u32, u32)], input_w: u32, input_h: u32) -> (u32, u32) {
+    let (cw, ch) = cell(group);
+    let k = group.len().max(1) as u32;
+    let scale = |(c, r): (u32, u32)| {
+        (input_w as f64 / (c * cw) as f64).min(input_h as f64 / (r * ch) as f64)
+    };
+    (1..=k)
+        .map(|c| (c, k.div_ceil(c)))
+        .fold(None, |best: Option<(u32, u32)>, g| match best {
+            Some(b) if scale(b) > scale(g) + 1e-9 => Some(b),
+            Some(b) if (scale(b) - scale(g)).abs() <= 1e-9 && b.0 * b.1 <= g.0 * g.1 => Some(b),
+            _ => Some(g),
+        })
+        .unwrap_or((1, 1))
+}
+
+/// Places `group` (image `g`) in a `cols` x `rows` grid of its largest frame, filled row by
+/// row, each frame at its cell's top-left; the grid is letterboxed into the input.
+fn place_group(
+    g: usize,
+    group: &[(u32, u32)],
+    (cols, rows): (u32, u32),
+    input_w: u32,
+    input_h: u32,
+    tiles: &mut Vec<Tile>,
+    content: &mut Vec<Rect>,
+) -> Result<(), PlanError> {
+    let (cw, ch) = cell(group);
+    let (s, lb) = letterbox(cols * cw, rows * ch, input_w, input_h);
+    content.push(lb);
+    for (q, &(fw, fh)) in group.iter().enumerate() {
+        let (qx, qy) = (q as u32 % cols, q as u32 / cols);
+        let x0 = lb.x0 + (qx as f64 * cw as f64 * s).round() as u32;
+        let y0 = lb.y0 + (qy as f64 * ch as f64 * s).round() as u32;
+        let w = ((fw as f64 * s).round() as u32).min((lb.x0 + lb.w).saturating_sub(x0));
+        let h = ((fh as f64 * s).round() as u32).min((lb.y0 + lb.h).saturating_sub(y0));
+        if w == 0 || h == 0 {
+            return Err(PlanError::TooSmall {
+                w: fw,
+                h: fh,
+                input_w,
+                input_h,
+            });
+        }
+        tiles.push(Tile {
+            image: g,
+            rect: Rect { x0, y0, w, h },
+            src_w: fw,
+            src_h: fh,
+        });
+    }
+    Ok(())
+}
+
 impl InputPlan {
     /// Plans `frames` (width, height per drone slot, config order) for `mode`.
     pub fn new(
@@ -102,31 +169,17 @@ impl InputPlan {
         match mode {
             DetectorMode::Mosaic => {
                 for (g, group) in frames.chunks(4).enumerate() {
-                    let cw = group.iter().map(|f| f.0).max().unwrap_or(1);
-                    let ch = group.iter().map(|f| f.1).max().unwrap_or(1);
-                    let (s, lb) = letterbox(2 * cw, 2 * ch, input_w, input_h);
-                    content.push(lb);
-                    for (q, &(fw, fh)) in group.iter().enumerate() {
-                        let (qx, qy) = ((q % 2) as u32, (q / 2) as u32);
-                        let x0 = lb.x0 + (qx as f64 * cw as f64 * s).round() as u32;
-                        let y0 = lb.y0 + (qy as f64 * ch as f64 * s).round() as u32;
-                        let w = ((fw as f64 * s).round() as u32).min(lb.x0 + lb.w - x0);
-                        let h = ((fh as f64 * s).round() as u32).min(lb.y0 + lb.h - y0);
-                        if w == 0 || h == 0 {
-                            return Err(PlanError::TooSmall {
-                                w: fw,
-                                h: fh,
-                                input_w,
-                                input_h,
-                            });
-                        }
-                        tiles.push(Tile {
-                            image: g,
-                            rect: Rect { x0, y0, w, h },
-                            src_w: fw,
-                            src_h: fh,
-                        });
-                    }
+                    place_group(g, group, (2, 2), input_w, input_h, &mut tiles, &mut content)?;
+                }
+            }
+            DetectorMode::Grid => {
+                let mut rest = frames;
+                for g in 0..frames.len().div_ceil(4) {
+                    let left = frames.len().div_ceil(4) - g;
+                    let (group, next) = rest.split_at(rest.len().div_ceil(left));
+                    let grid = best_grid(group, input_w, input_h);
+                    place_group(g, group, grid, input_w, input_h, &mut tiles, &mut content)?;
+                    rest = next;
                 }
             }
             DetectorMode::Batch | DetectorMode::Single => {
@@ -309,6 +362,99 @@ mod tests {
         assert!(close(m, BoxPx::new(0.0, 0.0, 320.0, 180.0)), "{m:?}");
         // Quadrant 3 has no drone.
         assert_eq!(p.map_box(0, &BoxPx::new(500.0, 500.0, 520.0, 520.0)), None);
+    }
+
+    #[test]
+    fn grid_mode_keeps_the_papers_mosaic_for_four_drones() {
+        let frames = [(640, 360); 4];
+        let g = InputPlan::new(DetectorMode::Grid, &frames, 832, 832).unwrap();
+        let m = InputPlan::new(DetectorMode::Mosaic, &frames, 832, 832).unwrap();
+        assert_eq!(g, m);
+        let frames = [(1280, 720); 4];
+        let g = InputPlan::new(DetectorMode::Grid, &frames, 832, 832).unwrap();
+        let m = InputPlan::new(DetectorMode::Mosaic, &frames, 832, 832).unwrap();
+        assert_eq!(g, m);
+    }
+
+    #[test]
+    fn grid_mode_gives_fewer_drones_the_larger_scale() {
+        // One 1280x720 frame: the whole input's width (x0.65), not a quarter of it (x0.325).
+        let p = InputPlan::new(DetectorMode::Grid, &[(1280, 720)], 832, 832).unwrap();
+        assert_eq!(p.images, 1);
+        assert_eq!(
+            p.tiles[0].rect,
+            Rect {
+                x0: 0,
+                y0: 182,
+                w: 832,
+                h: 468
+            }
+        );
+        let m = InputPlan::new(DetectorMode::Mosaic, &[(1280, 720)], 832, 832).unwrap();
+        assert_eq!(m.tiles[0].rect.w, 416);
+        // Two: stacked, 1280x1440 letterboxed (x0.578).
+        let p = InputPlan::new(DetectorMode::Grid, &[(1280, 720); 2], 832, 832).unwrap();
+        let r: Vec<Rect> = p.tiles.iter().map(|t| t.rect).collect();
+        assert_eq!(
+            r,
+            [
+                Rect {
+                    x0: 46,
+                    y0: 0,
+                    w: 740,
+                    h: 416
+                },
+                Rect {
+                    x0: 46,
+                    y0: 416,
+                    w: 740,
+                    h: 416
+                },
+            ]
+        );
+        // Three 640x360: stacked, 640x1080 (x0.770).
+        let p = InputPlan::new(DetectorMode::Grid, &[(640, 360); 3], 832, 832).unwrap();
+        assert_eq!(
+            p.content[0],
+            Rect {
+                x0: 169,
+                y0: 0,
+                w: 493,
+                h: 832
+            }
+        );
+        assert!(p.tiles.iter().all(|t| t.rect.x0 == 169 && t.rect.w == 493));
+        // The way back: a box in the second frame maps to drone 1 at its own scale.
+        let t = p.tiles[1].rect;
+        let b = BoxPx::new(
+            t.x0 as f32 + 77.0,
+            t.y0 as f32 + 77.0,
+            t.x0 as f32 + 154.0,
+            t.y0 as f32 + 154.0,
+        );
+        let (slot, m) = p.map_box(0, &b).expect("inside the second frame");
+        assert_eq!(slot, 1);
+        assert!(
+            (m.x1 - 100.0).abs() < 0.5 && (m.y2 - 200.0).abs() < 0.5,
+            "{m:?}"
+        );
+    }
+
+    #[test]
+    fn grid_mode_shares_images_evenly_beyond_four_drones() {
+        let p = InputPlan::new(DetectorMode::Grid, &[(640, 360); 6], 832, 832).unwrap();
+        assert_eq!(p.images, 2);
+        let per: Vec<usize> = (0..2)
+            .map(|i| p.tiles.iter().filter(|t| t.image == i).count())
+            .collect();
+        assert_eq!(per, [3, 3]);
+        let p = InputPlan::new(DetectorMode::Grid, &[(640, 360); 5], 832, 832).unwrap();
+        let per: Vec<usize> = (0..2)
+            .map(|i| p.tiles.iter().filter(|t| t.image == i).count())
+            .collect();
+        assert_eq!(per, [3, 2]);
+        // Config order is kept: drones 0-2 in image 0.
+        assert!(p.tiles[..3].iter().all(|t| t.image == 0));
     }
 
     #[test]

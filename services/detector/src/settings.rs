@@ -18,6 +18,10 @@ pub enum DetectorMode {
     /// Four drones' frames in one 2x2 mosaic, letterboxed into one input (the paper's way).
     #[default]
     Mosaic,
+    /// Up to four drones' frames in one image, in the grid that gives them the largest scale
+    /// (four 16:9 frames: the 2x2 mosaic; one frame: the whole input; two or three:
+    /// stacked); more than four drones share their images evenly (six: three and three).
+    Grid,
     /// One letterboxed image per drone in an N x 3 x H x W input (a dynamic batch axis).
     Batch,
     /// One drone's image per inference.

@@ -389,3 +389,27 @@ pub fn discover(events: &Receiver<SiteEvent>, wait: Duration) -> Vec<SiteEvent> 
 pub fn wants_frames(s: &GatewayConfig) -> bool {
     (s.in_patterns().iter()).any(|p| matches!(p, Pattern::Drone(_, topics::Kind::Frame)))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_link_whose_peer_is_not_there_closes_within_its_bound() {
+        // A peer on loopback that never answers (nothing listens on port 1): the session
+        // keeps retrying it; closing must not wait on that.
+        let s = GatewayConfig {
+            site: "a".into(),
+            connect: vec!["tcp/127.0.0.1:1".into()],
+            ..GatewayConfig::default()
+        };
+        let keys = vec!["skyweave/a/drone/0/tracks".to_string()];
+        let (link, _incoming, _events) = Link::open(&s, &[0], &keys).expect("the link opens");
+        let t = Instant::now();
+        assert!(
+            link.close_within(Duration::from_secs(3)),
+            "not closed within 3 s"
+        );
+        assert!(t.elapsed() < Duration::from_secs(3));
+    }
+}

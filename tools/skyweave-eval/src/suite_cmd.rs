@@ -41,6 +41,11 @@ pub struct SuiteArgs {
     /// serve any threshold from 0.1 up).
     #[arg(long)]
     conf: Option<f32>,
+    /// The deployment file whose `[detector]`, `[embedder]`, `[localizer]` and `[global]`
+    /// the scenes take, instead of the suite file's `base` (a candidate config on the same
+    /// scenes).
+    #[arg(long)]
+    base: Option<PathBuf>,
     /// Write each scene's deployment file (`<scene>.toml`, what `skyweave-eval global
     /// --scenario` and the demo run) into this folder and stop.
     #[arg(long)]
@@ -49,9 +54,11 @@ pub struct SuiteArgs {
 
 pub fn run(a: &SuiteArgs) -> anyhow::Result<()> {
     let suite = SuiteFile::load(&a.suite)?;
-    let base_path = suite.base_path();
-    let base = suite_run::read_base(&base_path)
-        .with_context(|| format!("{}: suite.base", a.suite.display()))?;
+    let base_path = a.base.clone().unwrap_or_else(|| suite.base_path());
+    let base = suite_run::read_base(&base_path).with_context(|| match &a.base {
+        Some(b) => format!("--base {}", b.display()),
+        None => format!("{}: suite.base", a.suite.display()),
+    })?;
     let base_cfg = ipc_types::DeploymentConfig::load(&base_path)?;
     let global: GlobalConfig = base_cfg.section()?;
     let op = match a.conf {

@@ -354,20 +354,24 @@ impl FrameDetector for Scoring<'_> {
         sim.fill_truth(&mut self.truth);
         for (i, dets) in all.iter().enumerate() {
             let drone = sim.drone_id(i);
-            let gt: Vec<BoxPx> = (self.truth.drones.iter())
+            let boxes = (self.truth.drones.iter())
                 .find(|d| d.drone == drone)
-                .map(|d| {
-                    d.boxes
-                        .iter()
-                        .filter(|b| sim::dataset::labelled(b))
-                        .map(|b| b.bbox)
-                        .collect()
-                })
+                .map(|d| d.boxes.as_slice())
                 .unwrap_or_default();
+            let gt: Vec<BoxPx> = (boxes.iter())
+                .filter(|b| sim::dataset::labelled(b))
+                .map(|b| b.bbox)
+                .collect();
+            // People in view but under the label rule (mostly hidden, or tiny): a box on one
+            // is neither found nor false (MOTChallenge's and COCO's ignored truth).
+            let ignored: Vec<BoxPx> = (boxes.iter())
+                .filter(|b| b.visible_fraction > 0.0 && !sim::dataset::labelled(b))
+                .map(|b| b.bbox)
+                .collect();
             let tall = |b: &BoxPx| b.height() >= TALL_PX;
             self.positives_all += gt.len() as u64;
             self.positives_tall += gt.iter().filter(|b| tall(b)).count() as u64;
-            score_image(&gt, dets, &tall, &mut self.det);
+            score_image(&gt, &ignored, dets, &tall, &mut self.det);
         }
         Ok(all
             .into_iter()
@@ -377,11 +381,13 @@ impl FrameDetector for Scoring<'_> {
 }
 
 /// Matches one image's boxes (descending score) to its truth boxes, each truth box at most
-/// once, the unmatched truth box of the highest IoU (at least 0.5). For the tall figure, a
-/// box matched to a short person, or unmatched and itself short, is ignored (COCO's rule
-/// for an area range).
+/// once, the unmatched truth box of the highest IoU (at least 0.5). A box that matches no
+/// truth box but one of `ignored` (at IoU 0.5) is left out. For the tall figure, a box
+/// matched to a short person, or unmatched and itself short, is ignored (COCO's rule for an
+/// area range).
 fn score_image(
     gt: &[BoxPx],
+    ignored: &[BoxPx],
     dets: &[Detection],
     tall: &dyn Fn(&BoxPx) -> bool,
     out: &mut Vec<Scored>,
@@ -404,6 +410,7 @@ fn score_image(
                     tall: tall(&gt[k]).then_some(true),
                 }
             }
+            None if ignored.iter().any(|g| g.iou(&d.bbox) >= MATCH_IOU) => continue,
             None => Scored {
                 score: d.score,
                 tp_all: false,
@@ -539,10 +546,19 @@ pub fn run_scene(
             detail,
         }
     })?;
-    let cache_file = opts
-        .cache_dir
-        .as_ref()
-        .map(|d| d.join(format!("{name}.det")));
+    // One file per scene and detector key, so that runs of other detector settings (mode,
+    // model) keep each other's boxes; a file of the older name is taken when its key fits.
+    let cache_file = opts.cache_dir.as_ref().map(|d| {
+        let file = d.join(format!("{name}.{key:016x}.det"));
+        let older = d.join(format!("{name}.det"));
+        if !file.exists()
+            && older.exists()
+            && matches!(cache::read(&older, key, cfg.drones.len()), Ok(Some(_)))
+        {
+            let _ = std::fs::rename(&older, &file);
+        }
+        file
+    });
     let cached = match &cache_file {
         Some(p) if p.exists() => cache::read(p, key, cfg.drones.len())
             .map_err(|source| SuiteError::Cache {
@@ -991,7 +1007,13 @@ mod tests {
             det(300.0, 30.0, 0.3), // nobody, tall
         ];
         let mut out = Vec::new();
-        score_image(&gt, &dets, &|b: &BoxPx| b.height() >= TALL_PX, &mut out);
+        score_image(
+            &gt,
+            &[],
+            &dets,
+            &|b: &BoxPx| b.height() >= TALL_PX,
+            &mut out,
+        );
         let by_score: Vec<(f32, bool, Option<bool>)> =
             out.iter().map(|s| (s.score, s.tp_all, s.tall)).collect();
         assert_eq!(
@@ -1010,5 +1032,37 @@ mod tests {
         assert_eq!((all.recall, all.precision), (1.0, 0.5));
         let tall = detection_figures(&out, 1, 0.5, true);
         assert_eq!((tall.ap50, tall.recall, tall.precision), (1.0, 1.0, 0.5));
+    }
+
+    #[test]
+    fn a_box_on_a_person_under_the_label_rule_is_neither_found_nor_false() {
+        let gt = [BoxPx::new(0.0, 0.0, 5.0, 20.0)];
+        let hidden = [BoxPx::new(50.0, 0.0, 55.0, 20.0)];
+        let dets = [
+            det(0.0, 20.0, 0.9),  // the labelled person
+            det(50.0, 20.0, 0.8), // the mostly hidden one: left out
+            det(90.0, 20.0, 0.7), // nobody: false
+        ];
+        let mut out = Vec::new();
+        score_image(
+            &gt,
+            &hidden,
+            &dets,
+            &|b: &BoxPx| b.height() >= TALL_PX,
+            &mut out,
+        );
+        let kept: Vec<(f32, bool)> = out.iter().map(|s| (s.score, s.tp_all)).collect();
+        assert_eq!(kept, vec![(0.9, true), (0.7, false)]);
+        // A truth box is matched before an ignored one of the same place.
+        let mut out = Vec::new();
+        score_image(
+            &gt,
+            &gt,
+            &dets[..1],
+            &|b: &BoxPx| b.height() >= TALL_PX,
+            &mut out,
+        );
+        assert_eq!(out.len(), 1);
+        assert!(out[0].tp_all);
     }
 }
