@@ -184,6 +184,19 @@ fn single_mode_runs_each_drone_alone() {
 }
 
 #[test]
+fn grid_mode_gives_one_drone_the_whole_input_as_single_mode_does() {
+    // The paper's mosaic would put it in a quarter; the grid letterboxes it alone, so the
+    // fixture's boxes come back at single mode's scale.
+    let mut p = pipeline("yolov8.onnx", DetectorMode::Grid, 1);
+    assert_eq!(p.plan().images, 1);
+    let grid = run(&mut p, &[true]);
+    let mut s = pipeline("yolov8.onnx", DetectorMode::Single, 1);
+    let single = run(&mut s, &[true]);
+    assert_eq!(grid[0].len(), 4, "{:?}", grid[0]);
+    assert_eq!(grid, single);
+}
+
+#[test]
 fn a_model_whose_output_fits_no_layout_is_refused_naming_the_file() {
     let model = open("bad-layout.onnx").unwrap();
     let e = Pipeline::new(model, &[(640, 360); 4], &settings(DetectorMode::Mosaic))
