@@ -85,6 +85,9 @@ fn deepsort_without_an_embedder_tracks_by_motion_and_counts_it() {
             ("tracks_out", 20),
             ("frames_with_embeddings", 0),
             ("frames_no_embeddings", 20),
+            ("embeddings_timeout", 20),
+            ("embeddings_skipped", 0),
+            ("embeddings_left_out", 0),
             ("dets_no_embedding", 40),
         ],
     );

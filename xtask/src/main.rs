@@ -573,10 +573,14 @@ fn print_demo_summary(text: &str) -> Result<()> {
                 .sum::<u64>()
         };
         println!(
-            "deepsort trackers: {} frames with their embeddings, {} without (waited past \
-             --embeddings-wait-ms or skipped), {} detections without an embedding, {} fallback matches",
+            "deepsort trackers: {} frames with their embeddings, {} without ({} past the \
+             deadline from capture, {} left out by the embedder, {} skipped), {} detections \
+             without an embedding, {} fallback matches",
             sum("frames_with_embeddings"),
             sum("frames_no_embeddings"),
+            sum("embeddings_timeout"),
+            sum("embeddings_left_out"),
+            sum("embeddings_skipped"),
             sum("dets_no_embedding"),
             sum("fallback_matches")
         );

@@ -6,7 +6,10 @@
 //! detections message until one of these, and [`EmbeddingJoin::pop_ready`] hands it out:
 //! - its embeddings came (same seq): tracked with appearance;
 //! - embeddings of a *later* frame came: this frame's will not (the embedder skipped it);
-//! - it waited longer than `wait_ns` (no embedder running, or it is slow): without;
+//! - `wait_ns` passed since the frame's capture (no embedder running, or it is slow):
+//!   without. The deadline runs from the capture, not from the detections' arrival, so a
+//!   frame that came late is not held as long again; a capture time not on this host's
+//!   monotonic clock (zero, or later than the arrival) falls back to the arrival;
 //! - more than [`EmbeddingJoin::MAX_PENDING`] frames are held: the oldest goes without.
 //!
 //! A frame tracked without embeddings falls back to motion and IoU (see
@@ -50,7 +53,7 @@ pub fn track_embeddings(deep: &DeepSort, out: &mut TrackEmbeddings) {
 pub enum Missing {
     /// A later frame's embeddings came first.
     Skipped,
-    /// Waited `wait_ns`.
+    /// `wait_ns` passed since its capture (or arrival).
     Timeout,
     /// Too many frames held.
     Overflow,
@@ -115,6 +118,10 @@ impl EmbeddingJoin {
             let (t, d) = self.pending.front()?;
             (*t, d.origin.seq, d.origin.capture_ns)
         };
+        let since = match head_capture {
+            c if c > 0 && c <= received_ns => c,
+            _ => received_ns,
+        };
         let found = self
             .embeddings
             .iter()
@@ -126,7 +133,7 @@ impl EmbeddingJoin {
             Ok(e)
         } else if self.newest_embedded.is_some_and(|n| n > head_seq) {
             Err(Missing::Skipped)
-        } else if now_ns.saturating_sub(received_ns) >= self.wait_ns {
+        } else if now_ns.saturating_sub(since) >= self.wait_ns {
             Err(Missing::Timeout)
         } else if self.pending.len() > Self::MAX_PENDING {
             Err(Missing::Overflow)
@@ -213,5 +220,33 @@ mod tests {
             Some(Missing::Overflow)
         );
         assert!(j.pop_ready(201).is_none());
+    }
+
+    #[test]
+    fn the_wait_runs_from_the_capture_not_from_the_arrival() {
+        let mut j = EmbeddingJoin::new(100);
+        let mut d = det(1);
+        d.origin.capture_ns = 1_000;
+        // Arrived 60 after its capture: 40 left to wait, not 100.
+        j.push_detections(1_060, &d);
+        assert!(j.pop_ready(1_099).is_none());
+        assert_eq!(
+            j.pop_ready(1_100).unwrap().embeddings.err(),
+            Some(Missing::Timeout)
+        );
+        // Arrived after its deadline already: goes at once.
+        d.origin.seq = 2;
+        j.push_detections(1_200, &d);
+        assert_eq!(
+            j.pop_ready(1_200).unwrap().embeddings.err(),
+            Some(Missing::Timeout)
+        );
+        // A capture time from no clock of this host (later than the arrival): from the
+        // arrival.
+        d.origin.seq = 3;
+        d.origin.capture_ns = 9_000;
+        j.push_detections(2_000, &d);
+        assert!(j.pop_ready(2_099).is_none());
+        assert!(j.pop_ready(2_100).is_some());
     }
 }

@@ -24,8 +24,8 @@ pub struct ServeArgs {
     /// confirmed track) or none.
     #[arg(long, default_value = "first")]
     pub follow: FollowMode,
-    /// Service mode, deepsort: how long a frame's detections wait for its embeddings
-    /// before it is tracked without them (motion and IoU only, counted).
+    /// Service mode, deepsort: how long after its capture a frame's detections wait for its
+    /// embeddings before it is tracked without them (motion and IoU only, counted).
     #[arg(long, value_name = "MS", default_value_t = 100)]
     pub embeddings_wait_ms: u64,
 }
@@ -102,11 +102,16 @@ pub fn deepsort(
         "tracks_out",
         "frames_with_embeddings",
         "frames_no_embeddings",
+        "embeddings_left_out",
+        "embeddings_skipped",
+        "embeddings_timeout",
         "appearance_out",
     ] {
         rt.counters.register(c);
     }
-    rt.run(&inputs, Some(wait / 4), |_: Event<Input>, rt| {
+    // Frames whose embeddings never come leave at most a tick after their deadline.
+    let tick = (wait / 10).clamp(Duration::from_millis(1), Duration::from_millis(10));
+    rt.run(&inputs, Some(tick), |_: Event<Input>, rt| {
         drain(&sel, rt, "selections", |s| core.select(s));
         drain(&det, rt, "messages_in", |d| {
             join.push_detections(monotonic_ns(), d);
@@ -131,15 +136,23 @@ fn track_one(
     rt: &mut ServiceRuntime,
     ready: Ready,
 ) {
+    // What the tracker gave up on, by why: the embedder left the frame out (said so, or
+    // a later frame's came), the deadline from its capture passed, the queue was full.
     match &ready.embeddings {
+        Ok(e) if e.detections > 0 && e.left_out >= e.detections => {
+            rt.counters.add_to("frames_no_embeddings", 1);
+            rt.counters.add_to("embeddings_left_out", 1);
+        }
         Ok(_) => rt.counters.add_to("frames_with_embeddings", 1),
         Err(why) => {
             rt.counters.add_to("frames_no_embeddings", 1);
-            if *why == Missing::Overflow {
-                rt.counters.problem(
+            match why {
+                Missing::Skipped => rt.counters.add_to("embeddings_skipped", 1),
+                Missing::Timeout => rt.counters.add_to("embeddings_timeout", 1),
+                Missing::Overflow => rt.counters.problem(
                     "embeddings_overflow",
                     "frames waited for embeddings beyond the queue; tracked without",
-                );
+                ),
             }
         }
     }
