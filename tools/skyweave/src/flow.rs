@@ -3,10 +3,11 @@
 //! per topic, the time from ACTION's start until the first message from a publisher it had
 //! not seen before the action (a restarted process opens a new publisher; a message the old
 //! one sent before the kill landed does not count). For topics that carry ids (tracks,
-//! targets, global tracks) it also prints the ids before the action and just after, so a
-//! caller sees whether tracks were kept across it; `--ids TOPIC` watches a topic for its ids
-//! only (one whose publisher is not restarted, e.g. the tracks while the detector restarts):
-//! its ids after are those of its first messages once every waited-for topic is back.
+//! targets, global tracks; tentative tracks left out) it also prints the ids before the
+//! action and just after, so a caller sees whether tracks were kept across it; `--ids TOPIC`
+//! watches a topic for its ids only (one whose publisher is not restarted, e.g. the tracks
+//! while the detector restarts): its ids after are those of its first messages once every
+//! waited-for topic is back.
 
 use std::collections::BTreeSet;
 use std::process::{Child, Command};
@@ -19,7 +20,7 @@ use iceoryx2::prelude::ipc;
 use ipc_types::ports::{FrameReceiver, Receiver};
 use ipc_types::{
     DeploymentConfig, Frame, GlobalTracks, Message, Targets, Topic, TopicId, TopicVisitor, Traced,
-    Tracks, monotonic_ns,
+    TrackState, Tracks, monotonic_ns,
 };
 use runtime::{Event, Flow, ServiceRuntime};
 
@@ -101,13 +102,23 @@ impl<T: Message + Traced> Input for MessageInput<T> {
 }
 
 /// The ids a message reports: track ids of tracks and targets, global ids of global tracks.
+/// A tentative track is left out: it is not an identity yet, and it ends at its first miss
+/// whatever happens around it.
 fn ids_of<T: Message>(m: &T) -> Option<Vec<u64>> {
     let any: &dyn std::any::Any = m;
+    let identity = |state: u32| TrackState::from_wire(state) != Some(TrackState::Tentative);
     if let Some(t) = any.downcast_ref::<Tracks>() {
-        return Some(t.tracks.iter().map(|t| t.id).collect());
+        return Some(
+            t.tracks
+                .iter()
+                .filter(|t| identity(t.state))
+                .map(|t| t.id)
+                .collect(),
+        );
     }
     if let Some(t) = any.downcast_ref::<Targets>() {
-        return Some(t.targets.iter().map(|t| t.track_id).collect());
+        let kept = t.targets.iter().filter(|t| identity(t.track_state));
+        return Some(kept.map(|t| t.track_id).collect());
     }
     any.downcast_ref::<GlobalTracks>()
         .map(|g| g.tracks.iter().map(|t| t.global_id).collect())
