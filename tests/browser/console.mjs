@@ -79,12 +79,16 @@ if (!boxes.length || !boxes.every((b) => b.same && b.canvas[0] === b.frame[0])) 
 const coloured = checked.filter((b) => near(b.px, b.followed ? colours.followed : colours.confirmed));
 if (checked.length && coloured.length < Math.ceil(checked.length / 2)) fail("box edges carry the box colour in the canvas", checked);
 // Both in one evaluation (one turn of the page's event loop): read apart, a global tracks
-// message in between made them disagree (seen once: count 0, shown 6).
-const { map, shownCount } = await page.evaluate(() => ({
+// message in between made them disagree (seen once: count 0, shown 6). The count shown is
+// the newest global tracks message's, set as it comes; the map's is the one it was last
+// drawn with, at the next animation frame (seen once: map 11, shown 10).
+const { map, global, shownCount } = await page.evaluate(() => ({
   map: skyweave.map,
+  global: skyweave.global && skyweave.global.count,
   shownCount: document.getElementById("count").textContent,
 }));
-if (String(map.count) !== shownCount) fail("the count shown is the global tracks' count", { map, shownCount });
+if (String(global) !== shownCount) fail("the count shown is the global tracks' count", { global, map, shownCount });
+if (typeof map.count !== "number") fail("the map was drawn with a count", { map });
 say("step feeds", { rates, boxes: boxes.length, coloured: coloured.length, of: checked.length, map });
 
 // 2. Click a confirmed box that is not followed: guidance follows it, and the page shows it.
