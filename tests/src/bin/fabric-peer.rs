@@ -196,9 +196,25 @@ fn recv_all(rt: &mut ServiceRuntime, count: u64) -> Result<(), Error> {
     let deadline = Instant::now() + Duration::from_secs(20);
     let mut timed_out = false;
     rt.run(&inputs, Some(Duration::from_millis(100)), |event, _| {
+        let drain_all = |failures: &mut Vec<String>| {
+            det.drain(failures);
+            trk.drain(failures);
+            tgt.drain(failures);
+            cmd.drain(failures);
+            sel.drain(failures);
+            glb.drain(failures);
+            tru.drain(failures);
+            hl.drain(failures);
+        };
+        drain_all(&mut failures);
         match event {
             Event::Input(Input::Frames) => {
                 while let Ok(Some(s)) = frames.receive() {
+                    // The sender publishes a round's messages before its frame and the next
+                    // round once the frame is given back: drained while the frame is held,
+                    // a round's messages are all there and none can be overwritten in its
+                    // small buffer by the next (a loaded machine did, once).
+                    drain_all(&mut failures);
                     frames_ok += 1;
                     let i = frames_ok;
                     let h = *s.user_header();
@@ -212,16 +228,7 @@ fn recv_all(rt: &mut ServiceRuntime, count: u64) -> Result<(), Error> {
                     }
                 }
             }
-            Event::Input(Input::Messages) | Event::Tick => {
-                det.drain(&mut failures);
-                trk.drain(&mut failures);
-                tgt.drain(&mut failures);
-                cmd.drain(&mut failures);
-                sel.drain(&mut failures);
-                glb.drain(&mut failures);
-                tru.drain(&mut failures);
-                hl.drain(&mut failures);
-            }
+            Event::Input(Input::Messages) | Event::Tick => {}
         }
         let done = [
             det.seen.get(),
