@@ -97,22 +97,21 @@ fn cell(group: &[(u32, u32)]) -> (u32, u32) {
 }
 
 /// The grid (columns, rows) that gives `group`'s cells the largest scale in the input; at a
-/// tie, the fewer empty cells, then the fewer columns. Four 16:9 frames in a square input:
-/// 2 x 2 (the paper's mosaic); one: the whole input; two or three: stacked.
+/// tie, the fewer columns. Four 16:9 frames in a square input: 2 x 2 (the paper's mosaic);
+/// one: the whole input; two or three: stacked.
 fn best_grid(group: &[(u32, u32)], input_w: u32, input_h: u32) -> (u32, u32) {
     let (cw, ch) = cell(group);
     let k = group.len().max(1) as u32;
     let scale = |(c, r): (u32, u32)| {
         (input_w as f64 / (c * cw) as f64).min(input_h as f64 / (r * ch) as f64)
     };
-    (1..=k)
-        .map(|c| (c, k.div_ceil(c)))
-        .fold(None, |best: Option<(u32, u32)>, g| match best {
-            Some(b) if scale(b) > scale(g) + 1e-9 => Some(b),
-            Some(b) if (scale(b) - scale(g)).abs() <= 1e-9 && b.0 * b.1 <= g.0 * g.1 => Some(b),
-            _ => Some(g),
-        })
-        .unwrap_or((1, 1))
+    let mut best = (1, k);
+    for g in (2..=k).map(|c| (c, k.div_ceil(c))) {
+        if scale(g) > scale(best) + 1e-9 {
+            best = g;
+        }
+    }
+    best
 }
 
 /// Places `group` (image `g`) in a `cols` x `rows` grid of its largest frame, filled row by
@@ -173,10 +172,10 @@ impl InputPlan {
                 }
             }
             DetectorMode::Grid => {
-                let mut rest = frames;
-                for g in 0..frames.len().div_ceil(4) {
-                    let left = frames.len().div_ceil(4) - g;
-                    let (group, next) = rest.split_at(rest.len().div_ceil(left));
+                // As many images as the mosaic, their frames shared evenly.
+                let (images, mut rest) = (frames.len().div_ceil(4), frames);
+                for g in 0..images {
+                    let (group, next) = rest.split_at(rest.len().div_ceil(images - g));
                     let grid = best_grid(group, input_w, input_h);
                     place_group(g, group, grid, input_w, input_h, &mut tiles, &mut content)?;
                     rest = next;

@@ -342,9 +342,7 @@ impl Link {
         c.set_to("in_dropped", st.in_dropped.load(Ordering::Relaxed));
         c.set_to("peers", self.peers() as u64);
     }
-}
 
-impl Link {
     /// Closes the link (what is queued put, the session closed) within `wait`: false when
     /// it did not, and the closing goes on in its own thread, which the process's exit ends.
     /// A cut or slow peer can hold Zenoh's close for its own 10 s, longer than a service

@@ -414,8 +414,6 @@ impl Fusion {
     }
 }
 
-/// Inverse covariance and information vector of a detection (regularised: a zero
-/// covariance, as exact truth has, is taken as a millimetre).
 /// Why an absorbed detection became a measurement of its own.
 enum Own {
     /// Too far from the kept detection (`split_chi2`).
@@ -441,6 +439,8 @@ fn split_apart(a: &[f64; 2], ca: &[f64; 4], b: &WorldDetection, floor: f64, chi2
     }
 }
 
+/// Inverse covariance and information vector of a detection (regularised: a zero
+/// covariance, as exact truth has, is taken as a millimetre).
 fn information(d: &WorldDetection) -> (Matrix2<f64>, Vector2<f64>) {
     let c = Matrix2::new(d.cov[0], d.cov[1], d.cov[2], d.cov[3]) + Matrix2::identity() * 1e-6;
     let w = c.try_inverse().unwrap_or_else(|| Matrix2::identity() * 1e6);

@@ -4,7 +4,8 @@
 //! The embedder publishes a frame's embeddings after it took the frame's detections, so
 //! they come later than the detections. The `deepsort` tracker therefore holds each
 //! detections message until one of these, and [`EmbeddingJoin::pop_ready`] hands it out:
-//! - its embeddings came (same seq): tracked with appearance;
+//! - its embeddings came (same seq): tracked with appearance, or without when the message
+//!   says the embedder left every detection out;
 //! - embeddings of a *later* frame came: this frame's will not (the embedder skipped it);
 //! - `wait_ns` passed since the frame's capture (no embedder running, or it is slow):
 //!   without. The deadline runs from the capture, not from the detections' arrival, so a
@@ -51,6 +52,8 @@ pub fn track_embeddings(deep: &DeepSort, out: &mut TrackEmbeddings) {
 /// Why a frame left without embeddings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Missing {
+    /// Its embeddings message came and says the embedder left every detection out.
+    LeftOut,
     /// A later frame's embeddings came first.
     Skipped,
     /// `wait_ns` passed since its capture (or arrival).
@@ -130,7 +133,10 @@ impl EmbeddingJoin {
             // Embeddings of older frames are of no use any more.
             let e = self.embeddings.remove(i)?;
             self.embeddings.retain(|x| x.origin.seq > head_seq);
-            Ok(e)
+            match e.detections > 0 && e.left_out >= e.detections {
+                true => Err(Missing::LeftOut),
+                false => Ok(e),
+            }
         } else if self.newest_embedded.is_some_and(|n| n > head_seq) {
             Err(Missing::Skipped)
         } else if now_ns.saturating_sub(since) >= self.wait_ns {
@@ -248,5 +254,24 @@ mod tests {
         j.push_detections(2_000, &d);
         assert!(j.pop_ready(2_099).is_none());
         assert!(j.pop_ready(2_100).is_some());
+    }
+
+    #[test]
+    fn a_frame_the_embedder_left_out_whole_goes_without_at_once() {
+        let mut j = EmbeddingJoin::new(100);
+        j.push_detections(0, &det(1));
+        let mut e = emb(1);
+        (e.detections, e.left_out) = (3, 3);
+        j.push_embeddings(&e);
+        assert_eq!(
+            j.pop_ready(1).unwrap().embeddings.err(),
+            Some(Missing::LeftOut)
+        );
+        // Some left out, not all: with the embeddings it has.
+        j.push_detections(1, &det(2));
+        let mut e = emb(2);
+        (e.detections, e.left_out) = (3, 1);
+        j.push_embeddings(&e);
+        assert!(j.pop_ready(2).unwrap().embeddings.is_ok());
     }
 }

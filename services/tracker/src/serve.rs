@@ -139,14 +139,11 @@ fn track_one(
     // What the tracker gave up on, by why: the embedder left the frame out (said so, or
     // a later frame's came), the deadline from its capture passed, the queue was full.
     match &ready.embeddings {
-        Ok(e) if e.detections > 0 && e.left_out >= e.detections => {
-            rt.counters.add_to("frames_no_embeddings", 1);
-            rt.counters.add_to("embeddings_left_out", 1);
-        }
         Ok(_) => rt.counters.add_to("frames_with_embeddings", 1),
         Err(why) => {
             rt.counters.add_to("frames_no_embeddings", 1);
             match why {
+                Missing::LeftOut => rt.counters.add_to("embeddings_left_out", 1),
                 Missing::Skipped => rt.counters.add_to("embeddings_skipped", 1),
                 Missing::Timeout => rt.counters.add_to("embeddings_timeout", 1),
                 Missing::Overflow => rt.counters.problem(

@@ -206,7 +206,6 @@ fn recv_all(rt: &mut ServiceRuntime, count: u64) -> Result<(), Error> {
             tru.drain(failures);
             hl.drain(failures);
         };
-        drain_all(&mut failures);
         match event {
             Event::Input(Input::Frames) => {
                 while let Ok(Some(s)) = frames.receive() {
@@ -228,7 +227,7 @@ fn recv_all(rt: &mut ServiceRuntime, count: u64) -> Result<(), Error> {
                     }
                 }
             }
-            Event::Input(Input::Messages) | Event::Tick => {}
+            Event::Input(Input::Messages) | Event::Tick => drain_all(&mut failures),
         }
         let done = [
             det.seen.get(),

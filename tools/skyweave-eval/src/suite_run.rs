@@ -547,18 +547,8 @@ pub fn run_scene(
         }
     })?;
     // One file per scene and detector key, so that runs of other detector settings (mode,
-    // model) keep each other's boxes; a file of the older name is taken when its key fits.
-    let cache_file = opts.cache_dir.as_ref().map(|d| {
-        let file = d.join(format!("{name}.{key:016x}.det"));
-        let older = d.join(format!("{name}.det"));
-        if !file.exists()
-            && older.exists()
-            && matches!(cache::read(&older, key, cfg.drones.len()), Ok(Some(_)))
-        {
-            let _ = std::fs::rename(&older, &file);
-        }
-        file
-    });
+    // model) keep each other's boxes.
+    let cache_file = (opts.cache_dir.as_ref()).map(|d| d.join(format!("{name}.{key:016x}.det")));
     let cached = match &cache_file {
         Some(p) if p.exists() => cache::read(p, key, cfg.drones.len())
             .map_err(|source| SuiteError::Cache {

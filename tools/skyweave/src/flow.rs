@@ -108,13 +108,8 @@ fn ids_of<T: Message>(m: &T) -> Option<Vec<u64>> {
     let any: &dyn std::any::Any = m;
     let identity = |state: u32| TrackState::from_wire(state) != Some(TrackState::Tentative);
     if let Some(t) = any.downcast_ref::<Tracks>() {
-        return Some(
-            t.tracks
-                .iter()
-                .filter(|t| identity(t.state))
-                .map(|t| t.id)
-                .collect(),
-        );
+        let kept = t.tracks.iter().filter(|t| identity(t.state));
+        return Some(kept.map(|t| t.id).collect());
     }
     if let Some(t) = any.downcast_ref::<Targets>() {
         let kept = t.targets.iter().filter(|t| identity(t.track_state));
