@@ -380,6 +380,14 @@ pub struct ServiceConfig {
     #[serde(default = "default_watchdog")]
     #[schemars(range(min = 0.0, max = 3600.0))]
     pub watchdog_sec: f64,
+    /// Scheduling priority, -20 (first) to 19 (last), 0 by default: systemd's `Nice=`,
+    /// applied by `skyweave up` to the process it starts. When the cores are full, a unit
+    /// 5 above another gets about a third of its share of the CPU. A value below 0 needs
+    /// CAP_SYS_NICE (root). The shipped deployment keeps every unit at 0: deferring the
+    /// console, the probe and guidance measured worse (docs/src/performance.md, "Soak").
+    #[serde(default)]
+    #[schemars(range(min = -20, max = 19))]
+    pub nice: i32,
 }
 
 fn default_restart_sec() -> f64 {

@@ -429,3 +429,108 @@ fn replayed_detections_give_new_trackers_the_live_run_s_tracks_and_export_opens_
         "the count series is the recorded count"
     );
 }
+
+/// Every frame of a recording: (drone, seq, capture time, ingest's send stamp).
+fn frames_of(path: &Path) -> Vec<(u32, u64, u64, u64)> {
+    let rec = Recording::open(path).expect("a recording");
+    let mut out = Vec::new();
+    let tail = rec.for_each(|m| {
+        if let Some(TopicId::Frame(d)) = TopicId::parse(&m.channel.topic) {
+            let (h, _) = decode_frame(&m.data).expect("a recorded frame decodes");
+            let sent = h.trace.get(ipc_types::Stage::IngestSend).unwrap_or(0);
+            out.push((d, h.origin.seq, h.origin.capture_ns, sent));
+        }
+        true
+    });
+    assert!(tail.torn.is_none(), "{path:?}: {:?}", tail.torn);
+    out
+}
+
+#[test]
+fn frames_replayed_live_and_looped_are_restamped_and_numbered_on() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = config(FABRIC);
+    let src = dir.path().join("frames.mcap");
+    let topics = ["--frames", "all", "--topics", "drone/*/frame"];
+    {
+        // Every topic, frames too: the simulator's truth beside them.
+        let ns = Namespace::new();
+        let mut rec = recorder(&ns, &cfg, &src, "recorder", &["--frames", "all"]);
+        let mut ingest = spawn_service(&ns, "ingest", "skyweave-ingest", &cfg, &[]);
+        ingest.expect_ready("ingest", T);
+        std::thread::sleep(Duration::from_millis(1500));
+        stop(&mut ingest);
+        stop(&mut rec);
+    }
+    let recorded = frames_of(&src);
+    assert!(recorded.len() >= 10, "{} frames recorded", recorded.len());
+    let gaps: std::collections::HashSet<u64> =
+        recorded.iter().map(|f| f.3.saturating_sub(f.2)).collect();
+
+    // Twice, live, into a fabric of its own where a second recorder takes them.
+    let ns = Namespace::new();
+    let out = dir.path().join("replayed.mcap");
+    let mut rec = recorder(&ns, &cfg, &out, "recorder2", &topics);
+    let src_s = src.display().to_string();
+    let before = ipc_types::monotonic_ns();
+    let r = run_to_exit(skyweave(
+        &ns,
+        "replay",
+        &cfg,
+        &[
+            &src_s,
+            "--live",
+            "--loops",
+            "2",
+            "--topics",
+            "drone/*/frame",
+        ],
+    ));
+    let after = ipc_types::monotonic_ns();
+    assert_eq!(r.code, Some(0), "{}{}", r.stdout, r.stderr);
+    assert!(r.stdout.contains("2 passes"), "{}", r.stdout);
+    stop(&mut rec);
+    let replayed = frames_of(&out);
+    // The recorder's buffer of one may drop a frame under load; most of both passes arrive.
+    assert!(
+        replayed.len() * 4 >= recorded.len() * 2 * 3,
+        "{} of 2 x {} frames",
+        replayed.len(),
+        recorded.len()
+    );
+    let mut last: BTreeMap<u32, u64> = BTreeMap::new();
+    let max_recorded = recorded.iter().map(|f| f.1).max().unwrap_or(0);
+    let mut second_pass = 0;
+    for &(d, seq, capture, sent) in &replayed {
+        if let Some(prev) = last.insert(d, seq) {
+            assert!(seq > prev, "drone {d}: seq {seq} after {prev}");
+        }
+        second_pass += usize::from(seq > max_recorded);
+        assert!(
+            (before..=after).contains(&capture),
+            "drone {d} seq {seq}: capture {capture} outside the replay's run {before}..{after}"
+        );
+        assert!(
+            gaps.contains(&sent.saturating_sub(capture)),
+            "drone {d} seq {seq}: capture -> send {} ns is no recorded frame's",
+            sent.saturating_sub(capture)
+        );
+    }
+    assert!(second_pass > 0, "no frame of the second pass: {replayed:?}");
+
+    // --live and --loops are for frames: a recording's other topics are refused, named.
+    for flag in [&["--live"][..], &["--loops", "2"]] {
+        let r = run_to_exit(skyweave(
+            &ns,
+            "replay",
+            &cfg,
+            &[&[src_s.as_str()][..], flag].concat(),
+        ));
+        assert_ne!(r.code, Some(0), "{flag:?}: {}", r.stdout);
+        assert!(
+            r.stderr.contains("replay frames only") && r.stderr.contains("is no frame topic"),
+            "{flag:?}: {}",
+            r.stderr
+        );
+    }
+}

@@ -171,3 +171,35 @@ fn a_hung_service_is_caught_by_the_watchdog_and_restarted() {
         "{listen}"
     );
 }
+
+/// `[[service]] nice` is the process's scheduling priority (systemd's `Nice=`), and a value
+/// out of its range is refused at load, naming the key.
+#[test]
+fn a_service_runs_at_its_nice_value_and_an_impossible_one_is_refused() {
+    let ns = Namespace::new();
+    let dir = tempfile::tempdir().expect("tempdir");
+    // nice(1) without a command prints the niceness it runs at.
+    let config = write_config(
+        dir.path(),
+        "[[service]]\nname = \"prio\"\nprogram = \"/usr/bin/nice\"\nrestart = \"no\"\nnice = 7\n",
+    );
+    let summary = dir.path().join("summary.json");
+    let mut sup = up(&ns, &config, &summary, &["--for", "20s"]);
+    sup.expect_line("the service's niceness", T, |l| l.trim() == "[prio] 7");
+    sup.signal(libc::SIGTERM);
+    assert_eq!(sup.wait(T).code(), Some(0));
+
+    let bad = write_config(
+        dir.path(),
+        "[[service]]\nname = \"prio\"\nprogram = \"/usr/bin/nice\"\nnice = 25\n",
+    );
+    let mut c = ns.command(bin("skyweave"));
+    c.arg("up").arg(&bad);
+    let r = skyweave_tests::fabric::run_to_exit(c);
+    assert_eq!(r.code, Some(2), "{}", r.stderr);
+    assert!(
+        r.stderr.contains("up.toml") && r.stderr.contains("service[0].nice"),
+        "the refusal names the file and the key: {}",
+        r.stderr
+    );
+}

@@ -498,6 +498,7 @@ fn bench(args: &[String]) -> Result<()> {
         soak::run(
             Duration::from_secs(60),
             Duration::from_secs(10),
+            &soak::Plan::default(),
             &target_dir().join("bench-soak"),
         )?;
     }
@@ -682,12 +683,34 @@ fn print_profile(
 /// embeddings"), and with the bundled re-id model deepsort is not ahead of byte (README,
 /// "Deep SORT").
 fn demo_config(out_dir: &std::path::Path) -> Result<std::path::PathBuf> {
-    let src = root().join("configs/default.toml");
+    let mut doc = default_config()?;
+    paper_pipeline(&mut doc);
+    let out = out_dir.join("demo.toml");
+    let text = format!(
+        "# Written by `cargo xtask demo`: configs/default.toml with [embedder] enabled and the\n\
+         # trackers on --preset deepsort.\n{}",
+        toml::to_string(&doc).context("demo config")?
+    );
+    std::fs::write(&out, text).with_context(|| format!("cannot write {}", out.display()))?;
+    Ok(out)
+}
+
+/// `configs/default.toml`, parsed.
+pub(crate) fn default_config() -> Result<toml::Table> {
+    read_config(&root().join("configs/default.toml"))
+}
+
+/// A deployment config, parsed.
+pub(crate) fn read_config(src: &Path) -> Result<toml::Table> {
     let text =
-        std::fs::read_to_string(&src).with_context(|| format!("cannot read {}", src.display()))?;
-    let mut doc: toml::Table = text
-        .parse()
-        .with_context(|| format!("{} is not TOML", src.display()))?;
+        std::fs::read_to_string(src).with_context(|| format!("cannot read {}", src.display()))?;
+    text.parse()
+        .with_context(|| format!("{} is not TOML", src.display()))
+}
+
+/// The paper's whole pipeline on a deployment: `[embedder] enabled` and every per-drone
+/// tracker on `--preset deepsort` (the demo's, and `cargo xtask soak --deepsort`'s).
+pub(crate) fn paper_pipeline(doc: &mut toml::Table) {
     let emb = doc
         .entry("embedder")
         .or_insert_with(|| toml::Value::Table(toml::Table::new()));
@@ -704,14 +727,6 @@ fn demo_config(out_dir: &std::path::Path) -> Result<std::path::PathBuf> {
             args.extend(["--preset", "deepsort"].map(|a| toml::Value::String(a.into())));
         }
     }
-    let out = out_dir.join("demo.toml");
-    let text = format!(
-        "# Written by `cargo xtask demo`: configs/default.toml with [embedder] enabled and the\n\
-         # trackers on --preset deepsort.\n{}",
-        toml::to_string(&doc).context("demo config")?
-    );
-    std::fs::write(&out, text).with_context(|| format!("cannot write {}", out.display()))?;
-    Ok(out)
 }
 
 /// The binaries the demo runs: every `[[service]]` program of its config, and `skyweave`

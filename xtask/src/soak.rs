@@ -8,6 +8,14 @@
 //! `skyweave-eval soak report` prints the figures and which targets hold, draws
 //! `DIR/soak.png` and writes `DIR/report.json`.
 //!
+//! `--deepsort` soaks the paper's whole pipeline (the demo's deployment: the embedder on,
+//! every tracker on `--preset deepsort`). `--replay DUR` measures the ground station
+//! without the simulator's rendering on its cores: it first records DUR of the four
+//! simulated cameras' frames (`skyweave-ingest` and `skyweave record --frames all` in a
+//! fabric of their own, into `DIR/frames.mcap`), then runs the deployment with
+//! `skyweave replay --live --loops 0` of that file in ingest's place (the frames restamped
+//! as they are sent, looped for the whole soak).
+//!
 //! `cargo xtask bench` runs a 60 s soak as its last step (into `target/bench-soak`): its
 //! figures then come from the code and config being benchmarked, never from a soak of an
 //! earlier commit lying in a folder.
@@ -39,6 +47,23 @@ pub struct SoakArgs {
     /// Length of one reporting window.
     #[arg(long, value_name = "DUR", default_value = "10s", value_parser = parse_duration)]
     pub window: Duration,
+    #[command(flatten)]
+    pub plan: Plan,
+}
+
+/// What the soak runs: which deployment and pipeline, and where its frames come from.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct Plan {
+    /// The deployment (default configs/default.toml): a variant to measure beside it.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// The paper's whole pipeline: the embedder on and the trackers on Deep SORT.
+    #[arg(long)]
+    pub deepsort: bool,
+    /// Frames replayed from a recording of the simulator of this length (20s), not rendered
+    /// during the soak.
+    #[arg(long, value_name = "DUR", value_parser = parse_duration)]
+    pub replay: Option<Duration>,
 }
 
 /// What a soak came to.
@@ -56,7 +81,7 @@ pub fn soak(args: &SoakArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| target_dir().join("soak"));
-    let s = run(args.duration, args.window, &out)?;
+    let s = run(args.duration, args.window, &args.plan, &out)?;
     if !s.all_hold {
         return Err(Failed {
             what: format!("soak (a target does not hold; see {})", s.report.display()),
@@ -92,10 +117,142 @@ fn remove_if_there(p: &Path) -> Result<()> {
     }
 }
 
+/// The soak's deployment, `DIR/soak.toml`: `configs/default.toml` as the plan changes it
+/// (the plain default is used as it is, so its paths in messages stay the same).
+fn soak_config(plan: &Plan, frames: Option<&Path>, out: &Path) -> Result<PathBuf> {
+    let base = plan.base();
+    if !plan.deepsort && frames.is_none() {
+        return Ok(base);
+    }
+    let mut doc = crate::read_config(&base)?;
+    if plan.deepsort {
+        crate::paper_pipeline(&mut doc);
+    }
+    if let Some(frames) = frames {
+        replay_for_ingest(&mut doc, frames)?;
+    }
+    let path = out.join("soak.toml");
+    let text = format!(
+        "# Written by `cargo xtask soak` ({plan:?}): {} changed as it says.\n{}",
+        base.display(),
+        toml::to_string(&doc).context("soak config")?
+    );
+    std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(path)
+}
+
+impl Plan {
+    /// The deployment the soak starts from.
+    fn base(&self) -> PathBuf {
+        self.config.clone().unwrap_or_else(|| PathBuf::from(CONFIG))
+    }
+}
+
+/// Puts `skyweave replay --live --loops 0 FRAMES` in the ingest service's place.
+fn replay_for_ingest(doc: &mut toml::Table, frames: &Path) -> Result<()> {
+    let services = doc
+        .get_mut("service")
+        .and_then(toml::Value::as_array_mut)
+        .context("the soak's config has no [[service]]")?;
+    let ingest = services
+        .iter_mut()
+        .filter_map(toml::Value::as_table_mut)
+        .find(|s| s.get("program").and_then(toml::Value::as_str) == Some("skyweave-ingest"))
+        .context("the soak's config has no skyweave-ingest service")?;
+    let args: Vec<toml::Value> = [
+        "replay",
+        &frames.display().to_string(),
+        "--config",
+        "{config}",
+        "--live",
+        "--loops",
+        "0",
+        "--topics",
+        "drone/*/frame",
+        "--name",
+        "replay",
+    ]
+    .into_iter()
+    .map(|a| toml::Value::String(a.to_string()))
+    .collect();
+    ingest.insert("name".into(), toml::Value::String("replay".into()));
+    ingest.insert("program".into(), toml::Value::String("skyweave".into()));
+    ingest.insert("args".into(), toml::Value::Array(args));
+    Ok(())
+}
+
+/// Records `length` of the simulated cameras' frames into `file`: `skyweave-ingest` and
+/// `skyweave record --frames all` in a fabric of their own.
+fn record_frames(config: &Path, length: Duration, file: &Path, log: &Path) -> Result<()> {
+    let bin = target_dir().join("release");
+    let namespace = format!("soakframes{}", std::process::id());
+    eprintln!(
+        "xtask: recording {} of the simulator's frames into {}",
+        humantime::format_duration(length),
+        file.display()
+    );
+    let log_file =
+        std::fs::File::create(log).with_context(|| format!("cannot create {}", log.display()))?;
+    let mut rec = command(bin.join("skyweave"));
+    rec.env("SKYWEAVE_NAMESPACE", &namespace)
+        .args([
+            "record",
+            "--config",
+            CONFIG,
+            "--frames",
+            "all",
+            "--topics",
+            "drone/*/frame",
+        ])
+        .arg("--for")
+        .arg(format!("{}ms", length.as_millis()))
+        .arg("--out")
+        .arg(file)
+        .stdout(log_file.try_clone()?)
+        .stderr(log_file.try_clone()?)
+        .stdin(Stdio::null());
+    let mut rec = rec.spawn().context("cannot start `skyweave record`")?;
+    let mut ingest = command(bin.join("skyweave-ingest"));
+    ingest
+        .env("SKYWEAVE_NAMESPACE", &namespace)
+        .arg("--config")
+        .arg(config)
+        .stdout(log_file.try_clone()?)
+        .stderr(log_file)
+        .stdin(Stdio::null());
+    let mut ingest = ingest.spawn().context("cannot start `skyweave-ingest`")?;
+    let recorded = rec.wait();
+    terminate(&mut ingest);
+    let recorded = recorded.context("waiting for `skyweave record`")?;
+    if !recorded.success() {
+        return Err(Failed {
+            what: format!(
+                "`skyweave record` of the frames (its log: {})",
+                log.display()
+            ),
+            code: exit_code(recorded).max(1),
+        }
+        .into());
+    }
+    Ok(())
+}
+
 /// Runs the soak on release binaries already built: records `duration` into `out`, prints
 /// the report.
-pub fn run(duration: Duration, window: Duration, out: &Path) -> Result<Soaked> {
+pub fn run(duration: Duration, window: Duration, plan: &Plan, out: &Path) -> Result<Soaked> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let frames = match plan.replay {
+        Some(length) => {
+            let file = out.join("frames.mcap");
+            record_frames(&plan.base(), length, &file, &out.join("frames.log"))?;
+            Some(
+                std::fs::canonicalize(&file)
+                    .with_context(|| format!("cannot find {}", file.display()))?,
+            )
+        }
+        None => None,
+    };
+    let config = soak_config(plan, frames.as_deref(), out)?;
     let (series, report, png, summary, log) = (
         out.join("series.json"),
         out.join("report.json"),
@@ -110,7 +267,8 @@ pub fn run(duration: Duration, window: Duration, out: &Path) -> Result<Soaked> {
     let bin = target_dir().join("release");
     let namespace = format!("soak{}", std::process::id());
     eprintln!(
-        "xtask: soak of {CONFIG} for {} (SKYWEAVE_NAMESPACE={namespace}); fabric log in {}",
+        "xtask: soak of {} for {} (SKYWEAVE_NAMESPACE={namespace}); fabric log in {}",
+        config.display(),
         humantime::format_duration(duration),
         log.display()
     );
@@ -119,7 +277,9 @@ pub fn run(duration: Duration, window: Duration, out: &Path) -> Result<Soaked> {
         std::fs::File::create(&log).with_context(|| format!("cannot create {}", log.display()))?;
     let mut up = command(bin.join("skyweave"));
     up.env("SKYWEAVE_NAMESPACE", &namespace)
-        .args(["up", CONFIG, "--for"])
+        .arg("up")
+        .arg(&config)
+        .arg("--for")
         // Ended by SIGTERM once the recording is done; this is only the backstop.
         .arg(format!("{}s", (duration + STARTUP * 2).as_secs()))
         .arg("--summary")
@@ -130,7 +290,9 @@ pub fn run(duration: Duration, window: Duration, out: &Path) -> Result<Soaked> {
 
     let mut rec = command(bin.join("skyweave-eval"));
     rec.env("SKYWEAVE_NAMESPACE", &namespace)
-        .args(["soak", "record", "--config", CONFIG, "--for"])
+        .args(["soak", "record", "--config"])
+        .arg(&config)
+        .arg("--for")
         .arg(duration.as_secs_f64().to_string())
         .arg("--window")
         .arg(window.as_secs_f64().to_string())

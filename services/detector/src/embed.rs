@@ -17,8 +17,8 @@ use std::thread::JoinHandle;
 
 use crossbeam::channel::{self, Receiver, Sender, TryRecvError, TrySendError};
 use embedder::{
-    Cropper, EmbedderConfig, EmbedderError, FrameEmbeddings, ReidModel, StepCrops, StepFrame,
-    StepReport,
+    Cropper, EmbedderConfig, EmbedderError, FrameEmbeddings, Placement, ReidModel, StepCrops,
+    StepFrame, StepReport,
 };
 use ipc_types::{Origin, Trace};
 use ort::environment::Environment;
@@ -89,6 +89,9 @@ pub struct EmbedThread {
     entries: VecDeque<Entry>,
     next_id: u64,
     thread: Option<JoinHandle<()>>,
+    /// `placement = "inline"`: the model, run by the caller in [`submit`](Self::submit)
+    /// (no thread, no queue).
+    inline: Option<ReidModel>,
 }
 
 impl std::fmt::Debug for EmbedThread {
@@ -101,6 +104,21 @@ impl EmbedThread {
     /// Starts the thread: it lowers its priority to `cfg.nice`, opens the model on `env`
     /// (its warm-up run included) and waits for steps. Fails as the model does.
     pub fn start(cfg: &EmbedderConfig, env: &'static Environment) -> Result<Self, EmbedderError> {
+        if cfg.placement == Placement::Inline {
+            let model = ReidModel::open(cfg, env)?;
+            let (_, steal) = channel::bounded::<Job>(1);
+            let (_, done) = channel::unbounded::<Done>();
+            return Ok(Self {
+                cropper: Cropper::new(cfg, model.input_w, model.input_h),
+                jobs: None,
+                steal,
+                done,
+                entries: VecDeque::new(),
+                next_id: 0,
+                thread: None,
+                inline: Some(model),
+            });
+        }
         let (jobs, job_rx) = channel::bounded::<Job>(1);
         let job_rx_main = job_rx.clone();
         let (done_tx, done) = channel::unbounded::<Done>();
@@ -135,6 +153,7 @@ impl EmbedThread {
             entries: VecDeque::new(),
             next_id: 0,
             thread: Some(thread),
+            inline: None,
         })
     }
 
@@ -162,6 +181,11 @@ impl EmbedThread {
             handed_ns: now_ns,
             ready: None,
         });
+        if let Some(model) = &mut self.inline {
+            let r = model.embed(crops).map_err(Some);
+            self.resolve(id, r);
+            return Ok(());
+        }
         let ended = || EmbedderError::Run("the embedder thread has ended".into());
         let Some(jobs) = self.jobs.clone() else {
             return Err(ended());

@@ -122,6 +122,9 @@ impl Model {
                 .with_intra_threads(o.intra_threads)
                 .map_err(|e| load(e.to_string()))?;
         }
+        b = b
+            .with_intra_op_spinning(o.intra_spinning)
+            .map_err(|e| load(e.to_string()))?;
         b = with_provider(b, o.execution_provider)?;
         let session = b
             .commit_from_file(&o.model)

@@ -73,6 +73,11 @@ pub struct DetectorConfig {
     /// ONNX Runtime intra-op threads (0 = its default).
     #[schemars(range(max = 256))]
     pub intra_threads: usize,
+    /// Whether ONNX Runtime's intra-op threads spin-wait for work after a run (ONNX
+    /// Runtime's own default) or sleep at once (`session.intra_op.allow_spinning`; off by
+    /// default): on two cores spinning took 0.7 of a core the trackers, the embedder and
+    /// the rest need, and made the soak's p99 worse (docs/src/performance.md, "Soak").
+    pub intra_spinning: bool,
     /// A batch goes out this long after its first frame arrived, even if a drone is missing,
     /// ms.
     #[schemars(range(min = 1, max = 10_000))]
@@ -108,6 +113,7 @@ impl Default for DetectorConfig {
             layout: OutputLayout::Auto,
             execution_provider: ExecutionProviderKind::Cpu,
             intra_threads: 2,
+            intra_spinning: false,
             batch_timeout_ms: 50,
             input_size: 0,
             conf_threshold: 0.55,

@@ -136,3 +136,46 @@ fn steps_faster_than_the_model_come_back_in_order_the_latest_embedded() {
             })));
     }
 }
+
+#[test]
+fn inline_placement_embeds_every_step_at_submit() {
+    let env = detector::model::environment().expect("ONNX Runtime (cargo xtask setup)");
+    let cfg = EmbedderConfig {
+        placement: embedder::Placement::Inline,
+        ..config()
+    };
+    let mut t = EmbedThread::start(&cfg, env).expect("bundled re-id model");
+    let (px, dets) = frame_and_boxes(5);
+    let frames: Vec<StepFrame<'_>> = (0..4)
+        .map(|_| StepFrame {
+            frame: FrameRef {
+                width: W,
+                height: H,
+                stride: W as usize * 3,
+                pixels: &px,
+            },
+            detections: &dets,
+        })
+        .collect();
+    for seq in 0..3 {
+        t.submit(&frames, meta(seq, dets.len()), seq)
+            .expect("submit");
+        // Done when submit returns: nothing waits, nothing is left out.
+        let back = t.ready();
+        assert_eq!(back.len(), 1, "{back:?}");
+        assert_eq!(seq_of(&back[0]), seq);
+        let Ready::Embedded {
+            embeddings, report, ..
+        } = &back[0]
+        else {
+            panic!("{:?}", back[0]);
+        };
+        assert_eq!(report.crops, 20);
+        assert!(
+            embeddings
+                .iter()
+                .all(|e| e.left_out == 0 && e.embeddings.iter().all(|v| v.is_some()))
+        );
+        assert_eq!(t.in_flight(), 0);
+    }
+}

@@ -34,6 +34,10 @@ pub struct EmbedderConfig {
     /// ONNX Runtime intra-op threads (0 = its default).
     #[schemars(range(max = 256))]
     pub intra_threads: usize,
+    /// Whether ONNX Runtime's intra-op threads spin-wait for work after a run (ONNX
+    /// Runtime's own default) or sleep at once (`session.intra_op.allow_spinning`; off by
+    /// default, as the detector's).
+    pub intra_spinning: bool,
     /// Boxes smaller than this (pixels, width or height) are not cropped (left out).
     #[schemars(range(min = 1.0, max = 1000.0))]
     pub min_box_px: f32,
@@ -41,6 +45,19 @@ pub struct EmbedderConfig {
     /// runs there, behind the detector's own loop on a busy machine (0 = the detector's own).
     #[schemars(range(min = 0, max = 19))]
     pub nice: i32,
+    /// Where the re-id model runs in the detector's process: `thread` (its own thread at
+    /// `nice`, beside the detector's loop) or `inline` (the detector's loop runs it right
+    /// after publishing the step's detections, before it takes the next step).
+    pub placement: Placement,
+}
+
+/// `[embedder] placement`.
+#[derive(Debug, Clone, Copy, Default, Deserialize, Serialize, JsonSchema, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Placement {
+    #[default]
+    Thread,
+    Inline,
 }
 
 impl Default for EmbedderConfig {
@@ -50,8 +67,10 @@ impl Default for EmbedderConfig {
             model: PathBuf::from("models/reid-small-64x32.onnx"),
             max_crops_per_step: 128,
             intra_threads: 1,
+            intra_spinning: false,
             min_box_px: 2.0,
             nice: 10,
+            placement: Placement::Thread,
         }
     }
 }
@@ -364,6 +383,9 @@ impl ReidModel {
                 .with_intra_threads(cfg.intra_threads)
                 .map_err(|e| load(e.to_string()))?;
         }
+        b = b
+            .with_intra_op_spinning(cfg.intra_spinning)
+            .map_err(|e| load(e.to_string()))?;
         let session = b.commit_from_file(&path).map_err(|e| load(e.to_string()))?;
         let unsupported = |d: String| EmbedderError::Unsupported {
             path: path.clone(),

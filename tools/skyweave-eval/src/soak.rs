@@ -76,6 +76,10 @@ pub struct Window {
     pub outside_inference_us: Spread,
     /// Resident memory of each unit at the end of the window, KiB (`VmRSS`).
     pub rss_kib: BTreeMap<String, u64>,
+    /// CPU time each unit's process has used since it started, at the end of the window,
+    /// ms (user + system, `/proc/{pid}/stat`).
+    #[serde(default)]
+    pub cpu_ms: BTreeMap<String, u64>,
     pub shm: ShmUse,
 }
 
@@ -153,6 +157,13 @@ pub struct RssRow {
     pub end_kib: u64,
 }
 
+/// One unit's CPU from the warm-up to the end, in % of one core (100 = one core busy).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CpuRow {
+    pub unit: String,
+    pub percent: f64,
+}
+
 /// What the soak's figures come to.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Report {
@@ -165,6 +176,9 @@ pub struct Report {
     pub latency_ms: Spread,
     pub outside_inference_us: Spread,
     pub rss: Vec<RssRow>,
+    /// Where the CPU went, most first (units whose process kept one pid from the warm-up to
+    /// the end).
+    pub cpu: Vec<CpuRow>,
     pub shm_start: ShmUse,
     pub shm_end: ShmUse,
     pub stages: Vec<StageSpread>,
@@ -211,6 +225,32 @@ pub fn drops(series: &Series) -> BTreeMap<String, BTreeMap<String, u64>> {
 /// least the first window.
 fn warm_index(n: usize) -> usize {
     (n / 10).max(1).min(n.saturating_sub(1))
+}
+
+/// Each unit's CPU share from window `warm` to the last one; a unit whose counter went
+/// down (its process was restarted) is left out.
+fn cpu_rows(w: &[Window], warm: usize) -> Vec<CpuRow> {
+    let (Some(a), Some(b)) = (w.get(warm), w.last()) else {
+        return Vec::new();
+    };
+    let span_s = b.t_s - a.t_s;
+    if span_s <= 0.0 {
+        return Vec::new();
+    }
+    let mut rows: Vec<CpuRow> = b
+        .cpu_ms
+        .iter()
+        .filter_map(|(u, &end)| {
+            let start = *a.cpu_ms.get(u)?;
+            let used = end.checked_sub(start)?;
+            Some(CpuRow {
+                unit: u.clone(),
+                percent: used as f64 / 10.0 / span_s,
+            })
+        })
+        .collect();
+    rows.sort_by(|x, y| y.percent.total_cmp(&x.percent).then(x.unit.cmp(&y.unit)));
+    rows
 }
 
 fn grew(before: u64, after: u64, t: &Targets) -> bool {
@@ -267,6 +307,7 @@ pub fn report(series: &Series, targets: &Targets) -> Report {
             })
         })
         .collect();
+    let cpu = cpu_rows(w, warm);
     let shm_start = w.first().map(|x| x.shm).unwrap_or_default();
     let shm_warm = w.get(warm).map(|x| x.shm).unwrap_or_default();
     let shm_end = w.last().map(|x| x.shm).unwrap_or_default();
@@ -417,6 +458,7 @@ pub fn report(series: &Series, targets: &Targets) -> Report {
         latency_ms: lat,
         outside_inference_us: out,
         rss,
+        cpu,
         shm_start,
         shm_end,
         stages: series.overall.stages.clone(),
@@ -490,6 +532,16 @@ impl Report {
                 r.warm_kib as f64 / 1024.0,
                 r.end_kib as f64 / 1024.0
             );
+        }
+        if !self.cpu.is_empty() {
+            let total: f64 = self.cpu.iter().map(|c| c.percent).sum();
+            let _ = writeln!(
+                s,
+                "CPU after the warm-up (% of one core; {total:.0} % in all):"
+            );
+            for c in &self.cpu {
+                let _ = writeln!(s, "  {:<16} {:>6.1}", c.unit, c.percent);
+            }
         }
         let mib = |b: u64| b as f64 / 1048576.0;
         let _ = writeln!(
@@ -723,6 +775,13 @@ mod tests {
             ]
             .into_iter()
             .collect(),
+            // the detector busy 1.2 s per 10 s window (12 % of a core), the tracker 0.1 s
+            cpu_ms: [
+                ("detector".to_string(), (t * 120.0) as u64),
+                ("tracker-0".to_string(), (t * 10.0) as u64),
+            ]
+            .into_iter()
+            .collect(),
             shm: ShmUse {
                 files: 10,
                 apparent_bytes: 1 << 20,
@@ -900,5 +959,27 @@ mod tests {
         };
         assert!(has(red, 0..360));
         assert!(has(rgb(PALETTE[0]), 360..760));
+    }
+
+    #[test]
+    fn cpu_shares_from_the_warm_up_most_first() {
+        let w: Vec<Window> = (1..=10)
+            .map(|i| window(10.0 * i as f64, 40.0, 300, 100_000))
+            .collect();
+        let rows = cpu_rows(&w, warm_index(w.len()));
+        assert_eq!(rows.len(), 2);
+        assert_eq!(rows[0].unit, "detector");
+        assert!((rows[0].percent - 12.0).abs() < 1e-9, "{rows:?}");
+        assert!((rows[1].percent - 1.0).abs() < 1e-9, "{rows:?}");
+        // a restarted unit (its counter went down) is left out
+        let mut w = w;
+        w.last_mut().unwrap().cpu_ms.insert("tracker-0".into(), 5);
+        let rows = cpu_rows(&w, 1);
+        assert_eq!(
+            rows.iter().map(|r| r.unit.as_str()).collect::<Vec<_>>(),
+            ["detector"]
+        );
+        let text = report(&series(w), &Targets::default()).text();
+        assert!(text.contains("CPU after the warm-up"), "{text}");
     }
 }

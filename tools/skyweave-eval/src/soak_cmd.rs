@@ -395,6 +395,11 @@ impl Recorder {
             .iter()
             .filter_map(|(u, h)| Some((u.clone(), rss_kib(h.pid)?)))
             .collect();
+        let cpu_ms = self
+            .health
+            .iter()
+            .filter_map(|(u, h)| Some((u.clone(), cpu_ms(h.pid)?)))
+            .collect();
         let w = Window {
             t_s: t0.elapsed().as_secs_f64(),
             span_s: started.elapsed().as_secs_f64(),
@@ -405,6 +410,7 @@ impl Recorder {
             drone_max_gap_ms: acc.drone_max_gap_ms,
             outside_inference_us: Spread::of(&acc.outside_us.0),
             rss_kib,
+            cpu_ms,
             shm: shm.measure(),
         };
         println!(
@@ -469,6 +475,26 @@ fn remember(map: &mut HashMap<u64, u64>, order: &mut VecDeque<u64>, key: u64, va
             }
         }
     }
+}
+
+/// CPU time `pid` used (user + system), ms; `None` when the process is gone.
+fn cpu_ms(pid: u32) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // SAFETY: sysconf only reads a constant of the system.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    parse_cpu_ticks(&text)
+        .map(|t| t * 1000 / u64::try_from(hz).ok().filter(|h| *h > 0).unwrap_or(100))
+}
+
+/// utime + stime (fields 14 and 15) of a `/proc/{pid}/stat` line, in clock ticks. The
+/// command name (field 2) may hold spaces and parentheses: fields are counted after its
+/// last `)`.
+fn parse_cpu_ticks(stat: &str) -> Option<u64> {
+    let rest = &stat[stat.rfind(')')? + 1..];
+    let mut f = rest.split_whitespace().skip(11);
+    let utime: u64 = f.next()?.parse().ok()?;
+    let stime: u64 = f.next()?.parse().ok()?;
+    Some(utime + stime)
 }
 
 /// `VmRSS` of `pid` in KiB; `None` when the process is gone or the line is missing.
@@ -625,6 +651,16 @@ mod tests {
         assert_eq!(parse_vm_rss("Name:\tx\n"), None);
         // This process has a resident set.
         assert!(rss_kib(std::process::id()).is_some_and(|k| k > 0));
+    }
+
+    #[test]
+    fn cpu_ticks_from_proc_stat() {
+        // state is field 3; utime 14 = 150, stime 15 = 25; a name with a space and a ')'
+        let stat = "42 (a b) c) S 1 42 42 0 -1 4194560 100 0 0 0 150 25 0 0 20 0 1 0 5 1000 10";
+        assert_eq!(parse_cpu_ticks(stat), Some(175));
+        assert_eq!(parse_cpu_ticks("42 (x) S 1 2"), None);
+        assert_eq!(parse_cpu_ticks("no parenthesis"), None);
+        assert!(cpu_ms(std::process::id()).is_some());
     }
 
     #[test]

@@ -618,7 +618,8 @@ fn chain_raw(c: ChainStats) -> ChainRaw {
 }
 
 /// What a scene's detector boxes depend on: the scene (not `[global]` or `[localizer]`,
-/// which the chain's settings change), the `[detector]` section, the model, the step.
+/// which the chain's settings change), the `[detector]` section but its threads (which
+/// change how fast, not what), the model's bytes (not its path), the step.
 fn detections_key(
     cfg: &DeploymentConfig,
     d: &detector::DetectorConfig,
@@ -628,7 +629,15 @@ fn detections_key(
     let scene = format!("{:?} {:?} {:?} {sim:?}", cfg.fabric, cfg.camera, cfg.drones);
     let model = std::fs::read(&d.model)
         .map_err(|e| format!("cannot read the model {}: {e}", d.model.display()))?;
-    let section = format!("{d:?}");
+    let section = format!(
+        "{:?}",
+        detector::DetectorConfig {
+            model: Default::default(),
+            intra_threads: 0,
+            intra_spinning: false,
+            ..d.clone()
+        }
+    );
     Ok(cache::fingerprint(&[
         scene.as_bytes(),
         section.as_bytes(),
@@ -974,6 +983,55 @@ pub fn pooled_scenes(r: &SuiteReport) -> HashMap<String, usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_detections_key_follows_what_changes_boxes_not_threads_or_the_model_s_path() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (a, b) = (dir.path().join("a.onnx"), dir.path().join("b.onnx"));
+        std::fs::write(&a, b"model bytes").expect("write");
+        std::fs::write(&b, b"model bytes").expect("write");
+        let cfg =
+            DeploymentConfig::parse("[[drone]]\nid = 0\nstart = [0.0, 0.0, 10.0]\n", "one.toml")
+                .expect("a one-drone config");
+        let d = detector::DetectorConfig {
+            model: a.clone(),
+            ..Default::default()
+        };
+        let key = |d: &detector::DetectorConfig| detections_key(&cfg, d, 1.0 / 30.0).expect("key");
+        let k = key(&d);
+        let same = [
+            detector::DetectorConfig {
+                model: b.clone(),
+                ..d.clone()
+            },
+            detector::DetectorConfig {
+                intra_threads: 7,
+                ..d.clone()
+            },
+            detector::DetectorConfig {
+                intra_spinning: !d.intra_spinning,
+                ..d.clone()
+            },
+        ];
+        for o in &same {
+            assert_eq!(key(o), k, "{o:?}");
+        }
+        std::fs::write(&b, b"other bytes").expect("write");
+        let other = [
+            detector::DetectorConfig {
+                model: b.clone(),
+                ..d.clone()
+            },
+            detector::DetectorConfig {
+                conf_threshold: 0.3,
+                ..d.clone()
+            },
+        ];
+        for o in &other {
+            assert_ne!(key(o), k, "{o:?}");
+        }
+        assert_ne!(detections_key(&cfg, &d, 1.0 / 15.0).expect("key"), k);
+    }
 
     fn det(x: f32, h: f32, score: f32) -> Detection {
         Detection {

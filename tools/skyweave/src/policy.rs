@@ -110,6 +110,7 @@ mod tests {
             start_limit_burst: 3,
             start_limit_interval_sec: 10.0,
             watchdog_sec: 3.0,
+            nice: 0,
         }
     }
 

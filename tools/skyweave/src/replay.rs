@@ -9,6 +9,15 @@
 //!   as they are read.
 //! - `--topics GLOB,...` replays only those topics (`drone/*/detections`: the live
 //!   trackers, localizers and global tracker run on the recorded detections).
+//! - `--live` sends frames as a camera would now: paced by their capture times (the
+//!   camera's clock, not when the recorder took them), each frame's capture time and trace
+//!   stamps moved by the time from its recorded send to its replayed one (the recorded
+//!   capture -> send gap is kept), so that the ground station's latency is measured from the
+//!   replay (`cargo xtask soak --replay`).
+//! - `--loops N` (frames only, as `--live`) replays the file N times (0: until stopped); each pass after the first adds
+//!   (the largest recorded sequence number + 1) x pass to the frames' sequence numbers, so
+//!   the consumers see one stream that goes on (other messages would repeat their sequence
+//!   numbers and stamps).
 //!
 //! A recording that ends in a torn chunk (a recorder killed with SIGKILL) is replayed up to
 //! it and the tear is reported. A message that does not decode is counted, named once in
@@ -78,6 +87,12 @@ pub struct ReplayArgs {
     /// Unit name (node name and health topic).
     #[arg(long, default_value = "replay")]
     pub name: String,
+    /// Frames as a camera's now: capture time and trace stamps moved to the replay's clock.
+    #[arg(long)]
+    pub live: bool,
+    /// Replay the file this many times (0: until stopped); frames only.
+    #[arg(long, default_value = "1")]
+    pub loops: u64,
 }
 
 /// What publishing one recorded message did.
@@ -95,17 +110,58 @@ trait Output {
     /// Under `--speed max`: waits until the consumers took the message of `seq`; false on
     /// timeout.
     fn await_answer(&self, seq: u64, timeout: Duration) -> bool;
+    /// The time to pace this message by, when it is not its log time: a `--live` frame's
+    /// capture time (the camera's clock, not when the recorder took it).
+    fn pace_ns(&self, _data: &[u8]) -> Option<u64> {
+        None
+    }
+    /// Before pass `pass` (from 1) of `--loops`: frames move their sequence numbers on;
+    /// false for a topic that cannot loop.
+    fn next_pass(&self, _pass: u64) -> bool {
+        false
+    }
 }
 
 struct FrameOutput {
     tx: FrameSender,
     /// The largest frame the fabric's camera of this drone takes.
     max_bytes: usize,
+    /// `--live`: stamps moved to the replay's clock.
+    live: bool,
+    /// Added to every sequence number (`--loops`: the pass times the stream's span).
+    seq_offset: std::cell::Cell<u64>,
+    /// The largest recorded sequence number sent so far.
+    max_seq: std::cell::Cell<u64>,
+}
+
+/// Moves a recorded frame's capture time and trace stamps to `now_ns`: the last stamp
+/// (the recorded send) becomes `now_ns`, every other by the same shift, so the recorded
+/// gaps between them are kept.
+fn restamp(h: &mut ipc_types::FrameHeader, now_ns: u64) {
+    let last = h
+        .trace
+        .stamps_ns
+        .iter()
+        .copied()
+        .chain([h.origin.capture_ns])
+        .max()
+        .unwrap_or(0);
+    let shift = |t: u64| {
+        if t == 0 {
+            0
+        } else {
+            now_ns.saturating_sub(last - t)
+        }
+    };
+    h.origin.capture_ns = shift(h.origin.capture_ns);
+    for t in &mut h.trace.stamps_ns {
+        *t = shift(*t);
+    }
 }
 
 impl Output for FrameOutput {
     fn publish(&self, data: &[u8]) -> Result<Sent> {
-        let (h, px) = match decode_frame(data) {
+        let (mut h, px) = match decode_frame(data) {
             Ok(f) => f,
             Err(e) => return Ok(Sent::Invalid(e.to_string())),
         };
@@ -119,9 +175,15 @@ impl Output for FrameOutput {
                 self.max_bytes
             )));
         }
+        self.max_seq.set(self.max_seq.get().max(h.origin.seq));
+        h.origin.seq += self.seq_offset.get();
+        let live = self.live;
         self.tx.publish(px.len(), |hdr, out| {
-            *hdr = h;
             out.copy_from_slice(px);
+            if live {
+                restamp(&mut h, ipc_types::monotonic_ns());
+            }
+            *hdr = h;
         })?;
         Ok(Sent::Ok(Some(h.origin.seq)))
     }
@@ -133,6 +195,22 @@ impl Output for FrameOutput {
     fn await_answer(&self, _seq: u64, timeout: Duration) -> bool {
         let n = self.tx.subscribers();
         n == 0 || self.tx.wait_consumed(n, timeout) >= n
+    }
+
+    fn pace_ns(&self, data: &[u8]) -> Option<u64> {
+        if !self.live {
+            return None;
+        }
+        decode_frame(data)
+            .ok()
+            .map(|(h, _)| h.origin.capture_ns)
+            .filter(|t| *t > 0)
+    }
+
+    fn next_pass(&self, pass: u64) -> bool {
+        let span = self.max_seq.get() + 1;
+        self.seq_offset.set(span * pass);
+        true
     }
 }
 
@@ -231,6 +309,8 @@ struct Open<'a> {
     rt: &'a ServiceRuntime,
     cfg: &'a DeploymentConfig,
     max: bool,
+    /// `--live`.
+    live: bool,
     /// Every topic this replay publishes.
     replayed: &'a HashSet<TopicId>,
 }
@@ -262,6 +342,9 @@ impl TopicVisitor for Open<'_> {
         Ok(Box::new(FrameOutput {
             tx: self.rt.fabric().frame_sender(topic, bytes)?,
             max_bytes: bytes,
+            live: self.live,
+            seq_offset: std::cell::Cell::new(0),
+            max_seq: std::cell::Cell::new(0),
         }))
     }
 
@@ -357,6 +440,7 @@ pub fn run(args: ReplayArgs, config: &DeploymentConfig) -> Result<()> {
             rt: &rt,
             cfg: config,
             max,
+            live: args.live,
             replayed: &replayed,
         })?;
         channels.insert(
@@ -371,6 +455,14 @@ pub fn run(args: ReplayArgs, config: &DeploymentConfig) -> Result<()> {
     }
     if channels.is_empty() {
         bail!("{file}: no recorded channel matches --topics");
+    }
+    if (args.loops != 1 || args.live)
+        && let Some(c) = channels.values().find(|c| !c.output.next_pass(0))
+    {
+        bail!(
+            "{file}: --loops and --live replay frames only, and {} is no frame topic (narrow --topics to drone/*/frame)",
+            c.topic
+        );
     }
 
     // Consumers first: a message sent before its subscriber exists is lost.
@@ -408,18 +500,24 @@ pub fn run(args: ReplayArgs, config: &DeploymentConfig) -> Result<()> {
     let health_every = Duration::from_millis(config.fabric.health_interval_ms.max(50));
     let mut last_health = Instant::now();
     let started = Instant::now();
-    let mut first_log: Option<u64> = None;
     let (mut sent, mut invalid, mut unanswered) = (0u64, 0u64, 0u64);
     let mut stopped = false;
     let mut failed: Option<anyhow::Error> = None;
-    let tail = rec.for_each(|m| {
+    let period = Duration::from_secs_f64(1.0 / config.fabric.rate_hz.max(1.0));
+    let mut pass = 0u64;
+    let mut tail;
+    loop {
+        let pass_started = Instant::now();
+        let mut first_log: Option<u64> = None;
+        tail = rec.for_each(|m| {
         let Some(c) = channels.get_mut(&m.channel.id) else {
             return true;
         };
         if let Speed::Factor(f) = args.speed {
-            let t0 = *first_log.get_or_insert(m.log_time);
-            let due = started
-                + Duration::from_secs_f64(m.log_time.saturating_sub(t0) as f64 / 1e9 / f);
+            let at = c.output.pace_ns(&m.data).unwrap_or(m.log_time);
+            let t0 = *first_log.get_or_insert(at);
+            let due = pass_started
+                + Duration::from_secs_f64(at.saturating_sub(t0) as f64 / 1e9 / f);
             loop {
                 let left = due.saturating_duration_since(Instant::now());
                 if left.is_zero() {
@@ -475,6 +573,23 @@ pub fn run(args: ReplayArgs, config: &DeploymentConfig) -> Result<()> {
         }
         true
     });
+        pass += 1;
+        if stopped
+            || failed.is_some()
+            || tail.torn.is_some()
+            || (args.loops != 0 && pass >= args.loops)
+        {
+            break;
+        }
+        for c in channels.values() {
+            c.output.next_pass(pass);
+        }
+        // One frame period between the last frame of a pass and the first of the next.
+        if rt.fabric().node().wait(period).is_err() {
+            stopped = true;
+            break;
+        }
+    }
     if let Some(e) = failed {
         return Err(e);
     }
@@ -486,8 +601,9 @@ pub fn run(args: ReplayArgs, config: &DeploymentConfig) -> Result<()> {
         println!("  {}: {} sent, {} invalid", c.topic, c.sent, c.invalid);
     }
     println!(
-        "replayed {sent} messages ({invalid} invalid, {unanswered} unanswered) in {:.2} s{}",
+        "replayed {sent} messages ({invalid} invalid, {unanswered} unanswered) in {:.2} s, {pass} pass{}{}",
         started.elapsed().as_secs_f64(),
+        if pass == 1 { "" } else { "es" },
         if stopped {
             " (stopped by a signal)"
         } else {

@@ -143,6 +143,20 @@ fn spawn(unit: &Unit, config_path: &Path) -> Result<Child> {
         .env_remove("NOTIFY_SOCKET")
         .env_remove("WATCHDOG_USEC")
         .env_remove("WATCHDOG_PID");
+    let nice = unit.cfg.nice;
+    if nice != 0 {
+        use std::os::unix::process::CommandExt;
+        // SAFETY: setpriority is async-signal-safe; the closure touches nothing else.
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::setpriority(libc::PRIO_PROCESS, 0, nice) == 0 {
+                    Ok(())
+                } else {
+                    Err(std::io::Error::last_os_error())
+                }
+            });
+        }
+    }
     if let Some(n) = &unit.live.notify {
         cmd.env("NOTIFY_SOCKET", n.path());
         if let Some(w) = unit.live.watchdog {
@@ -156,9 +170,14 @@ fn spawn(unit: &Unit, config_path: &Path) -> Result<Child> {
         .spawn()
         .with_context(|| {
             format!(
-                "cannot start {} ({})",
+                "cannot start {} ({}{})",
                 unit.cfg.name,
-                unit.program.display()
+                unit.program.display(),
+                if nice != 0 {
+                    format!(", nice {nice}")
+                } else {
+                    String::new()
+                }
             )
         })?;
     for (stream, is_err) in [
