@@ -92,20 +92,26 @@ if (typeof map.count !== "number") fail("the map was drawn with a count", { map 
 say("step feeds", { rates, boxes: boxes.length, coloured: coloured.length, of: checked.length, map });
 
 // 2. Click a confirmed box that is not followed: guidance follows it, and the page shows it.
-const target = await until(page, "a confirmed track that is not followed", () => {
-  for (const d of skyweave.drones) {
-    const f = skyweave.feeds[d], fol = f.cmd ? f.cmd.target : 0;
-    const k = (skyweave.drawn[d] || []).find((k) => k.s === "confirmed" && k.id !== fol && (k.b[2] - k.b[0]) > 6);
-    if (k) {
-      const c = document.querySelector(`#feed-${d} canvas`), r = c.getBoundingClientRect();
-      return { drone: d, track: k.id, x: r.left + ((k.b[0] + k.b[2]) / 2) * r.width / c.width, y: r.top + ((k.b[1] + k.b[3]) / 2) * r.height / c.height };
+// A box can move or go between the frame it was found in and the click: up to five tries,
+// each on a box found afresh.
+let target, clicked;
+for (let attempt = 0; attempt < 5 && !(clicked && clicked.drone !== undefined); attempt++) {
+  target = await until(page, "a confirmed track that is not followed", () => {
+    for (const d of skyweave.drones) {
+      const f = skyweave.feeds[d], fol = f.cmd ? f.cmd.target : 0;
+      const k = (skyweave.drawn[d] || []).find((k) => k.s === "confirmed" && k.id !== fol && (k.b[2] - k.b[0]) > 6);
+      if (k) {
+        const c = document.querySelector(`#feed-${d} canvas`), r = c.getBoundingClientRect();
+        return { drone: d, track: k.id, x: r.left + ((k.b[0] + k.b[2]) / 2) * r.width / c.width, y: r.top + ((k.b[1] + k.b[3]) / 2) * r.height / c.height };
+      }
     }
-  }
-  return null;
-});
-await page.mouse.click(target.x, target.y);
-const clicked = await page.evaluate(() => ({ ...skyweave.lastClick, now: performance.now() }));
-if (!clicked) fail("the click hit a box", target);
+    return null;
+  });
+  await page.evaluate(() => { skyweave.lastClick = undefined; });
+  await page.mouse.click(target.x, target.y);
+  clicked = await page.evaluate(() => ({ ...skyweave.lastClick, now: performance.now() }));
+}
+if (clicked.drone === undefined) fail("the click hit a box (five tries)", target);
 const tClick = Date.now();
 say("clicked", { drone: clicked.drone, track: clicked.track });
 const shown = await until(page, "the page shows the drone following the clicked track", (c) => {

@@ -37,6 +37,21 @@ fn frame_and_boxes(n: usize) -> (Vec<u8>, Vec<Detection>) {
     (px, dets)
 }
 
+/// A step of four drones, each the same frame with the same boxes.
+fn four_frames<'a>(px: &'a [u8], dets: &'a [Detection]) -> Vec<StepFrame<'a>> {
+    (0..4)
+        .map(|_| StepFrame {
+            frame: FrameRef {
+                width: W,
+                height: H,
+                stride: W as usize * 3,
+                pixels: px,
+            },
+            detections: dets,
+        })
+        .collect()
+}
+
 fn meta(seq: u64, detections: usize) -> Vec<FrameMeta> {
     (0..4)
         .map(|slot| FrameMeta {
@@ -66,17 +81,7 @@ fn steps_faster_than_the_model_come_back_in_order_the_latest_embedded() {
     let mut t = EmbedThread::start(&config(), env).expect("bundled re-id model");
     // 4 frames x 20 boxes: a step of 80 crops takes the model far longer than cutting them.
     let (px, dets) = frame_and_boxes(20);
-    let frames: Vec<StepFrame<'_>> = (0..4)
-        .map(|_| StepFrame {
-            frame: FrameRef {
-                width: W,
-                height: H,
-                stride: W as usize * 3,
-                pixels: &px,
-            },
-            detections: &dets,
-        })
-        .collect();
+    let frames = four_frames(&px, &dets);
     const STEPS: u64 = 12;
     for seq in 0..STEPS {
         t.submit(&frames, meta(seq, dets.len()), seq)
@@ -146,17 +151,7 @@ fn inline_placement_embeds_every_step_at_submit() {
     };
     let mut t = EmbedThread::start(&cfg, env).expect("bundled re-id model");
     let (px, dets) = frame_and_boxes(5);
-    let frames: Vec<StepFrame<'_>> = (0..4)
-        .map(|_| StepFrame {
-            frame: FrameRef {
-                width: W,
-                height: H,
-                stride: W as usize * 3,
-                pixels: &px,
-            },
-            detections: &dets,
-        })
-        .collect();
+    let frames = four_frames(&px, &dets);
     for seq in 0..3 {
         t.submit(&frames, meta(seq, dets.len()), seq)
             .expect("submit");
