@@ -195,15 +195,9 @@ fn record_frames(config: &Path, length: Duration, file: &Path, log: &Path) -> Re
         std::fs::File::create(log).with_context(|| format!("cannot create {}", log.display()))?;
     let mut rec = command(bin.join("skyweave"));
     rec.env("SKYWEAVE_NAMESPACE", &namespace)
-        .args([
-            "record",
-            "--config",
-            CONFIG,
-            "--frames",
-            "all",
-            "--topics",
-            "drone/*/frame",
-        ])
+        .args(["record", "--frames", "all", "--topics", "drone/*/frame"])
+        .arg("--config")
+        .arg(config)
         .arg("--for")
         .arg(format!("{}ms", length.as_millis()))
         .arg("--out")

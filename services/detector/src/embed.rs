@@ -11,6 +11,10 @@
 //! [`EmbedThread::ready`] gives every step back in the order it was handed over, embedded or
 //! left out, so a drone's embeddings go out in its frames' order (the tracker takes a later
 //! frame's embeddings to mean an earlier one's will not come).
+//!
+//! With `[embedder] placement = "inline"` (the default deployment's) the same type runs the
+//! model in the caller's loop instead, at the hand-over: no thread, no queue, nothing left
+//! out; on two cores that measured faster than the thread (docs/src/performance.md, "Soak").
 
 use std::collections::VecDeque;
 use std::thread::JoinHandle;
@@ -102,7 +106,10 @@ impl std::fmt::Debug for EmbedThread {
 
 impl EmbedThread {
     /// Starts the thread: it lowers its priority to `cfg.nice`, opens the model on `env`
-    /// (its warm-up run included) and waits for steps. Fails as the model does.
+    /// (its warm-up run included) and waits for steps. With `placement = "inline"` there is
+    /// no thread: the model is opened here and [`submit`](Self::submit) runs it; steps come
+    /// back through [`ready`](Self::ready) all the same, none left out. Fails as the model
+    /// does.
     pub fn start(cfg: &EmbedderConfig, env: &'static Environment) -> Result<Self, EmbedderError> {
         if cfg.placement == Placement::Inline {
             let model = ReidModel::open(cfg, env)?;

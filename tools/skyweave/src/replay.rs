@@ -14,10 +14,10 @@
 //!   stamps moved by the time from its recorded send to its replayed one (the recorded
 //!   capture -> send gap is kept), so that the ground station's latency is measured from the
 //!   replay (`cargo xtask soak --replay`).
-//! - `--loops N` (frames only, as `--live`) replays the file N times (0: until stopped); each pass after the first adds
-//!   (the largest recorded sequence number + 1) x pass to the frames' sequence numbers, so
-//!   the consumers see one stream that goes on (other messages would repeat their sequence
-//!   numbers and stamps).
+//! - `--loops N` (frames only, as `--live`) replays the file N times (0: until stopped);
+//!   each pass after the first adds (the largest recorded sequence number + 1) x pass to
+//!   the frames' sequence numbers, so the consumers see one stream that goes on (other
+//!   messages would repeat their sequence numbers and stamps).
 //!
 //! A recording that ends in a torn chunk (a recorder killed with SIGKILL) is replayed up to
 //! it and the tear is reported. A message that does not decode is counted, named once in
@@ -115,11 +115,12 @@ trait Output {
     fn pace_ns(&self, _data: &[u8]) -> Option<u64> {
         None
     }
-    /// Before pass `pass` (from 1) of `--loops`: frames move their sequence numbers on;
-    /// false for a topic that cannot loop.
-    fn next_pass(&self, _pass: u64) -> bool {
+    /// Whether `--live` and `--loops` apply (frames only).
+    fn can_loop(&self) -> bool {
         false
     }
+    /// Before pass `pass` (from 1) of `--loops`: frames move their sequence numbers on.
+    fn next_pass(&self, _pass: u64) {}
 }
 
 struct FrameOutput {
@@ -207,10 +208,12 @@ impl Output for FrameOutput {
             .filter(|t| *t > 0)
     }
 
-    fn next_pass(&self, pass: u64) -> bool {
-        let span = self.max_seq.get() + 1;
-        self.seq_offset.set(span * pass);
+    fn can_loop(&self) -> bool {
         true
+    }
+
+    fn next_pass(&self, pass: u64) {
+        self.seq_offset.set((self.max_seq.get() + 1) * pass);
     }
 }
 
@@ -457,10 +460,11 @@ pub fn run(args: ReplayArgs, config: &DeploymentConfig) -> Result<()> {
         bail!("{file}: no recorded channel matches --topics");
     }
     if (args.loops != 1 || args.live)
-        && let Some(c) = channels.values().find(|c| !c.output.next_pass(0))
+        && let Some(c) = channels.values().find(|c| !c.output.can_loop())
     {
         bail!(
-            "{file}: --loops and --live replay frames only, and {} is no frame topic (narrow --topics to drone/*/frame)",
+            "{file}: --loops and --live replay frames only, and {} is no frame topic \
+             (narrow --topics to drone/*/frame)",
             c.topic
         );
     }
@@ -510,69 +514,70 @@ pub fn run(args: ReplayArgs, config: &DeploymentConfig) -> Result<()> {
         let pass_started = Instant::now();
         let mut first_log: Option<u64> = None;
         tail = rec.for_each(|m| {
-        let Some(c) = channels.get_mut(&m.channel.id) else {
-            return true;
-        };
-        if let Speed::Factor(f) = args.speed {
-            let at = c.output.pace_ns(&m.data).unwrap_or(m.log_time);
-            let t0 = *first_log.get_or_insert(at);
-            let due = pass_started
-                + Duration::from_secs_f64(at.saturating_sub(t0) as f64 / 1e9 / f);
-            loop {
-                let left = due.saturating_duration_since(Instant::now());
-                if left.is_zero() {
-                    break;
+            let Some(c) = channels.get_mut(&m.channel.id) else {
+                return true;
+            };
+            if let Speed::Factor(f) = args.speed {
+                let at = c.output.pace_ns(&m.data).unwrap_or(m.log_time);
+                let t0 = *first_log.get_or_insert(at);
+                let due =
+                    pass_started + Duration::from_secs_f64(at.saturating_sub(t0) as f64 / 1e9 / f);
+                loop {
+                    let left = due.saturating_duration_since(Instant::now());
+                    if left.is_zero() {
+                        break;
+                    }
+                    // Sleeps through the node, so SIGTERM / SIGINT end the replay.
+                    if rt.fabric().node().wait(left.min(health_every)).is_err() {
+                        stopped = true;
+                        return false;
+                    }
+                    if last_health.elapsed() >= health_every {
+                        last_health = Instant::now();
+                        rt.publish_health();
+                    }
                 }
-                // Sleeps through the node, so SIGTERM / SIGINT end the replay.
-                if rt.fabric().node().wait(left.min(health_every)).is_err() {
-                    stopped = true;
+            }
+            match c.output.publish(&m.data) {
+                Ok(Sent::Ok(answer)) => {
+                    c.sent += 1;
+                    sent += 1;
+                    if let (true, Some(seq)) = (max, answer)
+                        && !c.output.await_answer(seq, args.answer_timeout)
+                    {
+                        unanswered += 1;
+                    }
+                }
+                Ok(Sent::Invalid(e)) => {
+                    if c.invalid == 0 {
+                        tracing::warn!(
+                            "{file}: message {} on {} does not decode, skipped \
+                             (and any more like it): {e}",
+                            m.sequence,
+                            c.topic
+                        );
+                    }
+                    c.invalid += 1;
+                    invalid += 1;
+                }
+                Err(e) => {
+                    failed = Some(e.context(format!("publishing on {}", c.topic)));
                     return false;
                 }
-                if last_health.elapsed() >= health_every {
-                    last_health = Instant::now();
-                    rt.publish_health();
-                }
             }
-        }
-        match c.output.publish(&m.data) {
-            Ok(Sent::Ok(answer)) => {
-                c.sent += 1;
-                sent += 1;
-                if let (true, Some(seq)) = (max, answer)
-                    && !c.output.await_answer(seq, args.answer_timeout)
-                {
-                    unanswered += 1;
+            if last_health.elapsed() >= health_every {
+                last_health = Instant::now();
+                for (id, v) in ids.iter().zip([sent, invalid, unanswered]) {
+                    rt.counters.set(*id, v);
                 }
+                rt.publish_health();
             }
-            Ok(Sent::Invalid(e)) => {
-                if c.invalid == 0 {
-                    tracing::warn!(
-                        "{file}: message {} on {} does not decode, skipped (and any more like it): {e}",
-                        m.sequence,
-                        c.topic
-                    );
-                }
-                c.invalid += 1;
-                invalid += 1;
-            }
-            Err(e) => {
-                failed = Some(e.context(format!("publishing on {}", c.topic)));
+            if max && rt.fabric().node().wait(Duration::ZERO).is_err() {
+                stopped = true;
                 return false;
             }
-        }
-        if last_health.elapsed() >= health_every {
-            last_health = Instant::now();
-            for (id, v) in ids.iter().zip([sent, invalid, unanswered]) {
-                rt.counters.set(*id, v);
-            }
-            rt.publish_health();
-        }
-        if max && rt.fabric().node().wait(Duration::ZERO).is_err() {
-            stopped = true;
-            return false;
-        }
-        true
-    });
+            true
+        });
         pass += 1;
         if stopped
             || failed.is_some()
