@@ -10,6 +10,7 @@ pub mod config;
 pub mod fixed;
 pub mod geometry;
 pub mod health;
+pub mod layout;
 pub mod messages;
 pub mod names;
 pub mod ports;

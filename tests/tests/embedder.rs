@@ -26,7 +26,7 @@ fn write_config(dir: &Path, cap: usize) -> String {
         "[fabric]\nrate_hz = 10.0\nhealth_interval_ms = 200\n\n[camera]\nwidth = 128\nheight = 72\n\n\
          [sim]\nactors = 2\ntrees = 0\n\n[detector]\nmodel = \"{FIXTURE}\"\nintra_threads = 1\n\
          conf_threshold = 0.25\nbatch_timeout_ms = 80\n\n[embedder]\nenabled = true\n\
-         model = \"models/reid-small-64x32.onnx\"\nmax_crops_per_step = {cap}\n\n"
+         model = \"models/reid-small-64x32-int8.onnx\"\nmax_crops_per_step = {cap}\n\n"
     );
     for (i, yaw) in [-135.0, -45.0, 45.0, 135.0].iter().enumerate() {
         let (x, y) = [(10.0, 10.0), (-10.0, 10.0), (-10.0, -10.0), (10.0, -10.0)][i];

@@ -53,37 +53,73 @@ def read_yolo_labels(path, w, h, s, x0, y0, scores=False):
 
 
 def mosaic_files(root, split):
-    """Sorted (image, label) pairs of DIR/<split>/scene*/mosaic."""
-    imgs = sorted(glob.glob(os.path.join(root, split, "scene*", "mosaic", "images", "*.png")))
-    return [(p, p.replace("/images/", "/labels/")[:-4] + ".txt") for p in imgs]
+    """Sorted (image, label) pairs of the detector's images of DIR/<split>/scene*: a scene's
+    grid/ (the grid layout, `skyweave-ingest --layout grid`) where it has one, else its
+    mosaic/ (the paper's 2x2; for four drones of one size the grid layout is the same)."""
+    out = []
+    for scene in sorted(glob.glob(os.path.join(root, split, "scene*"))):
+        sub = "grid" if os.path.isdir(os.path.join(scene, "grid")) else "mosaic"
+        imgs = sorted(glob.glob(os.path.join(scene, sub, "images", "*.png")))
+        out += [(p, p.replace("/images/", "/labels/")[:-4] + ".txt") for p in imgs]
+    return out
+
+
+class Contents:
+    """The letterboxed content of every cached image (sizes differ: a 2x2 mosaic is 832x468,
+    three stacked frames 493x832): `c[i]` is image i's uint8 [nh, nw, 3]."""
+
+    def __init__(self, pixels, shapes, offsets):
+        self.pixels, self.shapes, self.offsets = pixels, shapes, offsets
+
+    def __len__(self):
+        return len(self.shapes)
+
+    def __getitem__(self, i):
+        nh, nw = (int(v) for v in self.shapes[i])
+        return self.pixels[self.offsets[i]:self.offsets[i + 1]].reshape(nh, nw, 3)
 
 
 def build_cache(root, split, cache_dir):
-    """Decodes and letterboxes a split once: images.npy uint8 [N, 468, 832, 3] (content rows
-    only), boxes.npy float32 [M, 4] in 832-input pixels, index.npy int64 [N + 1] offsets."""
+    """Decodes and letterboxes a split once: content.npy uint8 (every image's content rows,
+    flat), shapes.npy int64 [N, 2] (nh, nw), offsets.npy int64 [N + 1] into content.npy,
+    boxes.npy float32 [M, 4] in 832-input pixels, index.npy int64 [N + 1] offsets into boxes.
+    Returns (Contents, boxes, index)."""
+    from PIL import Image
+
     os.makedirs(cache_dir, exist_ok=True)
-    ip, bp, xp = (os.path.join(cache_dir, n) for n in ("images.npy", "boxes.npy", "index.npy"))
+    cp, sp, op, bp, xp = (os.path.join(cache_dir, n) for n in
+                          ("content.npy", "shapes.npy", "offsets.npy", "boxes.npy", "index.npy"))
     files = mosaic_files(root, split)
+
+    def loaded():
+        return Contents(np.load(cp, mmap_mode="r"), np.load(sp), np.load(op)), np.load(bp), np.load(xp)
+
     if os.path.exists(xp) and len(np.load(xp)) == len(files) + 1:
-        return np.load(ip, mmap_mode="r"), np.load(bp), np.load(xp)
+        return loaded()
     assert files, f"no mosaics under {root}/{split}"
-    first, _ = load_letterboxed(files[0][0])
-    imgs = np.lib.format.open_memmap(ip + ".tmp", mode="w+", dtype=np.uint8, shape=(len(files),) + first.shape)
+    shapes = []
+    for im, _ in files:
+        _, _, _, nw, nh = letterbox_geometry(*Image.open(im).size)
+        shapes.append((nh, nw))
+    shapes = np.array(shapes, dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(shapes[:, 0] * shapes[:, 1] * 3)]).astype(np.int64)
+    pix = np.lib.format.open_memmap(cp + ".tmp", mode="w+", dtype=np.uint8, shape=(int(offsets[-1]),))
     boxes, index = [], [0]
     for i, (im, lb) in enumerate(files):
         content, ((w, h), s, x0, y0) = load_letterboxed(im)
-        from PIL import Image
         W, H = Image.open(im).size
-        imgs[i] = content
+        pix[offsets[i]:offsets[i + 1]] = content.reshape(-1)
         b = read_yolo_labels(lb, W, H, s, x0, y0)
         boxes.append(b)
         index.append(index[-1] + len(b))
-    imgs.flush()
-    del imgs
-    os.replace(ip + ".tmp", ip)
+    pix.flush()
+    del pix
+    np.save(sp, shapes)
+    np.save(op, offsets)
     np.save(bp, np.concatenate(boxes) if boxes else np.zeros((0, 4), np.float32))
+    os.replace(cp + ".tmp", cp)
     np.save(xp, np.array(index, dtype=np.int64))
-    return np.load(ip, mmap_mode="r"), np.load(bp), np.load(xp)
+    return loaded()
 
 
 def full_input(content, size=IMGSZ):

@@ -12,11 +12,21 @@ hover or orbit path aimed at the walking area.
 
     python3 tools/train-detector/make_data.py --out target/train-data \
         --train-scenes 400 --test-scenes 60 --jobs 2
+
+Or, with --from-configs DIR, training scenes from deployment files written by the scenario
+suite's generator (`skyweave-eval suite tools/train-detector/train-suite.toml
+--write-configs DIR`: 1-6 drones in the suite's formations, 640x360 or 1280x720 cameras),
+exported in the detector's grid layout (`skyweave-ingest --layout grid`, into each scene's
+grid/), numbered from --first-scene:
+
+    python3 tools/train-detector/make_data.py --from-configs target/train-suite-configs \
+        --first-scene 600 --scenes 300 --out target/train-steep
 """
 import argparse
 import math
 import os
 import random
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -93,6 +103,42 @@ def parse_scene_ranges(text: str) -> list:
     return out
 
 
+def export(a, cfg: str, out: str, layout: str) -> int:
+    """One scene: skyweave-ingest --export-dataset; skipped when it is already on disk."""
+    if os.path.exists(os.path.join(out, layout, "annotations.json")):
+        return 0
+    p = subprocess.run(
+        [a.ingest, "--config", cfg, "--export-dataset", out, "--layout", layout,
+         "--steps", str(a.steps), "--every", str(a.every)],
+        capture_output=True, text=True)
+    if p.returncode != 0:
+        print(f"{out}: exit {p.returncode}: {p.stderr.strip()[-400:]}", file=sys.stderr)
+    return p.returncode
+
+
+def from_configs(a) -> int:
+    names = sorted((n for n in os.listdir(a.from_configs) if n.endswith(".toml")), key=lambda n: (len(n), n))
+    if a.scenes is not None:
+        names = names[:a.scenes]
+    if not names:
+        print(f"error: --from-configs {a.from_configs}: no .toml files", file=sys.stderr)
+        return 2
+    jobs = [(os.path.join(a.from_configs, n), os.path.join(a.out, "train", f"scene{a.first_scene + k:04d}"))
+            for k, n in enumerate(names)]
+    def run(job):
+        rc = export(a, job[0], job[1], "grid")
+        if rc == 0 and a.drop_single:
+            shutil.rmtree(os.path.join(job[1], "single"), ignore_errors=True)
+        return rc
+
+    with ThreadPoolExecutor(a.jobs) as ex:
+        rcs = list(ex.map(run, jobs))
+    bad = sum(1 for r in rcs if r != 0)
+    print(f"{len(jobs) - bad}/{len(jobs)} scenes written under {a.out}/train "
+          f"(scenes {a.first_scene}-{a.first_scene + len(jobs) - 1}, grid layout)")
+    return 1 if bad else 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default=os.path.join(ROOT, "target/train-data"))
@@ -110,6 +156,14 @@ def main() -> int:
                          "suite's distributions widened (6-45 m up, 25-75 degrees off nadir, groups and "
                          "stop-and-go walkers; ground park, field or randomised)")
     ap.add_argument("--test-scenes", type=int, default=60)
+    ap.add_argument("--from-configs", default=None,
+                    help="export the deployment files of DIR (sorted by name; a suite's --write-configs) "
+                         "as training scenes in the grid layout instead of drawing scenes here")
+    ap.add_argument("--first-scene", type=int, default=0, help="with --from-configs: the first scene number")
+    ap.add_argument("--scenes", type=int, default=None, help="with --from-configs: export only the first N")
+    ap.add_argument("--drop-single", action="store_true",
+                    help="with --from-configs: remove each scene's single/ (the per-drone frames) once "
+                         "exported; training reads only grid/ (a 1280x720 scene is about 25 MB with them)")
     ap.add_argument("--train-subset", default=None,
                     help="render only these training scene numbers, e.g. 0-599,994-999 (each keeps the "
                          "seed, ground and layout it has in the full set; test scenes are all rendered)")
@@ -119,6 +173,8 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=2026, help="generator seed")
     a = ap.parse_args()
 
+    if a.from_configs:
+        return from_configs(a)
     rng = random.Random(a.seed)
     jobs = []
     for i in range(a.train_scenes):
@@ -142,18 +198,10 @@ def main() -> int:
     def run(job):
         split, i, seed, ground, kind = job
         out = os.path.join(a.out, split, f"scene{i:04d}")
-        if os.path.exists(os.path.join(out, "mosaic", "annotations.json")):
-            return 0
         cfg = os.path.join(tmp, f"{split}{i:04d}.toml")
         with open(cfg, "w") as f:
             f.write(scene_toml(random.Random(seed), seed, ground, kind))
-        p = subprocess.run(
-            [a.ingest, "--config", cfg, "--export-dataset", out,
-             "--steps", str(a.steps), "--every", str(a.every)],
-            capture_output=True, text=True)
-        if p.returncode != 0:
-            print(f"{split} scene {i}: exit {p.returncode}: {p.stderr.strip()[-400:]}", file=sys.stderr)
-        return p.returncode
+        return export(a, cfg, out, "mosaic")
 
     with ThreadPoolExecutor(a.jobs) as ex:
         rcs = list(ex.map(run, jobs))

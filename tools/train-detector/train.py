@@ -5,9 +5,9 @@
     .venv-train/bin/python tools/train-detector/train.py --data target/train-data \
         --out target/train-run --minutes 35
 
-Data: the mosaics of DIR/train/scene*/ (ground park and field), letterboxed exactly as the
-Rust service does (1280x720 -> 832x468, centred in 832x832, pad 114) and cached once as
-uint8 numpy arrays under OUT/cache. The last --val-scenes scenes are held back for model
+Data: the detector's images of DIR/train/scene*/ (each scene's grid/ where it has one, else
+its mosaic/), letterboxed exactly as the Rust service does (a 1280x720 mosaic -> 832x468,
+centred in 832x832, pad 114) and cached once as uint8 numpy arrays under OUT/cache. The last --val-scenes scenes are held back for model
 selection (the plaza test set is never read here). Training samples are random crops
 (--crop, default 256) of the padded 832 canvas at the 832 scale, so people have the size
 they have at inference; 3 in 4 crops are centred near a random person.
@@ -114,8 +114,6 @@ def loss_fn(raw, gts, stride):
 class Sampler:
     def __init__(self, imgs, boxes, index, ids, crop, rng):
         self.imgs, self.boxes, self.index, self.ids, self.crop, self.rng = imgs, boxes, index, ids, crop, rng
-        self.nh, self.nw = imgs.shape[1:3]
-        self.y0c, self.x0c = (IMGSZ - self.nh) // 2, (IMGSZ - self.nw) // 2
 
     def sample(self, i):
         rng, c = self.rng, self.crop
@@ -128,11 +126,14 @@ class Sampler:
         else:
             x0, y0 = int(rng.integers(0, IMGSZ - c + 1)), int(rng.integers(0, IMGSZ - c + 1))
         out = np.full((c, c, 3), PAD, np.uint8)
-        # overlap of the crop with the content rows
-        sy0, sy1 = max(y0, self.y0c), min(y0 + c, self.y0c + self.nh)
-        sx0, sx1 = max(x0, self.x0c), min(x0 + c, self.x0c + self.nw)
+        # overlap of the crop with the image's content (centred in the 832 canvas)
+        img = self.imgs[i]
+        nh, nw = img.shape[:2]
+        y0c, x0c = (IMGSZ - nh) // 2, (IMGSZ - nw) // 2
+        sy0, sy1 = max(y0, y0c), min(y0 + c, y0c + nh)
+        sx0, sx1 = max(x0, x0c), min(x0 + c, x0c + nw)
         if sy1 > sy0 and sx1 > sx0:
-            out[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0] = self.imgs[i, sy0 - self.y0c:sy1 - self.y0c, sx0 - self.x0c:sx1 - self.x0c]
+            out[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0] = img[sy0 - y0c:sy1 - y0c, sx0 - x0c:sx1 - x0c]
         bb = b - np.array([x0, y0, x0, y0], np.float32)
         # keep boxes whose centre is inside the crop, clipped to it
         ctr = (bb[:, :2] + bb[:, 2:]) / 2

@@ -8,7 +8,13 @@
 //!   quadrant is the largest frame size of the group, a smaller frame sits at its quadrant's
 //!   top-left, an empty quadrant is black; 1280x720 for 640x360 cameras), as the detector
 //!   sees it, with `mosaic/labels/...txt`;
-//! * `single/annotations.json`, `mosaic/annotations.json`: the same boxes as COCO.
+//! * or, with [`DatasetLayout::Grid`], `grid/images/sSSSSSS_gG.png` image `G` of the
+//!   detector's grid layout for an 832x832 input (`ipc_types::layout::grid_groups`: the
+//!   frames shared evenly among as many images as the mosaic, each group in the grid of cells
+//!   that gives it the largest scale; one drone alone, two or three stacked), at the frames'
+//!   own resolution, with `grid/labels/...txt`;
+//! * `single/annotations.json`, `mosaic/annotations.json` (or `grid/`): the same boxes as
+//!   COCO.
 //!
 //! Labels are YOLO lines `class cx cy w h`, normalised to the image size, class 0 = person.
 //! A box is labelled when its actor's `visible_fraction >= `[`MIN_VISIBLE_FRACTION`] and its
@@ -19,11 +25,35 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use ipc_types::config::DeploymentConfig;
+use ipc_types::layout;
 use ipc_types::{BoxPx, TruthBox};
 use serde_json::{Value, json};
 
 use crate::settings::SimConfig;
 use crate::simulator::{SimError, Simulator};
+
+/// The model input the grid layout is planned for (the bundled detector's).
+pub const GRID_INPUT: u32 = 832;
+
+/// How the export lays out each step's frames for the detector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DatasetLayout {
+    /// The paper's 2x2 mosaic of four drones (`mosaic/`).
+    #[default]
+    Mosaic,
+    /// The detector's `mode = "grid"` (`grid/`).
+    Grid,
+}
+
+impl DatasetLayout {
+    /// The directory its images go to.
+    pub fn dir(self) -> &'static str {
+        match self {
+            Self::Mosaic => "mosaic",
+            Self::Grid => "grid",
+        }
+    }
+}
 
 /// Actors less visible than this are not labelled.
 pub const MIN_VISIBLE_FRACTION: f32 = 0.3;
@@ -158,13 +188,14 @@ fn save_png(path: &Path, rgb: &[u8], w: u32, h: u32) -> Result<(), DatasetError>
 
 /// Renders `steps` simulator steps of `cfg` (at `1 / fabric.rate_hz` each) in the world of
 /// `settings` (its `[sim]` section) and writes every `every_n`-th (0 counts as 1) as
-/// described in the module docs.
+/// described in the module docs, the detector's images in `layout`.
 pub fn export_dataset(
     cfg: &DeploymentConfig,
     settings: &SimConfig,
     dir: &Path,
     steps: u64,
     every_n: u64,
+    layout: DatasetLayout,
 ) -> Result<DatasetSummary, DatasetError> {
     let every = every_n.max(1);
     let dt = 1.0 / cfg.fabric.rate_hz;
@@ -172,8 +203,8 @@ pub fn export_dataset(
     let dirs = [
         dir.join("single/images"),
         dir.join("single/labels"),
-        dir.join("mosaic/images"),
-        dir.join("mosaic/labels"),
+        dir.join(layout.dir()).join("images"),
+        dir.join(layout.dir()).join("labels"),
     ];
     for d in &dirs {
         std::fs::create_dir_all(d).map_err(io(d))?;
@@ -215,25 +246,23 @@ pub fn export_dataset(
             summary.boxes += boxes.len();
             labels.push(boxes);
         }
-        for g in 0..n.div_ceil(4) {
-            let members: Vec<usize> = (g * 4..(g * 4 + 4).min(n)).collect();
-            let cw = members
-                .iter()
-                .map(|&i| sim.camera(i).width)
-                .max()
-                .unwrap_or(0);
-            let ch = members
-                .iter()
-                .map(|&i| sim.camera(i).height)
-                .max()
-                .unwrap_or(0);
-            let (mw, mh) = (cw * 2, ch * 2);
+        let sizes: Vec<(u32, u32)> = (0..n)
+            .map(|i| (sim.camera(i).width, sim.camera(i).height))
+            .collect();
+        let groups = match layout {
+            DatasetLayout::Mosaic => layout::mosaic_groups(n),
+            DatasetLayout::Grid => layout::grid_groups(&sizes, GRID_INPUT, GRID_INPUT),
+        };
+        for (g, group) in groups.iter().enumerate() {
+            let (cw, ch) = layout::cell(&sizes[group.slots()]);
+            let (mw, mh) = (cw * group.cols, ch * group.rows);
             mosaic_buf.clear();
             mosaic_buf.resize(mw as usize * mh as usize * 3, 0u8);
             let mut boxes = Vec::new();
-            for (q, &i) in members.iter().enumerate() {
+            for (q, i) in group.slots().enumerate() {
                 let c = sim.camera(i);
-                let (ox, oy) = ((q as u32 % 2) * cw, (q as u32 / 2) * ch);
+                let q = q as u32;
+                let (ox, oy) = ((q % group.cols) * cw, (q / group.cols) * ch);
                 let row = c.width as usize * 3;
                 for j in 0..c.height as usize {
                     let dst = ((oy as usize + j) * mw as usize + ox as usize) * 3;
@@ -250,14 +279,15 @@ pub fn export_dataset(
             }
             let name = format!("s{seq:06}_g{g}");
             let img = format!("images/{name}.png");
-            save_png(&dir.join("mosaic").join(&img), &mosaic_buf, mw, mh)?;
+            let out = dir.join(layout.dir());
+            save_png(&out.join(&img), &mosaic_buf, mw, mh)?;
             let txt = mosaic.add(&img, mw, mh, &boxes);
-            let lp = dir.join(format!("mosaic/labels/{name}.txt"));
+            let lp = out.join(format!("labels/{name}.txt"));
             std::fs::write(&lp, txt).map_err(io(&lp))?;
             summary.mosaic_images += 1;
         }
     }
     single.write(&dir.join("single/annotations.json"))?;
-    mosaic.write(&dir.join("mosaic/annotations.json"))?;
+    mosaic.write(&dir.join(layout.dir()).join("annotations.json"))?;
     Ok(summary)
 }

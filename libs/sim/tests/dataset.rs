@@ -2,7 +2,7 @@
 
 mod common;
 
-use sim::dataset::{MIN_VISIBLE_FRACTION, export_dataset};
+use sim::dataset::{DatasetLayout, MIN_VISIBLE_FRACTION, export_dataset};
 
 fn read_labels(path: &std::path::Path) -> Vec<[f64; 5]> {
     std::fs::read_to_string(path)
@@ -21,7 +21,15 @@ fn export_writes_matching_yolo_and_coco() {
     let mut cfg = common::four_drones(5, 12.0);
     cfg.fabric.rate_hz = 10.0;
     let dir = tempfile::tempdir().unwrap();
-    let s = export_dataset(&cfg, &cfg.section().unwrap(), dir.path(), 6, 3).unwrap();
+    let s = export_dataset(
+        &cfg,
+        &cfg.section().unwrap(),
+        dir.path(),
+        6,
+        3,
+        DatasetLayout::Mosaic,
+    )
+    .unwrap();
     assert_eq!(s.single_images, 2 * 4);
     assert_eq!(s.mosaic_images, 2);
     assert!(s.boxes > 0, "{s}");
@@ -133,5 +141,76 @@ fn export_writes_matching_yolo_and_coco() {
                 .iter()
                 .any(|m| m[0] == b[0] + 640.0 && m[1] == b[1] && m[2] == b[2])
         );
+    }
+}
+
+/// The grid layout as the detector's `mode = "grid"` plans it: three 640x360 drones stacked
+/// in one 640x1080 image, each frame in its row with its boxes shifted by the row.
+#[test]
+fn grid_export_stacks_three_drones_as_the_detector_lays_them_out() {
+    let mut cfg = common::four_drones(5, 12.0);
+    cfg.fabric.rate_hz = 10.0;
+    cfg.drones.truncate(3);
+    let dir = tempfile::tempdir().unwrap();
+    let s = export_dataset(
+        &cfg,
+        &cfg.section().unwrap(),
+        dir.path(),
+        3,
+        3,
+        DatasetLayout::Grid,
+    )
+    .unwrap();
+    assert_eq!((s.single_images, s.mosaic_images), (3, 1));
+    assert!(!dir.path().join("mosaic").exists());
+    let read = |p: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join(p)).unwrap()).unwrap()
+    };
+    let (single, grid) = (
+        read("single/annotations.json"),
+        read("grid/annotations.json"),
+    );
+    let g0 = &grid["images"][0];
+    assert_eq!(
+        (g0["width"].as_u64(), g0["height"].as_u64()),
+        (Some(640), Some(1080))
+    );
+    let open = |split: &str, v: &serde_json::Value| {
+        image::open(
+            dir.path()
+                .join(split)
+                .join(v["file_name"].as_str().unwrap()),
+        )
+        .unwrap()
+        .into_rgb8()
+    };
+    let img = open("grid", g0);
+    let bbox = |a: &serde_json::Value| -> Vec<f64> {
+        let v = a["bbox"].as_array().unwrap();
+        v.iter().map(|x| x.as_f64().unwrap()).collect()
+    };
+    let (sa, ga) = (
+        single["annotations"].as_array().unwrap(),
+        grid["annotations"].as_array().unwrap(),
+    );
+    assert_eq!(ga.len(), s.boxes);
+    for d in 0..3u32 {
+        let si = &single["images"][d as usize];
+        let frame = open("single", si);
+        for (x, y) in [(0, 0), (321, 100), (639, 359)] {
+            assert_eq!(
+                img.get_pixel(x, 360 * d + y),
+                frame.get_pixel(x, y),
+                "drone {d}"
+            );
+        }
+        for a in sa.iter().filter(|a| a["image_id"] == si["id"]) {
+            let b = bbox(a);
+            let shifted = [b[0], b[1] + 360.0 * d as f64, b[2], b[3]];
+            assert!(
+                ga.iter().any(|g| bbox(g) == shifted),
+                "drone {d}: {b:?} not in its row"
+            );
+        }
     }
 }

@@ -12,6 +12,7 @@
 
 use crate::settings::DetectorMode;
 use ipc_types::BoxPx;
+use ipc_types::layout;
 
 /// Letterbox padding, as YOLO's training pipeline pads (114 of 255).
 pub const PAD_VALUE: f32 = 114.0 / 255.0;
@@ -89,31 +90,6 @@ fn letterbox(w: u32, h: u32, input_w: u32, input_h: u32) -> (f64, Rect) {
     )
 }
 
-/// The cell of a group: its largest frame's width and height.
-fn cell(group: &[(u32, u32)]) -> (u32, u32) {
-    let cw = group.iter().map(|f| f.0).max().unwrap_or(1);
-    let ch = group.iter().map(|f| f.1).max().unwrap_or(1);
-    (cw, ch)
-}
-
-/// The grid (columns, rows) that gives `group`'s cells the largest scale in the input; at a
-/// tie, the fewer columns. Four 16:9 frames in a square input: 2 x 2 (the paper's mosaic);
-/// one: the whole input; two or three: stacked.
-fn best_grid(group: &[(u32, u32)], input_w: u32, input_h: u32) -> (u32, u32) {
-    let (cw, ch) = cell(group);
-    let k = group.len().max(1) as u32;
-    let scale = |(c, r): (u32, u32)| {
-        (input_w as f64 / (c * cw) as f64).min(input_h as f64 / (r * ch) as f64)
-    };
-    let mut best = (1, k);
-    for g in (2..=k).map(|c| (c, k.div_ceil(c))) {
-        if scale(g) > scale(best) + 1e-9 {
-            best = g;
-        }
-    }
-    best
-}
-
 /// Places `group` (image `g`) in a `cols` x `rows` grid of its largest frame, filled row by
 /// row, each frame at its cell's top-left; the grid is letterboxed into the input.
 fn place_group(
@@ -125,7 +101,7 @@ fn place_group(
     tiles: &mut Vec<Tile>,
     content: &mut Vec<Rect>,
 ) -> Result<(), PlanError> {
-    let (cw, ch) = cell(group);
+    let (cw, ch) = layout::cell(group);
     let (s, lb) = letterbox(cols * cw, rows * ch, input_w, input_h);
     content.push(lb);
     for (q, &(fw, fh)) in group.iter().enumerate() {
@@ -166,19 +142,16 @@ impl InputPlan {
         let mut tiles = Vec::with_capacity(frames.len());
         let mut content = Vec::new();
         match mode {
-            DetectorMode::Mosaic => {
-                for (g, group) in frames.chunks(4).enumerate() {
-                    place_group(g, group, (2, 2), input_w, input_h, &mut tiles, &mut content)?;
-                }
-            }
-            DetectorMode::Grid => {
-                // As many images as the mosaic, their frames shared evenly.
-                let (images, mut rest) = (frames.len().div_ceil(4), frames);
-                for g in 0..images {
-                    let (group, next) = rest.split_at(rest.len().div_ceil(images - g));
-                    let grid = best_grid(group, input_w, input_h);
-                    place_group(g, group, grid, input_w, input_h, &mut tiles, &mut content)?;
-                    rest = next;
+            DetectorMode::Mosaic | DetectorMode::Grid => {
+                let groups = if mode == DetectorMode::Mosaic {
+                    layout::mosaic_groups(frames.len())
+                } else {
+                    layout::grid_groups(frames, input_w, input_h)
+                };
+                for (g, group) in groups.iter().enumerate() {
+                    let grid = (group.cols, group.rows);
+                    let members = &frames[group.slots()];
+                    place_group(g, members, grid, input_w, input_h, &mut tiles, &mut content)?;
                 }
             }
             DetectorMode::Batch | DetectorMode::Single => {

@@ -15,7 +15,8 @@ const H: u32 = 360;
 fn config() -> EmbedderConfig {
     EmbedderConfig {
         enabled: true,
-        model: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/reid-small-64x32.onnx"),
+        model: PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../models/reid-small-64x32-int8.onnx"),
         ..EmbedderConfig::default()
     }
 }

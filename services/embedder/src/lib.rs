@@ -64,7 +64,7 @@ impl Default for EmbedderConfig {
     fn default() -> Self {
         Self {
             enabled: false,
-            model: PathBuf::from("models/reid-small-64x32.onnx"),
+            model: PathBuf::from("models/reid-small-64x32-int8.onnx"),
             max_crops_per_step: 128,
             intra_threads: 1,
             intra_spinning: false,
@@ -89,7 +89,7 @@ impl Section for EmbedderConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum EmbedderError {
     #[error(
-        "re-id model {path} does not exist: set embedder.model to an ONNX re-id model (the bundled models/reid-small-64x32.onnx, see models/REID.md)"
+        "re-id model {path} does not exist: set embedder.model to an ONNX re-id model (the bundled models/reid-small-64x32-int8.onnx, see models/REID.md)"
     )]
     Missing { path: PathBuf },
     #[error(
@@ -621,7 +621,7 @@ mod default_config {
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
         let cfg = DeploymentConfig::load(&path).expect("configs/default.toml");
         let e = cfg.section::<EmbedderConfig>().expect("[embedder]");
-        assert_eq!(e.model, PathBuf::from("models/reid-small-64x32.onnx"));
+        assert_eq!(e.model, PathBuf::from("models/reid-small-64x32-int8.onnx"));
         assert!(e.max_crops_per_step >= 64);
     }
 }

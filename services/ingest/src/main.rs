@@ -13,7 +13,7 @@ use ingest::{IngestConfig, SourceKind};
 use ipc_types::DeploymentConfig;
 use runtime::{Error, ServiceArgs, ServiceRuntime};
 use sim::SimConfig;
-use sim::dataset::export_dataset;
+use sim::dataset::{DatasetLayout, export_dataset};
 
 #[derive(Parser)]
 #[command(
@@ -32,9 +32,19 @@ struct Args {
     /// Keep every n-th step when exporting.
     #[arg(long, default_value_t = 10)]
     every: u64,
+    /// The detector's images of an export: `mosaic` (the paper's 2x2 of four drones, into
+    /// DIR/mosaic) or `grid` (the detector's grid layout for an 832 input, into DIR/grid).
+    #[arg(long, value_enum, default_value_t = Layout::Mosaic)]
+    layout: Layout,
     /// Override the config's `sim.seed`.
     #[arg(long)]
     seed: Option<u64>,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Layout {
+    Mosaic,
+    Grid,
 }
 
 fn main() -> ExitCode {
@@ -47,8 +57,12 @@ fn main() -> ExitCode {
             world.seed = seed;
         }
         if let Some(dir) = &args.export_dataset {
-            let summary =
-                export_dataset(&cfg, &world, dir, args.steps, args.every).map_err(|e| {
+            let layout = match args.layout {
+                Layout::Mosaic => DatasetLayout::Mosaic,
+                Layout::Grid => DatasetLayout::Grid,
+            };
+            let summary = export_dataset(&cfg, &world, dir, args.steps, args.every, layout)
+                .map_err(|e| {
                     Error::failed(format!("exporting the dataset to {}: {e}", dir.display()))
                 })?;
             tracing::info!("wrote {summary:?} to {}", dir.display());

@@ -17,13 +17,16 @@ use crate::plot::{DrawError, FONT, Figure, PlotError, draw_legend, rgb, write_pn
 
 pub use algorithms::stats::percentile;
 
-/// p50, p99 and the largest of a set of samples, and how many there were.
+/// p50, p99, the mean and the largest of a set of samples, and how many there were.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Spread {
     pub n: usize,
     pub p50: f64,
     pub p99: f64,
     pub max: f64,
+    /// (0 in a series written before it was kept.)
+    #[serde(default)]
+    pub mean: f64,
 }
 
 impl Spread {
@@ -33,6 +36,10 @@ impl Spread {
             p50: percentile(samples, 50.0).unwrap_or(0.0),
             p99: percentile(samples, 99.0).unwrap_or(0.0),
             max: samples.iter().copied().fold(0.0, f64::max),
+            mean: match samples.len() {
+                0 => 0.0,
+                n => samples.iter().sum::<f64>() / n as f64,
+            },
         }
     }
 }
@@ -111,12 +118,16 @@ pub struct Series {
     pub pids: BTreeMap<String, Vec<u32>>,
 }
 
-/// The soak's targets (issue 12, section 5).
+/// The soak's targets (issue 12, section 5, made stricter by issue 25: every drone 99.5 % of
+/// its frames, p50 under 25 ms, the mean a third below the paper's 43.8 ms, no stall of
+/// 100 ms).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Targets {
     /// Smallest sustained rate per drone, as a share of `rate_hz`.
     pub rate_share: f64,
+    pub latency_p50_ms: f64,
     pub latency_p99_ms: f64,
+    pub latency_mean_ms: f64,
     /// Median of every stage outside inference over a four-drone step, µs.
     pub outside_inference_us: f64,
     /// No output for this long is a stall, ms.
@@ -130,10 +141,13 @@ pub struct Targets {
 impl Default for Targets {
     fn default() -> Self {
         Targets {
-            rate_share: 0.97,
+            rate_share: 0.995,
+            latency_p50_ms: 25.0,
             latency_p99_ms: 50.0,
+            // the paper's 43.8 ms for four drones (a GTX 1070), less a third
+            latency_mean_ms: 43.8 * 2.0 / 3.0,
             outside_inference_us: 3000.0,
-            stall_ms: 500.0,
+            stall_ms: 100.0,
             growth_share: 0.05,
             growth_kib: 4096,
         }
@@ -413,13 +427,16 @@ pub fn report(series: &Series, targets: &Targets) -> Report {
     let lat = series.overall.latency_ms;
     checks.push(Check {
         target: format!(
-            "p99 capture-to-global-track under {:.0} ms",
-            targets.latency_p99_ms
+            "capture-to-global-track p50 under {:.0} ms, p99 under {:.0} ms, mean under {:.1} ms",
+            targets.latency_p50_ms, targets.latency_p99_ms, targets.latency_mean_ms
         ),
-        holds: lat.n > 0 && lat.p99 < targets.latency_p99_ms,
+        holds: lat.n > 0
+            && lat.p50 < targets.latency_p50_ms
+            && lat.p99 < targets.latency_p99_ms
+            && lat.mean < targets.latency_mean_ms,
         measured: format!(
-            "p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms over {} global tracks",
-            lat.p50, lat.p99, lat.max, lat.n
+            "p50 {:.1} ms, p99 {:.1} ms, mean {:.1} ms, max {:.1} ms over {} global tracks",
+            lat.p50, lat.p99, lat.mean, lat.max, lat.n
         ),
     });
 
@@ -764,6 +781,7 @@ mod tests {
                 p50: lat_p99 / 2.0,
                 p99: lat_p99,
                 max: lat_p99,
+                mean: lat_p99 / 2.0,
             },
             global_max_gap_ms: 40.0,
             drone_msgs: vec![msgs, msgs],
@@ -803,12 +821,14 @@ mod tests {
                     p50: 20.0,
                     p99: 40.0,
                     max: 45.0,
+                    mean: 22.0,
                 },
                 outside_inference_us: Spread {
                     n: 900,
                     p50: 1500.0,
                     p99: 2500.0,
                     max: 3000.0,
+                    mean: 1600.0,
                 },
                 stages: vec![
                     StageSpread {
@@ -818,6 +838,7 @@ mod tests {
                             p50: 100.0,
                             p99: 200.0,
                             max: 300.0,
+                            mean: 120.0,
                         },
                     },
                     StageSpread {
@@ -827,6 +848,7 @@ mod tests {
                             p50: 30_000.0,
                             p99: 40_000.0,
                             max: 50_000.0,
+                            mean: 32_000.0,
                         },
                     },
                 ],
@@ -893,7 +915,12 @@ mod tests {
             .filter(|c| !c.holds)
             .map(|c| c.target.split(' ').next().unwrap_or(""))
             .collect();
-        assert_eq!(missed, ["no", "no", "30", "p99", "stages"], "{}", r.text());
+        assert_eq!(
+            missed,
+            ["no", "no", "30", "capture-to-global-track", "stages"],
+            "{}",
+            r.text()
+        );
         assert!(
             r.checks[0].measured.contains("detector"),
             "{}",
@@ -924,12 +951,56 @@ mod tests {
         assert!(r.checks.iter().take(3).all(|c| !c.holds), "{}", r.text());
     }
 
+    /// Issue 25's targets: a p50 of 26 ms, a mean of 30 ms, one 150 ms gap or a drone at
+    /// 99.3 % of its frames each fail a run that holds every other target.
+    #[test]
+    fn each_of_the_real_time_targets_can_fail_alone() {
+        let steady = || {
+            series(
+                (1..=10)
+                    .map(|i| window(i as f64 * 10.0, 40.0, 300, 100_000))
+                    .collect(),
+            )
+        };
+        let fails = |s: &Series| -> Vec<String> {
+            let r = report(s, &Targets::default());
+            let out = r.checks.iter().filter(|c| !c.holds);
+            out.map(|c| c.target.clone()).collect()
+        };
+        assert!(fails(&steady()).is_empty());
+        let mut s = steady();
+        s.overall.latency_ms.p50 = 26.0;
+        assert_eq!(fails(&s).len(), 1, "{:?}", fails(&s));
+        assert!(fails(&s)[0].starts_with("capture-to-global-track p50 under 25 ms"));
+        let mut s = steady();
+        s.overall.latency_ms.mean = 30.0;
+        assert!(
+            fails(&s)[0].contains("mean under 29.2 ms"),
+            "{:?}",
+            fails(&s)
+        );
+        let mut s = steady();
+        s.windows[3].drone_max_gap_ms[0] = 150.0;
+        assert!(fails(&s)[0].starts_with("no stalls"), "{:?}", fails(&s));
+        let mut s = steady();
+        // drone 1: 2 frames fewer in each of the ten windows, 29.8 Hz (99.3 %)
+        for w in &mut s.windows {
+            w.drone_msgs[1] = 298;
+        }
+        assert!(
+            fails(&s)[0].starts_with("30 Hz per drone"),
+            "{:?}",
+            fails(&s)
+        );
+    }
+
     #[test]
     fn percentiles_are_nearest_rank() {
         let v: Vec<f64> = (1..=200).map(f64::from).collect();
         let s = Spread::of(&v);
         assert_eq!((s.n, s.p50, s.p99, s.max), (200, 100.0, 198.0, 200.0));
-        assert_eq!(Spread::of(&[]).n, 0);
+        assert!((s.mean - 100.5).abs() < 1e-12);
+        assert_eq!((Spread::of(&[]).n, Spread::of(&[]).mean), (0, 0.0));
     }
 
     #[test]

@@ -16,11 +16,16 @@ pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// The bundled model's config with `cap` crops per step.
+/// The bundled model's config (`[embedder] model`'s default) with `cap` crops per step.
 pub fn config(cap: usize) -> EmbedderConfig {
+    model_config(&EmbedderConfig::default().model, cap)
+}
+
+/// The config of the model at `model` (relative to the repository) with `cap` crops per step.
+pub fn model_config(model: &std::path::Path, cap: usize) -> EmbedderConfig {
     EmbedderConfig {
         enabled: true,
-        model: repo().join("models/reid-small-64x32.onnx"),
+        model: repo().join(model),
         max_crops_per_step: cap,
         ..EmbedderConfig::default()
     }
