@@ -37,6 +37,9 @@ pub struct StepReport {
     pub restored: usize,
     /// Absorbed by Algorithm 1 but split off as other people (`split_chi2`).
     pub split: usize,
+    /// Objects Algorithm 1 left apart, joined into another as views of one person
+    /// (`join_chi2`).
+    pub joined: usize,
     pub sort: UpdateReport,
     /// What multi-view evidence held back (with `multi_view_evidence`).
     pub evidence: EvidenceReport,
@@ -216,6 +219,7 @@ impl Fusion {
         self.build_measurements();
         rep.restored = self.restored;
         rep.split = self.split;
+        rep.joined = self.join_views();
         let (views, margin, gz) = (&self.views, self.s.view_margin_px, self.ground_z);
         let sees = |x: f64, y: f64| sees_any(views, margin, gz, x, y);
         rep.sort = self.sort.update(dt, &self.meas, sees);
@@ -367,6 +371,81 @@ impl Fusion {
         }
     }
 
+    /// With `join_chi2`: joins measurements that no drone saw both of and that lie within
+    /// `join_chi2` of each other, nearest pairs first (see [`GlobalConfig::join_chi2`]);
+    /// returns how many were joined into another.
+    fn join_views(&mut self) -> usize {
+        let chi2 = self.s.join_chi2;
+        let n = self.meas.len();
+        if chi2 <= 0.0 || n < 2 {
+            return 0;
+        }
+        let floor = 2.0 * self.s.meas_sigma_m.powi(2);
+        let disjoint = |a: &Measurement, b: &Measurement| {
+            !(a.sources.iter()).any(|s| b.sources.iter().any(|t| t.0 == s.0))
+        };
+        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+        for i in 0..n {
+            for j in i + 1..n {
+                let (a, b) = (&self.meas[i], &self.meas[j]);
+                if !disjoint(a, b) {
+                    continue;
+                }
+                let d2 = mahalanobis2(&[a.x, a.y], &a.cov, &[b.x, b.y], &b.cov, floor);
+                if d2 <= chi2 {
+                    pairs.push((d2, i, j));
+                }
+            }
+        }
+        if pairs.is_empty() {
+            return 0;
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let fuse = self.s.fusion == GlobalFusion::Covariance;
+        let mut gone = vec![false; n];
+        let mut joined = 0;
+        for (_, i, j) in pairs {
+            if gone[i] || gone[j] || !disjoint(&self.meas[i], &self.meas[j]) {
+                continue;
+            }
+            // The one with more views keeps its place in the list (and its id's sources first).
+            let (keep, drop) = if self.meas[j].sources.len() > self.meas[i].sources.len() {
+                (j, i)
+            } else {
+                (i, j)
+            };
+            let other = std::mem::take(&mut self.meas[drop].sources);
+            let looks = std::mem::take(&mut self.meas[drop].looks);
+            let (ox, oy, ocov) = (self.meas[drop].x, self.meas[drop].y, self.meas[drop].cov);
+            let m = &mut self.meas[keep];
+            if fuse {
+                let c = |v: &[f64; 4]| Matrix2::new(v[0], v[1], v[2], v[3]);
+                let w = |v: &[f64; 4]| {
+                    (c(v) + Matrix2::identity() * 1e-6)
+                        .try_inverse()
+                        .unwrap_or_else(|| Matrix2::identity() * 1e6)
+                };
+                let (wa, wb) = (w(&m.cov), w(&ocov));
+                if let Some(cov) = (wa + wb).try_inverse() {
+                    let x = cov * (wa * Vector2::new(m.x, m.y) + wb * Vector2::new(ox, oy));
+                    m.x = x[0];
+                    m.y = x[1];
+                    m.cov = [cov[(0, 0)], cov[(0, 1)], cov[(1, 0)], cov[(1, 1)]];
+                }
+            }
+            m.sources.extend(other);
+            m.looks.update_from(&looks);
+            gone[drop] = true;
+            joined += 1;
+        }
+        let mut k = 0;
+        self.meas.retain(|_| {
+            k += 1;
+            !gone[k - 1]
+        });
+        joined
+    }
+
     /// Writes the last step into a `global/tracks` message (trace left to the caller):
     /// every live track (confirmed first when they do not all fit), the count, and the
     /// drones that took part. Returns how many tracks did not fit.
@@ -426,16 +505,22 @@ enum Own {
 /// localization errors allow: squared Mahalanobis distance above `chi2`, their covariances
 /// summed with `floor` added to each variance.
 fn split_apart(a: &[f64; 2], ca: &[f64; 4], b: &WorldDetection, floor: f64, chi2: f64) -> bool {
+    mahalanobis2(a, ca, &[b.x, b.y], &b.cov, floor) > chi2
+}
+
+/// Squared Mahalanobis distance of the points `a` and `b` (covariances `ca`, `cb`) under
+/// their summed covariances with `floor` added to each variance; 0 when that is singular.
+fn mahalanobis2(a: &[f64; 2], ca: &[f64; 4], b: &[f64; 2], cb: &[f64; 4], floor: f64) -> f64 {
     let s = Matrix2::new(
-        ca[0] + b.cov[0] + floor,
-        ca[1] + b.cov[1],
-        ca[2] + b.cov[2],
-        ca[3] + b.cov[3] + floor,
+        ca[0] + cb[0] + floor,
+        ca[1] + cb[1],
+        ca[2] + cb[2],
+        ca[3] + cb[3] + floor,
     );
-    let r = Vector2::new(b.x - a[0], b.y - a[1]);
+    let r = Vector2::new(b[0] - a[0], b[1] - a[1]);
     match s.try_inverse() {
-        Some(inv) => (r.transpose() * inv * r)[(0, 0)] > chi2,
-        None => false,
+        Some(inv) => (r.transpose() * inv * r)[(0, 0)],
+        None => 0.0,
     }
 }
 
@@ -574,6 +659,57 @@ mod tests {
         assert_eq!(objects(0.0, false), (1, 0));
         assert_eq!(objects(9.21, false), (2, 1));
         assert_eq!(objects(9.21, true), (2, 1));
+    }
+
+    #[test]
+    fn join_makes_one_object_of_two_far_views_no_drone_saw_both() {
+        // A far camera's view with a large localization error (1 m^2 a variance) lies
+        // 2.4 m from a near camera's view of the same person: two clusters of Algorithm 1
+        // (radius 2 m). Its distance under their summed covariances (1.04 + 0.18 m^2):
+        // 4.7 < 9.21. A second person 2.4 m away that drone 0 sees beside the first is
+        // not joined with it: one drone saw both.
+        let wide = |id: u64, x: f64, y: f64| Target {
+            cov: [1.0, 0.0, 0.0, 1.0],
+            ..target(id, x, y)
+        };
+        let near = [target(1, 0.0, 0.0)];
+        let far = [wide(1, 2.4, 0.0)];
+        let both = [target(1, 0.0, 0.0), target(2, 2.4, 0.0)];
+        let run = |join_chi2: f64, fusion: GlobalFusion, seen: &[&[Target]]| {
+            let cfg = GlobalConfig {
+                join_chi2,
+                fusion,
+                meas_sigma_m: 0.3,
+                ..GlobalConfig::default()
+            };
+            let mut f = Fusion::new(cfg, 0.0);
+            let inputs: Vec<DroneInput> = (0..seen.len()).map(|k| input(k, seen[k])).collect();
+            let r = f.step(1, 0.1, &inputs);
+            (r.joined, f.meas.clone())
+        };
+        let (joined, m) = run(0.0, GlobalFusion::Select, &[&near, &far]);
+        assert_eq!((joined, m.len()), (0, 2));
+        let (joined, m) = run(9.21, GlobalFusion::Select, &[&near, &far]);
+        assert_eq!((joined, m.len()), (1, 1));
+        assert_eq!(m[0].sources, vec![(0, 1), (1, 1)]);
+        assert_eq!(
+            (m[0].x, m[0].y),
+            (0.0, 0.0),
+            "select keeps a view's position"
+        );
+        // Fused by information: (2.4 / 1.0) / (1 / 0.04 + 1 / 1.0) = 0.092 m.
+        let (_, m) = run(9.21, GlobalFusion::Covariance, &[&near, &far]);
+        assert!((m[0].x - 2.4 / 26.0).abs() < 1e-4, "{}", m[0].x);
+        assert!(m[0].cov[0] < 0.04, "{:?}", m[0].cov);
+        // Too far: 6 m apart is 29.5 under the same covariances.
+        let far6 = [wide(1, 6.0, 0.0)];
+        assert_eq!(run(9.21, GlobalFusion::Select, &[&near, &far6]).0, 0);
+        // Drone 0 sees two people 2.4 m apart; drone 1's wide view of the second is taken
+        // in by Algorithm 1's cluster of the second, so both objects have drone 0's views:
+        // never joined, two objects remain.
+        let far2 = [wide(1, 2.5, 0.0)];
+        let (joined, m) = run(9.21, GlobalFusion::Select, &[&both, &far2]);
+        assert_eq!((joined, m.len()), (0, 2), "{m:?}");
     }
 
     #[test]

@@ -94,6 +94,17 @@ pub struct GlobalConfig {
     /// `cluster_radius_m` of each other, each seen by another camera, stay two.
     #[schemars(range(min = 0.0, max = 1000.0))]
     pub split_chi2: f64,
+    /// Two objects of a timestep that Algorithm 1 left apart are joined into one when no
+    /// drone saw both (their drones differ) and their squared Mahalanobis distance (their
+    /// covariances summed, `meas_sigma_m` squared added to each variance of both) is at
+    /// most this (0 = never, the paper; 9.21: 99 % for 2 degrees of freedom): one person
+    /// whose views lie further apart than `cluster_radius_m` (a far or steep camera's
+    /// larger localization error, or a cluster taken around another pair) is not counted
+    /// twice. The nearest pairs are joined first; a joined object's position is the
+    /// inverse-covariance fusion of the two with `fusion = "covariance"`, else that of the
+    /// one with more views.
+    #[schemars(range(min = 0.0, max = 1000.0))]
+    pub join_chi2: f64,
     /// What the live count counts.
     pub count: GlobalCount,
     /// Where a de-duplicated object's position comes from.
@@ -168,6 +179,7 @@ impl Default for GlobalConfig {
             confirmed_only: false,
             coast_frames: 0,
             split_chi2: 0.0,
+            join_chi2: 0.0,
             count: GlobalCount::Reported,
             fusion: GlobalFusion::Select,
             keep_ids_by_drone_tracks: false,

@@ -434,6 +434,7 @@ pub fn option_variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
     };
     let coast = base.coast_frames > 0;
     let split = base.split_chi2 > 0.0;
+    let join = base.join_chi2 > 0.0;
     let confirmed = base.count == GlobalCount::Confirmed;
     let covariance = base.fusion == GlobalFusion::Covariance;
     let mahalanobis = base.gating == GlobalGating::Mahalanobis;
@@ -443,6 +444,7 @@ pub fn option_variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
     paper.count = GlobalCount::Reported;
     paper.coast_frames = 0;
     paper.split_chi2 = 0.0;
+    paper.join_chi2 = 0.0;
     paper.keep_ids_by_drone_tracks = false;
     paper.restore_by_drone_tracks = false;
     paper.hold_out_of_view = false;
@@ -455,6 +457,9 @@ pub fn option_variants(base: GlobalConfig) -> Vec<(String, GlobalConfig)> {
         }),
         flip("split", split, &|s| {
             s.split_chi2 = if split { 0.0 } else { 9.21 }
+        }),
+        flip("join", join, &|s| {
+            s.join_chi2 = if join { 0.0 } else { 9.21 }
         }),
         flip("count-confirmed", confirmed, &|s| {
             s.count = if confirmed {
