@@ -228,14 +228,20 @@ pub(crate) fn run_cmd(mut c: Command) -> Result<()> {
     let what = describe(&c);
     eprintln!("xtask: {what}");
     let status = c.status().with_context(|| format!("cannot start {what}"))?;
-    if !status.success() {
-        return Err(Failed {
-            what,
-            code: exit_code(status).max(1),
-        }
-        .into());
+    succeeded(what, status)
+}
+
+/// `Ok` when `status` is a success, else a [`Failed`] naming `what` with its exit code (at
+/// least 1).
+pub(crate) fn succeeded(what: String, status: ExitStatus) -> Result<()> {
+    if status.success() {
+        return Ok(());
     }
-    Ok(())
+    Err(Failed {
+        what,
+        code: exit_code(status).max(1),
+    }
+    .into())
 }
 
 // ---------------------------------------------------------------------------------------

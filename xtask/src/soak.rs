@@ -26,7 +26,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 
-use crate::{Failed, command, exit_code, parse_duration, run_cmd, target_dir};
+use crate::{Failed, command, parse_duration, run_cmd, succeeded, target_dir};
 
 /// The deployment the soak runs.
 const CONFIG: &str = "configs/default.toml";
@@ -218,17 +218,11 @@ fn record_frames(config: &Path, length: Duration, file: &Path, log: &Path) -> Re
     let recorded = rec.wait();
     terminate(&mut ingest);
     let recorded = recorded.context("waiting for `skyweave record`")?;
-    if !recorded.success() {
-        return Err(Failed {
-            what: format!(
-                "`skyweave record` of the frames (its log: {})",
-                log.display()
-            ),
-            code: exit_code(recorded).max(1),
-        }
-        .into());
-    }
-    Ok(())
+    let what = format!(
+        "`skyweave record` of the frames (its log: {})",
+        log.display()
+    );
+    succeeded(what, recorded)
 }
 
 /// Runs the soak on release binaries already built: records `duration` into `out`, prints
@@ -299,17 +293,11 @@ pub fn run(duration: Duration, window: Duration, plan: &Plan, out: &Path) -> Res
         .status()
         .context("cannot start `skyweave-eval soak record`");
     terminate(&mut up);
-    let recorded = recorded?;
-    if !recorded.success() {
-        return Err(Failed {
-            what: format!(
-                "`skyweave-eval soak record` (the fabric's log: {})",
-                log.display()
-            ),
-            code: exit_code(recorded).max(1),
-        }
-        .into());
-    }
+    let what = format!(
+        "`skyweave-eval soak record` (the fabric's log: {})",
+        log.display()
+    );
+    succeeded(what, recorded?)?;
     if let Ok(text) = std::fs::read_to_string(&summary) {
         print_restarts(&text);
     }
@@ -326,14 +314,10 @@ pub fn run(duration: Duration, window: Duration, plan: &Plan, out: &Path) -> Res
         .context("cannot start `skyweave-eval soak report`")?;
     // 3: the report was made and a target does not hold.
     let all_hold = match status.code() {
-        Some(0) => true,
         Some(3) => false,
         _ => {
-            return Err(Failed {
-                what: "`skyweave-eval soak report`".into(),
-                code: exit_code(status).max(1),
-            }
-            .into());
+            succeeded("`skyweave-eval soak report`".into(), status)?;
+            true
         }
     };
     println!("series: {}\nreport: {}", series.display(), report.display());
