@@ -75,6 +75,10 @@ pub struct Fusion {
     time_ns: u64,
     /// Absorbed detections restored as objects of their own in the last step.
     restored: usize,
+    /// `join_chi2`'s candidate pairs (squared distance, i, j) and joined-away measurements,
+    /// kept between steps so that a step allocates nothing.
+    join_pairs: Vec<(f64, usize, usize)>,
+    join_gone: Vec<bool>,
     /// Absorbed detections split off as other people in the last step.
     split: usize,
     /// Multi-view evidence, with `multi_view_evidence`.
@@ -105,6 +109,8 @@ impl Fusion {
             step: 0,
             time_ns: 0,
             restored: 0,
+            join_pairs: Vec::new(),
+            join_gone: Vec::new(),
             split: 0,
             evidence: s.multi_view_evidence.then(|| Evidence::new(s, ground_z)),
             drone_views: Vec::new(),
@@ -384,7 +390,8 @@ impl Fusion {
         let disjoint = |a: &Measurement, b: &Measurement| {
             !(a.sources.iter()).any(|s| b.sources.iter().any(|t| t.0 == s.0))
         };
-        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+        let mut pairs = std::mem::take(&mut self.join_pairs);
+        pairs.clear();
         for i in 0..n {
             for j in i + 1..n {
                 let (a, b) = (&self.meas[i], &self.meas[j]);
@@ -398,13 +405,16 @@ impl Fusion {
             }
         }
         if pairs.is_empty() {
+            self.join_pairs = pairs;
             return 0;
         }
         pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
         let fuse = self.s.fusion == GlobalFusion::Covariance;
-        let mut gone = vec![false; n];
+        let mut gone = std::mem::take(&mut self.join_gone);
+        gone.clear();
+        gone.resize(n, false);
         let mut joined = 0;
-        for (_, i, j) in pairs {
+        for &(_, i, j) in &pairs {
             if gone[i] || gone[j] || !disjoint(&self.meas[i], &self.meas[j]) {
                 continue;
             }
@@ -443,6 +453,7 @@ impl Fusion {
             k += 1;
             !gone[k - 1]
         });
+        (self.join_pairs, self.join_gone) = (pairs, gone);
         joined
     }
 
